@@ -1,0 +1,450 @@
+//! Scenario files: TOML parsed into a validated [`Scenario`] before anything
+//! runs. Every error names the file, the field and the value, on one line.
+//!
+//! ```toml
+//! name = "paper-a"
+//! patients = [2, 3, 4]        # one value, or a list to sweep
+//! resources = 4               # M: one value or a list
+//! conditions = 4              # D
+//! pathway_length = 4          # K: one value or a list, never above M
+//! horizon = "10N"             # a number of steps, or a multiple of N
+//! draws = 10
+//! trials = 100
+//! mechanisms = ["regret-iterative", "fcfs"]
+//! seed = 2013
+//! ```
+
+use crate::method::Method;
+use agent::seed::Point;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The horizon `tau`: fixed, or proportional to the number of patients.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Horizon {
+    Steps(u32),
+    PerPatient(u32),
+}
+
+impl Horizon {
+    pub fn steps(self, n_patients: u32) -> u32 {
+        match self {
+            Horizon::Steps(s) => s,
+            Horizon::PerPatient(k) => k.saturating_mul(n_patients),
+        }
+    }
+}
+
+impl fmt::Display for Horizon {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Horizon::Steps(s) => write!(f, "{s}"),
+            Horizon::PerPatient(k) => write!(f, "{k}N"),
+        }
+    }
+}
+
+/// A validated scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub patients: Vec<u32>,
+    pub resources: Vec<u32>,
+    pub conditions: u32,
+    pub pathway_length: Vec<u32>,
+    pub horizon: Horizon,
+    pub draws: u32,
+    pub trials: u32,
+    pub mechanisms: Vec<Method>,
+    pub seed: u64,
+}
+
+/// One point of a scenario's sweep, with its horizon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct SweepPoint {
+    pub point: Point,
+    pub horizon: u32,
+}
+
+impl Scenario {
+    /// Every point of the sweep: patients, then resources, then pathway
+    /// length, each in file order.
+    pub fn points(&self) -> Vec<SweepPoint> {
+        let mut out = Vec::new();
+        for &n in &self.patients {
+            for &m in &self.resources {
+                for &k in &self.pathway_length {
+                    out.push(self.point(n, m, k));
+                }
+            }
+        }
+        out
+    }
+
+    /// The point for explicit sizes (which need not be in the sweep).
+    pub fn point(&self, patients: u32, resources: u32, pathway_length: u32) -> SweepPoint {
+        SweepPoint {
+            point: Point {
+                patients,
+                resources,
+                conditions: self.conditions,
+                pathway_length,
+            },
+            horizon: self.horizon.steps(patients),
+        }
+    }
+
+    /// Parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            field: None,
+            message: format!("cannot read the file: {e}"),
+        })?;
+        Scenario::parse(&text, path)
+    }
+
+    /// Parses and validates scenario text; `path` names it in errors and
+    /// gives the default name.
+    pub fn parse(text: &str, path: &Path) -> Result<Scenario, ConfigError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            let place = e
+                .span()
+                .map(|span| {
+                    let (line, col) = line_col(text, span.start);
+                    format!(" at line {line} column {col}")
+                })
+                .unwrap_or_default();
+            ConfigError {
+                file: path.to_path_buf(),
+                field: None,
+                message: format!("not valid TOML{place}: {}", one_line(e.message())),
+            }
+        })?;
+        let err = |field: &str, message: String| ConfigError {
+            file: path.to_path_buf(),
+            field: Some(field.to_string()),
+            message,
+        };
+        const KNOWN: [&str; 10] = [
+            "name",
+            "patients",
+            "resources",
+            "conditions",
+            "pathway_length",
+            "horizon",
+            "draws",
+            "trials",
+            "mechanisms",
+            "seed",
+        ];
+        for key in table.keys() {
+            if !KNOWN.contains(&key.as_str()) {
+                return Err(err(
+                    key,
+                    format!("unknown field (known fields: {})", KNOWN.join(", ")),
+                ));
+            }
+        }
+        let get = |field: &str| {
+            table
+                .get(field)
+                .ok_or_else(|| err(field, "missing".to_string()))
+        };
+
+        let name = match table.get("name") {
+            None => path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "scenario".to_string()),
+            Some(toml::Value::String(s)) if !s.trim().is_empty() => s.clone(),
+            Some(v) => {
+                return Err(err(
+                    "name",
+                    format!("expected a non-empty string, found {}", show(v)),
+                ))
+            }
+        };
+        let patients = positive_list(get("patients")?).map_err(|m| err("patients", m))?;
+        let resources = positive_list(get("resources")?).map_err(|m| err("resources", m))?;
+        let conditions = positive(get("conditions")?).map_err(|m| err("conditions", m))?;
+        let pathway_length =
+            positive_list(get("pathway_length")?).map_err(|m| err("pathway_length", m))?;
+        for &k in &pathway_length {
+            for &m in &resources {
+                if k > m {
+                    return Err(err(
+                        "pathway_length",
+                        format!("{k} is larger than resources = {m}: a pathway holds distinct resources"),
+                    ));
+                }
+            }
+        }
+        let horizon = horizon(get("horizon")?).map_err(|m| err("horizon", m))?;
+        let draws = positive(get("draws")?).map_err(|m| err("draws", m))?;
+        let trials = positive(get("trials")?).map_err(|m| err("trials", m))?;
+        let mechanisms = mechanisms(get("mechanisms")?).map_err(|m| err("mechanisms", m))?;
+        let seed = match get("seed")? {
+            toml::Value::Integer(i) if *i >= 0 => *i as u64,
+            v => {
+                return Err(err(
+                    "seed",
+                    format!("expected a non-negative integer, found {}", show(v)),
+                ))
+            }
+        };
+        Ok(Scenario {
+            name,
+            patients,
+            resources,
+            conditions,
+            pathway_length,
+            horizon,
+            draws,
+            trials,
+            mechanisms,
+            seed,
+        })
+    }
+}
+
+/// A scenario file that could not be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct ConfigError {
+    pub file: PathBuf,
+    pub field: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.field {
+            Some(field) => write!(
+                f,
+                "{}: field `{field}`: {}",
+                self.file.display(),
+                self.message
+            ),
+            None => write!(f, "{}: {}", self.file.display(), self.message),
+        }
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+/// A value as the user wrote it, for error messages.
+fn show(v: &toml::Value) -> String {
+    let kind = match v {
+        toml::Value::String(_) => "string",
+        toml::Value::Integer(_) => "integer",
+        toml::Value::Float(_) => "float",
+        toml::Value::Boolean(_) => "boolean",
+        toml::Value::Datetime(_) => "datetime",
+        toml::Value::Array(_) => "array",
+        toml::Value::Table(_) => "table",
+    };
+    let text = match v {
+        toml::Value::Table(_) => "{...}".to_string(),
+        other => other.to_string(),
+    };
+    format!("{kind} {text}")
+}
+
+fn positive(v: &toml::Value) -> Result<u32, String> {
+    match v {
+        toml::Value::Integer(i) if *i >= 1 && *i <= i64::from(u32::MAX) => Ok(*i as u32),
+        v => Err(format!("expected a positive integer, found {}", show(v))),
+    }
+}
+
+fn positive_list(v: &toml::Value) -> Result<Vec<u32>, String> {
+    match v {
+        toml::Value::Array(items) => {
+            if items.is_empty() {
+                return Err(
+                    "expected a positive integer or a non-empty list of them, found an empty list"
+                        .to_string(),
+                );
+            }
+            items
+                .iter()
+                .enumerate()
+                .map(|(i, item)| positive(item).map_err(|m| format!("entry {i}: {m}")))
+                .collect()
+        }
+        v => positive(v).map(|n| vec![n]).map_err(|_| {
+            format!(
+                "expected a positive integer or a list of them, found {}",
+                show(v)
+            )
+        }),
+    }
+}
+
+fn horizon(v: &toml::Value) -> Result<Horizon, String> {
+    match v {
+        toml::Value::Integer(_) => positive(v).map(Horizon::Steps),
+        toml::Value::String(s) => {
+            let t = s.trim();
+            let factor = t.strip_suffix('N').map(|f| f.trim()).map(|f| {
+                if f.is_empty() {
+                    Ok(1)
+                } else {
+                    f.parse::<u32>()
+                }
+            });
+            match factor {
+                Some(Ok(k)) if k >= 1 => Ok(Horizon::PerPatient(k)),
+                _ => Err(format!(
+                    "expected a positive integer or a positive multiple of N such as \"10N\", found {}",
+                    show(v)
+                )),
+            }
+        }
+        v => Err(format!(
+            "expected a positive integer or a multiple of N such as \"10N\", found {}",
+            show(v)
+        )),
+    }
+}
+
+fn mechanisms(v: &toml::Value) -> Result<Vec<Method>, String> {
+    let toml::Value::Array(items) = v else {
+        return Err(format!(
+            "expected a list of mechanism names, found {}",
+            show(v)
+        ));
+    };
+    if items.is_empty() {
+        return Err("expected at least one mechanism, found an empty list".to_string());
+    }
+    let mut out: Vec<Method> = Vec::new();
+    for (i, item) in items.iter().enumerate() {
+        let toml::Value::String(name) = item else {
+            return Err(format!(
+                "entry {i}: expected a mechanism name, found {}",
+                show(item)
+            ));
+        };
+        let method = Method::from_name(name).ok_or_else(|| {
+            format!(
+                "entry {i}: unknown mechanism \"{name}\" (known: {})",
+                Method::names().join(", ")
+            )
+        })?;
+        if out.contains(&method) {
+            return Err(format!("entry {i}: mechanism \"{name}\" is listed twice"));
+        }
+        out.push(method);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+name = "t"
+patients = [2, 3]
+resources = 4
+conditions = 4
+pathway_length = 4
+horizon = "10N"
+draws = 2
+trials = 3
+mechanisms = ["regret-iterative", "fcfs"]
+seed = 7
+"#;
+
+    fn parse(text: &str) -> Result<Scenario, String> {
+        Scenario::parse(text, Path::new("s.toml")).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_good_file_parses() {
+        let s = parse(GOOD).expect("valid");
+        assert_eq!(s.patients, vec![2, 3]);
+        assert_eq!(s.horizon, Horizon::PerPatient(10));
+        assert_eq!(s.points().len(), 2);
+        assert_eq!(s.points()[1].horizon, 30);
+    }
+
+    /// Each bad input and the words its one-line error must contain.
+    #[test]
+    fn bad_files_name_the_field_and_the_value() {
+        let cases: &[(&str, &str, &[&str])] = &[
+            (
+                "seed = 7",
+                "seed = 7\ncolour = 3",
+                &["s.toml", "`colour`", "unknown field"],
+            ),
+            (
+                "draws = 2",
+                "draws = \"two\"",
+                &["`draws`", "string \"two\""],
+            ),
+            ("draws = 2", "draws = 0", &["`draws`", "integer 0"]),
+            ("trials = 3", "trials = -3", &["`trials`", "integer -3"]),
+            (
+                "patients = [2, 3]",
+                "patients = [2, 0]",
+                &["`patients`", "entry 1", "integer 0"],
+            ),
+            (
+                "patients = [2, 3]",
+                "patients = []",
+                &["`patients`", "empty list"],
+            ),
+            (
+                "pathway_length = 4",
+                "pathway_length = 5",
+                &["`pathway_length`", "5", "resources = 4"],
+            ),
+            (
+                "horizon = \"10N\"",
+                "horizon = 0",
+                &["`horizon`", "integer 0"],
+            ),
+            (
+                "horizon = \"10N\"",
+                "horizon = \"0N\"",
+                &["`horizon`", "\"0N\""],
+            ),
+            (
+                "horizon = \"10N\"",
+                "horizon = \"ten\"",
+                &["`horizon`", "\"ten\""],
+            ),
+            (
+                "mechanisms = [\"regret-iterative\", \"fcfs\"]",
+                "mechanisms = [\"regret-iterative\", \"lottery\"]",
+                &["`mechanisms`", "entry 1", "\"lottery\""],
+            ),
+            ("seed = 7", "seed = -1", &["`seed`", "integer -1"]),
+            ("seed = 7", "", &["`seed`", "missing"]),
+            (
+                "seed = 7",
+                "seed = = 7",
+                &["s.toml", "not valid TOML", "line"],
+            ),
+        ];
+        for (from, to, words) in cases {
+            let text = GOOD.replace(from, to);
+            let msg = parse(&text).expect_err(to);
+            assert!(!msg.contains('\n'), "one line: {msg}");
+            for w in *words {
+                assert!(msg.contains(w), "{to:?}: {msg:?} lacks {w:?}");
+            }
+        }
+    }
+}

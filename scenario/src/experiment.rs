@@ -1,0 +1,155 @@
+//! The experiment runner: every sweep point x draw x method x trial of a
+//! scenario, in parallel, with results that do not depend on the number of
+//! threads (every trial's outcome lands in its own slot and sums are taken in
+//! a fixed order).
+
+use crate::config::{Scenario, SweepPoint};
+use crate::method::Method;
+use crate::population::Population;
+use crate::simulate::Simulator;
+use agent::prior::PriorError;
+use auctioneer::MechanismError;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+/// One row of a scenario's results: one sweep point and one method.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ResultRow {
+    pub patients: u32,
+    pub resources: u32,
+    pub pathway_length: u32,
+    pub horizon: u32,
+    pub mechanism: String,
+    /// Mean over draws of the draw's mean (over trials) average reward per
+    /// patient.
+    pub mean: f64,
+    /// Sample standard deviation (divisor `draws - 1`) over draws of the same;
+    /// 0 with one draw.
+    pub std: f64,
+    pub draws: u32,
+    pub trials: u32,
+    /// Compute time of this method's trials, summed over draws and trials
+    /// (the per-draw MDP solves, shared by every method, are not included).
+    pub seconds: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("drawing the population for N = {patients}, draw {draw}: {source}")]
+    Prior {
+        patients: u32,
+        draw: u32,
+        source: PriorError,
+    },
+    #[error("{method} at N = {patients}, draw {draw}, trial {trial}: {source}")]
+    Mechanism {
+        method: Method,
+        patients: u32,
+        draw: u32,
+        trial: u32,
+        source: MechanismError,
+    },
+}
+
+/// The number of trials a scenario runs in all, for progress reporting.
+pub fn total_trials(scenario: &Scenario) -> u64 {
+    scenario.points().len() as u64
+        * u64::from(scenario.draws)
+        * u64::from(scenario.trials)
+        * scenario.mechanisms.len() as u64
+}
+
+/// Per draw and method: the mean over trials of the average reward, and the
+/// seconds spent.
+struct DrawResult {
+    means: Vec<f64>,
+    seconds: Vec<f64>,
+}
+
+fn run_draw(
+    scenario: &Scenario,
+    point: SweepPoint,
+    draw: u32,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<DrawResult, RunError> {
+    let population =
+        Population::draw(scenario.seed, point, draw).map_err(|source| RunError::Prior {
+            patients: point.point.patients,
+            draw,
+            source,
+        })?;
+    let mut means = Vec::with_capacity(scenario.mechanisms.len());
+    let mut seconds = Vec::with_capacity(scenario.mechanisms.len());
+    for &method in &scenario.mechanisms {
+        let trials: Vec<(f64, f64)> = (0..scenario.trials)
+            .into_par_iter()
+            .map_init(Simulator::new, |sim, trial| {
+                let start = Instant::now();
+                let outcome = sim
+                    .run(&population, method, trial, false)
+                    .map_err(|source| RunError::Mechanism {
+                        method,
+                        patients: point.point.patients,
+                        draw,
+                        trial,
+                        source,
+                    })?;
+                progress(1);
+                Ok((outcome.average_reward(), start.elapsed().as_secs_f64()))
+            })
+            .collect::<Result<_, RunError>>()?;
+        let sum: f64 = trials.iter().map(|t| t.0).sum();
+        means.push(sum / f64::from(scenario.trials));
+        seconds.push(trials.iter().map(|t| t.1).sum());
+    }
+    Ok(DrawResult { means, seconds })
+}
+
+/// Mean and sample standard deviation.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
+/// Runs the whole scenario. `progress(k)` is called as `k` more trials
+/// finish, from any thread.
+pub fn run(
+    scenario: &Scenario,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Vec<ResultRow>, RunError> {
+    let points = scenario.points();
+    let jobs: Vec<(usize, u32)> = (0..points.len())
+        .flat_map(|p| (0..scenario.draws).map(move |d| (p, d)))
+        .collect();
+    let results: Vec<DrawResult> = jobs
+        .par_iter()
+        .map(|&(p, d)| run_draw(scenario, points[p], d, progress))
+        .collect::<Result<_, _>>()?;
+    let mut rows = Vec::new();
+    for (p, point) in points.iter().enumerate() {
+        let draws = &results[p * scenario.draws as usize..(p + 1) * scenario.draws as usize];
+        for (mi, method) in scenario.mechanisms.iter().enumerate() {
+            let means: Vec<f64> = draws.iter().map(|d| d.means[mi]).collect();
+            let (mean, std) = mean_std(&means);
+            rows.push(ResultRow {
+                patients: point.point.patients,
+                resources: point.point.resources,
+                pathway_length: point.point.pathway_length,
+                horizon: point.horizon,
+                mechanism: method.name().to_string(),
+                mean,
+                std,
+                draws: scenario.draws,
+                trials: scenario.trials,
+                seconds: draws.iter().map(|d| d.seconds[mi]).sum(),
+            });
+        }
+    }
+    Ok(rows)
+}

@@ -1,0 +1,153 @@
+//! Output documents: the JSON, CSV and tables the command line prints. Their
+//! shapes are contracts that other tools read; see README.md.
+
+use crate::experiment::ResultRow;
+use crate::method::Method;
+use crate::population::Population;
+use crate::simulate::TrialOutcome;
+use agent::model::{Category, ObtentionCase, ResourceState};
+use protocol::Health;
+use serde_json::{json, Map, Value};
+use std::fmt::Write as _;
+
+/// `scenario run --json`.
+pub fn results_json(name: &str, rows: &[ResultRow]) -> Value {
+    json!({ "scenario": name, "results": rows })
+}
+
+/// `scenario run --out DIR`: the same rows as CSV.
+pub fn results_csv(rows: &[ResultRow]) -> String {
+    let mut out = String::from(
+        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{}",
+            r.patients,
+            r.resources,
+            r.pathway_length,
+            r.horizon,
+            r.mechanism,
+            r.mean,
+            r.std,
+            r.draws,
+            r.trials,
+            r.seconds
+        );
+    }
+    out
+}
+
+/// `scenario run`: one line per sweep point, one column per method, each
+/// cell `mean ± std (seconds)`.
+pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> String {
+    let mut out = String::new();
+    let Some(first) = rows.first() else {
+        return out;
+    };
+    let _ = writeln!(
+        out,
+        "{name}: average reward per patient, mean ± std over {} draws of {} trials (compute seconds)",
+        first.draws, first.trials
+    );
+    let width = 26;
+    let _ = write!(out, "{:>4} {:>3} {:>3} {:>5}", "N", "M", "K", "tau");
+    for m in methods {
+        let _ = write!(out, " {:>width$}", m.name());
+    }
+    out.push('\n');
+    for chunk in rows.chunks(methods.len()) {
+        let r0 = &chunk[0];
+        let _ = write!(
+            out,
+            "{:>4} {:>3} {:>3} {:>5}",
+            r0.patients, r0.resources, r0.pathway_length, r0.horizon
+        );
+        for r in chunk {
+            let cell = format!("{:.3} ± {:.3} ({:.2}s)", r.mean, r.std, r.seconds);
+            let _ = write!(out, " {cell:>width$}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// `scenario simulate --json`.
+pub fn simulate_json(
+    patients: u32,
+    method: Method,
+    draw: u32,
+    trial: u32,
+    outcome: &TrialOutcome,
+) -> Value {
+    let allocations: Vec<Value> = outcome
+        .allocations
+        .iter()
+        .map(|(t, g)| json!([t, g.patient, g.resource]))
+        .collect();
+    json!({
+        "patients": patients,
+        "mechanism": method.name(),
+        "draw": draw,
+        "trial": trial,
+        "rewards": outcome.rewards,
+        "allocations": allocations,
+    })
+}
+
+/// `scenario inspect --json`: one patient's drawn model and solved MDP.
+///
+/// `states` lists, for every `t` in `0..tau`, every health level and every
+/// resource state reachable at `t`, with `value` the expected future
+/// reward (0 in the discharge state, where the patient earns nothing), and
+/// `regret` and `bid_value` (`Q`) null where nothing is eligible.
+pub fn inspect_json(population: &Population, index: usize) -> Value {
+    let model = &population.patients[index];
+    let policy = &population.policies[index];
+    let k = model.k();
+    let mut health_model = Map::new();
+    for c in Category::ALL {
+        health_model.insert(c.name().to_string(), json!(model.health.weights[c.index()]));
+    }
+    let mut obtention = Map::new();
+    for h in Health::ALL {
+        obtention.insert(
+            h.name().to_string(),
+            json!({
+                "first": model.obtention.p(h, ObtentionCase::First),
+                "next": model.obtention.p(h, ObtentionCase::Next),
+            }),
+        );
+    }
+    let mut states = Vec::new();
+    for t in 0..population.horizon() {
+        for h in Health::ALL {
+            for s in ResourceState::all(k).filter(|s| s.reachable_at(t, k)) {
+                let discharged = agent::model::is_discharge(h, s, k);
+                let (regret, bid_value) = if discharged {
+                    (None, None)
+                } else {
+                    (policy.regret(t, h, s), policy.q(t, h, s))
+                };
+                states.push(json!({
+                    "t": t,
+                    "health": h.name(),
+                    "had": s.had,
+                    "have": u8::from(s.have),
+                    "value": policy.earnings(t, h, s),
+                    "regret": regret,
+                    "bid_value": bid_value,
+                }));
+            }
+        }
+    }
+    json!({
+        "horizon": population.horizon(),
+        "pathway": model.pathway,
+        "criticality": model.criticality,
+        "health_model": health_model,
+        "obtention": obtention,
+        "states": states,
+    })
+}
