@@ -266,4 +266,93 @@ mod tests {
         assert_eq!(policy.bid(BidKind::Regret, 1, Health::Sick, NEED), None);
         assert_eq!(policy.bid(BidKind::Value, 1, Health::Sick, NEED), None);
     }
+
+    fn random_model() -> impl proptest::strategy::Strategy<Value = (PatientModel, u32)> {
+        use proptest::prelude::*;
+        let simplex = || {
+            proptest::array::uniform3(0.01f64..1.0).prop_map(|w| {
+                let sum: f64 = w.iter().sum();
+                w.map(|x| x / sum)
+            })
+        };
+        (
+            1u32..5,
+            2u32..12,
+            proptest::array::uniform4(simplex()),
+            proptest::array::uniform3(proptest::array::uniform2(0.0f64..1.0)),
+        )
+            .prop_map(|(k, tau, weights, p)| {
+                let model = PatientModel {
+                    condition: 0,
+                    criticality: 1.0,
+                    pathway: (0..k).collect(),
+                    health: HealthModel { weights },
+                    obtention: ObtentionModel { p },
+                };
+                (model, tau)
+            })
+    }
+
+    /// `E_resign` straight from SPEC section 4, from `V_{t+1}`.
+    fn resign_value(
+        policy: &Policy,
+        model: &PatientModel,
+        t: u32,
+        h: Health,
+        s: ResourceState,
+    ) -> f64 {
+        let k = model.k();
+        let n = s.advance(false);
+        let row = model.health.row(h, s.category(k));
+        Health::ALL
+            .iter()
+            .map(|&h2| {
+                row[h2.index()] * (REWARD[h.index()][h2.index()] + policy.earnings(t + 1, h2, n))
+            })
+            .sum()
+    }
+
+    proptest::proptest! {
+        /// `Q - regret` is the value of not receiving (`E_resign`), and
+        /// `V = max(E_bid, E_resign)` with `E_bid = E_resign + p * regret`.
+        #[test]
+        fn regret_and_value_are_consistent((model, tau) in random_model()) {
+            let policy = Policy::solve(&model, tau);
+            let k = model.k();
+            for t in 0..tau {
+                for h in Health::ALL {
+                    for s in ResourceState::all(k) {
+                        let resign = resign_value(&policy, &model, t, h, s);
+                        let v = policy.value(t, h, s);
+                        match (policy.regret(t, h, s), policy.q(t, h, s)) {
+                            (Some(regret), Some(q)) => {
+                                proptest::prop_assert!((q - regret - resign).abs() < 1e-9);
+                                let p = model.obtention.p(h, s.obtention_case(k).expect("eligible"));
+                                let bid = resign + p * regret;
+                                proptest::prop_assert!((v - bid.max(resign)).abs() < 1e-9);
+                            }
+                            (None, None) => proptest::prop_assert!((v - resign).abs() < 1e-9),
+                            other => proptest::prop_assert!(false, "regret and Q disagree: {:?}", other),
+                        }
+                    }
+                }
+            }
+        }
+
+        /// With `p = 0` a bid never wins, so bidding and resigning are worth
+        /// the same and `V` is the value of resigning everywhere.
+        #[test]
+        fn zero_obtention_makes_bidding_and_resigning_equal((mut model, tau) in random_model()) {
+            model.obtention.p = [[0.0; 2]; 3];
+            let policy = Policy::solve(&model, tau);
+            for t in 0..tau {
+                for h in Health::ALL {
+                    for s in ResourceState::all(model.k()) {
+                        let resign = resign_value(&policy, &model, t, h, s);
+                        proptest::prop_assert!((policy.value(t, h, s) - resign).abs() < 1e-9);
+                    }
+                }
+            }
+        }
+    }
 }

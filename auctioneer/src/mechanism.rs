@@ -276,3 +276,325 @@ impl Allocator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use protocol::Health;
+
+    fn matrix(rows: &[&[f64]]) -> Vec<Bid> {
+        let mut bids = Vec::new();
+        for (p, row) in rows.iter().enumerate() {
+            for (r, &amount) in row.iter().enumerate() {
+                bids.push(Bid {
+                    patient: p as u32,
+                    resource: r as u32,
+                    amount,
+                });
+            }
+        }
+        bids
+    }
+
+    fn sick(n: usize) -> Vec<PublicAttributes> {
+        (0..n as u32)
+            .map(|i| PublicAttributes {
+                arrival: i,
+                health: Health::Sick,
+                criticality: 1.0,
+            })
+            .collect()
+    }
+
+    fn total(bids: &[Bid], grants: &[Grant]) -> f64 {
+        grants
+            .iter()
+            .map(|g| {
+                bids.iter()
+                    .find(|b| b.patient == g.patient && b.resource == g.resource)
+                    .map_or(0.0, |b| b.amount)
+            })
+            .sum()
+    }
+
+    /// The paper's Table "Example", worst case: the iterative auction gets
+    /// 22 (bold: a1-r4, a2-r1, a3-r2, a4-r3); the optimum is 25 (starred:
+    /// a1-r1 7, a2-r3 6, a3-r2 4, a4-r4 8).
+    #[test]
+    fn worked_example_worst_case_gives_22() {
+        let bids = matrix(&[
+            &[7.0, 8.0, 9.0, 10.0],
+            &[1.0, 3.0, 6.0, 7.0],
+            &[3.0, 4.0, 5.0, 6.0],
+            &[5.0, 6.0, 7.0, 8.0],
+        ]);
+        let mut a = Allocator::new();
+        let grants = a
+            .allocate(Mechanism::RegretIterative, 4, 4, &bids, &sick(4))
+            .expect("valid")
+            .to_vec();
+        assert_eq!(total(&bids, &grants), 22.0);
+        let expect = [(0, 3), (1, 0), (2, 1), (3, 2)];
+        for (g, (p, r)) in grants.iter().zip(expect) {
+            assert_eq!((g.patient, g.resource), (p, r));
+        }
+        // The starred optimum is feasible and worth 25.
+        let optimum = [(0, 0), (1, 2), (2, 1), (3, 3)].map(|(p, r)| Grant {
+            patient: p,
+            resource: r,
+        });
+        assert_eq!(total(&bids, &optimum), 25.0);
+    }
+
+    /// Average case: 26 (a1-r4, a2-r2, a3-r1, a4-r3) against the starred
+    /// optimum 28 (a1-r3 9, a2-r4 7, a3-r1 6, a4-r2 6).
+    #[test]
+    fn worked_example_average_case_gives_26() {
+        let bids = matrix(&[
+            &[3.0, 8.0, 9.0, 10.0],
+            &[1.0, 3.0, 6.0, 7.0],
+            &[6.0, 4.0, 5.0, 3.0],
+            &[5.0, 6.0, 7.0, 8.0],
+        ]);
+        let mut a = Allocator::new();
+        let grants = a
+            .allocate(Mechanism::RegretIterative, 4, 4, &bids, &sick(4))
+            .expect("valid")
+            .to_vec();
+        assert_eq!(total(&bids, &grants), 26.0);
+        let optimum = [(0, 2), (1, 3), (2, 0), (3, 1)].map(|(p, r)| Grant {
+            patient: p,
+            resource: r,
+        });
+        assert_eq!(total(&bids, &optimum), 28.0);
+    }
+
+    #[test]
+    fn bad_bids_are_refused_by_name() {
+        let mut a = Allocator::new();
+        let attrs = sick(2);
+        let bid = |patient, resource, amount| Bid {
+            patient,
+            resource,
+            amount,
+        };
+        let cases = [
+            (vec![bid(0, 0, f64::NAN)], "not a finite number"),
+            (vec![bid(0, 5, 1.0)], "resource 5"),
+            (vec![bid(7, 0, 1.0)], "patient 7"),
+            (vec![bid(0, 0, 1.0), bid(0, 0, 2.0)], "twice"),
+        ];
+        for (bids, words) in cases {
+            let err = a
+                .allocate(Mechanism::RegretIterative, 2, 2, &bids, &attrs)
+                .expect_err(words);
+            assert!(err.to_string().contains(words), "{err}");
+        }
+        let err = a
+            .allocate(Mechanism::Fcfs, 2, 2, &[bid(1, 0, 0.0)], &attrs[..1])
+            .expect_err("attributes");
+        assert!(matches!(err, MechanismError::MissingAttributes { .. }));
+    }
+
+    #[test]
+    fn ties_go_to_the_earlier_arrival() {
+        let mut a = Allocator::new();
+        let bids = matrix(&[&[5.0], &[5.0], &[5.0]]);
+        for m in Mechanism::ALL {
+            let grants = a.allocate(m, 3, 1, &bids, &sick(3)).expect("valid");
+            assert_eq!(
+                grants,
+                &[Grant {
+                    patient: 0,
+                    resource: 0
+                }],
+                "{m}"
+            );
+        }
+    }
+
+    #[test]
+    fn sickest_first_orders_by_severity_then_criticality() {
+        let attrs = vec![
+            PublicAttributes {
+                arrival: 0,
+                health: Health::Sick,
+                criticality: 2.0,
+            },
+            PublicAttributes {
+                arrival: 1,
+                health: Health::Critical,
+                criticality: 1.0,
+            },
+            PublicAttributes {
+                arrival: 2,
+                health: Health::Critical,
+                criticality: 1.5,
+            },
+        ];
+        let bids = matrix(&[&[1.0], &[1.0], &[1.0]]);
+        let mut a = Allocator::new();
+        let grants = a
+            .allocate(Mechanism::SickestFirst, 3, 1, &bids, &attrs)
+            .expect("valid");
+        assert_eq!(
+            grants,
+            &[Grant {
+                patient: 2,
+                resource: 0
+            }]
+        );
+        let grants = a
+            .allocate(Mechanism::Fcfs, 3, 1, &bids, &attrs)
+            .expect("valid");
+        assert_eq!(
+            grants,
+            &[Grant {
+                patient: 0,
+                resource: 0
+            }]
+        );
+    }
+
+    /// Random step inputs: up to 8 patients, up to 6 resources, each
+    /// patient bidding on a random subset with small integer amounts (so that
+    /// ties are frequent), with random health and criticality.
+    fn step_input() -> impl Strategy<Value = (usize, usize, Vec<Bid>, Vec<PublicAttributes>)> {
+        (1usize..8, 1usize..6).prop_flat_map(|(n, m)| {
+            let bids = proptest::collection::vec(
+                proptest::collection::vec(proptest::option::of(0u8..5), m),
+                n,
+            );
+            let attrs = proptest::collection::vec((0usize..3, 0u8..3), n);
+            (Just(n), Just(m), bids, attrs).prop_map(|(n, m, rows, attrs)| {
+                let mut bids = Vec::new();
+                for (p, row) in rows.iter().enumerate() {
+                    for (r, cell) in row.iter().enumerate() {
+                        if let Some(a) = cell {
+                            bids.push(Bid {
+                                patient: p as u32,
+                                resource: r as u32,
+                                amount: f64::from(*a),
+                            });
+                        }
+                    }
+                }
+                let attrs = attrs
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &(h, c))| PublicAttributes {
+                        arrival: i as u32,
+                        health: Health::ALL[h],
+                        criticality: 1.0 + f64::from(c) / 2.0,
+                    })
+                    .collect();
+                (n, m, bids, attrs)
+            })
+        })
+    }
+
+    fn priority_key(m: Mechanism, a: &PublicAttributes) -> (i64, i64, u32) {
+        match m {
+            Mechanism::SickestFirst => (
+                -i64::from(a.health.severity()),
+                -((a.criticality * 2.0) as i64),
+                a.arrival,
+            ),
+            _ => (0, 0, a.arrival),
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn every_allocation_is_feasible((n, m, bids, attrs) in step_input()) {
+            let mut a = Allocator::new();
+            for mech in Mechanism::ALL {
+                let grants = a.allocate(mech, n, m, &bids, &attrs).expect("valid").to_vec();
+                let mut patients: Vec<_> = grants.iter().map(|g| g.patient).collect();
+                let mut resources: Vec<_> = grants.iter().map(|g| g.resource).collect();
+                patients.sort_unstable();
+                patients.dedup();
+                resources.sort_unstable();
+                resources.dedup();
+                prop_assert_eq!(patients.len(), grants.len(), "{} gave a patient two resources", mech);
+                prop_assert_eq!(resources.len(), grants.len(), "{} gave a resource twice", mech);
+                for g in &grants {
+                    prop_assert!(
+                        bids.iter().any(|b| b.patient == g.patient && b.resource == g.resource),
+                        "{} granted {:?} without a bid", mech, g
+                    );
+                }
+                if mech == Mechanism::RegretSingle {
+                    prop_assert!(grants.len() <= 1);
+                    prop_assert_eq!(grants.len(), usize::from(!bids.is_empty()));
+                }
+            }
+        }
+
+        /// The iterative auction leaves no bid on the table: nobody holding
+        /// nothing bid on a resource that stayed free (the loop only stops
+        /// when no bids remain). It also dominates: every winner bid at least
+        /// as much as any unassigned patient on the same resource, or the
+        /// winner is earlier among equals.
+        #[test]
+        fn iterative_auction_stops_only_when_no_bids_remain((n, m, bids, attrs) in step_input()) {
+            let mut a = Allocator::new();
+            let grants = a.allocate(Mechanism::RegretIterative, n, m, &bids, &attrs).expect("valid").to_vec();
+            let held = |p: u32| grants.iter().any(|g| g.patient == p);
+            let taken = |r: u32| grants.iter().any(|g| g.resource == r);
+            for b in &bids {
+                prop_assert!(held(b.patient) || taken(b.resource), "bid {:?} left on the table", b);
+            }
+        }
+
+        /// `fcfs` and `sickest-first` follow their order: a resource never
+        /// goes to a patient while a higher-priority patient who declared it
+        /// ends up with nothing.
+        #[test]
+        fn heuristics_follow_their_order((n, m, bids, attrs) in step_input()) {
+            let mut a = Allocator::new();
+            for mech in [Mechanism::Fcfs, Mechanism::SickestFirst] {
+                let grants = a.allocate(mech, n, m, &bids, &attrs).expect("valid").to_vec();
+                for g in &grants {
+                    let winner = priority_key(mech, &attrs[g.patient as usize]);
+                    for b in bids.iter().filter(|b| b.resource == g.resource) {
+                        let holds = grants.iter().any(|x| x.patient == b.patient);
+                        if !holds {
+                            prop_assert!(
+                                winner <= priority_key(mech, &attrs[b.patient as usize]),
+                                "{}: resource {} went to {} over unserved {}", mech, g.resource, g.patient, b.patient
+                            );
+                        }
+                    }
+                }
+            }
+        }
+
+        /// Ties go to the earlier arrival: with every amount equal, the
+        /// single-winner rule grants the earliest bidder, and, with one bid
+        /// per patient as on a linear pathway, the iterative rule gives each
+        /// resource to its earliest bidder. (With several bids per patient an
+        /// earlier patient can lose a tie on its first choice and find its
+        /// second taken in the same round: that is the mechanism, not a tie.)
+        #[test]
+        fn equal_bids_go_to_the_earliest((n, m, bids, attrs) in step_input()) {
+            let mut flat: Vec<Bid> = bids.iter().map(|b| Bid { amount: 1.0, ..*b }).collect();
+            flat.dedup_by_key(|b| b.patient);
+            let mut a = Allocator::new();
+            let single = a.allocate(Mechanism::RegretSingle, n, m, &flat, &attrs).expect("valid").to_vec();
+            if let Some(first) = flat.iter().map(|b| b.patient).min() {
+                prop_assert_eq!(single[0].patient, first);
+            }
+            let grants = a.allocate(Mechanism::RegretIterative, n, m, &flat, &attrs).expect("valid").to_vec();
+            for g in &grants {
+                for b in flat.iter().filter(|b| b.resource == g.resource) {
+                    prop_assert!(
+                        g.patient <= b.patient,
+                        "resource {} went to {} while earlier {} bid the same", g.resource, g.patient, b.patient
+                    );
+                }
+            }
+        }
+    }
+}

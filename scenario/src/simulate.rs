@@ -10,7 +10,7 @@
 use crate::method::Method;
 use crate::population::Population;
 use agent::seed::health_rng;
-use agent::Patient;
+use agent::{Patient, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
 use protocol::{Bid, Grant, PublicAttributes};
 use rand::Rng;
@@ -24,6 +24,18 @@ pub struct TrialOutcome {
     /// Every grant, as `(step, grant)`, in step then patient order. Empty
     /// unless the trial was run with `record`.
     pub allocations: Vec<(u32, Grant)>,
+    /// Every active patient's step, in step then patient order. Empty unless
+    /// the trial was run with `record`.
+    pub trace: Vec<PatientStep>,
+}
+
+/// One patient's step, as the trace records it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PatientStep {
+    pub step: u32,
+    pub patient: u32,
+    pub granted: bool,
+    pub outcome: StepOutcome,
 }
 
 impl TrialOutcome {
@@ -69,6 +81,7 @@ impl Simulator {
         );
         let mut rewards = vec![0.0; n];
         let mut allocations = Vec::new();
+        let mut trace = Vec::new();
         let Method::Auction(mechanism) = method;
         let kind = mechanism.bid_kind();
 
@@ -111,12 +124,209 @@ impl Simulator {
                 .enumerate()
             {
                 let u: f64 = self.streams[i].random();
-                rewards[i] += p.step(model, self.granted[i], u).reward;
+                let was_active = p.active();
+                let outcome = p.step(model, self.granted[i], u);
+                rewards[i] += outcome.reward;
+                if record && was_active {
+                    trace.push(PatientStep {
+                        step: t,
+                        patient: p.id,
+                        granted: self.granted[i],
+                        outcome,
+                    });
+                }
             }
         }
         Ok(TrialOutcome {
             rewards,
             allocations,
+            trace,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Horizon, Scenario};
+    use agent::model::{REWARD_MAX, REWARD_MIN};
+    use auctioneer::Mechanism;
+
+    fn scenario(patients: Vec<u32>, draws: u32, trials: u32) -> Scenario {
+        Scenario {
+            name: "t".into(),
+            patients,
+            resources: vec![4],
+            conditions: 4,
+            pathway_length: vec![4],
+            horizon: Horizon::PerPatient(10),
+            draws,
+            trials,
+            mechanisms: Method::all(),
+            seed: 99,
+        }
+    }
+
+    fn population(n: u32, draw: u32) -> Population {
+        let s = scenario(vec![n], 1, 1);
+        Population::draw(s.seed, s.points()[0], draw).expect("valid")
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let s = scenario(vec![2, 5, 8], 3, 7);
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool")
+                .install(|| crate::experiment::run(&s, &|_| {}).expect("runs"))
+        };
+        let one = run(1);
+        let three = run(3);
+        assert_eq!(one.len(), three.len());
+        for (a, b) in one.iter().zip(&three) {
+            assert_eq!(
+                a.mean.to_bits(),
+                b.mean.to_bits(),
+                "{} N={}",
+                a.mechanism,
+                a.patients
+            );
+            assert_eq!(a.std.to_bits(), b.std.to_bits());
+        }
+    }
+
+    /// Common random numbers: wherever two mechanisms make the same
+    /// allocations in a trial, every patient's reward is the same to the bit.
+    /// With one patient, every auction grants exactly when the regret is
+    /// positive, so the three auctions must agree entirely.
+    #[test]
+    fn same_allocations_give_the_same_rewards() {
+        let mut sim = Simulator::new();
+        for draw in 0..5 {
+            let pop = population(1, draw);
+            for trial in 0..5 {
+                let base = sim
+                    .run(
+                        &pop,
+                        Method::Auction(Mechanism::RegretIterative),
+                        trial,
+                        true,
+                    )
+                    .expect("runs");
+                for m in [Mechanism::ValueIterative, Mechanism::RegretSingle] {
+                    let other = sim
+                        .run(&pop, Method::Auction(m), trial, true)
+                        .expect("runs");
+                    assert_eq!(base, other, "{m} draw {draw} trial {trial}");
+                }
+            }
+        }
+        let mut compared = 0;
+        for draw in 0..4 {
+            let pop = population(3, draw);
+            for trial in 0..30 {
+                let runs: Vec<_> = Mechanism::ALL
+                    .iter()
+                    .map(|&m| {
+                        sim.run(&pop, Method::Auction(m), trial, true)
+                            .expect("runs")
+                    })
+                    .collect();
+                for a in &runs {
+                    for b in &runs {
+                        if a.allocations == b.allocations {
+                            compared += 1;
+                            assert_eq!(a.rewards, b.rewards);
+                        }
+                    }
+                }
+            }
+        }
+        assert!(compared > 0);
+    }
+
+    #[test]
+    fn discharged_patients_earn_nothing_and_take_nothing() {
+        let mut sim = Simulator::new();
+        let mut discharges = 0;
+        for draw in 0..3 {
+            let pop = population(4, draw);
+            for m in Mechanism::ALL {
+                for trial in 0..10 {
+                    let out = sim
+                        .run(&pop, Method::Auction(m), trial, true)
+                        .expect("runs");
+                    for i in 0..4 {
+                        let steps: Vec<_> = out.trace.iter().filter(|s| s.patient == i).collect();
+                        if let Some(pos) = steps.iter().position(|s| s.outcome.discharged) {
+                            discharges += 1;
+                            // The discharging step is the patient's last.
+                            assert_eq!(pos, steps.len() - 1);
+                            let when = steps[pos].step;
+                            assert!(out
+                                .allocations
+                                .iter()
+                                .all(|(t, g)| g.patient != i || *t <= when));
+                            let sum: f64 = steps.iter().map(|s| s.outcome.reward).sum();
+                            assert_eq!(sum, out.rewards[i as usize]);
+                        }
+                    }
+                }
+            }
+        }
+        assert!(discharges > 0, "no patient was ever discharged");
+    }
+
+    #[test]
+    fn rewards_are_bounded_by_the_reward_table() {
+        let mut sim = Simulator::new();
+        for n in [1, 3, 6] {
+            let pop = population(n, 0);
+            let tau = f64::from(pop.horizon());
+            for m in Mechanism::ALL {
+                for trial in 0..10 {
+                    let out = sim
+                        .run(&pop, Method::Auction(m), trial, false)
+                        .expect("runs");
+                    for r in out.rewards {
+                        assert!((REWARD_MIN * tau..=REWARD_MAX * tau).contains(&r), "{r}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn allocations_respect_pathways_and_capacity() {
+        let mut sim = Simulator::new();
+        let pop = population(6, 1);
+        for m in Mechanism::ALL {
+            let out = sim.run(&pop, Method::Auction(m), 0, true).expect("runs");
+            for i in 0..6u32 {
+                // A patient receives its pathway in order, each once.
+                let got: Vec<u32> = out
+                    .allocations
+                    .iter()
+                    .filter(|(_, g)| g.patient == i)
+                    .map(|(_, g)| g.resource)
+                    .collect();
+                let pathway = &pop.patients[i as usize].pathway;
+                assert_eq!(&got[..], &pathway[..got.len()], "{m}");
+            }
+            for t in 0..pop.horizon() {
+                let mut rs: Vec<u32> = out
+                    .allocations
+                    .iter()
+                    .filter(|(s, _)| *s == t)
+                    .map(|(_, g)| g.resource)
+                    .collect();
+                let before = rs.len();
+                rs.sort_unstable();
+                rs.dedup();
+                assert_eq!(rs.len(), before, "{m}: a resource twice at step {t}");
+            }
+        }
     }
 }

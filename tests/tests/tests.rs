@@ -1,1 +1,10 @@
+//! Integration tests: they run the real binaries, as a user would.
+//!
+//! Build the binaries first (`cargo build --workspace --bins`); the README's
+//! test command does.
 
+/// Locating the binaries and running them.
+mod support;
+
+/// The `scenario` command line: its output contracts and its errors.
+mod cli;

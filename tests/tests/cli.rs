@@ -1,0 +1,379 @@
+use crate::support::{json, scenario, scenario_file, stderr, stdout, SMALL};
+use serde_json::Value;
+
+const MECHANISMS: [&str; 5] = [
+    "regret-iterative",
+    "regret-single",
+    "value-iterative",
+    "fcfs",
+    "sickest-first",
+];
+
+fn temp() -> tempfile::TempDir {
+    tempfile::tempdir().expect("temp dir")
+}
+
+#[test]
+fn run_json_is_one_document_with_a_row_per_size_and_mechanism() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let out_dir = dir.path().join("out");
+    let out = scenario(&[
+        "run",
+        file.to_str().expect("utf-8"),
+        "--json",
+        "--out",
+        out_dir.to_str().expect("utf-8"),
+    ]);
+    let doc = json(&out);
+    assert_eq!(doc["scenario"], "small");
+    let rows = doc["results"].as_array().expect("results");
+    assert_eq!(rows.len(), 2 * MECHANISMS.len());
+    for (i, row) in rows.iter().enumerate() {
+        let n = if i < MECHANISMS.len() { 2 } else { 4 };
+        assert_eq!(row["patients"], n);
+        assert_eq!(row["mechanism"], MECHANISMS[i % MECHANISMS.len()]);
+        assert_eq!(row["draws"], 3);
+        assert_eq!(row["trials"], 5);
+        for key in ["mean", "std", "seconds"] {
+            let v = row[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{key} in {row}"));
+            assert!(v.is_finite());
+        }
+        assert!(row["std"].as_f64().expect("std") >= 0.0);
+    }
+    let csv = std::fs::read_to_string(out_dir.join("small.csv")).expect("csv written");
+    let lines: Vec<_> = csv.lines().collect();
+    assert_eq!(lines.len(), 1 + rows.len());
+    assert!(lines[0].starts_with("patients,"));
+    assert!(lines[1].starts_with("2,4,4,20,regret-iterative,"));
+}
+
+#[test]
+fn run_is_bit_identical_across_thread_counts() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let f = file.to_str().expect("utf-8");
+    let strip = |v: Value| -> Vec<(String, String)> {
+        v["results"]
+            .as_array()
+            .expect("results")
+            .iter()
+            .map(|r| (r["mean"].to_string(), r["std"].to_string()))
+            .collect()
+    };
+    let one = strip(json(&scenario(&["run", f, "--json", "--threads", "1"])));
+    let two = strip(json(&scenario(&["run", f, "--json", "--threads", "2"])));
+    assert_eq!(one, two);
+}
+
+#[test]
+fn run_prints_a_table() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let out = scenario(&["run", file.to_str().expect("utf-8")]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    for m in MECHANISMS {
+        assert!(text.contains(m), "{text}");
+    }
+    assert!(text.contains('±'));
+}
+
+#[test]
+fn simulate_json_lists_rewards_and_allocations() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    for m in MECHANISMS {
+        let doc = json(&scenario(&[
+            "simulate",
+            file.to_str().expect("utf-8"),
+            "--patients",
+            "4",
+            "--mechanism",
+            m,
+            "--draw",
+            "1",
+            "--trial",
+            "2",
+            "--json",
+        ]));
+        assert_eq!(doc["patients"], 4);
+        assert_eq!(doc["mechanism"], m);
+        assert_eq!(doc["draw"], 1);
+        assert_eq!(doc["trial"], 2);
+        let rewards = doc["rewards"].as_array().expect("rewards");
+        assert_eq!(rewards.len(), 4);
+        let allocations = doc["allocations"].as_array().expect("allocations");
+        for a in allocations {
+            let a = a.as_array().expect("triple");
+            assert_eq!(a.len(), 3);
+            assert!(a[0].as_u64().expect("step") < 40);
+            assert!(a[1].as_u64().expect("patient") < 4);
+            assert!(a[2].as_u64().expect("resource") < 4);
+        }
+        // Each patient gets at most its 4 pathway resources.
+        for p in 0..4 {
+            let n = allocations.iter().filter(|a| a[1] == p).count();
+            assert!(n <= 4);
+        }
+    }
+}
+
+#[test]
+fn simulate_is_deterministic() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let args = [
+        "simulate",
+        file.to_str().expect("utf-8"),
+        "--patients",
+        "4",
+        "--mechanism",
+        "regret-iterative",
+        "--draw",
+        "0",
+        "--trial",
+        "0",
+        "--json",
+    ];
+    assert_eq!(stdout(&scenario(&args)), stdout(&scenario(&args)));
+}
+
+#[test]
+fn inspect_json_lists_every_reachable_state() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let doc = json(&scenario(&[
+        "inspect",
+        file.to_str().expect("utf-8"),
+        "--patients",
+        "2",
+        "--draw",
+        "0",
+        "--patient",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(doc["horizon"], 20);
+    let pathway = doc["pathway"].as_array().expect("pathway");
+    assert_eq!(pathway.len(), 4);
+    let c = doc["criticality"].as_f64().expect("criticality");
+    assert!((1.0..=2.0).contains(&c));
+    for key in ["all_had", "all_had_or_have", "all_need", "partial"] {
+        let w = doc["health_model"][key].as_array().expect(key);
+        let sum: f64 = w.iter().map(|x| x.as_f64().expect("weight")).sum();
+        assert!((sum - 1.0).abs() < 1e-9, "{key}");
+    }
+    for h in ["healthy", "sick", "critical"] {
+        for case in ["first", "next"] {
+            let p = doc["obtention"][h][case].as_f64().expect("p");
+            assert!((0.0..=1.0).contains(&p));
+        }
+    }
+    let states = doc["states"].as_array().expect("states");
+    // K = 4: at t the reachable (had, have) are (0,0) and every state with
+    // had + 1 <= t, had < 4 for have = 1: t = 0: 1, t = 1: 2, t = 2: 4,
+    // t = 3: 6, t = 4: 8, t >= 5: 9.
+    let per_t = |t: u64| match t {
+        0 => 1,
+        1 => 2,
+        2 => 4,
+        3 => 6,
+        4 => 8,
+        _ => 9,
+    };
+    let expected: u64 = (0..20).map(|t| 3 * per_t(t)).sum();
+    assert_eq!(states.len() as u64, expected);
+    for s in states {
+        let had = s["had"].as_u64().expect("had");
+        let have = s["have"].as_u64().expect("have");
+        let eligible = had + have < 4;
+        let discharge = s["health"] == "healthy" && had == 4;
+        assert_eq!(s["regret"].is_null(), !eligible || discharge, "{s}");
+        assert_eq!(s["bid_value"].is_null(), !eligible || discharge, "{s}");
+        if let (Some(r), Some(q)) = (s["regret"].as_f64(), s["bid_value"].as_f64()) {
+            assert!(r.is_finite() && q.is_finite());
+        }
+        if discharge {
+            assert_eq!(s["value"], 0.0);
+        }
+        // At the last step nothing more can be gained by a resource.
+        if s["t"] == 19 && eligible {
+            assert_eq!(s["regret"], 0.0);
+        }
+    }
+}
+
+#[test]
+fn allocate_reproduces_the_papers_worked_examples() {
+    for (file, total) in [
+        ("examples/worst-case.json", 22.0),
+        ("examples/average-case.json", 26.0),
+    ] {
+        let doc = json(&scenario(&[
+            "allocate",
+            "--mechanism",
+            "regret-iterative",
+            file,
+            "--json",
+        ]));
+        assert_eq!(doc["total"].as_f64(), Some(total), "{file}");
+        assert_eq!(doc["assignment"].as_array().expect("assignment").len(), 4);
+        let out = scenario(&["allocate", "--mechanism", "regret-iterative", file]);
+        assert!(
+            stdout(&out).contains(&format!("total {total}")),
+            "{}",
+            stdout(&out)
+        );
+    }
+}
+
+/// Each bad input, and the words its one-line error must hold.
+#[test]
+fn bad_input_gets_one_line_naming_the_file_field_and_value_and_exit_2() {
+    let dir = temp();
+    let good = SMALL.to_string();
+    let bad_files: &[(&str, String, &[&str])] = &[
+        (
+            "unknown-key.toml",
+            good.replace("seed = 5", "seed = 5\nspeed = 3"),
+            &["unknown-key.toml", "`speed`"],
+        ),
+        (
+            "wrong-type.toml",
+            good.replace("draws = 3", "draws = \"3\""),
+            &["wrong-type.toml", "`draws`", "\"3\""],
+        ),
+        (
+            "zero-count.toml",
+            good.replace("trials = 5", "trials = 0"),
+            &["`trials`", "0"],
+        ),
+        (
+            "negative.toml",
+            good.replace("draws = 3", "draws = -2"),
+            &["`draws`", "-2"],
+        ),
+        (
+            "k-over-m.toml",
+            good.replace("pathway_length = 4", "pathway_length = 6"),
+            &["`pathway_length`", "6", "resources = 4"],
+        ),
+        (
+            "zero-horizon.toml",
+            good.replace("horizon = \"10N\"", "horizon = 0"),
+            &["`horizon`", "0"],
+        ),
+        (
+            "mechanism.toml",
+            good.replace("\"fcfs\"", "\"fifo\""),
+            &["`mechanisms`", "\"fifo\""],
+        ),
+    ];
+    for (name, text, words) in bad_files {
+        let file = scenario_file(&dir, name, text);
+        let out = scenario(&["run", file.to_str().expect("utf-8"), "--json"]);
+        check_error(&out, words);
+    }
+    let bad_bids: &[(&str, &str, &[&str])] = &[
+        (
+            "ragged.json",
+            r#"{"bids": [[1, 2, 3], [4, 5]]}"#,
+            &["ragged.json", "`bids[1]`", "2 columns"],
+        ),
+        (
+            "nan.json",
+            r#"{"bids": [[1, NaN], [4, 5]]}"#,
+            &["nan.json", "`bids[0][1]`", "NaN"],
+        ),
+    ];
+    for (name, text, words) in bad_bids {
+        let file = scenario_file(&dir, name, text);
+        let out = scenario(&[
+            "allocate",
+            "--mechanism",
+            "regret-iterative",
+            file.to_str().expect("utf-8"),
+        ]);
+        check_error(&out, words);
+    }
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let f = file.to_str().expect("utf-8");
+    let bad_flags: &[(&[&str], &[&str])] = &[
+        (
+            &[
+                "simulate",
+                f,
+                "--patients",
+                "2",
+                "--mechanism",
+                "lottery",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+            ],
+            &["--mechanism", "\"lottery\""],
+        ),
+        (
+            &[
+                "simulate",
+                f,
+                "--patients",
+                "2",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "9",
+                "--trial",
+                "0",
+            ],
+            &["--draw", "9"],
+        ),
+        (
+            &[
+                "simulate",
+                f,
+                "--patients",
+                "0",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+            ],
+            &["--patients", "0"],
+        ),
+        (
+            &[
+                "inspect",
+                f,
+                "--patients",
+                "2",
+                "--draw",
+                "0",
+                "--patient",
+                "2",
+            ],
+            &["--patient", "2"],
+        ),
+        (&["run", "no-such-file.toml"], &["no-such-file.toml"]),
+    ];
+    for (args, words) in bad_flags {
+        check_error(&scenario(args), words);
+    }
+}
+
+fn check_error(out: &std::process::Output, words: &[&str]) {
+    let err = stderr(out);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    for w in words {
+        assert!(err.contains(w), "{err:?} lacks {w:?}");
+    }
+    assert!(out.stdout.is_empty(), "nothing on stdout: {}", stdout(out));
+}
