@@ -153,3 +153,16 @@ pub fn run(
     }
     Ok(rows)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::mean_std;
+
+    #[test]
+    fn std_is_the_sample_standard_deviation() {
+        assert_eq!(mean_std(&[3.0]), (3.0, 0.0));
+        let (mean, std) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(mean, 2.5);
+        assert!((std - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
+    }
+}

@@ -329,4 +329,27 @@ mod tests {
             }
         }
     }
+
+    /// docs/model.md, "Who the heuristics serve": `fcfs` and `sickest-first`
+    /// serve every active patient with an eligible resource, even where its
+    /// regret is not positive (at the last step it is zero for everyone),
+    /// while the auctions only grant positive bids.
+    #[test]
+    fn heuristics_serve_patients_the_auctions_leave_alone() {
+        let mut sim = Simulator::new();
+        // A horizon of 3 steps leaves most of 8 pathways of 4 unfinished.
+        let mut s = scenario(vec![8], 1, 1);
+        s.horizon = Horizon::Steps(3);
+        let pop = Population::draw(s.seed, s.points()[0], 0).expect("valid");
+        let last = pop.horizon() - 1;
+        let mut at_last = |m| {
+            let out = sim.run(&pop, Method::Auction(m), 0, true).expect("runs");
+            out.allocations.iter().filter(|(t, _)| *t == last).count()
+        };
+        assert!(at_last(Mechanism::Fcfs) > 0, "8 patients, 4 resources: someone is still waiting at the end");
+        assert!(at_last(Mechanism::SickestFirst) > 0);
+        assert_eq!(at_last(Mechanism::RegretIterative), 0);
+        assert_eq!(at_last(Mechanism::ValueIterative), 0);
+        assert_eq!(at_last(Mechanism::RegretSingle), 0);
+    }
 }
