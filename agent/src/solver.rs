@@ -73,13 +73,13 @@ impl Policy {
                     next[h2 * n_states + s2]
                 }
             };
-            for h in 0..3 {
+            for (h, reward_row) in REWARD.iter().enumerate() {
                 for (s, info) in infos.iter().enumerate() {
                     let row = info.rows[h];
                     let n = info.not_granted;
                     let mut resign = 0.0;
                     for (h2, &prob) in row.iter().enumerate() {
-                        resign += prob * (REWARD[h][h2] + w(h2, n));
+                        resign += prob * (reward_row[h2] + w(h2, n));
                     }
                     let idx = h * n_states + s;
                     now[idx] = match info.granted {
@@ -89,7 +89,7 @@ impl Policy {
                             let mut q_val = 0.0;
                             for (h2, &prob) in row.iter().enumerate() {
                                 reg += prob * (w(h2, g) - w(h2, n));
-                                q_val += prob * (REWARD[h][h2] + w(h2, g));
+                                q_val += prob * (reward_row[h2] + w(h2, g));
                             }
                             regret[t * layer + idx] = reg;
                             q[t * layer + idx] = q_val;

@@ -15,7 +15,11 @@ fn step_input(n: usize, m: usize, all_resources: bool) -> (Vec<Bid>, Vec<PublicA
     for p in 0..n as u32 {
         if all_resources {
             for r in 0..m as u32 {
-                bids.push(Bid { patient: p, resource: r, amount: rng.random_range(0.0..10.0) });
+                bids.push(Bid {
+                    patient: p,
+                    resource: r,
+                    amount: rng.random_range(0.0..10.0),
+                });
             }
         } else {
             bids.push(Bid {

@@ -19,15 +19,19 @@ pub enum Mechanism {
     Fcfs,
     /// Highest severity, then highest criticality, then arrival.
     SickestFirst,
+    /// The maximum-weight assignment of the same regret bids (Jonker-Volgenant,
+    /// from the `lsap` crate): the best one-step allocation those bids allow.
+    RegretMatching,
 }
 
 impl Mechanism {
-    pub const ALL: [Mechanism; 5] = [
+    pub const ALL: [Mechanism; 6] = [
         Mechanism::RegretIterative,
         Mechanism::RegretSingle,
         Mechanism::ValueIterative,
         Mechanism::Fcfs,
         Mechanism::SickestFirst,
+        Mechanism::RegretMatching,
     ];
 
     /// The name used in scenario files, on the command line and in output.
@@ -38,6 +42,7 @@ impl Mechanism {
             Mechanism::ValueIterative => "value-iterative",
             Mechanism::Fcfs => "fcfs",
             Mechanism::SickestFirst => "sickest-first",
+            Mechanism::RegretMatching => "regret-matching",
         }
     }
 
@@ -139,6 +144,7 @@ impl Allocator {
                 self.iterative(n_patients, n_resources)
             }
             Mechanism::RegretSingle => self.single(),
+            Mechanism::RegretMatching => self.matching(n_patients, n_resources),
             Mechanism::Fcfs => self.by_priority(n_patients, |a, b| {
                 let (pa, pb) = (
                     &attributes[a.patient as usize],
@@ -258,6 +264,80 @@ impl Allocator {
         }
     }
 
+    /// The maximum-weight assignment over positive bids. Bids of zero or less
+    /// are never granted (they cannot raise the total). Among assignments of
+    /// equal total, ties go to the earlier arrival: a grant moves to an
+    /// earlier patient who bid the same amount on it and holds nothing, until
+    /// no such move remains.
+    fn matching(&mut self, n_patients: usize, n_resources: usize) {
+        if !self.sorted.iter().any(|b| b.amount > 0.0) {
+            return;
+        }
+        // Only rows of patients with a positive bid enter the solver.
+        self.assigned.clear();
+        self.assigned.resize(n_patients, false);
+        let mut rows: Vec<PatientId> = self
+            .sorted
+            .iter()
+            .filter(|b| b.amount > 0.0)
+            .map(|b| b.patient)
+            .collect();
+        rows.dedup();
+        let mut weight = vec![0.0; rows.len() * n_resources];
+        for (i, &p) in rows.iter().enumerate() {
+            for b in self
+                .sorted
+                .iter()
+                .filter(|b| b.patient == p && b.amount > 0.0)
+            {
+                weight[i * n_resources + b.resource as usize] = b.amount;
+            }
+        }
+        // All weights are finite and non-negative, which is all `lsap`
+        // refuses otherwise; an error here would be a bug, and falls back to
+        // granting nothing rather than panicking.
+        let Ok((row_idx, col_idx)) = lsap::solve(rows.len(), n_resources, &weight, true) else {
+            return;
+        };
+        let mut holder: Vec<Option<(PatientId, f64)>> = vec![None; n_resources];
+        for (&i, &r) in row_idx.iter().zip(&col_idx) {
+            let amount = weight[i * n_resources + r];
+            if amount > 0.0 {
+                holder[r] = Some((rows[i], amount));
+                self.assigned[rows[i] as usize] = true;
+            }
+        }
+        loop {
+            let mut moved = false;
+            for (r, slot) in holder.iter_mut().enumerate() {
+                let Some((p, amount)) = *slot else { continue };
+                let earlier = self.sorted.iter().find(|b| {
+                    b.resource as usize == r
+                        && b.patient < p
+                        && b.amount == amount
+                        && !self.assigned[b.patient as usize]
+                });
+                if let Some(b) = earlier {
+                    self.assigned[p as usize] = false;
+                    self.assigned[b.patient as usize] = true;
+                    *slot = Some((b.patient, amount));
+                    moved = true;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        for (r, slot) in holder.iter().enumerate() {
+            if let Some((patient, _)) = slot {
+                self.grants.push(Grant {
+                    patient: *patient,
+                    resource: r as ResourceId,
+                });
+            }
+        }
+    }
+
     /// Each resource in id order goes to the first patient, by `priority`,
     /// among those who declared it and hold nothing yet.
     fn by_priority(&mut self, n_patients: usize, priority: impl Fn(&Bid, &Bid) -> Ordering) {
@@ -345,6 +425,11 @@ mod tests {
             resource: r,
         });
         assert_eq!(total(&bids, &optimum), 25.0);
+        let matched = a
+            .allocate(Mechanism::RegretMatching, 4, 4, &bids, &sick(4))
+            .expect("valid")
+            .to_vec();
+        assert_eq!(total(&bids, &matched), 25.0);
     }
 
     /// Average case: 26 (a1-r4, a2-r2, a3-r1, a4-r3) against the starred
@@ -368,6 +453,11 @@ mod tests {
             resource: r,
         });
         assert_eq!(total(&bids, &optimum), 28.0);
+        let matched = a
+            .allocate(Mechanism::RegretMatching, 4, 4, &bids, &sick(4))
+            .expect("valid")
+            .to_vec();
+        assert_eq!(total(&bids, &matched), 28.0);
     }
 
     #[test]
@@ -525,6 +615,9 @@ mod tests {
                         "{} granted {:?} without a bid", mech, g
                     );
                 }
+                if mech == Mechanism::RegretMatching {
+                    prop_assert!(grants.iter().all(|g| bids.iter().any(|b| b.patient == g.patient && b.resource == g.resource && b.amount > 0.0)));
+                }
                 if mech == Mechanism::RegretSingle {
                     prop_assert!(grants.len() <= 1);
                     prop_assert_eq!(grants.len(), usize::from(!bids.is_empty()));
@@ -595,6 +688,23 @@ mod tests {
                     );
                 }
             }
+        }
+
+        /// The matching is the best assignment of the bids: never below the
+        /// iterative auction's total, and equal to it, grant for grant, when
+        /// each patient bids on one resource.
+        #[test]
+        fn matching_dominates_the_iterative_auction((n, m, bids, attrs) in step_input()) {
+            let positive: Vec<Bid> = bids.iter().map(|b| Bid { amount: b.amount + 1.0, ..*b }).collect();
+            let mut a = Allocator::new();
+            let iterative = a.allocate(Mechanism::RegretIterative, n, m, &positive, &attrs).expect("valid").to_vec();
+            let matched = a.allocate(Mechanism::RegretMatching, n, m, &positive, &attrs).expect("valid").to_vec();
+            prop_assert!(total(&positive, &matched) >= total(&positive, &iterative) - 1e-9);
+            let mut one_each = positive.clone();
+            one_each.dedup_by_key(|b| b.patient);
+            let iterative = a.allocate(Mechanism::RegretIterative, n, m, &one_each, &attrs).expect("valid").to_vec();
+            let matched = a.allocate(Mechanism::RegretMatching, n, m, &one_each, &attrs).expect("valid").to_vec();
+            prop_assert_eq!(matched, iterative);
         }
     }
 }
