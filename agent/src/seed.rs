@@ -109,10 +109,11 @@ pub fn health_rng(seed: u64, point: Point, draw: u32, trial: u32, patient: u32) 
     )
 }
 
-/// The stream of a centralised planner's own randomness for one decision.
-pub fn planner_rng(seed: u64, point: Point, draw: u32, trial: u32, step: u32) -> ChaCha8Rng {
+/// The seed of a centralised planner's own randomness for one decision
+/// (UCT's rollouts at one step of one trial).
+pub fn planner_seed(seed: u64, point: Point, draw: u32, trial: u32, step: u32) -> u64 {
     let [a, b, c, d] = point.words();
-    rng(
+    derive(
         seed,
         Domain::Planner,
         &[

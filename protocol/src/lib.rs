@@ -14,8 +14,18 @@
 //! - [`PublicAttributes`]: what `fcfs` and `sickest-first` need to know.
 //! - [`Grant`]: one resource given to one patient for one step.
 //!
+//! - [`wire`]: every message of the networked system, one struct each, the
+//!   closed [`wire::Message`] enum and [`wire::PROTOCOL_VERSION`].
+//! - [`codec`]: bytes to messages and back (bincode behind one module), with
+//!   a byte limit and typed errors.
+//! - [`keys`]: every key expression of a run, under `aucmdp/<run>/`.
+//!
 //! This crate knows nothing of sessions, sockets or the clock; the wire
 //! encoding lives beside these types, never inside the services.
+
+pub mod codec;
+pub mod keys;
+pub mod wire;
 
 use serde::{Deserialize, Serialize};
 

@@ -23,13 +23,21 @@ fn trial(c: &mut Criterion) {
         group.bench_function(BenchmarkId::from_parameter(method.name()), |b| {
             b.iter(|| {
                 t = (t + 1) % 100;
-                sim.run(black_box(&population), method, t, false).expect("runs").rewards.len()
+                sim.run(black_box(&population), method, t, false)
+                    .expect("runs")
+                    .rewards
+                    .len()
             })
         });
     }
     group.finish();
     c.bench_function("draw_and_solve_population_N=10_tau=100", |b| {
-        b.iter(|| Population::draw(s.seed, point, black_box(3)).expect("valid").patients.len())
+        b.iter(|| {
+            Population::draw(s.seed, point, black_box(3))
+                .expect("valid")
+                .patients
+                .len()
+        })
     });
 }
 

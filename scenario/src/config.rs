@@ -12,9 +12,16 @@
 //! trials = 100
 //! mechanisms = ["regret-iterative", "fcfs"]
 //! seed = 2013
+//!
+//! [uct]                       # only read when `mechanisms` lists "uct"
+//! rollouts = 2000             # per decision (deterministic), or
+//! # milliseconds = 500        # per decision (machine-dependent)
+//! exploration = 1.0           # UCB1 constant, in units of the return spread
+//! threads = 1                 # independent trees (root parallelism)
 //! ```
 
 use crate::method::Method;
+use crate::uct::{Budget, UctConfig};
 use agent::seed::Point;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -57,6 +64,8 @@ pub struct Scenario {
     pub trials: u32,
     pub mechanisms: Vec<Method>,
     pub seed: u64,
+    /// UCT's settings; the defaults when the file has no `[uct]` table.
+    pub uct: UctConfig,
 }
 
 /// One point of a scenario's sweep, with its horizon.
@@ -126,7 +135,7 @@ impl Scenario {
             field: Some(field.to_string()),
             message,
         };
-        const KNOWN: [&str; 10] = [
+        const KNOWN: [&str; 11] = [
             "name",
             "patients",
             "resources",
@@ -137,6 +146,7 @@ impl Scenario {
             "trials",
             "mechanisms",
             "seed",
+            "uct",
         ];
         for key in table.keys() {
             if !KNOWN.contains(&key.as_str()) {
@@ -193,6 +203,11 @@ impl Scenario {
                 ))
             }
         };
+        let uct = match table.get("uct") {
+            None => UctConfig::default(),
+            Some(toml::Value::Table(t)) => uct(t).map_err(|(f, m)| err(&format!("uct.{f}"), m))?,
+            Some(v) => return Err(err("uct", format!("expected a table, found {}", show(v)))),
+        };
         Ok(Scenario {
             name,
             patients,
@@ -204,6 +219,7 @@ impl Scenario {
             trials,
             mechanisms,
             seed,
+            uct,
         })
     }
 }
@@ -317,6 +333,56 @@ fn horizon(v: &toml::Value) -> Result<Horizon, String> {
     }
 }
 
+fn uct(table: &toml::Table) -> Result<UctConfig, (String, String)> {
+    const KNOWN: [&str; 4] = ["rollouts", "milliseconds", "exploration", "threads"];
+    for key in table.keys() {
+        if !KNOWN.contains(&key.as_str()) {
+            return Err((
+                key.clone(),
+                format!("unknown field (known fields: {})", KNOWN.join(", ")),
+            ));
+        }
+    }
+    let mut config = UctConfig::default();
+    let count = |key: &str| -> Result<Option<u64>, (String, String)> {
+        match table.get(key) {
+            None => Ok(None),
+            Some(toml::Value::Integer(i)) if *i >= 1 => Ok(Some(*i as u64)),
+            Some(v) => Err((
+                key.to_string(),
+                format!("expected a positive integer, found {}", show(v)),
+            )),
+        }
+    };
+    config.budget = match (count("rollouts")?, count("milliseconds")?) {
+        (Some(_), Some(_)) => {
+            return Err((
+                "milliseconds".into(),
+                "give either `rollouts` or `milliseconds`, not both".into(),
+            ))
+        }
+        (Some(n), None) => Budget::Rollouts(n),
+        (None, Some(ms)) => Budget::Millis(ms),
+        (None, None) => config.budget,
+    };
+    match table.get("exploration") {
+        None => {}
+        Some(toml::Value::Float(f)) if f.is_finite() && *f >= 0.0 => config.exploration = *f,
+        Some(toml::Value::Integer(i)) if *i >= 0 => config.exploration = *i as f64,
+        Some(v) => {
+            return Err((
+                "exploration".into(),
+                format!("expected a non-negative number, found {}", show(v)),
+            ))
+        }
+    }
+    if let Some(t) = count("threads")? {
+        config.threads =
+            u32::try_from(t).map_err(|_| ("threads".to_string(), format!("{t} is too large")))?;
+    }
+    Ok(config)
+}
+
 fn mechanisms(v: &toml::Value) -> Result<Vec<Method>, String> {
     let toml::Value::Array(items) = v else {
         return Err(format!(
@@ -377,6 +443,19 @@ seed = 7
         assert_eq!(s.horizon, Horizon::PerPatient(10));
         assert_eq!(s.points().len(), 2);
         assert_eq!(s.points()[1].horizon, 30);
+        assert_eq!(s.uct, UctConfig::default());
+        let s = parse(&format!(
+            "{GOOD}\n[uct]\nmilliseconds = 250\nexploration = 2\nthreads = 2"
+        ))
+        .expect("valid");
+        assert_eq!(
+            s.uct,
+            UctConfig {
+                budget: Budget::Millis(250),
+                exploration: 2.0,
+                threads: 2
+            }
+        );
     }
 
     /// Each bad input and the words its one-line error must contain.

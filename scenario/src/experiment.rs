@@ -84,20 +84,23 @@ fn run_draw(
     for &method in &scenario.mechanisms {
         let trials: Vec<(f64, f64)> = (0..scenario.trials)
             .into_par_iter()
-            .map_init(Simulator::new, |sim, trial| {
-                let start = Instant::now();
-                let outcome = sim
-                    .run(&population, method, trial, false)
-                    .map_err(|source| RunError::Mechanism {
-                        method,
-                        patients: point.point.patients,
-                        draw,
-                        trial,
-                        source,
-                    })?;
-                progress(1);
-                Ok((outcome.average_reward(), start.elapsed().as_secs_f64()))
-            })
+            .map_init(
+                || Simulator::with_uct(scenario.uct),
+                |sim, trial| {
+                    let start = Instant::now();
+                    let outcome = sim
+                        .run(&population, method, trial, false)
+                        .map_err(|source| RunError::Mechanism {
+                            method,
+                            patients: point.point.patients,
+                            draw,
+                            trial,
+                            source,
+                        })?;
+                    progress(1);
+                    Ok((outcome.average_reward(), start.elapsed().as_secs_f64()))
+                },
+            )
             .collect::<Result<_, RunError>>()?;
         let sum: f64 = trials.iter().map(|t| t.0).sum();
         means.push(sum / f64::from(scenario.trials));

@@ -9,17 +9,32 @@
 //! - [`population`]: one draw's condition profiles, patient models and
 //!   solved MDPs, each from its own seeded stream.
 //! - [`simulate`]: one trial with common random numbers.
+//! - [`mmdp`]: the full multiagent MDP as a generative model: feasible joint
+//!   actions, enumerated lazily, and the joint step.
+//! - [`uct`]: UCT over the full multiagent MDP.
+//! - [`optimum`]: exact dynamic programming over the joint state: the
+//!   optimal policy's value and every mechanism's exact value.
 //! - [`experiment`]: the sweep x draws x trials x methods runner.
 //! - [`bids`]: explicit bid matrices for `scenario allocate`.
 //! - [`report`]: JSON, CSV and table output.
+//! - [`net`]: the networked system's services over zenoh: the agent, the
+//!   auctioneer and the report collector.
+//! - [`launch`]: `scenario launch`, one trial as real processes.
+//! - [`router`]: `scenario router`, a plain zenoh router.
 
 pub mod bids;
 pub mod config;
 pub mod experiment;
+pub mod launch;
 pub mod method;
+pub mod mmdp;
+pub mod net;
+pub mod optimum;
 pub mod population;
 pub mod report;
+pub mod router;
 pub mod simulate;
+pub mod uct;
 
 pub use config::{Scenario, SweepPoint};
 pub use method::Method;

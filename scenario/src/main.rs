@@ -68,6 +68,62 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run one trial as real processes: the auctioneer and N agent
+    /// processes over zenoh on this machine. With --json it prints the same
+    /// document as `simulate`, then exits non-zero if any process failed.
+    Launch {
+        file: PathBuf,
+        #[command(flatten)]
+        size: SizeArgs,
+        /// The mechanism, by name (regret-iterative, fcfs, ...).
+        #[arg(long)]
+        mechanism: String,
+        /// The draw index, below the scenario's `draws`.
+        #[arg(long)]
+        draw: u32,
+        /// The trial index, below the scenario's `trials`.
+        #[arg(long)]
+        trial: u32,
+        #[arg(long)]
+        json: bool,
+        /// Join this zenoh router (such as tcp/HOST:7447) instead of making
+        /// the auctioneer the router on a free loopback port.
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Option<String>,
+        /// The run id (default: a fresh one).
+        #[arg(long)]
+        run: Option<String>,
+        /// Keep the auctioneer's JSON-lines log in FILE.
+        #[arg(long, value_name = "FILE")]
+        log: Option<PathBuf>,
+        /// Milliseconds to pause between steps, to watch a run.
+        #[arg(long, value_name = "MS", default_value_t = 0)]
+        pace_ms: u64,
+        /// Milliseconds a round waits for an agent before taking it as resigned.
+        #[arg(long, value_name = "MS", default_value_t = 10_000)]
+        round_timeout_ms: u64,
+        /// Seconds the auctioneer waits for every agent to join.
+        #[arg(long, value_name = "SECONDS", default_value_t = 120)]
+        join_timeout: u64,
+        /// Seconds the whole run may take before every process is stopped.
+        #[arg(long, value_name = "SECONDS", default_value_t = 1800)]
+        timeout: u64,
+    },
+    /// Run a plain zenoh router (multicast scouting off) until SIGINT or
+    /// SIGTERM, for runs whose processes are its clients.
+    Router {
+        #[command(flatten)]
+        zenoh: scenario::net::ZenohArgs,
+    },
+    /// Exact optimum and exact mechanism values by dynamic programming over
+    /// the joint state, for each size and draw of a small scenario.
+    Optimum {
+        /// The scenario file (TOML); its sizes must be small (N up to 4 with
+        /// K = 4).
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// Allocate one step from an explicit bid matrix (JSON).
     Allocate {
         /// The mechanism, by name.
@@ -154,6 +210,37 @@ fn run(cli: Cli) -> Result<()> {
             patient,
             json,
         } => inspect(&file, &size, draw, patient, json),
+        Command::Launch {
+            file,
+            size,
+            mechanism,
+            draw,
+            trial,
+            json,
+            connect,
+            run,
+            log,
+            pace_ms,
+            round_timeout_ms,
+            join_timeout,
+            timeout,
+        } => launch(LaunchArgs {
+            file,
+            size,
+            mechanism,
+            draw,
+            trial,
+            json,
+            connect,
+            run,
+            log,
+            pace_ms,
+            round_timeout_ms,
+            join_timeout,
+            timeout,
+        }),
+        Command::Router { zenoh } => router(&zenoh),
+        Command::Optimum { file, json } => optimum(&file, json),
         Command::Allocate {
             mechanism,
             file,
@@ -283,7 +370,7 @@ fn simulate(
         )));
     }
     let population = population(file, &scenario, size, draw)?;
-    let outcome = Simulator::new().run(&population, method, trial, true)?;
+    let outcome = Simulator::with_uct(scenario.uct).run(&population, method, trial, true)?;
     if json {
         return print_json(&report::simulate_json(
             size.patients,
@@ -328,8 +415,116 @@ fn inspect(file: &Path, size: &SizeArgs, draw: u32, patient: u32, json: bool) ->
     }
 }
 
+fn optimum(file: &Path, json: bool) -> Result<()> {
+    use scenario::optimum::{expected_average_reward, Objective};
+    let scenario = Scenario::load(file)?;
+    let mechanisms: Vec<Mechanism> = scenario
+        .mechanisms
+        .iter()
+        .filter_map(|m| match m {
+            Method::Auction(m) => Some(*m),
+            Method::Uct => None,
+        })
+        .collect();
+    if scenario.mechanisms.contains(&Method::Uct) {
+        tracing::warn!("uct is not evaluated exactly: its policy is randomised; compare it with `scenario run`");
+    }
+    let points = scenario.points();
+    let total = points.len() as u64 * u64::from(scenario.draws);
+    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    let mut rows = Vec::new();
+    for point in &points {
+        for draw in 0..scenario.draws {
+            let population = Population::draw(scenario.seed, *point, draw)
+                .map_err(|e| input(format!("{}: {e}", file.display())))?;
+            let optimal = expected_average_reward(&population, Objective::Optimal)
+                .map_err(|e| input(format!("{}: {e}", file.display())))?;
+            let mut values = serde_json::Map::new();
+            for &m in &mechanisms {
+                let v = expected_average_reward(&population, Objective::Policy(m))?;
+                values.insert(m.name().to_string(), serde_json::json!(v));
+            }
+            bar.inc(1);
+            rows.push((point.point.patients, draw, optimal, values));
+        }
+    }
+    bar.finish_and_clear();
+    if json {
+        let results: Vec<_> = rows
+            .iter()
+            .map(|(n, d, opt, values)| {
+                serde_json::json!({"patients": n, "draw": d, "optimal": opt, "mechanisms": values})
+            })
+            .collect();
+        return print_json(&serde_json::json!({ "results": results }));
+    }
+    println!(
+        "{}: exact expected average reward per patient, and % of the optimum",
+        scenario.name
+    );
+    print!("{:>4} {:>5} {:>9}", "N", "draw", "optimal");
+    for m in &mechanisms {
+        print!(" {:>24}", m.name());
+    }
+    println!();
+    let pct = |v: f64, opt: f64| {
+        if opt.abs() > 1e-12 {
+            100.0 * v / opt
+        } else {
+            f64::NAN
+        }
+    };
+    for chunk in rows.chunks(scenario.draws as usize) {
+        for (n, d, opt, values) in chunk {
+            print!("{n:>4} {d:>5} {opt:>9.3}");
+            for m in &mechanisms {
+                let v = values[m.name()].as_f64().unwrap_or(f64::NAN);
+                print!(" {:>24}", format!("{v:.3} ({:.1}%)", pct(v, *opt)));
+            }
+            println!();
+        }
+        let n = chunk[0].0;
+        let mean_opt = chunk.iter().map(|r| r.2).sum::<f64>() / chunk.len() as f64;
+        print!("{n:>4} {:>5} {mean_opt:>9.3}", "mean");
+        for m in &mechanisms {
+            let mean = chunk
+                .iter()
+                .map(|r| r.3[m.name()].as_f64().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            let mean_pct = chunk
+                .iter()
+                .map(|r| pct(r.3[m.name()].as_f64().unwrap_or(f64::NAN), r.2))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            print!(" {:>24}", format!("{mean:.3} ({mean_pct:.1}%)"));
+        }
+        println!();
+        // The ratio means little when the optimum is near zero or negative;
+        // the gap to the optimum always does.
+        print!("{n:>4} {:>5} {:>9}", "gap", "");
+        for m in &mechanisms {
+            let gap = chunk
+                .iter()
+                .map(|r| r.2 - r.3[m.name()].as_f64().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            print!(" {:>24}", format!("{gap:.3}"));
+        }
+        println!();
+    }
+    Ok(())
+}
+
 fn allocate(mechanism: &str, file: &Path, json: bool) -> Result<()> {
-    let Method::Auction(mechanism) = method(mechanism)?;
+    let Method::Auction(mechanism) = method(mechanism)? else {
+        bail!(input(
+            "--mechanism: uct plans over the joint state of a population and cannot allocate from a bid matrix"
+        ));
+    };
     let matrix = BidMatrix::load(file)?;
     let attributes = match (&matrix.attributes, mechanism) {
         (Some(a), _) => a.clone(),
@@ -379,4 +574,122 @@ fn allocate(mechanism: &str, file: &Path, json: bool) -> Result<()> {
     }
     println!("total {total}");
     Ok(())
+}
+
+/// `scenario launch`'s flags, as parsed.
+struct LaunchArgs {
+    file: PathBuf,
+    size: SizeArgs,
+    mechanism: String,
+    draw: u32,
+    trial: u32,
+    json: bool,
+    connect: Option<String>,
+    run: Option<String>,
+    log: Option<PathBuf>,
+    pace_ms: u64,
+    round_timeout_ms: u64,
+    join_timeout: u64,
+    timeout: u64,
+}
+
+fn launch(args: LaunchArgs) -> Result<()> {
+    use scenario::launch::{self, LaunchConfig};
+    let scenario = Scenario::load(&args.file)?;
+    let method = method(&args.mechanism)?;
+    let Method::Auction(mechanism) = method else {
+        bail!(input(format!(
+            "--mechanism: {method} is a centralised planner that reads every patient's model; launch runs the bid mechanisms only"
+        )));
+    };
+    let trial = scenario::net::Trial::resolve(
+        &args.file,
+        scenario,
+        args.size.patients,
+        args.size.resources,
+        args.size.pathway_length,
+        args.draw,
+        args.trial,
+    )
+    .map_err(input)?;
+    let run = match &args.run {
+        Some(r) => protocol::keys::RunId::new(r).map_err(|e| input(format!("--run: {e}")))?,
+        None => launch::fresh_run_id(),
+    };
+    if let Some(ep) = &args.connect {
+        scenario::net::ZenohArgs::client(ep)
+            .config(scenario::net::Mode::Client)
+            .map_err(|e| input(e.to_string()))?;
+    }
+    // The processes read the scenario file themselves, perhaps from another
+    // working directory.
+    let scenario_path = std::fs::canonicalize(&args.file)
+        .with_context(|| format!("resolving {}", args.file.display()))?;
+    let config = LaunchConfig {
+        scenario_path,
+        point: trial.point,
+        mechanism,
+        draw: args.draw,
+        trial: args.trial,
+        connect: args.connect,
+        run,
+        log: args.log,
+        bin_dir: launch::default_bin_dir()?,
+        pace_ms: args.pace_ms,
+        round_timeout_ms: args.round_timeout_ms,
+        join_timeout_s: args.join_timeout,
+        timeout: std::time::Duration::from_secs(args.timeout),
+        sample_rss: false,
+    };
+    let out = launch::run(&config)?;
+    if args.json {
+        print_json(&report::simulate_json(
+            args.size.patients,
+            method,
+            args.draw,
+            args.trial,
+            &out.outcome,
+        ))?;
+    } else {
+        println!(
+            "{method}: N = {}, draw {}, trial {}, {} agent processes: average reward per patient {:.3}",
+            args.size.patients,
+            args.draw,
+            args.trial,
+            args.size.patients,
+            out.outcome.average_reward()
+        );
+        for (i, r) in out.outcome.rewards.iter().enumerate() {
+            println!("  patient {i}: total reward {r}");
+        }
+        for (t, g) in &out.outcome.allocations {
+            println!(
+                "  step {t}: resource {} to patient {}",
+                g.resource, g.patient
+            );
+        }
+        for (p, t) in &out.departed {
+            println!("  patient {p} left at step {t}");
+        }
+    }
+    if !out.failures.is_empty() {
+        bail!(
+            "{} of the run's processes or reports failed: {}",
+            out.failures.len(),
+            out.failures.join("; ")
+        );
+    }
+    Ok(())
+}
+
+fn router(zenoh: &scenario::net::ZenohArgs) -> Result<()> {
+    zenoh
+        .config(scenario::net::Mode::Router)
+        .map_err(|e| input(e.to_string()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    runtime.block_on(scenario::router::run(zenoh))
 }

@@ -1,7 +1,6 @@
-//! The methods a scenario can compare: for now the bid mechanisms of the
-//! `auctioneer` crate. Centralised planners that read the joint state join
-//! this enum, so that the runner and the command line treat every method the
-//! same way.
+//! The methods a scenario can compare: the bid mechanisms of the
+//! `auctioneer` crate, and UCT, the centralised planner that reads the joint
+//! state. The runner and the command line treat every method the same way.
 
 use auctioneer::Mechanism;
 
@@ -10,12 +9,19 @@ use auctioneer::Mechanism;
 pub enum Method {
     /// A mechanism over the agents' bids (or public attributes).
     Auction(Mechanism),
+    /// UCT over the full multiagent MDP (`crate::uct`), with the scenario's
+    /// `[uct]` settings.
+    Uct,
 }
 
 impl Method {
     /// Every method, in the order tables list them.
     pub fn all() -> Vec<Method> {
-        Mechanism::ALL.into_iter().map(Method::Auction).collect()
+        Mechanism::ALL
+            .into_iter()
+            .map(Method::Auction)
+            .chain([Method::Uct])
+            .collect()
     }
 
     pub fn names() -> Vec<&'static str> {
@@ -25,6 +31,7 @@ impl Method {
     pub fn name(self) -> &'static str {
         match self {
             Method::Auction(m) => m.name(),
+            Method::Uct => "uct",
         }
     }
 

@@ -9,7 +9,8 @@
 
 use crate::method::Method;
 use crate::population::Population;
-use agent::seed::health_rng;
+use crate::uct::UctConfig;
+use agent::seed::{health_rng, planner_seed};
 use agent::{Patient, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
 use protocol::{Bid, Grant, PublicAttributes};
@@ -54,11 +55,21 @@ pub struct Simulator {
     granted: Vec<bool>,
     patients: Vec<Patient>,
     streams: Vec<ChaCha8Rng>,
+    uct: UctConfig,
+    planned: Vec<Grant>,
 }
 
 impl Simulator {
     pub fn new() -> Simulator {
         Simulator::default()
+    }
+
+    /// A simulator whose `uct` method uses these settings.
+    pub fn with_uct(uct: UctConfig) -> Simulator {
+        Simulator {
+            uct,
+            ..Simulator::default()
+        }
     }
 
     /// One trial of `method` on `population`. With `record`, the outcome
@@ -82,33 +93,40 @@ impl Simulator {
         let mut rewards = vec![0.0; n];
         let mut allocations = Vec::new();
         let mut trace = Vec::new();
-        let Method::Auction(mechanism) = method;
-        let kind = mechanism.bid_kind();
-
         for t in 0..population.horizon() {
             if self.patients.iter().all(|p| p.discharged) {
                 break;
             }
-            self.bids.clear();
-            self.attributes.clear();
-            for (p, model) in self.patients.iter().zip(&population.patients) {
-                self.attributes.push(p.attributes(model));
-                if mechanism.uses_attributes() {
-                    if let Some(resource) = p.eligible(model) {
-                        self.bids.push(Bid {
-                            patient: p.id,
-                            resource,
-                            amount: 0.0,
-                        });
-                    }
-                } else if let Some(bid) = p.bid(model, &population.policies[p.id as usize], kind, t)
-                {
-                    self.bids.push(bid);
+            let grants: &[Grant] = match method {
+                Method::Auction(mechanism) => {
+                    collect_bids(
+                        mechanism,
+                        t,
+                        &self.patients,
+                        population,
+                        &mut self.bids,
+                        &mut self.attributes,
+                    );
+                    self.allocator
+                        .allocate(mechanism, n, m, &self.bids, &self.attributes)?
                 }
-            }
-            let grants = self
-                .allocator
-                .allocate(mechanism, n, m, &self.bids, &self.attributes)?;
+                Method::Uct => {
+                    // The planner's own randomness for this decision: a
+                    // stream of its own, never the trial's health uniforms.
+                    let seed = planner_seed(population.seed, point, population.draw, trial, t);
+                    let (grants, _) = crate::uct::decide(
+                        &self.uct,
+                        &self.patients,
+                        &population.patients,
+                        m,
+                        t,
+                        population.horizon(),
+                        seed,
+                    );
+                    self.planned = grants;
+                    &self.planned
+                }
+            };
             self.granted.clear();
             self.granted.resize(n, false);
             for g in grants {
@@ -145,6 +163,38 @@ impl Simulator {
     }
 }
 
+/// The step's bids under `mechanism`: each active patient's regret or value
+/// bid when positive, or, for the heuristics, every active patient with an
+/// eligible resource (amount 0, unread); and every patient's public
+/// attributes. The exact MMDP evaluation calls this too, so the policy it
+/// evaluates is the simulator's.
+pub fn collect_bids(
+    mechanism: auctioneer::Mechanism,
+    t: u32,
+    patients: &[Patient],
+    population: &Population,
+    bids: &mut Vec<Bid>,
+    attributes: &mut Vec<PublicAttributes>,
+) {
+    bids.clear();
+    attributes.clear();
+    let kind = mechanism.bid_kind();
+    for (p, model) in patients.iter().zip(&population.patients) {
+        attributes.push(p.attributes(model));
+        if mechanism.uses_attributes() {
+            if let Some(resource) = p.eligible(model) {
+                bids.push(Bid {
+                    patient: p.id,
+                    resource,
+                    amount: 0.0,
+                });
+            }
+        } else if let Some(bid) = p.bid(model, &population.policies[p.id as usize], kind, t) {
+            bids.push(bid);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,6 +214,7 @@ mod tests {
             trials,
             mechanisms: Method::all(),
             seed: 99,
+            uct: crate::uct::UctConfig::default(),
         }
     }
 
@@ -346,7 +397,10 @@ mod tests {
             let out = sim.run(&pop, Method::Auction(m), 0, true).expect("runs");
             out.allocations.iter().filter(|(t, _)| *t == last).count()
         };
-        assert!(at_last(Mechanism::Fcfs) > 0, "8 patients, 4 resources: someone is still waiting at the end");
+        assert!(
+            at_last(Mechanism::Fcfs) > 0,
+            "8 patients, 4 resources: someone is still waiting at the end"
+        );
         assert!(at_last(Mechanism::SickestFirst) > 0);
         assert_eq!(at_last(Mechanism::RegretIterative), 0);
         assert_eq!(at_last(Mechanism::ValueIterative), 0);

@@ -8,3 +8,7 @@ mod support;
 
 /// The `scenario` command line: its output contracts and its errors.
 mod cli;
+
+/// The networked system: `scenario launch`, the router topology,
+/// registration, faults and bad input on the wire.
+mod network;

@@ -1,0 +1,12 @@
+# The image of the auctioneer and agent services (docker-compose.yml), and of
+# `scenario` itself. Build: docker compose build (or docker build -t aucmdp .).
+FROM rust:1.95-bookworm AS build
+WORKDIR /src
+COPY . .
+RUN cargo build --release --locked -p scenario --bins
+
+FROM debian:bookworm-slim
+COPY --from=build /src/target/release/scenario /src/target/release/agent /src/target/release/auctioneer /usr/local/bin/
+COPY scenarios /scenarios
+WORKDIR /data
+CMD ["scenario", "--help"]

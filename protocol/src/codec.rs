@@ -1,0 +1,286 @@
+//! Bytes to [`Message`]s and back. The only module that names bincode:
+//! replacing it with another bincode-compatible crate changes this file alone.
+//!
+//! An encoded message is a 4-byte header, `b"AM"` then [`PROTOCOL_VERSION`]
+//! as a little-endian `u16`, followed by the bincode (standard
+//! configuration: little-endian, variable-length integers) encoding of the
+//! [`Message`]. The header is read first, so a message of another version is
+//! refused as such whatever its body.
+//!
+//! Decoding never panics and never allocates more than its input's size
+//! allows: the caller's byte limit is checked before anything is read, and
+//! bincode itself is capped at [`MAX_MESSAGE_BYTES`] of claimed memory.
+
+use crate::wire::{Message, PROTOCOL_VERSION};
+
+/// The first two bytes of every message.
+pub const MAGIC: [u8; 2] = *b"AM";
+
+/// The header's length.
+pub const HEADER_BYTES: usize = 4;
+
+/// The largest message any process decodes: far above the largest real
+/// message (an announcement for a few hundred resources), far below harm.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
+
+type Config = bincode::config::Configuration<
+    bincode::config::LittleEndian,
+    bincode::config::Varint,
+    bincode::config::Limit<MAX_MESSAGE_BYTES>,
+>;
+
+fn config() -> Config {
+    bincode::config::standard().with_limit::<MAX_MESSAGE_BYTES>()
+}
+
+/// Why a payload was not a message.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("payload of {len} bytes is over the limit of {limit} bytes")]
+    TooLarge { len: usize, limit: usize },
+    #[error("payload of {len} bytes is shorter than the {HEADER_BYTES}-byte header")]
+    Truncated { len: usize },
+    #[error("payload starts with {found:?}, not the magic bytes \"AM\"")]
+    BadMagic { found: [u8; 2] },
+    #[error("payload has protocol version {found}, expected {expected}")]
+    Version { found: u16, expected: u16 },
+    #[error("payload body is malformed: {0}")]
+    Malformed(String),
+    #[error("payload has {extra} bytes after the message")]
+    TrailingBytes { extra: usize },
+    #[error("message is invalid: {0}")]
+    Invalid(String),
+}
+
+/// Why a message could not be encoded (only a message over
+/// [`MAX_MESSAGE_BYTES`] can fail).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("cannot encode the message: {0}")]
+pub struct EncodeError(String);
+
+/// Encodes `message` with its header.
+pub fn encode(message: &Message) -> Result<Vec<u8>, EncodeError> {
+    let mut out = Vec::with_capacity(64);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+    let body =
+        bincode::serde::encode_to_vec(message, config()).map_err(|e| EncodeError(e.to_string()))?;
+    out.extend_from_slice(&body);
+    if out.len() > MAX_MESSAGE_BYTES {
+        return Err(EncodeError(format!(
+            "{} bytes is over the limit of {MAX_MESSAGE_BYTES}",
+            out.len()
+        )));
+    }
+    Ok(out)
+}
+
+/// Decodes one message of at most `limit` bytes (capped at
+/// [`MAX_MESSAGE_BYTES`]) and validates it ([`Message::validate`]).
+pub fn decode(bytes: &[u8], limit: usize) -> Result<Message, DecodeError> {
+    let limit = limit.min(MAX_MESSAGE_BYTES);
+    if bytes.len() > limit {
+        return Err(DecodeError::TooLarge {
+            len: bytes.len(),
+            limit,
+        });
+    }
+    if bytes.len() < HEADER_BYTES {
+        return Err(DecodeError::Truncated { len: bytes.len() });
+    }
+    let found = [bytes[0], bytes[1]];
+    if found != MAGIC {
+        return Err(DecodeError::BadMagic { found });
+    }
+    let version = u16::from_le_bytes([bytes[2], bytes[3]]);
+    if version != PROTOCOL_VERSION {
+        return Err(DecodeError::Version {
+            found: version,
+            expected: PROTOCOL_VERSION,
+        });
+    }
+    let body = &bytes[HEADER_BYTES..];
+    let (message, used): (Message, usize) = bincode::serde::decode_from_slice(body, config())
+        .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    if used != body.len() {
+        return Err(DecodeError::TrailingBytes {
+            extra: body.len() - used,
+        });
+    }
+    message.validate().map_err(DecodeError::Invalid)?;
+    Ok(message)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::*;
+    use crate::{Bid, BidKind, Grant, Health, PublicAttributes};
+
+    fn samples() -> Vec<Message> {
+        vec![
+            Message::Announce(Announce {
+                step: 3,
+                round: 1,
+                ask: Ask::Iterative(BidKind::Regret),
+                free: vec![0, 2, 3],
+                granted: vec![Grant {
+                    patient: 4,
+                    resource: 1,
+                }],
+            }),
+            Message::Answer(Answer {
+                step: 3,
+                round: 1,
+                patient: 5,
+                bids: vec![Bid {
+                    patient: 5,
+                    resource: 2,
+                    amount: 1.25,
+                }],
+                more: false,
+                attributes: Some(PublicAttributes {
+                    arrival: 5,
+                    health: Health::Critical,
+                    criticality: 1.5,
+                }),
+            }),
+            Message::Allocation(Allocation {
+                step: 3,
+                grants: vec![Grant {
+                    patient: 0,
+                    resource: 3,
+                }],
+            }),
+            Message::Finish(Finish { steps: 80 }),
+            Message::Report(Report {
+                patient: 2,
+                step: 9,
+                reward: -5.0,
+                health: Health::Sick,
+                discharged: false,
+            }),
+            Message::Register(Register {
+                claim: Some(3),
+                nonce: u64::MAX,
+                run: RunCheck {
+                    seed: 2013,
+                    patients: 8,
+                    resources: 4,
+                    pathway_length: 4,
+                    horizon: 80,
+                    draw: 0,
+                    trial: 1,
+                },
+            }),
+            Message::Registration(Registration::Refused {
+                reason: "patient 3 is taken".to_string(),
+            }),
+        ]
+    }
+
+    #[test]
+    fn every_message_round_trips() {
+        for m in samples() {
+            let bytes = encode(&m).expect("encode");
+            assert_eq!(decode(&bytes, MAX_MESSAGE_BYTES), Ok(m.clone()), "{m:?}");
+        }
+    }
+
+    #[test]
+    fn every_truncation_is_an_error() {
+        for m in samples() {
+            let bytes = encode(&m).expect("encode");
+            for len in 0..bytes.len() {
+                assert!(
+                    decode(&bytes[..len], MAX_MESSAGE_BYTES).is_err(),
+                    "{m:?} at {len}"
+                );
+            }
+        }
+    }
+
+    /// Each bad payload and the error it must give.
+    #[test]
+    fn bad_payloads_give_typed_errors() {
+        let good = encode(&samples()[3]).expect("encode");
+        let mut wrong_version = good.clone();
+        wrong_version[2] = 9;
+        let mut trailing = good.clone();
+        trailing.push(0);
+        let nan = encode(&Message::Report(Report {
+            patient: 0,
+            step: 0,
+            reward: f64::NAN,
+            health: Health::Sick,
+            discharged: false,
+        }))
+        .expect("encode");
+        let foreign = encode(&Message::Answer(Answer {
+            step: 0,
+            round: 0,
+            patient: 1,
+            bids: vec![Bid {
+                patient: 2,
+                resource: 0,
+                amount: 1.0,
+            }],
+            more: false,
+            attributes: None,
+        }))
+        .expect("encode");
+        // A vector whose length prefix claims 2^60 elements.
+        let mut huge = good[..HEADER_BYTES].to_vec();
+        // `Message::Allocation` (variant 2), step 3, then the grants' length.
+        huge.extend_from_slice(&[0x02, 0x03, 0xFD]);
+        huge.extend_from_slice(&(1u64 << 60).to_le_bytes());
+        let cases: Vec<(Vec<u8>, usize, fn(&DecodeError) -> bool)> = vec![
+            (vec![0; 200], 100, |e| {
+                matches!(e, DecodeError::TooLarge { .. })
+            }),
+            (vec![b'A'], 100, |e| {
+                matches!(e, DecodeError::Truncated { len: 1 })
+            }),
+            (b"XY\x01\x00\x00".to_vec(), 100, |e| {
+                matches!(e, DecodeError::BadMagic { .. })
+            }),
+            (wrong_version, 100, |e| {
+                matches!(
+                    e,
+                    DecodeError::Version {
+                        found: 9,
+                        expected: PROTOCOL_VERSION
+                    }
+                )
+            }),
+            (trailing, 100, |e| {
+                matches!(e, DecodeError::TrailingBytes { extra: 1 })
+            }),
+            (nan, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (foreign, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (huge, 100, |e| matches!(e, DecodeError::Malformed(_))),
+        ];
+        for (bytes, limit, expected) in cases {
+            let err = decode(&bytes, limit).expect_err("must fail");
+            assert!(expected(&err), "{bytes:?}: {err}");
+        }
+    }
+
+    /// Random bodies behind a valid header: decoding must return, never panic.
+    #[test]
+    fn random_bodies_never_panic() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for _ in 0..20_000 {
+            let len = (next() % 64) as usize;
+            let mut bytes = vec![b'A', b'M', 1, 0];
+            bytes.extend((0..len).map(|_| next() as u8));
+            let _ = decode(&bytes, MAX_MESSAGE_BYTES);
+        }
+    }
+}

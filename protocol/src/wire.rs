@@ -1,0 +1,222 @@
+//! The messages that cross the wire: one struct each, and [`Message`], the
+//! one closed enum the codec encodes. See `docs/network.md` for the rounds
+//! they make up.
+//!
+//! What the auctioneer learns of a patient is what an [`Answer`] carries (its
+//! bids, or nothing, and for the heuristic baselines its public attributes)
+//! and the step bookkeeping of a [`Report`]. Nothing here can carry a
+//! patient's model.
+
+use crate::{Bid, BidKind, Grant, Health, PatientId, PublicAttributes, ResourceId};
+use serde::{Deserialize, Serialize};
+
+/// The version every encoded message starts with. A process drops a message
+/// of any other version. Bump it whenever a message below changes shape.
+pub const PROTOCOL_VERSION: u16 = 1;
+
+/// What the auctioneer asks of the agents in a round.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Ask {
+    /// One round, every bid the agent has (`regret-single`).
+    Single(BidKind),
+    /// An iterative round: the agent's best bid on a resource that is still
+    /// free (`regret-iterative`, `value-iterative`).
+    Iterative(BidKind),
+    /// One round: the agent declares its eligible resource (as a bid of
+    /// amount 0) and sends its [`PublicAttributes`] (`fcfs`,
+    /// `sickest-first`). Those baselines trade the patient's privacy for it.
+    Attributes,
+}
+
+/// The start of a round: `aucmdp/<run>/announce`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Announce {
+    pub step: u32,
+    /// 0 for the first round of a step.
+    pub round: u32,
+    pub ask: Ask,
+    /// The resources nobody has won yet in this step, in id order.
+    pub free: Vec<ResourceId>,
+    /// What earlier rounds of this step granted: a patient listed here does
+    /// not answer.
+    pub granted: Vec<Grant>,
+}
+
+/// An agent's move in a round: `aucmdp/<run>/bid/<patient>`. No bids is a
+/// resignation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Answer {
+    pub step: u32,
+    pub round: u32,
+    /// Must equal the patient of the key it is published on, and of every bid.
+    pub patient: PatientId,
+    /// At most one in an iterative round; every bid in a single round.
+    pub bids: Vec<Bid>,
+    /// True when the agent holds other bids, on free resources, that it may
+    /// make in a later round. An iterative round's loser with `more = false`
+    /// has nothing left to bid, so the auctioneer does not wait for it again.
+    pub more: bool,
+    /// Sent only when the round asked [`Ask::Attributes`].
+    pub attributes: Option<PublicAttributes>,
+}
+
+/// A step's allocation: `aucmdp/<run>/alloc`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Allocation {
+    pub step: u32,
+    /// Sorted by patient.
+    pub grants: Vec<Grant>,
+}
+
+/// The end of the run: `aucmdp/<run>/announce`. Agents exit on it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Finish {
+    /// The number of steps the run made.
+    pub steps: u32,
+}
+
+/// What a step did to a patient, for the experiment's statistics:
+/// `aucmdp/<run>/report/<patient>`. The auctioneer reads only `step` and
+/// `discharged` (a discharged patient takes part in nothing).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub patient: PatientId,
+    pub step: u32,
+    pub reward: f64,
+    pub health: Health,
+    pub discharged: bool,
+}
+
+/// The run an agent believes it joins. The auctioneer refuses an agent whose
+/// belief differs from its own, naming the field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunCheck {
+    pub seed: u64,
+    pub patients: u32,
+    pub resources: u32,
+    pub pathway_length: u32,
+    pub horizon: u32,
+    pub draw: u32,
+    pub trial: u32,
+}
+
+impl RunCheck {
+    /// The first field where `self` and `other` differ, with both values.
+    pub fn mismatch(&self, other: &RunCheck) -> Option<(&'static str, u64, u64)> {
+        let fields = [
+            ("seed", self.seed, other.seed),
+            ("patients", self.patients.into(), other.patients.into()),
+            ("resources", self.resources.into(), other.resources.into()),
+            (
+                "pathway_length",
+                self.pathway_length.into(),
+                other.pathway_length.into(),
+            ),
+            ("horizon", self.horizon.into(), other.horizon.into()),
+            ("draw", self.draw.into(), other.draw.into()),
+            ("trial", self.trial.into(), other.trial.into()),
+        ];
+        fields.into_iter().find(|(_, a, b)| a != b)
+    }
+}
+
+/// A registration query's payload: `aucmdp/<run>/register`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Register {
+    /// The patient index the agent was started with; `None` asks the
+    /// auctioneer for the smallest free one.
+    pub claim: Option<PatientId>,
+    /// Chosen at random by the agent process. A repeated query with the
+    /// same nonce gets the same answer, so a lost reply can be asked again.
+    pub nonce: u64,
+    pub run: RunCheck,
+}
+
+/// The auctioneer's reply to a [`Register`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Registration {
+    Accepted { patient: PatientId },
+    Refused { reason: String },
+}
+
+/// Every message of the protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Message {
+    Announce(Announce),
+    Answer(Answer),
+    Allocation(Allocation),
+    Finish(Finish),
+    Report(Report),
+    Register(Register),
+    Registration(Registration),
+}
+
+impl Message {
+    /// The variant's name, for logs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Message::Announce(_) => "announce",
+            Message::Answer(_) => "answer",
+            Message::Allocation(_) => "allocation",
+            Message::Finish(_) => "finish",
+            Message::Report(_) => "report",
+            Message::Register(_) => "register",
+            Message::Registration(_) => "registration",
+        }
+    }
+
+    /// Checks what the types cannot: every number finite, every bid on the
+    /// sender's own patient. The codec calls it on every decoded message.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |what: &str, x: f64| {
+            if x.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{what} is {x}, not a finite number"))
+            }
+        };
+        match self {
+            Message::Answer(a) => {
+                for bid in &a.bids {
+                    if bid.patient != a.patient {
+                        return Err(format!(
+                            "answer of patient {} holds a bid of patient {}",
+                            a.patient, bid.patient
+                        ));
+                    }
+                    finite("bid amount", bid.amount)?;
+                }
+                if let Some(attr) = &a.attributes {
+                    finite("criticality", attr.criticality)?;
+                }
+                Ok(())
+            }
+            Message::Report(r) => finite("reward", r.reward),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The document the auctioneer's `aucmdp/<run>/status` queryable answers,
+/// as JSON, so that any zenoh client can read it without this crate.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    pub run: String,
+    pub mechanism: String,
+    /// `joining`, `running` or `finished`.
+    pub phase: String,
+    /// The step under way (or the number of steps made, once finished).
+    pub step: u32,
+    pub round: u32,
+    /// Patients taking part: joined, not gone, not discharged.
+    pub active: Vec<PatientId>,
+    /// Patients whose liveliness token went away: out for good.
+    pub departed: Vec<PatientId>,
+    /// Every grant so far, as `[step, patient, resource]`.
+    pub allocations: Vec<[u32; 3]>,
+    /// Messages dropped as malformed, oversized, of the wrong version or
+    /// kind, or invalid.
+    pub dropped: u64,
+    /// Well-formed messages ignored: duplicates, late or unexpected.
+    pub ignored: u64,
+}

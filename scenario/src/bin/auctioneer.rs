@@ -1,0 +1,136 @@
+//! `auctioneer`: the auctioneer's process. It parses its flags, sets up
+//! tracing and the runtime, and calls `scenario::net::auctioneer::run`.
+
+use anyhow::Context;
+use auctioneer::Mechanism;
+use clap::Parser;
+use protocol::keys::RunId;
+use scenario::net::auctioneer::{self as service, AuctioneerConfig};
+use scenario::net::{Mode, RunArgs, ZenohArgs};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The auctioneer: runs each step's rounds over the agents' bids and
+/// publishes the allocations.
+#[derive(Parser, Debug)]
+#[command(name = "auctioneer", version, about)]
+struct Cli {
+    /// The run id, shared by the auctioneer and every agent of the run.
+    #[arg(long)]
+    run: RunId,
+    #[command(flatten)]
+    trial: RunArgs,
+    /// The mechanism, by name (regret-iterative, fcfs, ...).
+    #[arg(long)]
+    mechanism: String,
+    /// Append every allocation to this JSON-lines file.
+    #[arg(long, value_name = "FILE")]
+    log: Option<PathBuf>,
+    /// Seconds to wait for every agent to join.
+    #[arg(long, value_name = "SECONDS", default_value_t = 120)]
+    join_timeout: u64,
+    /// Milliseconds a round waits for an agent before taking it as resigned.
+    #[arg(long, value_name = "MS", default_value_t = 10_000)]
+    round_timeout_ms: u64,
+    /// Milliseconds a step waits for the agents' reports.
+    #[arg(long, value_name = "MS", default_value_t = 10_000)]
+    report_timeout_ms: u64,
+    /// Milliseconds to wait, after the run, for the agents to leave.
+    #[arg(long, value_name = "MS", default_value_t = 5_000)]
+    linger_ms: u64,
+    /// Milliseconds to pause between steps, to watch a run.
+    #[arg(long, value_name = "MS", default_value_t = 0)]
+    pace_ms: u64,
+    /// Do not start before the statistics collector's token is seen.
+    #[arg(long)]
+    wait_collector: bool,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn main() -> ExitCode {
+    scenario::net::init_tracing();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    let input = |msg: String| {
+        eprintln!("error: {msg}");
+        ExitCode::from(2)
+    };
+    let trial = match cli.trial.resolve() {
+        Ok(t) => t,
+        Err(e) => return input(format!("{e:#}")),
+    };
+    let Some(mechanism) = Mechanism::from_name(&cli.mechanism) else {
+        let known: Vec<&str> = Mechanism::ALL.iter().map(|m| m.name()).collect();
+        return input(format!(
+            "--mechanism: unknown mechanism \"{}\" (known: {})",
+            cli.mechanism,
+            known.join(", ")
+        ));
+    };
+    if cli.zenoh.connect.is_empty() && cli.zenoh.listen.is_empty() {
+        return input(
+            "give --listen ENDPOINT (the auctioneer is the router) or --connect ENDPOINT (join a router)"
+                .to_string(),
+        );
+    }
+    let default_mode = if cli.zenoh.connect.is_empty() {
+        Mode::Router
+    } else {
+        Mode::Client
+    };
+    let config = AuctioneerConfig {
+        run: cli.run,
+        mechanism,
+        check: trial.check(),
+        join_timeout: Duration::from_secs(cli.join_timeout),
+        round_timeout: Duration::from_millis(cli.round_timeout_ms),
+        report_timeout: Duration::from_millis(cli.report_timeout_ms),
+        linger: Duration::from_millis(cli.linger_ms),
+        pace: Duration::from_millis(cli.pace_ms),
+        wait_collector: cli.wait_collector,
+        log: cli.log,
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: starting the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = runtime.block_on(async {
+        let session = scenario::net::open(&cli.zenoh, default_mode).await?;
+        let outcome = service::run(&session, &config).await;
+        let _ = session.close().await;
+        outcome.context("auctioneer")
+    });
+    match result {
+        Ok(summary) => {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "steps": summary.steps,
+                    "grants": summary.allocations.len(),
+                    "departed": summary.departed,
+                    "dropped": summary.dropped,
+                    "ignored": summary.ignored,
+                })
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

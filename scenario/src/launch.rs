@@ -1,0 +1,424 @@
+//! `scenario launch`: one trial as real processes. It starts the auctioneer
+//! and N agent processes on this machine, collects the agents' reports with
+//! its own zenoh session (the [`Collector`]) and the auctioneer's allocations
+//! from its JSON-lines log, and returns the same [`TrialOutcome`] as the
+//! in-process simulator.
+//!
+//! By default the auctioneer is the zenoh router, listening on a free
+//! loopback port, and every other process is its client. With `connect`
+//! every process, the auctioneer included, is a client of that router
+//! instead, which is how a run spans hosts.
+
+use crate::config::SweepPoint;
+use crate::net::collect::Collector;
+use crate::net::{Mode, ZenohArgs};
+use crate::simulate::{PatientStep, TrialOutcome};
+use agent::StepOutcome;
+use auctioneer::Mechanism;
+use protocol::keys::{Keys, RunId};
+use protocol::{Grant, PatientId};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// One launch.
+#[derive(Clone, Debug)]
+pub struct LaunchConfig {
+    pub scenario_path: PathBuf,
+    pub point: SweepPoint,
+    pub mechanism: Mechanism,
+    pub draw: u32,
+    pub trial: u32,
+    /// A zenoh router to join instead of the embedded default.
+    pub connect: Option<String>,
+    pub run: RunId,
+    /// Where to keep the auctioneer's log; by default a temporary file,
+    /// removed afterwards.
+    pub log: Option<PathBuf>,
+    /// The directory holding the `agent` and `auctioneer` binaries.
+    pub bin_dir: PathBuf,
+    pub pace_ms: u64,
+    pub round_timeout_ms: u64,
+    pub join_timeout_s: u64,
+    /// The longest the whole run may take before every process is killed.
+    pub timeout: Duration,
+    /// Sample each process's resident memory while it runs.
+    pub sample_rss: bool,
+}
+
+/// What a launch produced.
+#[derive(Clone, Debug)]
+pub struct LaunchOutcome {
+    /// Rewards from the agents' reports, allocations from the auctioneer.
+    pub outcome: TrialOutcome,
+    pub steps: u32,
+    /// One line per process that failed, or report that is missing.
+    pub failures: Vec<String>,
+    /// Patients that left during the run, with the step.
+    pub departed: Vec<(PatientId, u32)>,
+    /// Each step's time, from its first announcement to its allocation.
+    pub step_micros: Vec<u64>,
+    /// Each agent's largest resident set seen, in KiB (with `sample_rss`).
+    pub agent_rss_kib: Vec<u64>,
+    pub auctioneer_rss_kib: u64,
+    pub dropped_by_collector: u64,
+}
+
+/// The directory of the running executable, where cargo puts every binary
+/// of the workspace; `AUCMDP_BIN_DIR` overrides it.
+pub fn default_bin_dir() -> anyhow::Result<PathBuf> {
+    if let Some(dir) = std::env::var_os("AUCMDP_BIN_DIR") {
+        return Ok(PathBuf::from(dir));
+    }
+    let exe = std::env::current_exe()?;
+    exe.parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| anyhow::anyhow!("{} has no parent directory", exe.display()))
+}
+
+/// A run id nobody else is using on this machine.
+pub fn fresh_run_id() -> RunId {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    RunId::new(&format!("launch-{}-{nanos}", std::process::id()))
+        .expect("letters, digits and '-' make a valid run id")
+}
+
+/// A loopback port that was free a moment ago.
+pub fn free_port() -> anyhow::Result<u16> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// The `VmRSS` of a process, in KiB.
+pub fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+    status: Option<ExitStatus>,
+    rss_kib: u64,
+}
+
+impl Proc {
+    fn spawn(name: String, command: &mut Command) -> anyhow::Result<Proc> {
+        let child = command
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("starting {name} ({command:?}): {e}"))?;
+        Ok(Proc {
+            name,
+            child,
+            status: None,
+            rss_kib: 0,
+        })
+    }
+
+    fn poll(&mut self, sample_rss: bool) -> bool {
+        if self.status.is_none() {
+            if sample_rss {
+                if let Some(kib) = rss_kib(self.child.id()) {
+                    self.rss_kib = self.rss_kib.max(kib);
+                }
+            }
+            if let Ok(Some(status)) = self.child.try_wait() {
+                self.status = Some(status);
+            }
+        }
+        self.status.is_some()
+    }
+
+    fn kill(&mut self) {
+        if self.status.is_none() {
+            let _ = self.child.kill();
+            self.status = self.child.wait().ok();
+        }
+    }
+
+    fn failure(&self) -> Option<String> {
+        match self.status {
+            Some(s) if s.success() => None,
+            Some(s) => Some(format!("{} failed: {s}", self.name)),
+            None => Some(format!("{} did not finish", self.name)),
+        }
+    }
+}
+
+/// Kills what is still running when a launch is abandoned.
+struct Procs(Vec<Proc>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for p in &mut self.0 {
+            p.kill();
+        }
+    }
+}
+
+fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
+    let path = dir.join(name);
+    if path.is_file() {
+        Ok(path)
+    } else {
+        anyhow::bail!(
+            "cannot find the {name} binary at {}: build it with `cargo build --workspace --bins`",
+            path.display()
+        )
+    }
+}
+
+/// The trial arguments every process is given.
+fn trial_args(config: &LaunchConfig) -> Vec<String> {
+    let p = config.point.point;
+    vec![
+        "--run".into(),
+        config.run.to_string(),
+        "--scenario".into(),
+        config.scenario_path.display().to_string(),
+        "--patients".into(),
+        p.patients.to_string(),
+        "--resources".into(),
+        p.resources.to_string(),
+        "--pathway-length".into(),
+        p.pathway_length.to_string(),
+        "--draw".into(),
+        config.draw.to_string(),
+        "--trial".into(),
+        config.trial.to_string(),
+    ]
+}
+
+/// Runs the trial as processes and waits for all of them.
+pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
+    let agent_bin = binary(&config.bin_dir, "agent")?;
+    let auctioneer_bin = binary(&config.bin_dir, "auctioneer")?;
+    let n = config.point.point.patients as usize;
+    let (endpoint, auctioneer_zenoh) = match &config.connect {
+        Some(ep) => (ep.clone(), vec!["--connect".to_string(), ep.clone()]),
+        None => {
+            let ep = format!("tcp/127.0.0.1:{}", free_port()?);
+            (ep.clone(), vec!["--listen".to_string(), ep])
+        }
+    };
+    let temp_log = config.log.is_none();
+    let log = config
+        .log
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("aucmdp-{}.jsonl", config.run)));
+    if temp_log {
+        let _ = std::fs::remove_file(&log);
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+
+    let mut procs = Procs(Vec::with_capacity(n + 1));
+    let mut auctioneer = Command::new(&auctioneer_bin);
+    auctioneer
+        .args(trial_args(config))
+        .args(["--mechanism", config.mechanism.name()])
+        .arg("--log")
+        .arg(&log)
+        .args(["--wait-collector"])
+        .args(["--pace-ms", &config.pace_ms.to_string()])
+        .args(["--round-timeout-ms", &config.round_timeout_ms.to_string()])
+        .args(["--join-timeout", &config.join_timeout_s.to_string()])
+        .args(&auctioneer_zenoh);
+    procs
+        .0
+        .push(Proc::spawn("the auctioneer".to_string(), &mut auctioneer)?);
+
+    let keys = Keys::new(&config.run);
+    let (session, collector) = runtime.block_on(async {
+        let session = crate::net::open(&ZenohArgs::client(&endpoint), Mode::Client).await?;
+        let collector = Collector::start(&session, &keys).await?;
+        anyhow::Ok((session, collector))
+    })?;
+
+    for i in 0..n {
+        let mut agent = Command::new(&agent_bin);
+        agent
+            .args(trial_args(config))
+            .args(["--patient", &i.to_string()])
+            .args(["--join-timeout", &config.join_timeout_s.to_string()])
+            .args(["--connect", &endpoint]);
+        procs.0.push(Proc::spawn(format!("agent {i}"), &mut agent)?);
+    }
+
+    let started = Instant::now();
+    let mut auctioneer_failed_at: Option<Instant> = None;
+    loop {
+        let mut all_done = true;
+        for p in &mut procs.0 {
+            all_done &= p.poll(config.sample_rss);
+        }
+        if all_done {
+            break;
+        }
+        // Agents of a failed auctioneer would wait for their join timeout:
+        // give them a moment to notice, then stop them.
+        if procs.0[0].status.is_some_and(|s| !s.success()) {
+            let at = *auctioneer_failed_at.get_or_insert_with(Instant::now);
+            if at.elapsed() > Duration::from_secs(3) {
+                break;
+            }
+        }
+        if started.elapsed() > config.timeout {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(if config.sample_rss {
+            50
+        } else {
+            20
+        }));
+    }
+    let timed_out = started.elapsed() > config.timeout;
+    for p in &mut procs.0 {
+        p.kill();
+    }
+    let mut failures: Vec<String> = procs.0.iter().filter_map(Proc::failure).collect();
+    if timed_out {
+        failures.push(format!(
+            "the run did not finish within {} s",
+            config.timeout.as_secs()
+        ));
+    }
+
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    if temp_log {
+        let _ = std::fs::remove_file(&log);
+    }
+    let parsed = parse_log(&text);
+    let totals = collector.totals(n, parsed.steps);
+    for (p, t) in &totals.gaps {
+        if !parsed.departed.iter().any(|(d, _)| d == p) {
+            failures.push(format!("no report of patient {p} for step {t}"));
+        }
+    }
+    let dropped_by_collector = collector.dropped();
+    drop(collector);
+    runtime.block_on(async {
+        let _ = session.close().await;
+    });
+    if !parsed.finished && failures.is_empty() {
+        failures.push(format!("the log {} has no finish line", log.display()));
+    }
+    let trace = totals
+        .reports
+        .iter()
+        .map(|r| PatientStep {
+            step: r.step,
+            patient: r.patient,
+            granted: parsed
+                .allocations
+                .iter()
+                .any(|(t, g)| *t == r.step && g.patient == r.patient),
+            outcome: StepOutcome {
+                reward: r.reward,
+                health: r.health,
+                discharged: r.discharged,
+            },
+        })
+        .collect();
+    let agent_rss_kib = procs.0[1..].iter().map(|p| p.rss_kib).collect();
+    Ok(LaunchOutcome {
+        outcome: TrialOutcome {
+            rewards: totals.rewards,
+            allocations: parsed.allocations,
+            trace,
+        },
+        steps: parsed.steps,
+        failures,
+        departed: parsed.departed,
+        step_micros: parsed.step_micros,
+        agent_rss_kib,
+        auctioneer_rss_kib: procs.0[0].rss_kib,
+        dropped_by_collector,
+    })
+}
+
+/// What the auctioneer's log says.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ParsedLog {
+    pub allocations: Vec<(u32, Grant)>,
+    pub step_micros: Vec<u64>,
+    pub departed: Vec<(PatientId, u32)>,
+    pub steps: u32,
+    pub finished: bool,
+}
+
+/// Reads the auctioneer's JSON-lines log; lines it does not know are skipped.
+pub fn parse_log(text: &str) -> ParsedLog {
+    let mut out = ParsedLog::default();
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        let num = |key: &str| v.get(key).and_then(serde_json::Value::as_u64);
+        match v.get("event").and_then(serde_json::Value::as_str) {
+            Some("allocation") => {
+                let step = num("step").unwrap_or(0) as u32;
+                if let Some(grants) = v.get("grants").and_then(serde_json::Value::as_array) {
+                    for g in grants {
+                        let pair = (
+                            g.get(0).and_then(serde_json::Value::as_u64),
+                            g.get(1).and_then(serde_json::Value::as_u64),
+                        );
+                        if let (Some(patient), Some(resource)) = pair {
+                            out.allocations.push((
+                                step,
+                                Grant {
+                                    patient: patient as u32,
+                                    resource: resource as u32,
+                                },
+                            ));
+                        }
+                    }
+                }
+                out.step_micros.push(num("micros").unwrap_or(0));
+            }
+            Some("left") => {
+                if let (Some(p), Some(t)) = (num("patient"), num("step")) {
+                    out.departed.push((p as u32, t as u32));
+                }
+            }
+            Some("finish") => {
+                out.steps = num("steps").unwrap_or(0) as u32;
+                out.finished = true;
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_log_gives_allocations_departures_and_steps() {
+        let text = r#"{"event":"start","run":"r"}
+{"event":"allocation","step":0,"grants":[[0,3],[2,1]],"micros":120}
+not json
+{"event":"left","patient":2,"step":1,"round":0}
+{"event":"allocation","step":1,"grants":[],"micros":80}
+{"event":"finish","steps":2}
+"#;
+        let parsed = parse_log(text);
+        let g = |patient, resource| Grant { patient, resource };
+        assert_eq!(parsed.allocations, vec![(0, g(0, 3)), (0, g(2, 1))]);
+        assert_eq!(parsed.step_micros, vec![120, 80]);
+        assert_eq!(parsed.departed, vec![(2, 1)]);
+        assert_eq!(parsed.steps, 2);
+        assert!(parsed.finished);
+    }
+}

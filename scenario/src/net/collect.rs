@@ -1,0 +1,129 @@
+//! The statistics collector: subscribes to every agent's reports and sums
+//! each patient's rewards in step order, exactly as the in-process simulator
+//! does, so that the totals are equal to the last bit.
+//!
+//! It declares the liveliness token `aucmdp/<run>/live/collector` after its
+//! subscriber; an auctioneer started with `wait_collector` does not begin the
+//! run before it sees that token, so no report can be published before the
+//! collector listens.
+
+use super::{decode_sample, Drops};
+use protocol::keys::{Family, Keys};
+use protocol::wire::{Message, Report};
+use protocol::PatientId;
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+use zenoh::Session;
+
+/// Reports received so far, by patient then step.
+type Book = BTreeMap<PatientId, BTreeMap<u32, Report>>;
+
+/// A running collector. Dropping it stops collecting.
+#[derive(Debug)]
+pub struct Collector {
+    book: Arc<Mutex<Book>>,
+    drops: Arc<Drops>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// What the reports add up to.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Totals {
+    /// Each patient's total reward, summed in step order.
+    pub rewards: Vec<f64>,
+    /// Patients some of whose steps have no report, with the first missing
+    /// step: a patient whose process died, or a lost report.
+    pub gaps: Vec<(PatientId, u32)>,
+    /// The reports summed, in step then patient order.
+    pub reports: Vec<Report>,
+}
+
+impl Collector {
+    pub async fn start(session: &Session, keys: &Keys) -> anyhow::Result<Collector> {
+        let book: Arc<Mutex<Book>> = Arc::default();
+        let drops: Arc<Drops> = Arc::default();
+        let (b, d, k) = (book.clone(), drops.clone(), keys.clone());
+        let subscriber = session
+            .declare_subscriber(keys.reports())
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let Some(patient) = k.patient_of(Family::Report, key) else {
+                    d.reject(key, "not a patient's report key");
+                    return;
+                };
+                match decode_sample(&sample) {
+                    Ok(Message::Report(r)) if r.patient == patient => {
+                        if let Ok(mut book) = b.lock() {
+                            book.entry(patient).or_default().entry(r.step).or_insert(r);
+                        }
+                    }
+                    Ok(Message::Report(r)) => d.reject(
+                        key,
+                        format!(
+                            "a report of patient {} on patient {patient}'s key",
+                            r.patient
+                        ),
+                    ),
+                    Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
+                    Err(e) => d.reject(key, e),
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.reports()))?;
+        let token = session
+            .liveliness()
+            .declare_token(keys.collector_token())
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.collector_token()))?;
+        Ok(Collector {
+            book,
+            drops,
+            _subscriber: subscriber,
+            _token: token,
+        })
+    }
+
+    /// The totals for `n_patients` over `steps` steps. A patient's reports
+    /// end at its discharge (it earns nothing after), so a gap is a step
+    /// before `steps` with no report from a patient not yet discharged.
+    pub fn totals(&self, n_patients: usize, steps: u32) -> Totals {
+        let book = match self.book.lock() {
+            Ok(b) => b.clone(),
+            Err(p) => p.into_inner().clone(),
+        };
+        let mut rewards = vec![0.0; n_patients];
+        let mut gaps = Vec::new();
+        let mut reports_used = Vec::new();
+        for (i, total) in rewards.iter_mut().enumerate() {
+            let patient = i as PatientId;
+            let empty = BTreeMap::new();
+            let reports = book.get(&patient).unwrap_or(&empty);
+            for t in 0..steps {
+                match reports.get(&t) {
+                    Some(r) => {
+                        *total += r.reward;
+                        reports_used.push(r.clone());
+                        if r.discharged {
+                            break;
+                        }
+                    }
+                    None => {
+                        gaps.push((patient, t));
+                        break;
+                    }
+                }
+            }
+        }
+        reports_used.sort_by_key(|r| (r.step, r.patient));
+        Totals {
+            rewards,
+            gaps,
+            reports: reports_used,
+        }
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.drops.dropped()
+    }
+}

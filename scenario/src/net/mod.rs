@@ -1,0 +1,440 @@
+//! The networked system's shell: zenoh sessions, the agent and auctioneer
+//! services, and the report collector. Everything the services compute comes
+//! from the pure crates (`agent`, `auctioneer`) and the wire format from
+//! `protocol`; this module only moves messages.
+//!
+//! # Layout
+//!
+//! - this file: [`ZenohArgs`], the connection flags every process shares,
+//!   turned into a [`zenoh::Config`]; [`Drops`], the count of what a process
+//!   dropped or ignored; helpers that decode a sample and open publishers.
+//! - [`agent`]: one patient's process (`pub async fn run`).
+//! - [`auctioneer`]: the auctioneer's process (`pub async fn run`), with its
+//!   pure bookkeeping (registration, rounds) unit-tested apart from zenoh.
+//! - [`collect`]: the statistics collector that gathers the agents' reports.
+
+pub mod agent;
+pub mod auctioneer;
+pub mod collect;
+
+use crate::config::{Scenario, SweepPoint};
+use protocol::codec::{self, DecodeError, MAX_MESSAGE_BYTES};
+use protocol::wire::Message;
+use protocol::wire::RunCheck;
+use std::collections::HashMap;
+use std::fmt::Display;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
+use zenoh::Session;
+
+/// A zenoh session's role.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Client,
+    Peer,
+    Router,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Mode::Client => "client",
+            Mode::Peer => "peer",
+            Mode::Router => "router",
+        }
+    }
+}
+
+/// How a process reaches the others. Multicast scouting is always off: a
+/// process talks to the endpoints it is given and to nothing else.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct ZenohArgs {
+    /// An endpoint to connect to, such as tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// An endpoint to listen on, such as tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// The session's mode (default: the service's own).
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// How long to keep trying the --connect endpoints at start, in
+    /// milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 30_000)]
+    pub connect_timeout_ms: u64,
+}
+
+/// A zenoh configuration that could not be built.
+#[derive(Debug, thiserror::Error)]
+#[error("{flag}: {message}")]
+pub struct ConfigError {
+    pub flag: String,
+    pub message: String,
+}
+
+impl ZenohArgs {
+    /// Client-mode args connecting to `endpoint`.
+    pub fn client(endpoint: &str) -> ZenohArgs {
+        ZenohArgs {
+            connect: vec![endpoint.to_string()],
+            listen: Vec::new(),
+            mode: Some(Mode::Client),
+            connect_timeout_ms: 30_000,
+        }
+    }
+
+    /// The zenoh configuration, with `default_mode` unless `--mode` says
+    /// otherwise. A client must be given an endpoint.
+    pub fn config(&self, default_mode: Mode) -> Result<zenoh::Config, ConfigError> {
+        let mode = self.mode.unwrap_or(default_mode);
+        if mode == Mode::Client && self.connect.is_empty() {
+            return Err(ConfigError {
+                flag: "--connect".to_string(),
+                message: "a client needs an endpoint, such as --connect tcp/127.0.0.1:7447"
+                    .to_string(),
+            });
+        }
+        let mut config = zenoh::Config::default();
+        let mut set = |flag: &str, key: &str, value: String| {
+            config.insert_json5(key, &value).map_err(|e| ConfigError {
+                flag: flag.to_string(),
+                message: format!("invalid value {value}: {e}"),
+            })
+        };
+        set("--mode", "mode", format!("\"{}\"", mode.name()))?;
+        for endpoint in &self.connect {
+            check_endpoint("--connect", endpoint)?;
+        }
+        for endpoint in &self.listen {
+            check_endpoint("--listen", endpoint)?;
+        }
+        set("--connect", "connect/endpoints", json_list(&self.connect))?;
+        set("--listen", "listen/endpoints", json_list(&self.listen))?;
+        let timeout = i64::try_from(self.connect_timeout_ms).unwrap_or(i64::MAX);
+        set(
+            "--connect-timeout-ms",
+            "connect/timeout_ms",
+            timeout.to_string(),
+        )?;
+        set(
+            "--connect",
+            "scouting/multicast/enabled",
+            "false".to_string(),
+        )?;
+        // Every real message is a few hundred bytes: refuse to reassemble
+        // anything much larger than the codec would accept.
+        set(
+            "--connect",
+            "transport/link/rx/max_message_size",
+            (2 * MAX_MESSAGE_BYTES).to_string(),
+        )?;
+        Ok(config)
+    }
+}
+
+fn json_list(items: &[String]) -> String {
+    serde_json::to_string(items).unwrap_or_else(|_| "[]".to_string())
+}
+
+/// An endpoint must be `PROTOCOL/ADDRESS`; zenoh checks the rest.
+fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), ConfigError> {
+    match endpoint.split_once('/') {
+        Some((proto, addr)) if !proto.is_empty() && !addr.is_empty() => Ok(()),
+        _ => Err(ConfigError {
+            flag: flag.to_string(),
+            message: format!(
+                "invalid endpoint \"{endpoint}\": expected PROTOCOL/ADDRESS such as tcp/127.0.0.1:7447"
+            ),
+        }),
+    }
+}
+
+/// Logs to stderr, `warn` and above unless `RUST_LOG` says otherwise.
+pub fn init_tracing() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .try_init();
+}
+
+/// Opens a session, naming the endpoints in the error.
+pub async fn open(args: &ZenohArgs, default_mode: Mode) -> anyhow::Result<Session> {
+    let config = args.config(default_mode)?;
+    zenoh::open(config).await.map_err(|e| {
+        anyhow::anyhow!(
+            "opening a zenoh session (connect {:?}, listen {:?}): {e}",
+            args.connect,
+            args.listen
+        )
+    })
+}
+
+/// Which run of which scenario a process takes part in: the flags the agent
+/// and the auctioneer share.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RunArgs {
+    /// The scenario file (TOML).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: PathBuf,
+    /// The number of patients N.
+    #[arg(long)]
+    pub patients: u32,
+    /// The number of resources M; needed only when the scenario sweeps it.
+    #[arg(long)]
+    pub resources: Option<u32>,
+    /// The pathway length K; needed only when the scenario sweeps it.
+    #[arg(long)]
+    pub pathway_length: Option<u32>,
+    /// The draw index, below the scenario's `draws`.
+    #[arg(long)]
+    pub draw: u32,
+    /// The trial index, below the scenario's `trials`.
+    #[arg(long)]
+    pub trial: u32,
+}
+
+/// A scenario, a sweep point, a draw and a trial, checked.
+#[derive(Clone, Debug)]
+pub struct Trial {
+    pub scenario: Scenario,
+    pub point: SweepPoint,
+    pub draw: u32,
+    pub trial: u32,
+}
+
+impl Trial {
+    /// Checks sizes, draw and trial against the scenario; every error names
+    /// the flag and the value.
+    pub fn resolve(
+        file: &Path,
+        scenario: Scenario,
+        patients: u32,
+        resources: Option<u32>,
+        pathway_length: Option<u32>,
+        draw: u32,
+        trial: u32,
+    ) -> Result<Trial, String> {
+        if patients == 0 {
+            return Err("--patients: expected at least 1, found 0".to_string());
+        }
+        let pick = |flag: &str, given: Option<u32>, values: &[u32]| -> Result<u32, String> {
+            match (given, values) {
+                (Some(0), _) => Err(format!("--{flag}: expected at least 1, found 0")),
+                (Some(v), _) => Ok(v),
+                (None, [only]) => Ok(*only),
+                (None, _) => Err(format!(
+                    "--{flag} is needed: {} sweeps it over {values:?}",
+                    file.display()
+                )),
+            }
+        };
+        let m = pick("resources", resources, &scenario.resources)?;
+        let k = pick("pathway-length", pathway_length, &scenario.pathway_length)?;
+        if k > m {
+            return Err(format!(
+                "--pathway-length: {k} is larger than the number of resources {m}"
+            ));
+        }
+        if draw >= scenario.draws {
+            return Err(format!(
+                "--draw: {draw} is out of range: {} has draws = {} (0..{})",
+                file.display(),
+                scenario.draws,
+                scenario.draws
+            ));
+        }
+        if trial >= scenario.trials {
+            return Err(format!(
+                "--trial: {trial} is out of range: {} has trials = {} (0..{})",
+                file.display(),
+                scenario.trials,
+                scenario.trials
+            ));
+        }
+        let point = scenario.point(patients, m, k);
+        Ok(Trial {
+            scenario,
+            point,
+            draw,
+            trial,
+        })
+    }
+
+    /// What the auctioneer checks every agent's registration against.
+    pub fn check(&self) -> RunCheck {
+        RunCheck {
+            seed: self.scenario.seed,
+            patients: self.point.point.patients,
+            resources: self.point.point.resources,
+            pathway_length: self.point.point.pathway_length,
+            horizon: self.point.horizon,
+            draw: self.draw,
+            trial: self.trial,
+        }
+    }
+}
+
+impl RunArgs {
+    /// Loads the scenario and resolves the trial.
+    pub fn resolve(&self) -> anyhow::Result<Trial> {
+        let scenario = Scenario::load(&self.scenario)?;
+        Trial::resolve(
+            &self.scenario,
+            scenario,
+            self.patients,
+            self.resources,
+            self.pathway_length,
+            self.draw,
+            self.trial,
+        )
+        .map_err(anyhow::Error::msg)
+    }
+}
+
+/// What a process dropped (bad payloads) and ignored (well-formed but
+/// duplicate, late or unexpected messages). Every drop is logged: the first
+/// few of each key family (`bid`, `report`, `announce`, ...) in full, then
+/// one in a thousand, so that a flood cannot flood the log.
+#[derive(Debug, Default)]
+pub struct Drops {
+    dropped: AtomicU64,
+    ignored: AtomicU64,
+    /// Per key family: how many were logged. Bounded by the handful of
+    /// key expressions a process subscribes to.
+    per_family: Mutex<HashMap<String, u64>>,
+}
+
+/// A key without its trailing patient index: `aucmdp/r/bid/3` -> `aucmdp/r/bid`.
+fn family(key: &str) -> &str {
+    match key.rsplit_once('/') {
+        Some((head, last)) if !last.is_empty() && last.bytes().all(|b| b.is_ascii_digit()) => head,
+        _ => key,
+    }
+}
+
+impl Drops {
+    fn should_log(&self, key: &str) -> bool {
+        let mut map = self.per_family.lock().unwrap_or_else(|p| p.into_inner());
+        let n = map.entry(family(key).to_string()).or_insert(0);
+        *n += 1;
+        *n <= 5 || *n % 1000 == 0
+    }
+
+    pub fn reject(&self, key: &str, why: impl Display) {
+        let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+        if self.should_log(key) {
+            tracing::warn!("dropped message {n} on {key}: {why}");
+        }
+    }
+
+    pub fn ignore(&self, key: &str, why: impl Display) {
+        let n = self.ignored.fetch_add(1, Ordering::Relaxed) + 1;
+        if self.should_log(key) {
+            tracing::info!("ignored message {n} on {key}: {why}");
+        }
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    pub fn ignored(&self) -> u64 {
+        self.ignored.load(Ordering::Relaxed)
+    }
+}
+
+/// Decodes a sample's payload, refusing anything over the codec's limit
+/// before copying it.
+pub fn decode_sample(sample: &Sample) -> Result<Message, DecodeError> {
+    decode_payload(sample.payload())
+}
+
+/// Decodes a payload, refusing anything over the codec's limit before
+/// copying it.
+pub fn decode_payload(payload: &zenoh::bytes::ZBytes) -> Result<Message, DecodeError> {
+    let len = payload.len();
+    if len > MAX_MESSAGE_BYTES {
+        return Err(DecodeError::TooLarge {
+            len,
+            limit: MAX_MESSAGE_BYTES,
+        });
+    }
+    codec::decode(&payload.to_bytes(), MAX_MESSAGE_BYTES)
+}
+
+/// Encodes a message this process built. Every message the services build
+/// is far below the codec's limit, so a failure is a bug worth an error.
+pub fn encode(message: &Message) -> anyhow::Result<Vec<u8>> {
+    Ok(codec::encode(message)?)
+}
+
+/// A publisher for bids, allocations, announcements and reports: blocking
+/// congestion control (dropping one of them would change the run) and no
+/// batching delay.
+pub async fn publisher(
+    session: &Session,
+    key: String,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    session
+        .declare_publisher(key.clone())
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))
+}
+
+/// Puts one message on a publisher.
+pub async fn put(
+    publisher: &zenoh::pubsub::Publisher<'_>,
+    message: &Message,
+) -> anyhow::Result<()> {
+    let bytes = encode(message)?;
+    publisher.put(bytes).await.map_err(|e| {
+        anyhow::anyhow!(
+            "publishing a {} on {}: {e}",
+            message.name(),
+            publisher.key_expr()
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_connection_flags_are_named() {
+        let cases: &[(ZenohArgs, &str)] = &[
+            (
+                ZenohArgs {
+                    mode: Some(Mode::Client),
+                    ..ZenohArgs::default()
+                },
+                "--connect",
+            ),
+            (ZenohArgs::client("localhost"), "\"localhost\""),
+            (
+                ZenohArgs {
+                    listen: vec!["tcp".to_string()],
+                    ..ZenohArgs::default()
+                },
+                "--listen",
+            ),
+        ];
+        for (args, word) in cases {
+            let msg = args.config(Mode::Peer).expect_err(word).to_string();
+            assert!(msg.contains(word), "{msg}");
+        }
+        assert!(ZenohArgs::client("tcp/127.0.0.1:7447")
+            .config(Mode::Client)
+            .is_ok());
+    }
+}
