@@ -234,7 +234,8 @@ mod tests {
         // `Message::Allocation` (variant 2), step 3, then the grants' length.
         huge.extend_from_slice(&[0x02, 0x03, 0xFD]);
         huge.extend_from_slice(&(1u64 << 60).to_le_bytes());
-        let cases: Vec<(Vec<u8>, usize, fn(&DecodeError) -> bool)> = vec![
+        type Expected = fn(&DecodeError) -> bool;
+        let cases: Vec<(Vec<u8>, usize, Expected)> = vec![
             (vec![0; 200], 100, |e| {
                 matches!(e, DecodeError::TooLarge { .. })
             }),

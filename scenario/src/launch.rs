@@ -52,6 +52,8 @@ pub struct LaunchOutcome {
     /// Rewards from the agents' reports, allocations from the auctioneer.
     pub outcome: TrialOutcome,
     pub steps: u32,
+    /// The auctioneer logged the run's end: the outcome is the whole run.
+    pub finished: bool,
     /// One line per process that failed, or report that is missing.
     pub failures: Vec<String>,
     /// Patients that left during the run, with the step.
@@ -336,6 +338,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
             trace,
         },
         steps: parsed.steps,
+        finished: parsed.finished,
         failures,
         departed: parsed.departed,
         step_micros: parsed.step_micros,

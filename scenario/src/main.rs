@@ -167,6 +167,7 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -426,9 +427,6 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
             Method::Uct => None,
         })
         .collect();
-    if scenario.mechanisms.contains(&Method::Uct) {
-        tracing::warn!("uct is not evaluated exactly: its policy is randomised; compare it with `scenario run`");
-    }
     let points = scenario.points();
     let total = points.len() as u64 * u64::from(scenario.draws);
     let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
@@ -462,9 +460,12 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
         return print_json(&serde_json::json!({ "results": results }));
     }
     println!(
-        "{}: exact expected average reward per patient, and % of the optimum",
+        "{}: exact expected average reward per patient, and % of the optimum (mean rows: mean value / mean optimum; gap rows: mean of optimum - value)",
         scenario.name
     );
+    if scenario.mechanisms.contains(&Method::Uct) {
+        println!("(uct is not listed: its policy is randomised, so it has no exact value; `scenario run` measures it)");
+    }
     print!("{:>4} {:>5} {:>9}", "N", "draw", "optimal");
     for m in &mechanisms {
         print!(" {:>24}", m.name());
@@ -495,11 +496,9 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
                 .map(|r| r.3[m.name()].as_f64().unwrap_or(f64::NAN))
                 .sum::<f64>()
                 / chunk.len() as f64;
-            let mean_pct = chunk
-                .iter()
-                .map(|r| pct(r.3[m.name()].as_f64().unwrap_or(f64::NAN), r.2))
-                .sum::<f64>()
-                / chunk.len() as f64;
+            // The ratio of the means: per-draw ratios blow up where a
+            // draw's optimum is near zero.
+            let mean_pct = pct(mean, mean_opt);
             print!(" {:>24}", format!("{mean:.3} ({mean_pct:.1}%)"));
         }
         println!();
@@ -642,6 +641,16 @@ fn launch(args: LaunchArgs) -> Result<()> {
         sample_rss: false,
     };
     let out = launch::run(&config)?;
+    if !out.finished {
+        bail!(
+            "the run did not finish: {}",
+            if out.failures.is_empty() {
+                "the auctioneer's log has no finish line".to_string()
+            } else {
+                out.failures.join("; ")
+            }
+        );
+    }
     if args.json {
         print_json(&report::simulate_json(
             args.size.patients,

@@ -465,3 +465,106 @@ impl<'a> Tree<'a> {
         total
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Horizon, Scenario};
+    use crate::{Method, Population};
+
+    fn population(n: u32) -> Population {
+        population_of(n, 4, 4)
+    }
+
+    fn population_of(n: u32, resources: u32, conditions: u32) -> Population {
+        let s = Scenario {
+            name: "t".into(),
+            patients: vec![n],
+            resources: vec![resources],
+            conditions,
+            pathway_length: vec![4],
+            horizon: Horizon::PerPatient(5),
+            draws: 1,
+            trials: 1,
+            mechanisms: Method::all(),
+            seed: 3,
+            uct: UctConfig::default(),
+        };
+        Population::draw(s.seed, s.points()[0], 0).expect("valid")
+    }
+
+    fn config(rollouts: u64, threads: u32) -> UctConfig {
+        UctConfig {
+            budget: Budget::Rollouts(rollouts),
+            exploration: 1.0,
+            threads,
+        }
+    }
+
+    #[test]
+    fn rollout_budgets_are_deterministic_and_spent_exactly() {
+        let pop = population(6);
+        let patients: Vec<_> = (0..6).map(Patient::admit).collect();
+        for threads in [1, 3] {
+            let run = |seed| {
+                decide(
+                    &config(500, threads),
+                    &patients,
+                    &pop.patients,
+                    4,
+                    0,
+                    pop.horizon(),
+                    seed,
+                )
+            };
+            let (a, stats) = run(11);
+            let (b, _) = run(11);
+            assert_eq!(a, b, "threads = {threads}");
+            assert_eq!(stats.rollouts, 500);
+            assert!(stats.nodes > 1);
+            // The decision is a feasible allocation of eligible patients.
+            let mut resources: Vec<_> = a.iter().map(|g| g.resource).collect();
+            resources.dedup();
+            assert_eq!(resources.len(), a.len());
+            for g in &a {
+                assert_eq!(
+                    patients[g.patient as usize].eligible(&pop.patients[g.patient as usize]),
+                    Some(g.resource)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn nothing_to_decide_costs_no_search() {
+        let pop = population(2);
+        let mut patients: Vec<_> = (0..2).map(Patient::admit).collect();
+        for p in &mut patients {
+            p.discharged = true;
+        }
+        let (grants, stats) = decide(
+            &config(100, 1),
+            &patients,
+            &pop.patients,
+            4,
+            0,
+            pop.horizon(),
+            1,
+        );
+        assert!(grants.is_empty());
+        assert_eq!(stats.rollouts, 0);
+    }
+
+    /// The joint action space at N = 30 is far too large to list; UCT samples
+    /// untried actions from it lazily and still returns a feasible action.
+    #[test]
+    fn huge_action_spaces_are_sampled_lazily() {
+        let pop = population_of(30, 20, 20);
+        let patients: Vec<_> = (0..30).map(Patient::admit).collect();
+        let space = ActionSpace::new(&patients, &pop.patients, 20);
+        assert!(space.count() > LIST_LIMIT, "{}", space.count());
+        let (grants, stats) = decide(&config(200, 1), &patients, &pop.patients, 20, 0, 20, 5);
+        assert_eq!(stats.rollouts, 200);
+        assert!(grants.len() <= 20);
+    }
+}

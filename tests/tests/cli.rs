@@ -377,3 +377,115 @@ fn check_error(out: &std::process::Output, words: &[&str]) {
     }
     assert!(out.stdout.is_empty(), "nothing on stdout: {}", stdout(out));
 }
+
+#[test]
+fn regret_matching_finds_the_worked_examples_optima() {
+    for (file, total) in [
+        ("examples/worst-case.json", 25.0),
+        ("examples/average-case.json", 28.0),
+    ] {
+        let doc = json(&scenario(&[
+            "allocate",
+            "--mechanism",
+            "regret-matching",
+            file,
+            "--json",
+        ]));
+        assert_eq!(doc["total"].as_f64(), Some(total), "{file}");
+    }
+    check_error(
+        &scenario(&["allocate", "--mechanism", "uct", "examples/worst-case.json"]),
+        &["--mechanism", "uct"],
+    );
+}
+
+const TINY_UCT: &str = r#"
+name = "tiny"
+patients = [2]
+resources = 4
+conditions = 4
+pathway_length = 4
+horizon = 8
+draws = 2
+trials = 3
+mechanisms = ["regret-iterative", "fcfs", "regret-matching", "uct"]
+seed = 9
+
+[uct]
+rollouts = 300
+exploration = 1.0
+"#;
+
+#[test]
+fn optimum_json_bounds_every_mechanism() {
+    let dir = temp();
+    let file = scenario_file(&dir, "tiny.toml", TINY_UCT);
+    let doc = json(&scenario(&[
+        "optimum",
+        file.to_str().expect("utf-8"),
+        "--json",
+    ]));
+    let results = doc["results"].as_array().expect("results");
+    assert_eq!(results.len(), 2);
+    for (d, r) in results.iter().enumerate() {
+        assert_eq!(r["patients"], 2);
+        assert_eq!(r["draw"], d);
+        let opt = r["optimal"].as_f64().expect("optimal");
+        let mechs = r["mechanisms"].as_object().expect("mechanisms");
+        // UCT's policy is randomised and is not evaluated exactly.
+        assert_eq!(
+            mechs.keys().map(String::as_str).collect::<Vec<_>>(),
+            vec!["fcfs", "regret-iterative", "regret-matching"]
+        );
+        for (m, v) in mechs {
+            assert!(v.as_f64().expect("value") <= opt + 1e-9, "{m}");
+        }
+    }
+    let table = scenario(&["optimum", file.to_str().expect("utf-8")]);
+    assert!(stdout(&table).contains("gap"), "{}", stdout(&table));
+}
+
+#[test]
+fn uct_runs_like_every_other_mechanism() {
+    let dir = temp();
+    let file = scenario_file(&dir, "tiny.toml", TINY_UCT);
+    let f = file.to_str().expect("utf-8");
+    let doc = json(&scenario(&["run", f, "--json"]));
+    let rows = doc["results"].as_array().expect("results");
+    assert_eq!(rows.len(), 4);
+    assert_eq!(rows[3]["mechanism"], "uct");
+    let args = [
+        "simulate",
+        f,
+        "--patients",
+        "2",
+        "--mechanism",
+        "uct",
+        "--draw",
+        "1",
+        "--trial",
+        "2",
+        "--json",
+    ];
+    let a = json(&scenario(&args));
+    assert_eq!(a["mechanism"], "uct");
+    assert_eq!(
+        a,
+        json(&scenario(&args)),
+        "rollout budgets are deterministic"
+    );
+}
+
+#[test]
+fn optimum_refuses_sizes_it_cannot_solve() {
+    let dir = temp();
+    let file = scenario_file(
+        &dir,
+        "big.toml",
+        &TINY_UCT.replace("patients = [2]", "patients = [7]"),
+    );
+    check_error(
+        &scenario(&["optimum", file.to_str().expect("utf-8")]),
+        &["big.toml", "N = 7", "limit"],
+    );
+}

@@ -918,6 +918,22 @@ fn bad_launch_and_agent_flags_are_named() {
                 "--patients",
                 "2",
                 "--mechanism",
+                "uct",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+            ],
+            "centralised",
+        ),
+        (
+            bin("scenario"),
+            vec![
+                "launch",
+                &demo,
+                "--patients",
+                "2",
+                "--mechanism",
                 "fcfs",
                 "--draw",
                 "9",
@@ -1008,4 +1024,164 @@ fn bad_launch_and_agent_flags_are_named() {
         assert!(err.contains(word), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
+}
+
+/// Issue 3, item 2: an agent can be given its patient model as a file
+/// instead of rebuilding it from the scenario; given the model the scenario
+/// draws (`agent --print-model`), the run is the in-process one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_plans_with_a_model_file() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let print = Command::new(bin("agent"))
+        .args(["--run", "r", "--scenario", &demo_str()])
+        .args(["--patients", "2", "--draw", "0", "--trial", "0"])
+        .args(["--patient", "1", "--print-model"])
+        .output()
+        .expect("agent runs");
+    assert!(print.status.success(), "{}", text(&print.stderr));
+    let model_file = dir.path().join("patient-1.json");
+    std::fs::write(&model_file, &print.stdout).expect("write the model");
+
+    // A model that does not fit the run is refused, naming the field.
+    let mut bad: serde_json::Value = serde_json::from_slice(&print.stdout).expect("json");
+    bad["pathway"][0] = serde_json::json!(9);
+    let bad_file = dir.path().join("bad.json");
+    std::fs::write(&bad_file, bad.to_string()).expect("write");
+    let out = Command::new(bin("agent"))
+        .args(["--run", "r", "--scenario", &demo_str()])
+        .args([
+            "--patients",
+            "2",
+            "--draw",
+            "0",
+            "--trial",
+            "0",
+            "--patient",
+            "1",
+        ])
+        .arg("--model")
+        .arg(&bad_file)
+        .args(["--connect", "tcp/127.0.0.1:1"])
+        .output()
+        .expect("agent runs");
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("`pathway`") && err.contains("resource 9"),
+        "{err}"
+    );
+
+    let router = Router::start();
+    let run = unique_run("model");
+    let log = dir.path().join("alloc.jsonl");
+    let ep = router.endpoint.as_str();
+    let auctioneer = auctioneer(&run, 2, &log, &["--connect", ep], &[]);
+    let plain = agent(&run, 2, Some(0), ep);
+    let from_file = Spawned::new(
+        "agent with a model file",
+        Command::new(bin("agent"))
+            .args(["--run", &run, "--scenario", &demo_str()])
+            .args([
+                "--patients",
+                "2",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--patient",
+                "1",
+            ])
+            .arg("--model")
+            .arg(&model_file)
+            .args(["--connect", ep]),
+    );
+    for p in [auctioneer, plain, from_file] {
+        let out = tokio::task::spawn_blocking(move || p.wait(RUN_TIMEOUT))
+            .await
+            .expect("join");
+        assert!(out.status.success(), "{}", text(&out.stderr));
+    }
+    let parsed = parse_log(&std::fs::read_to_string(&log).expect("log"));
+    let expected: serde_json::Value =
+        serde_json::from_str(&simulate(2, "regret-iterative", 0, 0)).expect("json");
+    let allocations: Vec<serde_json::Value> = parsed
+        .allocations
+        .iter()
+        .map(|(t, g)| serde_json::json!([t, g.patient, g.resource]))
+        .collect();
+    assert_eq!(
+        serde_json::Value::from(allocations),
+        expected["allocations"]
+    );
+}
+
+/// Issue 3, item 3: an agent that is frozen (SIGSTOP) keeps its liveliness
+/// token for the link lease, so it is not gone: each round waits for it
+/// until the round's deadline, then takes it as resigned. Once thawed it
+/// catches up, its late answers are ignored, and the run finishes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
+    let router = Router::start();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let run = unique_run("frozen");
+    let keys = keys(&run);
+    let session = client(&router.endpoint).await;
+    let ep = router.endpoint.as_str();
+    let auctioneer = auctioneer(
+        &run,
+        4,
+        &log,
+        &["--connect", ep],
+        // Steps at least 100 ms apart: patient 1 (which cannot be discharged
+        // before step 4) is still active when it is frozen at step 2 or so.
+        &[
+            "--round-timeout-ms",
+            "300",
+            "--report-timeout-ms",
+            "300",
+            "--pace-ms",
+            "100",
+        ],
+    );
+    let agents: Vec<Spawned> = (0..4).map(|p| agent(&run, 4, Some(p), ep)).collect();
+    status_until(&session, &keys, Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 2
+    })
+    .await;
+    let pid = agent_pid(&run, 1).expect("agent 1 runs").to_string();
+    let signal = |sig: &str| {
+        let ok = Command::new("kill")
+            .args([sig, &pid])
+            .status()
+            .expect("kill runs")
+            .success();
+        assert!(ok, "kill {sig} {pid}");
+    };
+    signal("-STOP");
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    signal("-CONT");
+    let out = tokio::task::spawn_blocking(move || auctioneer.wait(RUN_TIMEOUT))
+        .await
+        .expect("join");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    for a in agents {
+        let out = tokio::task::spawn_blocking(move || a.wait(RUN_TIMEOUT))
+            .await
+            .expect("join");
+        assert!(out.status.success(), "{}", text(&out.stderr));
+    }
+    let log = std::fs::read_to_string(&log).expect("log");
+    let events: Vec<serde_json::Value> = log
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    assert!(
+        events
+            .iter()
+            .any(|e| e["event"] == "silent" && e["patient"] == 1),
+        "{log}"
+    );
+    assert!(!events.iter().any(|e| e["event"] == "left"), "{log}");
+    assert!(parse_log(&log).finished);
 }

@@ -6,6 +6,7 @@ use clap::Parser;
 use protocol::keys::RunId;
 use scenario::net::agent::{self as service, AgentConfig};
 use scenario::net::{Mode, RunArgs, ZenohArgs};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -21,6 +22,14 @@ struct Cli {
     /// This agent's patient index; without it, the auctioneer gives one.
     #[arg(long)]
     patient: Option<u32>,
+    /// Plan with the patient model in FILE (JSON, as --print-model writes
+    /// it) instead of the one the scenario draws. Needs --patient.
+    #[arg(long, value_name = "FILE", requires = "patient")]
+    model: Option<PathBuf>,
+    /// Print the patient's model (JSON) as the scenario draws it, and exit.
+    /// Needs --patient.
+    #[arg(long, requires = "patient")]
+    print_model: bool,
     /// Seconds to keep asking the auctioneer for registration.
     #[arg(long, value_name = "SECONDS", default_value_t = 120)]
     join_timeout: u64,
@@ -64,7 +73,54 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     }
+    if cli.print_model {
+        let patient = cli.patient.unwrap_or(0);
+        let model = scenario::population::conditions(trial.scenario.seed, trial.point, trial.draw)
+            .and_then(|conditions| {
+                scenario::population::patient(
+                    trial.scenario.seed,
+                    trial.point,
+                    trial.draw,
+                    &conditions,
+                    patient,
+                )
+            });
+        return match model.map(|m| serde_json::to_string_pretty(&m)) {
+            Ok(Ok(json)) => {
+                println!("{json}");
+                ExitCode::SUCCESS
+            }
+            Ok(Err(e)) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+            Err(e) => {
+                eprintln!("error: {}: {e}", cli.trial.scenario.display());
+                ExitCode::from(2)
+            }
+        };
+    }
+    let model = match &cli.model {
+        None => None,
+        Some(path) => {
+            let parsed = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read the file: {e}"))
+                .and_then(|text| {
+                    serde_json::from_str::<agent::PatientModel>(&text)
+                        .map_err(|e| format!("not a patient model: {e}"))
+                })
+                .and_then(|m| service::check_model(&m, &trial.point).map(|()| m));
+            match parsed {
+                Ok(m) => Some(m),
+                Err(e) => {
+                    eprintln!("error: --model {}: {e}", path.display());
+                    return ExitCode::from(2);
+                }
+            }
+        }
+    };
     let config = AgentConfig {
+        model,
         run: cli.run,
         seed: trial.scenario.seed,
         point: trial.point,

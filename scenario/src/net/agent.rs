@@ -43,6 +43,50 @@ pub struct AgentConfig {
     pub join_timeout: Duration,
     /// How long to wait for the auctioneer's next message once registered.
     pub idle_timeout: Duration,
+    /// A model given in a file (`agent --model`), used instead of the one
+    /// the scenario draws for the patient. Needs `patient`.
+    pub model: Option<agent::PatientModel>,
+}
+
+/// Checks a model given in a file against the run: a pathway of `K`
+/// distinct known resources, and probabilities that are probabilities.
+pub fn check_model(model: &agent::PatientModel, point: &SweepPoint) -> Result<(), String> {
+    let (m, k) = (point.point.resources, point.point.pathway_length);
+    if model.pathway.len() != k as usize {
+        return Err(format!(
+            "field `pathway`: {} resources, but the run's pathway length is {k}",
+            model.pathway.len()
+        ));
+    }
+    if let Some(r) = model.pathway.iter().find(|&&r| r >= m) {
+        return Err(format!(
+            "field `pathway`: resource {r}, but the run has {m} resources (0..{m})"
+        ));
+    }
+    let mut sorted = model.pathway.clone();
+    sorted.sort_unstable();
+    if sorted.windows(2).any(|w| w[0] == w[1]) {
+        return Err("field `pathway`: a resource is listed twice".to_string());
+    }
+    if !model.criticality.is_finite() {
+        return Err(format!("field `criticality`: {}", model.criticality));
+    }
+    for (c, row) in model.health.weights.iter().enumerate() {
+        let sum: f64 = row.iter().sum();
+        if row.iter().any(|w| !(0.0..=1.0).contains(w)) || (sum - 1.0).abs() > 1e-9 {
+            return Err(format!(
+                "field `health.weights[{c}]`: {row:?} is not a probability vector"
+            ));
+        }
+    }
+    for (h, row) in model.obtention.p.iter().enumerate() {
+        if row.iter().any(|p| !(0.0..=1.0).contains(p)) {
+            return Err(format!(
+                "field `obtention.p[{h}]`: {row:?} are not probabilities"
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl AgentConfig {
@@ -300,11 +344,14 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     drop(tx);
 
     let id = register(session, &keys, config, &drops).await?;
-    let model = population::patient(config.seed, config.point, config.draw, &conditions, id)
-        .map_err(|e| AgentError::Model {
-            patient: id,
-            message: e.to_string(),
-        })?;
+    let model = match &config.model {
+        Some(model) => model.clone(),
+        None => population::patient(config.seed, config.point, config.draw, &conditions, id)
+            .map_err(|e| AgentError::Model {
+                patient: id,
+                message: e.to_string(),
+            })?,
+    };
     let policy = Policy::solve(&model, config.point.horizon);
     let stream = health_rng(
         config.seed,

@@ -320,6 +320,10 @@ struct OpenRound {
     n_resources: usize,
     /// The main task has been told the round is complete.
     signalled: bool,
+    opened: Instant,
+    /// When the first and the last accepted answer came.
+    first_answer: Option<Instant>,
+    last_answer: Option<Instant>,
 }
 
 impl OpenRound {
@@ -337,7 +341,11 @@ impl OpenRound {
             return;
         }
         match self.book.offer(answer) {
-            Offer::Accepted => {}
+            Offer::Accepted => {
+                let now = Instant::now();
+                self.first_answer.get_or_insert(now);
+                self.last_answer = Some(now);
+            }
             Offer::Duplicate => drops.ignore(key, "a duplicate answer"),
             Offer::Late => drops.ignore(key, "an answer to an earlier round"),
             Offer::Early => drops.ignore(key, "an answer to a round not announced"),
@@ -469,6 +477,9 @@ struct Auction<'a> {
     departed: Vec<(PatientId, u32)>,
     step: u32,
     round: u32,
+    /// This step's first round: microseconds from opening it to its first
+    /// and its last accepted answer (for the benchmark's breakdown).
+    first_round_micros: (u64, u64),
 }
 
 /// Runs the auctioneer until the run ends.
@@ -666,6 +677,7 @@ pub async fn run(
         departed: Vec::new(),
         step: 0,
         round: 0,
+        first_round_micros: (0, 0),
     };
     auction.join(&registry).await?;
     lock(&registry).close();
@@ -792,6 +804,9 @@ impl Auction<'_> {
             free: free.to_vec(),
             n_resources: self.m,
             signalled: false,
+            opened: Instant::now(),
+            first_answer: None,
+            last_answer: None,
         });
     }
 
@@ -853,7 +868,17 @@ impl Auction<'_> {
             }
         }
         let round = lock(&self.gate).open.take();
-        Ok(round.map(|r| r.book.into_answers()).unwrap_or_default())
+        Ok(round
+            .map(|r| {
+                if self.round == 0 {
+                    let micros = |at: Option<Instant>| {
+                        at.map_or(0, |at| at.duration_since(r.opened).as_micros() as u64)
+                    };
+                    self.first_round_micros = (micros(r.first_answer), micros(r.last_answer));
+                }
+                r.book.into_answers()
+            })
+            .unwrap_or_default())
     }
 
     /// A report that arrived after its step's deadline still counts for
@@ -941,6 +966,7 @@ impl Auction<'_> {
             }
             self.step = t;
             self.round = 0;
+            self.first_round_micros = (0, 0);
             let started = Instant::now();
             let mut grants: Vec<Grant> = if iterative {
                 auction.reset(n, m);
@@ -1049,6 +1075,8 @@ impl Auction<'_> {
                 "rounds": self.round + 1,
                 "grants": pairs,
                 "micros": micros,
+                "first_answer_micros": self.first_round_micros.0,
+                "last_answer_micros": self.first_round_micros.1,
             }))?;
             self.log.flush()?;
             {
