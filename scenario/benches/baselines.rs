@@ -52,6 +52,7 @@ fn main() {
             budget: Budget::Rollouts(rollouts),
             exploration: 1.0,
             threads: 1,
+            trials: None,
         };
         let times: Vec<f64> = (0..3)
             .map(|i| {

@@ -208,6 +208,14 @@ impl Scenario {
             Some(toml::Value::Table(t)) => uct(t).map_err(|(f, m)| err(&format!("uct.{f}"), m))?,
             Some(v) => return Err(err("uct", format!("expected a table, found {}", show(v)))),
         };
+        if let Some(t) = uct.trials {
+            if t > trials {
+                return Err(err(
+                    "uct.trials",
+                    format!("{t} is more than the scenario's trials = {trials}"),
+                ));
+            }
+        }
         Ok(Scenario {
             name,
             patients,
@@ -334,7 +342,13 @@ fn horizon(v: &toml::Value) -> Result<Horizon, String> {
 }
 
 fn uct(table: &toml::Table) -> Result<UctConfig, (String, String)> {
-    const KNOWN: [&str; 4] = ["rollouts", "milliseconds", "exploration", "threads"];
+    const KNOWN: [&str; 5] = [
+        "rollouts",
+        "milliseconds",
+        "exploration",
+        "threads",
+        "trials",
+    ];
     for key in table.keys() {
         if !KNOWN.contains(&key.as_str()) {
             return Err((
@@ -375,6 +389,11 @@ fn uct(table: &toml::Table) -> Result<UctConfig, (String, String)> {
                 format!("expected a non-negative number, found {}", show(v)),
             ))
         }
+    }
+    if let Some(t) = count("trials")? {
+        config.trials = Some(
+            u32::try_from(t).map_err(|_| ("trials".to_string(), format!("{t} is too large")))?,
+        );
     }
     if let Some(t) = count("threads")? {
         config.threads =

@@ -28,10 +28,17 @@ pub struct ResultRow {
     /// 0 with one draw.
     pub std: f64,
     pub draws: u32,
+    /// Trials per draw of this method (UCT may run fewer: `[uct] trials`).
     pub trials: u32,
     /// Compute time of this method's trials, summed over draws and trials
     /// (the per-draw MDP solves, shared by every method, are not included).
     pub seconds: f64,
+    /// Allocation decisions made in all (one per step until everyone is
+    /// discharged).
+    pub decisions: u64,
+    /// Mean seconds per allocation decision: forming the bids (or UCT's
+    /// search) and running the mechanism, without the health moves.
+    pub step_seconds: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -52,12 +59,23 @@ pub enum RunError {
     },
 }
 
+/// Trials per draw that `method` runs: all of them, except for UCT when
+/// `[uct] trials` says fewer.
+pub fn method_trials(scenario: &Scenario, method: Method) -> u32 {
+    match (method, scenario.uct.trials) {
+        (Method::Uct, Some(t)) => t,
+        _ => scenario.trials,
+    }
+}
+
 /// The number of trials a scenario runs in all, for progress reporting.
 pub fn total_trials(scenario: &Scenario) -> u64 {
-    scenario.points().len() as u64
-        * u64::from(scenario.draws)
-        * u64::from(scenario.trials)
-        * scenario.mechanisms.len() as u64
+    let per_draw: u64 = scenario
+        .mechanisms
+        .iter()
+        .map(|&m| u64::from(method_trials(scenario, m)))
+        .sum();
+    scenario.points().len() as u64 * u64::from(scenario.draws) * per_draw
 }
 
 /// Per draw and method: the mean over trials of the average reward, and the
@@ -65,6 +83,7 @@ pub fn total_trials(scenario: &Scenario) -> u64 {
 struct DrawResult {
     means: Vec<f64>,
     seconds: Vec<f64>,
+    decisions: Vec<(u64, f64)>,
 }
 
 fn run_draw(
@@ -81,8 +100,10 @@ fn run_draw(
         })?;
     let mut means = Vec::with_capacity(scenario.mechanisms.len());
     let mut seconds = Vec::with_capacity(scenario.mechanisms.len());
+    let mut decisions = Vec::with_capacity(scenario.mechanisms.len());
     for &method in &scenario.mechanisms {
-        let trials: Vec<(f64, f64)> = (0..scenario.trials)
+        let n_trials = method_trials(scenario, method);
+        let trials: Vec<(f64, f64, (u64, f64))> = (0..n_trials)
             .into_par_iter()
             .map_init(
                 || Simulator::with_uct(scenario.uct),
@@ -98,15 +119,28 @@ fn run_draw(
                             source,
                         })?;
                     progress(1);
-                    Ok((outcome.average_reward(), start.elapsed().as_secs_f64()))
+                    Ok((
+                        outcome.average_reward(),
+                        start.elapsed().as_secs_f64(),
+                        sim.last_decisions(),
+                    ))
                 },
             )
             .collect::<Result<_, RunError>>()?;
         let sum: f64 = trials.iter().map(|t| t.0).sum();
-        means.push(sum / f64::from(scenario.trials));
+        means.push(sum / f64::from(n_trials));
         seconds.push(trials.iter().map(|t| t.1).sum());
+        decisions.push(
+            trials
+                .iter()
+                .fold((0, 0.0), |(n, s), t| (n + t.2 .0, s + t.2 .1)),
+        );
     }
-    Ok(DrawResult { means, seconds })
+    Ok(DrawResult {
+        means,
+        seconds,
+        decisions,
+    })
 }
 
 /// Mean and sample standard deviation.
@@ -140,6 +174,9 @@ pub fn run(
         for (mi, method) in scenario.mechanisms.iter().enumerate() {
             let means: Vec<f64> = draws.iter().map(|d| d.means[mi]).collect();
             let (mean, std) = mean_std(&means);
+            let (n_decisions, decision_seconds) = draws.iter().fold((0, 0.0), |(n, s), d| {
+                (n + d.decisions[mi].0, s + d.decisions[mi].1)
+            });
             rows.push(ResultRow {
                 patients: point.point.patients,
                 resources: point.point.resources,
@@ -149,8 +186,14 @@ pub fn run(
                 mean,
                 std,
                 draws: scenario.draws,
-                trials: scenario.trials,
+                trials: method_trials(scenario, *method),
                 seconds: draws.iter().map(|d| d.seconds[mi]).sum(),
+                decisions: n_decisions,
+                step_seconds: if n_decisions > 0 {
+                    decision_seconds / n_decisions as f64
+                } else {
+                    0.0
+                },
             });
         }
     }

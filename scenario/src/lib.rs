@@ -17,6 +17,8 @@
 //! - [`experiment`]: the sweep x draws x trials x methods runner.
 //! - [`bids`]: explicit bid matrices for `scenario allocate`.
 //! - [`report`]: JSON, CSV and table output.
+//! - [`plot`]: paper-style figures (SVG or PNG) of a run's results and of the
+//!   compute time per allocation step.
 //! - [`net`]: the networked system's services over zenoh: the agent, the
 //!   auctioneer and the report collector.
 //! - [`launch`]: `scenario launch`, one trial as real processes.
@@ -30,6 +32,7 @@ pub mod method;
 pub mod mmdp;
 pub mod net;
 pub mod optimum;
+pub mod plot;
 pub mod population;
 pub mod report;
 pub mod router;

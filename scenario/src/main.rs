@@ -37,6 +37,14 @@ enum Command {
         /// Worker threads (default: one per core). Results do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
+        /// Draw the paper-style figure (mean ± std per mechanism against the
+        /// swept parameter) to FILE (.svg or .png).
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
+        /// Draw the compute time per allocation step per mechanism to FILE
+        /// (.svg or .png).
+        #[arg(long, value_name = "FILE")]
+        plot_time: Option<PathBuf>,
     },
     /// Run one trial of one mechanism and print every reward and allocation.
     Simulate {
@@ -195,7 +203,16 @@ fn run(cli: Cli) -> Result<()> {
             json,
             out,
             threads,
-        } => run_experiment(&file, json, out.as_deref(), threads),
+            plot,
+            plot_time,
+        } => run_experiment(
+            &file,
+            json,
+            out.as_deref(),
+            threads,
+            plot.as_deref(),
+            plot_time.as_deref(),
+        ),
         Command::Simulate {
             file,
             size,
@@ -262,8 +279,25 @@ fn run_experiment(
     json: bool,
     out: Option<&Path>,
     threads: Option<usize>,
+    plot: Option<&Path>,
+    plot_time: Option<&Path>,
 ) -> Result<()> {
     let scenario = Scenario::load(file)?;
+    // Check the figures' names before spending the run's time.
+    for (flag, path) in [("--plot", plot), ("--plot-time", plot_time)] {
+        if let Some(p) = path {
+            if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) {
+                bail!(input(format!(
+                    "{flag}: {} must end in .svg or .png",
+                    p.display()
+                )));
+            }
+        }
+    }
+    if plot.is_some() || plot_time.is_some() {
+        scenario::plot::check_axis(&scenario)
+            .map_err(|e| input(format!("{}: {e}", file.display())))?;
+    }
     if let Some(threads) = threads {
         if threads == 0 {
             bail!(input("--threads: expected at least 1, found 0"));
@@ -293,14 +327,22 @@ fn run_experiment(
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if json {
-        print_json(&report::results_json(&scenario.name, &rows))
+        print_json(&report::results_json(&scenario.name, &rows))?;
     } else {
         print!(
             "{}",
             report::results_table(&scenario.name, &scenario.mechanisms, &rows)
         );
-        Ok(())
     }
+    // The figures come last, so that a figure that cannot be written loses
+    // none of the results printed above.
+    if let Some(p) = plot {
+        scenario::plot::plot_rewards(&scenario, &rows, p)?;
+    }
+    if let Some(p) = plot_time {
+        scenario::plot::plot_step_times(&scenario, &rows, p)?;
+    }
+    Ok(())
 }
 
 fn method(name: &str) -> Result<Method> {

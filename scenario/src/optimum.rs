@@ -441,6 +441,7 @@ mod tests {
                 budget: Budget::Rollouts(rollouts),
                 exploration: 1.0,
                 threads: 1,
+                trials: None,
             });
             let (mean, se) = monte_carlo(&mut sim, &pop, Method::Uct, trials);
             let tolerance = (0.05 * (best - worst)).max(0.25) + 3.0 * se;

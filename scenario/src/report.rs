@@ -18,12 +18,12 @@ pub fn results_json(name: &str, rows: &[ResultRow]) -> Value {
 /// `scenario run --out DIR`: the same rows as CSV.
 pub fn results_csv(rows: &[ResultRow]) -> String {
     let mut out = String::from(
-        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds\n",
+        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds\n",
     );
     for r in rows {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
             r.patients,
             r.resources,
             r.pathway_length,
@@ -33,7 +33,9 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
             r.std,
             r.draws,
             r.trials,
-            r.seconds
+            r.seconds,
+            r.decisions,
+            r.step_seconds
         );
     }
     out

@@ -57,11 +57,21 @@ pub struct Simulator {
     streams: Vec<ChaCha8Rng>,
     uct: UctConfig,
     planned: Vec<Grant>,
+    decisions: u64,
+    decision_seconds: f64,
 }
 
 impl Simulator {
     pub fn new() -> Simulator {
         Simulator::default()
+    }
+
+    /// The number of allocation decisions the last trial made (one per step
+    /// until everyone is discharged) and the seconds they took: forming the
+    /// bids (or searching, for UCT) and running the mechanism, without the
+    /// health moves.
+    pub fn last_decisions(&self) -> (u64, f64) {
+        (self.decisions, self.decision_seconds)
     }
 
     /// A simulator whose `uct` method uses these settings.
@@ -93,10 +103,13 @@ impl Simulator {
         let mut rewards = vec![0.0; n];
         let mut allocations = Vec::new();
         let mut trace = Vec::new();
+        self.decisions = 0;
+        self.decision_seconds = 0.0;
         for t in 0..population.horizon() {
             if self.patients.iter().all(|p| p.discharged) {
                 break;
             }
+            let started = std::time::Instant::now();
             let grants: &[Grant] = match method {
                 Method::Auction(mechanism) => {
                     collect_bids(
@@ -127,6 +140,8 @@ impl Simulator {
                     &self.planned
                 }
             };
+            self.decisions += 1;
+            self.decision_seconds += started.elapsed().as_secs_f64();
             self.granted.clear();
             self.granted.resize(n, false);
             for g in grants {

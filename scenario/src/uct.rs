@@ -52,6 +52,9 @@ pub struct UctConfig {
     pub exploration: f64,
     /// Independent trees searched in parallel (root parallelism).
     pub threads: u32,
+    /// Run UCT on only the first this-many trials of each draw (the paper ran
+    /// 10 UCT trials against 100 for the auctions); `None`: all of them.
+    pub trials: Option<u32>,
 }
 
 impl Default for UctConfig {
@@ -60,6 +63,7 @@ impl Default for UctConfig {
             budget: Budget::Rollouts(1000),
             exploration: 1.0,
             threads: 1,
+            trials: None,
         }
     }
 }
@@ -498,6 +502,7 @@ mod tests {
             budget: Budget::Rollouts(rollouts),
             exploration: 1.0,
             threads,
+            trials: None,
         }
     }
 

@@ -12,3 +12,7 @@ mod cli;
 /// The networked system: `scenario launch`, the router topology,
 /// registration, faults and bad input on the wire.
 mod network;
+
+/// Every shipped scenario, reduced (one draw, two trials, a small UCT
+/// budget), run end to end with its figures.
+mod experiments;

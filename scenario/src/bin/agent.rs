@@ -41,13 +41,12 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    // A patient process is small: zenoh's own runtimes get one thread each
-    // unless the environment says otherwise. This runs before any thread.
+    // A patient process is small and mostly idle: zenoh's internal runtimes
+    // get one thread each unless the environment says otherwise (see
+    // `AGENT_ZENOH_RUNTIME` for why not fewer). This runs before any thread
+    // exists.
     if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        std::env::set_var(
-            "ZENOH_RUNTIME",
-            "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1), net: (worker_threads: 1))",
-        );
+        std::env::set_var("ZENOH_RUNTIME", scenario::net::AGENT_ZENOH_RUNTIME);
     }
     scenario::net::init_tracing();
     let cli = match Cli::try_parse() {

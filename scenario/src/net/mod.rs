@@ -31,6 +31,18 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::Session;
 
+/// The agent's default `ZENOH_RUNTIME`: one thread for each of zenoh's
+/// internal runtimes (rx has two by default).
+///
+/// Handing them all over to one thread (`rx: (handover: app)`, ...) cuts a
+/// round's latency by about a third, since the answer is then written by
+/// the thread that received the announcement; but the agent answers from
+/// inside the subscriber's callback with a blocking put, and on a backlog
+/// (an agent thawed after a freeze) that put waits for a transmit task that
+/// only the blocked thread could run, until zenoh closes the link. The test
+/// `a_frozen_agent_is_resigned_at_the_round_deadline` caught it.
+pub const AGENT_ZENOH_RUNTIME: &str = "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1), net: (worker_threads: 1))";
+
 /// A zenoh session's role.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mode {

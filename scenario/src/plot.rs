@@ -1,0 +1,401 @@
+//! Paper-style figures of a scenario's results, drawn with `plotters` to SVG
+//! or PNG (by the file's extension): the mean average reward per patient with
+//! ± std error bars per mechanism against the swept parameter, and the
+//! compute time per allocation step.
+
+use crate::config::Scenario;
+use crate::experiment::ResultRow;
+use crate::method::Method;
+use crate::uct::Budget;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("{}: a figure must end in .svg or .png", .0.display())]
+    Extension(PathBuf),
+    #[error("{}: {message}", path.display())]
+    Draw { path: PathBuf, message: String },
+    #[error("the scenario sweeps {0}: a figure has one swept parameter on its x axis")]
+    TooManySweeps(String),
+}
+
+/// The parameter on the x axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Axis {
+    Patients,
+    Resources,
+    PathwayLength,
+}
+
+impl Axis {
+    fn of(scenario: &Scenario) -> Result<Axis, PlotError> {
+        let swept: Vec<(Axis, &str)> = [
+            (Axis::Patients, scenario.patients.len(), "patients"),
+            (Axis::Resources, scenario.resources.len(), "resources"),
+            (
+                Axis::PathwayLength,
+                scenario.pathway_length.len(),
+                "pathway_length",
+            ),
+        ]
+        .into_iter()
+        .filter(|(_, n, _)| *n > 1)
+        .map(|(a, _, name)| (a, name))
+        .collect();
+        match swept.as_slice() {
+            [] => Ok(Axis::Patients),
+            [(a, _)] => Ok(*a),
+            many => Err(PlotError::TooManySweeps(
+                many.iter()
+                    .map(|(_, n)| *n)
+                    .collect::<Vec<_>>()
+                    .join(" and "),
+            )),
+        }
+    }
+
+    fn value(self, row: &ResultRow) -> f64 {
+        f64::from(match self {
+            Axis::Patients => row.patients,
+            Axis::Resources => row.resources,
+            Axis::PathwayLength => row.pathway_length,
+        })
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Axis::Patients => "number of patients N",
+            Axis::Resources => "number of resources M",
+            Axis::PathwayLength => "resources needed per patient K",
+        }
+    }
+}
+
+fn register_font() {
+    static FONT: Once = Once::new();
+    FONT.call_once(|| {
+        // DejaVu Sans (its licence is beside it); shipped so that PNGs render
+        // the same on every machine, with no system fonts needed.
+        let bytes: &'static [u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+        // The font is valid; a failure would only lose the text.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+/// The figure's title: the scenario's name, its fixed sizes and UCT's budget.
+fn title(scenario: &Scenario, what: &str) -> String {
+    let mut parts = vec![format!("{}: {what}", scenario.name)];
+    let mut sizes = Vec::new();
+    if scenario.patients.len() == 1 {
+        sizes.push(format!("N={}", scenario.patients[0]));
+    }
+    if scenario.resources.len() == 1 {
+        sizes.push(format!("M={}", scenario.resources[0]));
+    }
+    sizes.push(format!("D={}", scenario.conditions));
+    if scenario.pathway_length.len() == 1 {
+        sizes.push(format!("K={}", scenario.pathway_length[0]));
+    }
+    sizes.push(format!("tau={}", scenario.horizon));
+    parts.push(sizes.join(" "));
+    parts.push(format!(
+        "{} draws x {} trials",
+        scenario.draws, scenario.trials
+    ));
+    if scenario.mechanisms.contains(&Method::Uct) {
+        let budget = match scenario.uct.budget {
+            Budget::Rollouts(n) => format!("UCT {n} rollouts/decision"),
+            Budget::Millis(ms) => format!("UCT {ms} ms/decision"),
+        };
+        let trials = scenario
+            .uct
+            .trials
+            .map(|t| format!(", {t} trials"))
+            .unwrap_or_default();
+        parts.push(format!("{budget}{trials}"));
+    }
+    parts.join(", ")
+}
+
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// One series per method: `(x, y, error)` points in sweep order.
+type Series = Vec<(String, Vec<(f64, f64, f64)>)>;
+
+fn series(
+    scenario: &Scenario,
+    rows: &[ResultRow],
+    axis: Axis,
+    y: impl Fn(&ResultRow) -> (f64, f64),
+) -> Series {
+    scenario
+        .mechanisms
+        .iter()
+        .map(|m| {
+            let points = rows
+                .iter()
+                .filter(|r| r.mechanism == m.name())
+                .map(|r| {
+                    let (v, e) = y(r);
+                    (axis.value(r), v, e)
+                })
+                .collect();
+            (m.name().to_string(), points)
+        })
+        .collect()
+}
+
+fn render(
+    path: &Path,
+    draw: impl Fn(DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), String>,
+    draw_png: impl Fn(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
+) -> Result<(), PlotError> {
+    register_font();
+    let size = (1000, 650);
+    let result = match path.extension().and_then(|e| e.to_str()) {
+        Some("svg") => draw(SVGBackend::new(path, size).into_drawing_area()),
+        Some("png") => draw_png(BitMapBackend::new(path, size).into_drawing_area()),
+        _ => return Err(PlotError::Extension(path.to_path_buf())),
+    };
+    result.map_err(|message| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
+/// Checks that the scenario can be drawn (one swept parameter at most).
+pub fn check_axis(scenario: &Scenario) -> Result<(), PlotError> {
+    Axis::of(scenario).map(|_| ())
+}
+
+/// Draws the mean average reward per patient, ± std over draws, per
+/// mechanism, against the swept parameter.
+pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Result<(), PlotError> {
+    let axis = Axis::of(scenario)?;
+    let data = series(scenario, rows, axis, |r| (r.mean, r.std));
+    let title = title(
+        scenario,
+        "average reward per patient (mean ± std over draws)",
+    );
+    render(
+        path,
+        |root| {
+            draw_lines(
+                root,
+                &title,
+                axis.label(),
+                "average reward per patient",
+                &data,
+                false,
+            )
+        },
+        |root| {
+            draw_lines(
+                root,
+                &title,
+                axis.label(),
+                "average reward per patient",
+                &data,
+                false,
+            )
+        },
+    )
+}
+
+/// Draws the mean compute time per allocation step, per mechanism, against
+/// the swept parameter, on a logarithmic axis.
+pub fn plot_step_times(
+    scenario: &Scenario,
+    rows: &[ResultRow],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let axis = Axis::of(scenario)?;
+    let data = series(scenario, rows, axis, |r| (r.step_seconds * 1e6, 0.0));
+    let title = title(scenario, "compute time per allocation step");
+    render(
+        path,
+        |root| {
+            draw_lines(
+                root,
+                &title,
+                axis.label(),
+                "microseconds per allocation step",
+                &data,
+                true,
+            )
+        },
+        |root| {
+            draw_lines(
+                root,
+                &title,
+                axis.label(),
+                "microseconds per allocation step",
+                &data,
+                true,
+            )
+        },
+    )
+}
+
+/// A tick label without floating-point noise: `0.25`, `3.5`, `1200`.
+fn short_number(y: f64) -> String {
+    let digits = if y >= 100.0 {
+        0
+    } else if y >= 1.0 {
+        1
+    } else {
+        (-y.log10().floor()) as usize + 1
+    };
+    let text = format!("{y:.digits$}");
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    }
+}
+
+fn draw_lines<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    data: &Series,
+    log_y: bool,
+) -> Result<(), String> {
+    let e = |err: DrawingAreaErrorKind<DB::ErrorType>| err.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let points = data.iter().flat_map(|(_, p)| p.iter());
+    let (mut x_min, mut x_max, mut y_min, mut y_max) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y, err) in points {
+        x_min = x_min.min(x);
+        x_max = x_max.max(x);
+        y_min = y_min.min(y - err);
+        y_max = y_max.max(y + err);
+    }
+    if !x_min.is_finite() {
+        return Err("no results to draw".to_string());
+    }
+    let x_pad = ((x_max - x_min) * 0.05).max(0.5);
+    let (x_lo, x_hi) = (x_min - x_pad, x_max + x_pad);
+    let title_style = ("sans-serif", 17).into_font();
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .caption(title, title_style)
+        .margin(18)
+        .x_label_area_size(45)
+        .y_label_area_size(70);
+    // A small horizontal offset per series keeps error bars apart.
+    let n_series = data.len() as f64;
+    let offset = |i: usize| (i as f64 - (n_series - 1.0) / 2.0) * (x_max - x_min).max(1.0) * 0.006;
+    if log_y {
+        let lo = (y_min.max(1e-3)) / 1.5;
+        let hi = y_max.max(lo * 10.0) * 1.5;
+        let mut chart = builder
+            .build_cartesian_2d(x_lo..x_hi, (lo..hi).log_scale())
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| short_number(*y))
+            .light_line_style(RGBColor(235, 235, 235))
+            .axis_desc_style(("sans-serif", 16))
+            .draw()
+            .map_err(e)?;
+        for (i, (name, pts)) in data.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            let pts: Vec<(f64, f64)> = pts.iter().map(|&(x, y, _)| (x, y.max(lo))).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
+                .map_err(e)?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|&(x, y)| Circle::new((x, y), 3, colour.filled())),
+                )
+                .map_err(e)?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(e)?;
+    } else {
+        let pad = ((y_max - y_min) * 0.08).max(0.5);
+        let mut chart = builder
+            .build_cartesian_2d(x_lo..x_hi, (y_min - pad)..(y_max + pad))
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .light_line_style(RGBColor(235, 235, 235))
+            .axis_desc_style(("sans-serif", 16))
+            .draw()
+            .map_err(e)?;
+        for (i, (name, pts)) in data.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            let dx = offset(i);
+            let shifted: Vec<(f64, f64, f64)> =
+                pts.iter().map(|&(x, y, s)| (x + dx, y, s)).collect();
+            chart
+                .draw_series(LineSeries::new(
+                    shifted.iter().map(|&(x, y, _)| (x, y)),
+                    colour.stroke_width(2),
+                ))
+                .map_err(e)?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(shifted.iter().map(|&(x, y, s)| {
+                    ErrorBar::new_vertical(x, y - s, y, y + s, colour.stroke_width(1), 8)
+                }))
+                .map_err(e)?;
+            chart
+                .draw_series(
+                    shifted
+                        .iter()
+                        .map(|&(x, y, _)| Circle::new((x, y), 3, colour.filled())),
+                )
+                .map_err(e)?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()
+            .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}
