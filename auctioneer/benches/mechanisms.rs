@@ -61,9 +61,32 @@ fn mechanisms(c: &mut Criterion) {
     }
 }
 
+/// The paper's claim is that the auction's time grows linearly in N and in
+/// M: here N = 100 patients each bid on every one of M = 5, 50, 500
+/// resources (N x M bids).
+fn mechanisms_vs_resources(c: &mut Criterion) {
+    let n = 100;
+    let mut group = c.benchmark_group("step_vs_resources_N=100_bid_on_every_resource");
+    for m in [5usize, 50, 500] {
+        let (bids, attrs) = step_input(n, m, true);
+        for mech in [Mechanism::RegretIterative, Mechanism::ValueIterative] {
+            let mut alloc = Allocator::new();
+            group.bench_with_input(BenchmarkId::new(mech.name(), m), &m, |b, &m| {
+                b.iter(|| {
+                    alloc
+                        .allocate(mech, n, m, black_box(&bids), &attrs)
+                        .expect("valid")
+                        .len()
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(1)).warm_up_time(std::time::Duration::from_millis(300));
-    targets = mechanisms
+    targets = mechanisms, mechanisms_vs_resources
 }
 criterion_main!(benches);

@@ -86,8 +86,8 @@ fn register_font() {
 }
 
 /// The figure's title: the scenario's name, its fixed sizes and UCT's budget.
-fn title(scenario: &Scenario, what: &str) -> String {
-    let mut parts = vec![format!("{}: {what}", scenario.name)];
+fn title(scenario: &Scenario) -> String {
+    let mut parts = vec![scenario.name.clone()];
     let mut sizes = Vec::new();
     if scenario.patients.len() == 1 {
         sizes.push(format!("N={}", scenario.patients[0]));
@@ -107,17 +107,17 @@ fn title(scenario: &Scenario, what: &str) -> String {
     ));
     if scenario.mechanisms.contains(&Method::Uct) {
         let budget = match scenario.uct.budget {
-            Budget::Rollouts(n) => format!("UCT {n} rollouts/decision"),
-            Budget::Millis(ms) => format!("UCT {ms} ms/decision"),
+            Budget::Rollouts(n) => format!("UCT {n} rollouts/step"),
+            Budget::Millis(ms) => format!("UCT {ms} ms/step"),
         };
         let trials = scenario
             .uct
             .trials
-            .map(|t| format!(", {t} trials"))
+            .map(|t| format!(" x {t} trials"))
             .unwrap_or_default();
         parts.push(format!("{budget}{trials}"));
     }
-    parts.join(", ")
+    parts.join(" | ")
 }
 
 const COLOURS: [RGBColor; 8] = [
@@ -175,6 +175,8 @@ fn render(
     })
 }
 
+const REWARD_LABEL: &str = "average reward per patient (mean ± std over draws)";
+
 /// Checks that the scenario can be drawn (one swept parameter at most).
 pub fn check_axis(scenario: &Scenario) -> Result<(), PlotError> {
     Axis::of(scenario).map(|_| ())
@@ -185,10 +187,7 @@ pub fn check_axis(scenario: &Scenario) -> Result<(), PlotError> {
 pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
     let data = series(scenario, rows, axis, |r| (r.mean, r.std));
-    let title = title(
-        scenario,
-        "average reward per patient (mean ± std over draws)",
-    );
+    let title = title(scenario);
     render(
         path,
         |root| {
@@ -196,7 +195,7 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
                 root,
                 &title,
                 axis.label(),
-                "average reward per patient",
+                REWARD_LABEL,
                 &data,
                 false,
             )
@@ -206,7 +205,7 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
                 root,
                 &title,
                 axis.label(),
-                "average reward per patient",
+                REWARD_LABEL,
                 &data,
                 false,
             )
@@ -223,7 +222,7 @@ pub fn plot_step_times(
 ) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
     let data = series(scenario, rows, axis, |r| (r.step_seconds * 1e6, 0.0));
-    let title = title(scenario, "compute time per allocation step");
+    let title = title(scenario);
     render(
         path,
         |root| {
@@ -294,7 +293,7 @@ fn draw_lines<DB: DrawingBackend>(
     }
     let x_pad = ((x_max - x_min) * 0.05).max(0.5);
     let (x_lo, x_hi) = (x_min - x_pad, x_max + x_pad);
-    let title_style = ("sans-serif", 17).into_font();
+    let title_style = ("sans-serif", 15).into_font();
     let mut builder = ChartBuilder::on(&root);
     builder
         .caption(title, title_style)

@@ -144,6 +144,17 @@ impl ZenohArgs {
             "transport/link/rx/max_message_size",
             (2 * MAX_MESSAGE_BYTES).to_string(),
         )?;
+        // A run of a thousand agents is a thousand and one sessions on the
+        // router (the collector too): zenoh's default cap is 1000.
+        set(
+            "--connect",
+            "transport/unicast/max_sessions",
+            "100000".to_string(),
+        )?;
+        if std::env::var_os("AUCMDP_LOWLATENCY").is_some() {
+            set("--connect", "transport/unicast/lowlatency", "true".to_string())?;
+            set("--connect", "transport/unicast/qos/enabled", "false".to_string())?;
+        }
         Ok(config)
     }
 }
