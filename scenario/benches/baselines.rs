@@ -6,27 +6,15 @@
 //! `cargo bench -p scenario --bench baselines`
 
 use agent::Patient;
-use scenario::config::{Horizon, Scenario};
+use scenario::config::{Horizon, SweepPoint};
 use scenario::optimum::{expected_average_reward, Objective};
 use scenario::uct::{decide, Budget, UctConfig};
-use scenario::{Method, Population};
+use scenario::Population;
 use std::time::Instant;
 
 fn population(n: u32, horizon: Horizon, draw: u32) -> Population {
-    let s = Scenario {
-        name: "bench".into(),
-        patients: vec![n],
-        resources: vec![4],
-        conditions: 4,
-        pathway_length: vec![4],
-        horizon,
-        draws: 1,
-        trials: 1,
-        mechanisms: Method::all(),
-        seed: 2013,
-        uct: UctConfig::default(),
-    };
-    Population::draw(s.seed, s.points()[0], draw).expect("valid population")
+    let point = SweepPoint::new(n, 4, 4, 4, horizon.steps(n));
+    Population::draw(2013, point, draw).expect("valid population")
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {

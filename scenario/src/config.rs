@@ -75,6 +75,28 @@ pub struct SweepPoint {
     pub horizon: u32,
 }
 
+impl SweepPoint {
+    /// A point from explicit sizes, for populations built without a scenario
+    /// file (tests, benchmarks, tools).
+    pub fn new(
+        patients: u32,
+        resources: u32,
+        conditions: u32,
+        pathway_length: u32,
+        horizon: u32,
+    ) -> SweepPoint {
+        SweepPoint {
+            point: Point {
+                patients,
+                resources,
+                conditions,
+                pathway_length,
+            },
+            horizon,
+        }
+    }
+}
+
 impl Scenario {
     /// Every point of the sweep: patients, then resources, then pathway
     /// length, each in file order.
@@ -472,7 +494,8 @@ seed = 7
             UctConfig {
                 budget: Budget::Millis(250),
                 exploration: 2.0,
-                threads: 2
+                threads: 2,
+                trials: None,
             }
         );
     }

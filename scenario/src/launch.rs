@@ -286,7 +286,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     for p in &mut procs.0 {
         p.kill();
     }
-    let mut failures: Vec<String> = procs.0.iter().filter_map(Proc::failure).collect();
+    let mut failures = summarize(procs.0.iter().filter_map(Proc::failure).collect());
     if timed_out {
         failures.push(format!(
             "the run did not finish within {} s",
@@ -346,6 +346,18 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         auctioneer_rss_kib: procs.0[0].rss_kib,
         dropped_by_collector,
     })
+}
+
+/// Keeps a failure list readable when hundreds of agents fail alike: past
+/// the first five, one line says how many more there were.
+fn summarize(mut failures: Vec<String>) -> Vec<String> {
+    const SHOWN: usize = 5;
+    if failures.len() > SHOWN + 1 {
+        let more = failures.len() - SHOWN;
+        failures.truncate(SHOWN);
+        failures.push(format!("and {more} more processes failed"));
+    }
+    failures
 }
 
 /// What the auctioneer's log says.

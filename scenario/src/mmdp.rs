@@ -103,26 +103,13 @@ pub fn joint_step(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Horizon, Scenario};
-    use crate::{Method, Population};
+    use crate::Population;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
     fn population(n: u32) -> Population {
-        let s = Scenario {
-            name: "t".into(),
-            patients: vec![n],
-            resources: vec![4],
-            conditions: 2,
-            pathway_length: vec![4],
-            horizon: Horizon::Steps(10),
-            draws: 1,
-            trials: 1,
-            mechanisms: Method::all(),
-            seed: 1,
-            uct: crate::uct::UctConfig::default(),
-        };
-        Population::draw(s.seed, s.points()[0], 0).expect("valid")
+        let point = crate::SweepPoint::new(n, 4, 2, 4, 10);
+        Population::draw(1, point, 0).expect("valid")
     }
 
     #[test]

@@ -332,25 +332,12 @@ fn fill_block(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Horizon, Scenario};
     use crate::uct::{Budget, UctConfig};
     use crate::{Method, Simulator};
 
     fn population(n: u32, tau: u32, draw: u32) -> Population {
-        let s = Scenario {
-            name: "t".into(),
-            patients: vec![n],
-            resources: vec![4],
-            conditions: 4,
-            pathway_length: vec![4],
-            horizon: Horizon::Steps(tau),
-            draws: 1,
-            trials: 1,
-            mechanisms: Method::all(),
-            seed: 17,
-            uct: UctConfig::default(),
-        };
-        Population::draw(s.seed, s.points()[0], draw).expect("valid")
+        let point = crate::SweepPoint::new(n, 4, 4, 4, tau);
+        Population::draw(17, point, draw).expect("valid")
     }
 
     /// Monte Carlo mean and standard error of a method's average reward.

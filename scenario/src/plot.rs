@@ -190,26 +190,8 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
     let title = title(scenario);
     render(
         path,
-        |root| {
-            draw_lines(
-                root,
-                &title,
-                axis.label(),
-                REWARD_LABEL,
-                &data,
-                false,
-            )
-        },
-        |root| {
-            draw_lines(
-                root,
-                &title,
-                axis.label(),
-                REWARD_LABEL,
-                &data,
-                false,
-            )
-        },
+        |root| draw_lines(root, &title, axis.label(), REWARD_LABEL, &data, false),
+        |root| draw_lines(root, &title, axis.label(), REWARD_LABEL, &data, false),
     )
 }
 

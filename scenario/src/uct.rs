@@ -473,28 +473,15 @@ impl<'a> Tree<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Horizon, Scenario};
-    use crate::{Method, Population};
+    use crate::Population;
 
     fn population(n: u32) -> Population {
         population_of(n, 4, 4)
     }
 
     fn population_of(n: u32, resources: u32, conditions: u32) -> Population {
-        let s = Scenario {
-            name: "t".into(),
-            patients: vec![n],
-            resources: vec![resources],
-            conditions,
-            pathway_length: vec![4],
-            horizon: Horizon::PerPatient(5),
-            draws: 1,
-            trials: 1,
-            mechanisms: Method::all(),
-            seed: 3,
-            uct: UctConfig::default(),
-        };
-        Population::draw(s.seed, s.points()[0], 0).expect("valid")
+        let point = crate::SweepPoint::new(n, resources, conditions, 4, 5 * n);
+        Population::draw(3, point, 0).expect("valid")
     }
 
     fn config(rollouts: u64, threads: u32) -> UctConfig {

@@ -151,10 +151,6 @@ impl ZenohArgs {
             "transport/unicast/max_sessions",
             "100000".to_string(),
         )?;
-        if std::env::var_os("AUCMDP_LOWLATENCY").is_some() {
-            set("--connect", "transport/unicast/lowlatency", "true".to_string())?;
-            set("--connect", "transport/unicast/qos/enabled", "false".to_string())?;
-        }
         Ok(config)
     }
 }
