@@ -20,5 +20,5 @@ pub mod seed;
 pub mod solver;
 
 pub use model::{Category, ObtentionCase, PatientModel, ResourceState};
-pub use patient::{Patient, StepOutcome};
+pub use patient::{Patient, Request, StepOutcome};
 pub use solver::Policy;

@@ -17,6 +17,18 @@ pub struct Patient {
     pub discharged: bool,
 }
 
+/// What a mechanism asks of a patient each step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Request {
+    /// A regret or value bid on the eligible resource, made only when the
+    /// regret is positive (the auctions).
+    Bid(BidKind),
+    /// A declaration of the eligible resource, whatever the regret, with an
+    /// amount of 0 that nobody reads (the heuristics, which serve every
+    /// eligible patient; docs/model.md).
+    Eligibility,
+}
+
 /// What one step did to a patient.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepOutcome {
@@ -58,6 +70,26 @@ impl Patient {
             resource,
             amount,
         })
+    }
+
+    /// The patient's answer to `request` at step `t`, or `None` when it has
+    /// nothing to ask for. The simulator and a patient's own process both
+    /// call this, so a bid is formed in one place.
+    pub fn request(
+        &self,
+        model: &PatientModel,
+        policy: &Policy,
+        request: Request,
+        t: u32,
+    ) -> Option<Bid> {
+        match request {
+            Request::Bid(kind) => self.bid(model, policy, kind, t),
+            Request::Eligibility => self.eligible(model).map(|resource| Bid {
+                patient: self.id,
+                resource,
+                amount: 0.0,
+            }),
+        }
     }
 
     /// What the heuristic baselines see of this patient.

@@ -80,6 +80,7 @@ enum Command {
     /// processes over zenoh on this machine. With --json it prints the same
     /// document as `simulate`, then exits non-zero if any process failed.
     Launch {
+        /// The scenario file (TOML).
         file: PathBuf,
         #[command(flatten)]
         size: SizeArgs,
@@ -93,6 +94,7 @@ enum Command {
         #[arg(long)]
         trial: u32,
         #[arg(long)]
+        /// Print exactly one JSON document, the one `simulate --json` prints.
         json: bool,
         /// Join this zenoh router (such as tcp/HOST:7447) instead of making
         /// the auctioneer the router on a free loopback port.

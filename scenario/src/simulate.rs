@@ -11,7 +11,7 @@ use crate::method::Method;
 use crate::population::Population;
 use crate::uct::UctConfig;
 use agent::seed::{health_rng, planner_seed};
-use agent::{Patient, StepOutcome};
+use agent::{Patient, Request, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
 use protocol::{Bid, Grant, PublicAttributes};
 use rand::Rng;
@@ -193,20 +193,14 @@ pub fn collect_bids(
 ) {
     bids.clear();
     attributes.clear();
-    let kind = mechanism.bid_kind();
+    let request = if mechanism.uses_attributes() {
+        Request::Eligibility
+    } else {
+        Request::Bid(mechanism.bid_kind())
+    };
     for (p, model) in patients.iter().zip(&population.patients) {
         attributes.push(p.attributes(model));
-        if mechanism.uses_attributes() {
-            if let Some(resource) = p.eligible(model) {
-                bids.push(Bid {
-                    patient: p.id,
-                    resource,
-                    amount: 0.0,
-                });
-            }
-        } else if let Some(bid) = p.bid(model, &population.policies[p.id as usize], kind, t) {
-            bids.push(bid);
-        }
+        bids.extend(p.request(model, &population.policies[p.id as usize], request, t));
     }
 }
 

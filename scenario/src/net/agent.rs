@@ -13,7 +13,7 @@ use super::{decode_sample, publisher, Drops};
 use crate::config::SweepPoint;
 use crate::population;
 use agent::seed::health_rng;
-use agent::{Patient, Policy};
+use agent::{Patient, Policy, Request};
 use auctioneer::best_free_bid;
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
@@ -431,10 +431,14 @@ fn answer(
     };
     match announce.ask {
         Ask::Single(kind) => {
-            out.bids.extend(patient.bid(model, policy, kind, t));
+            out.bids
+                .extend(patient.request(model, policy, Request::Bid(kind), t));
         }
         Ask::Iterative(kind) => {
-            let bids: Vec<Bid> = patient.bid(model, policy, kind, t).into_iter().collect();
+            let bids: Vec<Bid> = patient
+                .request(model, policy, Request::Bid(kind), t)
+                .into_iter()
+                .collect();
             let free = |r| announce.free.contains(&r);
             let best = best_free_bid(&bids, free);
             out.more = bids
@@ -445,11 +449,8 @@ fn answer(
         Ask::Attributes => {
             // The heuristics serve every eligible patient: the "bid" only
             // declares the eligible resource, exactly as the simulator does.
-            out.bids.extend(patient.eligible(model).map(|resource| Bid {
-                patient: patient.id,
-                resource,
-                amount: 0.0,
-            }));
+            out.bids
+                .extend(patient.request(model, policy, Request::Eligibility, t));
             out.attributes = Some(patient.attributes(model));
         }
     }
