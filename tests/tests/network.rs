@@ -10,7 +10,7 @@ use protocol::wire::{
     Allocation, Announce, Answer, Ask, Finish, Message, Register, Report, Status,
 };
 use protocol::{Bid, BidKind, Health};
-use scenario::launch::{free_port, parse_log};
+use scenario::launch::{free_port, parse_log, ParsedLog};
 use scenario::net::{Mode, ZenohArgs};
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -197,6 +197,42 @@ fn simulate(patients: u32, mechanism: &str, draw: u32, trial: u32) -> String {
     text(&out.stdout)
 }
 
+/// Waits for a spawned process off the async runtime (bounded by
+/// `RUN_TIMEOUT`) and returns its output.
+async fn wait(process: Spawned) -> Output {
+    tokio::task::spawn_blocking(move || process.wait(RUN_TIMEOUT))
+        .await
+        .expect("join")
+}
+
+/// Waits for a spawned process and asserts that it succeeded.
+async fn wait_ok(process: Spawned) -> Output {
+    let out = wait(process).await;
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    out
+}
+
+/// The allocations an auctioneer logged are exactly `scenario simulate`'s.
+fn assert_log_matches_simulate(
+    parsed: &ParsedLog,
+    patients: u32,
+    mechanism: &str,
+    draw: u32,
+    trial: u32,
+) {
+    let expected: serde_json::Value =
+        serde_json::from_str(&simulate(patients, mechanism, draw, trial)).expect("json");
+    let allocations: Vec<serde_json::Value> = parsed
+        .allocations
+        .iter()
+        .map(|(t, g)| serde_json::json!([t, g.patient, g.resource]))
+        .collect();
+    assert_eq!(
+        serde_json::Value::from(allocations),
+        expected["allocations"]
+    );
+}
+
 fn launch(patients: u32, mechanism: &str, draw: u32, trial: u32, extra: &[&str]) -> Spawned {
     Spawned::new(
         "scenario launch",
@@ -307,9 +343,7 @@ async fn registration_hands_out_indices_and_refuses_a_taken_one() {
     assert_eq!(joining.mechanism, "regret-iterative");
 
     let duplicate = agent(&run, 4, Some(0), ep);
-    let out = tokio::task::spawn_blocking(move || duplicate.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
+    let out = wait(duplicate).await;
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(
         text(&out.stderr).contains("patient 0 is taken"),
@@ -324,28 +358,12 @@ async fn registration_hands_out_indices_and_refuses_a_taken_one() {
     .await;
     assert_eq!(running.run, run);
     assert!(!running.allocations.is_empty(), "{running:?}");
-    let out = tokio::task::spawn_blocking(move || auctioneer.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    wait_ok(auctioneer).await;
     for a in std::iter::once(first).chain(others) {
-        let out = tokio::task::spawn_blocking(move || a.wait(RUN_TIMEOUT))
-            .await
-            .expect("join");
-        assert!(out.status.success(), "{}", text(&out.stderr));
+        wait_ok(a).await;
     }
     let parsed = parse_log(&std::fs::read_to_string(&log).expect("log"));
-    let expected: serde_json::Value =
-        serde_json::from_str(&simulate(4, "regret-iterative", 0, 0)).expect("json");
-    let allocations: Vec<serde_json::Value> = parsed
-        .allocations
-        .iter()
-        .map(|(t, g)| serde_json::json!([t, g.patient, g.resource]))
-        .collect();
-    assert_eq!(
-        serde_json::Value::from(allocations),
-        expected["allocations"]
-    );
+    assert_log_matches_simulate(&parsed, 4, "regret-iterative", 0, 0);
     assert!(parsed.finished);
 }
 
@@ -433,15 +451,9 @@ async fn the_compose_topology_runs_on_localhost() {
             )
         })
         .collect();
-    let out = tokio::task::spawn_blocking(move || auctioneer.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    wait_ok(auctioneer).await;
     for a in agents {
-        let out = tokio::task::spawn_blocking(move || a.wait(RUN_TIMEOUT))
-            .await
-            .expect("join");
-        assert!(out.status.success(), "{}", text(&out.stderr));
+        wait_ok(a).await;
     }
     let flag = |name: &str| {
         auctioneer_cmd
@@ -454,17 +466,7 @@ async fn the_compose_topology_runs_on_localhost() {
     assert!(parsed.finished);
     let draw: u32 = flag("draw").parse().expect("draw");
     let trial: u32 = flag("trial").parse().expect("trial");
-    let expected: serde_json::Value =
-        serde_json::from_str(&simulate(patients, &flag("mechanism"), draw, trial)).expect("json");
-    let allocations: Vec<serde_json::Value> = parsed
-        .allocations
-        .iter()
-        .map(|(t, g)| serde_json::json!([t, g.patient, g.resource]))
-        .collect();
-    assert_eq!(
-        serde_json::Value::from(allocations),
-        expected["allocations"]
-    );
+    assert_log_matches_simulate(&parsed, patients, &flag("mechanism"), draw, trial);
 }
 
 /// Issue 3, item 3: an auctioneer whose agents never come ends with a clear
@@ -549,9 +551,7 @@ async fn an_agent_killed_mid_run_is_out_for_good() {
         .status()
         .expect("kill runs");
     assert!(kill.success());
-    let out = tokio::task::spawn_blocking(move || launched.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
+    let out = wait(launched).await;
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("agent 3 failed"), "{err}");
@@ -755,9 +755,7 @@ async fn launch_under_fire(mechanism: &str, garbage: bool, replay: bool) -> (Out
             "15",
         ],
     );
-    let out = tokio::task::spawn_blocking(move || launched.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
+    let out = wait(launched).await;
     stop.store(true, Ordering::Relaxed);
     for task in [injector, replayer].into_iter().flatten() {
         tokio::time::timeout(Duration::from_secs(30), task)
@@ -860,9 +858,7 @@ async fn an_agent_drops_bogus_registration_replies() {
             .args(["--patient", "1", "--join-timeout", "3"])
             .args(["--connect", &router.endpoint]),
     );
-    let out = tokio::task::spawn_blocking(move || lone.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
+    let out = wait(lone).await;
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("no auctioneer answered"), "{err}");
@@ -1096,23 +1092,10 @@ async fn an_agent_plans_with_a_model_file() {
             .args(["--connect", ep]),
     );
     for p in [auctioneer, plain, from_file] {
-        let out = tokio::task::spawn_blocking(move || p.wait(RUN_TIMEOUT))
-            .await
-            .expect("join");
-        assert!(out.status.success(), "{}", text(&out.stderr));
+        wait_ok(p).await;
     }
     let parsed = parse_log(&std::fs::read_to_string(&log).expect("log"));
-    let expected: serde_json::Value =
-        serde_json::from_str(&simulate(2, "regret-iterative", 0, 0)).expect("json");
-    let allocations: Vec<serde_json::Value> = parsed
-        .allocations
-        .iter()
-        .map(|(t, g)| serde_json::json!([t, g.patient, g.resource]))
-        .collect();
-    assert_eq!(
-        serde_json::Value::from(allocations),
-        expected["allocations"]
-    );
+    assert_log_matches_simulate(&parsed, 2, "regret-iterative", 0, 0);
 }
 
 /// Issue 3, item 3: an agent that is frozen (SIGSTOP) keeps its liveliness
@@ -1161,15 +1144,9 @@ async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
     signal("-STOP");
     tokio::time::sleep(Duration::from_millis(1500)).await;
     signal("-CONT");
-    let out = tokio::task::spawn_blocking(move || auctioneer.wait(RUN_TIMEOUT))
-        .await
-        .expect("join");
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    wait_ok(auctioneer).await;
     for a in agents {
-        let out = tokio::task::spawn_blocking(move || a.wait(RUN_TIMEOUT))
-            .await
-            .expect("join");
-        assert!(out.status.success(), "{}", text(&out.stderr));
+        wait_ok(a).await;
     }
     let log = std::fs::read_to_string(&log).expect("log");
     let events: Vec<serde_json::Value> = log
