@@ -230,6 +230,11 @@ impl Scenario {
             Some(toml::Value::Table(t)) => uct(t).map_err(|(f, m)| err(&format!("uct.{f}"), m))?,
             Some(v) => return Err(err("uct", format!("expected a table, found {}", show(v)))),
         };
+        if mechanisms.contains(&Method::Uct) {
+            for &n in &patients {
+                crate::uct::check_patients(n).map_err(|m| err("patients", m))?;
+            }
+        }
         if let Some(t) = uct.trials {
             if t > trials {
                 return Err(err(
@@ -498,6 +503,18 @@ seed = 7
                 trials: None,
             }
         );
+    }
+
+    #[test]
+    fn uct_refuses_populations_it_cannot_key() {
+        let text = GOOD
+            .replace("patients = [2, 3]", "patients = [2, 65]")
+            .replace("\"fcfs\"]", "\"uct\"]");
+        let msg = parse(&text).expect_err("65 patients with uct");
+        assert!(msg.contains("`patients`") && msg.contains("65"), "{msg}");
+        // Without uct the same sizes are fine.
+        let text = GOOD.replace("patients = [2, 3]", "patients = [2, 65]");
+        assert!(parse(&text).is_ok());
     }
 
     /// Each bad input and the words its one-line error must contain.

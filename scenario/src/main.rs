@@ -414,6 +414,10 @@ fn simulate(
             scenario.trials
         )));
     }
+    if method == Method::Uct {
+        scenario::uct::check_patients(size.patients)
+            .map_err(|m| input(format!("--patients: {m}")))?;
+    }
     let population = population(file, &scenario, size, draw)?;
     let outcome = Simulator::with_uct(scenario.uct).run(&population, method, trial, true)?;
     if json {

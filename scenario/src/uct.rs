@@ -79,6 +79,17 @@ pub struct SearchStats {
 /// The most patients a tree can key (two bits of health each in a `u128`).
 pub const MAX_PATIENTS: usize = 64;
 
+/// Refuses populations UCT cannot key: more than [`MAX_PATIENTS`].
+pub fn check_patients(patients: u32) -> Result<(), String> {
+    if patients as usize > MAX_PATIENTS {
+        Err(format!(
+            "{patients} patients: uct supports at most {MAX_PATIENTS}"
+        ))
+    } else {
+        Ok(())
+    }
+}
+
 /// One decision: the joint action UCT picks in `patients`' joint state at step
 /// `t` of `horizon`.
 pub fn decide(
@@ -92,6 +103,16 @@ pub fn decide(
 ) -> (Vec<Grant>, SearchStats) {
     let space = ActionSpace::new(patients, models, n_resources);
     let mut grants = Vec::new();
+    if patients.len() > MAX_PATIENTS {
+        // Scenario files and the command line refuse such sizes before a run
+        // starts (`check_patients`); a caller that skips the check gets no
+        // search rather than a tree whose states collide.
+        tracing::error!(
+            patients = patients.len(),
+            "uct supports at most {MAX_PATIENTS} patients; allocating nothing"
+        );
+        return (grants, SearchStats::default());
+    }
     if space.count() <= 1 || t >= horizon {
         return (
             grants,
