@@ -217,10 +217,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     if temp_log {
         let _ = std::fs::remove_file(&log);
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
+    let runtime = crate::net::runtime(1)?;
 
     let mut procs = Procs(Vec::with_capacity(n + 1));
     let mut auctioneer = Command::new(&auctioneer_bin);

@@ -47,22 +47,7 @@ enum Command {
         plot_time: Option<PathBuf>,
     },
     /// Run one trial of one mechanism and print every reward and allocation.
-    Simulate {
-        file: PathBuf,
-        #[command(flatten)]
-        size: SizeArgs,
-        /// The mechanism, by name (regret-iterative, fcfs, ...).
-        #[arg(long)]
-        mechanism: String,
-        /// The draw index, below the scenario's `draws`.
-        #[arg(long)]
-        draw: u32,
-        /// The trial index, below the scenario's `trials`.
-        #[arg(long)]
-        trial: u32,
-        #[arg(long)]
-        json: bool,
-    },
+    Simulate(TrialArgs),
     /// Print one patient's drawn model and its solved MDP.
     Inspect {
         file: PathBuf,
@@ -79,46 +64,7 @@ enum Command {
     /// Run one trial as real processes: the auctioneer and N agent
     /// processes over zenoh on this machine. With --json it prints the same
     /// document as `simulate`, then exits non-zero if any process failed.
-    Launch {
-        /// The scenario file (TOML).
-        file: PathBuf,
-        #[command(flatten)]
-        size: SizeArgs,
-        /// The mechanism, by name (regret-iterative, fcfs, ...).
-        #[arg(long)]
-        mechanism: String,
-        /// The draw index, below the scenario's `draws`.
-        #[arg(long)]
-        draw: u32,
-        /// The trial index, below the scenario's `trials`.
-        #[arg(long)]
-        trial: u32,
-        #[arg(long)]
-        /// Print exactly one JSON document, the one `simulate --json` prints.
-        json: bool,
-        /// Join this zenoh router (such as tcp/HOST:7447) instead of making
-        /// the auctioneer the router on a free loopback port.
-        #[arg(long, value_name = "ENDPOINT")]
-        connect: Option<String>,
-        /// The run id (default: a fresh one).
-        #[arg(long)]
-        run: Option<String>,
-        /// Keep the auctioneer's JSON-lines log in FILE.
-        #[arg(long, value_name = "FILE")]
-        log: Option<PathBuf>,
-        /// Milliseconds to pause between steps, to watch a run.
-        #[arg(long, value_name = "MS", default_value_t = 0)]
-        pace_ms: u64,
-        /// Milliseconds a round waits for an agent before taking it as resigned.
-        #[arg(long, value_name = "MS", default_value_t = 10_000)]
-        round_timeout_ms: u64,
-        /// Seconds the auctioneer waits for every agent to join.
-        #[arg(long, value_name = "SECONDS", default_value_t = 120)]
-        join_timeout: u64,
-        /// Seconds the whole run may take before every process is stopped.
-        #[arg(long, value_name = "SECONDS", default_value_t = 1800)]
-        timeout: u64,
-    },
+    Launch(LaunchArgs),
     /// Run a plain zenoh router (multicast scouting off) until SIGINT or
     /// SIGTERM, for runs whose processes are its clients.
     Router {
@@ -215,14 +161,7 @@ fn run(cli: Cli) -> Result<()> {
             plot.as_deref(),
             plot_time.as_deref(),
         ),
-        Command::Simulate {
-            file,
-            size,
-            mechanism,
-            draw,
-            trial,
-            json,
-        } => simulate(&file, &size, &mechanism, draw, trial, json),
+        Command::Simulate(args) => simulate(&args),
         Command::Inspect {
             file,
             size,
@@ -230,35 +169,7 @@ fn run(cli: Cli) -> Result<()> {
             patient,
             json,
         } => inspect(&file, &size, draw, patient, json),
-        Command::Launch {
-            file,
-            size,
-            mechanism,
-            draw,
-            trial,
-            json,
-            connect,
-            run,
-            log,
-            pace_ms,
-            round_timeout_ms,
-            join_timeout,
-            timeout,
-        } => launch(LaunchArgs {
-            file,
-            size,
-            mechanism,
-            draw,
-            trial,
-            json,
-            connect,
-            run,
-            log,
-            pace_ms,
-            round_timeout_ms,
-            join_timeout,
-            timeout,
-        }),
+        Command::Launch(args) => launch(args),
         Command::Router { zenoh } => router(&zenoh),
         Command::Optimum { file, json } => optimum(&file, json),
         Command::Allocate {
@@ -396,14 +307,16 @@ fn population(file: &Path, scenario: &Scenario, size: &SizeArgs, draw: u32) -> R
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
 
-fn simulate(
-    file: &Path,
-    size: &SizeArgs,
-    mechanism: &str,
-    draw: u32,
-    trial: u32,
-    json: bool,
-) -> Result<()> {
+fn simulate(args: &TrialArgs) -> Result<()> {
+    let TrialArgs {
+        file,
+        size,
+        mechanism,
+        draw,
+        trial,
+        json,
+    } = args;
+    let (file, draw, trial, json) = (file.as_path(), *draw, *trial, *json);
     let scenario = Scenario::load(file)?;
     let method = method(mechanism)?;
     if trial >= scenario.trials {
@@ -623,40 +536,74 @@ fn allocate(mechanism: &str, file: &Path, json: bool) -> Result<()> {
     Ok(())
 }
 
-/// `scenario launch`'s flags, as parsed.
-struct LaunchArgs {
+/// One trial of one mechanism on one draw: what `simulate` and `launch` share.
+#[derive(clap::Args, Debug)]
+struct TrialArgs {
+    /// The scenario file (TOML).
     file: PathBuf,
+    #[command(flatten)]
     size: SizeArgs,
+    /// The mechanism, by name (regret-iterative, fcfs, ...).
+    #[arg(long)]
     mechanism: String,
+    /// The draw index, below the scenario's `draws`.
+    #[arg(long)]
     draw: u32,
+    /// The trial index, below the scenario's `trials`.
+    #[arg(long)]
     trial: u32,
+    /// Print exactly one JSON document (`launch` prints the one `simulate`
+    /// prints).
+    #[arg(long)]
     json: bool,
+}
+
+/// `scenario launch`'s flags: the trial, and how the processes connect.
+#[derive(clap::Args, Debug)]
+struct LaunchArgs {
+    #[command(flatten)]
+    trial: TrialArgs,
+    /// Join this zenoh router (such as tcp/HOST:7447) instead of making
+    /// the auctioneer the router on a free loopback port.
+    #[arg(long, value_name = "ENDPOINT")]
     connect: Option<String>,
+    /// The run id (default: a fresh one).
+    #[arg(long)]
     run: Option<String>,
+    /// Keep the auctioneer's JSON-lines log in FILE.
+    #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
+    /// Milliseconds to pause between steps, to watch a run.
+    #[arg(long, value_name = "MS", default_value_t = 0)]
     pace_ms: u64,
+    /// Milliseconds a round waits for an agent before taking it as resigned.
+    #[arg(long, value_name = "MS", default_value_t = 10_000)]
     round_timeout_ms: u64,
+    /// Seconds the auctioneer waits for every agent to join.
+    #[arg(long, value_name = "SECONDS", default_value_t = 120)]
     join_timeout: u64,
+    /// Seconds the whole run may take before every process is stopped.
+    #[arg(long, value_name = "SECONDS", default_value_t = 1800)]
     timeout: u64,
 }
 
 fn launch(args: LaunchArgs) -> Result<()> {
     use scenario::launch::{self, LaunchConfig};
-    let scenario = Scenario::load(&args.file)?;
-    let method = method(&args.mechanism)?;
+    let scenario = Scenario::load(&args.trial.file)?;
+    let method = method(&args.trial.mechanism)?;
     let Method::Auction(mechanism) = method else {
         bail!(input(format!(
             "--mechanism: {method} is a centralised planner that reads every patient's model; launch runs the bid mechanisms only"
         )));
     };
     let trial = scenario::net::Trial::resolve(
-        &args.file,
+        &args.trial.file,
         scenario,
-        args.size.patients,
-        args.size.resources,
-        args.size.pathway_length,
-        args.draw,
-        args.trial,
+        args.trial.size.patients,
+        args.trial.size.resources,
+        args.trial.size.pathway_length,
+        args.trial.draw,
+        args.trial.trial,
     )
     .map_err(input)?;
     let run = match &args.run {
@@ -670,14 +617,14 @@ fn launch(args: LaunchArgs) -> Result<()> {
     }
     // The processes read the scenario file themselves, perhaps from another
     // working directory.
-    let scenario_path = std::fs::canonicalize(&args.file)
-        .with_context(|| format!("resolving {}", args.file.display()))?;
+    let scenario_path = std::fs::canonicalize(&args.trial.file)
+        .with_context(|| format!("resolving {}", args.trial.file.display()))?;
     let config = LaunchConfig {
         scenario_path,
         point: trial.point,
         mechanism,
-        draw: args.draw,
-        trial: args.trial,
+        draw: args.trial.draw,
+        trial: args.trial.trial,
         connect: args.connect,
         run,
         log: args.log,
@@ -699,21 +646,21 @@ fn launch(args: LaunchArgs) -> Result<()> {
             }
         );
     }
-    if args.json {
+    if args.trial.json {
         print_json(&report::simulate_json(
-            args.size.patients,
+            args.trial.size.patients,
             method,
-            args.draw,
-            args.trial,
+            args.trial.draw,
+            args.trial.trial,
             &out.outcome,
         ))?;
     } else {
         println!(
             "{method}: N = {}, draw {}, trial {}, {} agent processes: average reward per patient {:.3}",
-            args.size.patients,
-            args.draw,
-            args.trial,
-            args.size.patients,
+            args.trial.size.patients,
+            args.trial.draw,
+            args.trial.trial,
+            args.trial.size.patients,
             out.outcome.average_reward()
         );
         for (i, r) in out.outcome.rewards.iter().enumerate() {
@@ -743,10 +690,6 @@ fn router(zenoh: &scenario::net::ZenohArgs) -> Result<()> {
     zenoh
         .config(scenario::net::Mode::Router)
         .map_err(|e| input(e.to_string()))?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the runtime")?;
+    let runtime = scenario::net::runtime(2).context("starting the runtime")?;
     runtime.block_on(scenario::router::run(zenoh))
 }

@@ -129,11 +129,7 @@ fn main() -> ExitCode {
         join_timeout: Duration::from_secs(cli.join_timeout),
         idle_timeout: Duration::from_secs(cli.idle_timeout),
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
+    let runtime = match scenario::net::runtime(1) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");

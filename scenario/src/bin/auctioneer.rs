@@ -97,11 +97,7 @@ fn main() -> ExitCode {
         wait_collector: cli.wait_collector,
         log: cli.log,
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let runtime = match scenario::net::runtime(2) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");

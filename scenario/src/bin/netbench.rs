@@ -211,10 +211,7 @@ fn mean(values: &[u64]) -> f64 {
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?)
+    Ok(scenario::net::runtime(1)?)
 }
 
 /// The echo side of the round trip: a router process.

@@ -176,20 +176,32 @@ struct Core {
 }
 
 impl Core {
-    fn announce(&mut self, a: &Announce, drops: &Drops) -> Result<(), AgentError> {
-        let id = self.patient.id;
-        if a.step < self.next_step {
-            drops.ignore(
-                &self.keys.announce(),
-                format!("announcement of past step {}", a.step),
-            );
-            return Ok(());
+    /// Whether a message for `step` is for the current step: a past step is
+    /// ignored (and counted), a future one means this agent missed a step.
+    fn is_current(
+        &self,
+        step: u32,
+        key: &str,
+        what: &str,
+        drops: &Drops,
+    ) -> Result<bool, AgentError> {
+        if step < self.next_step {
+            drops.ignore(key, format!("{what} of past step {step}"));
+            return Ok(false);
         }
-        if a.step > self.next_step {
+        if step > self.next_step {
             return Err(AgentError::Missed {
                 expected: self.next_step,
-                found: a.step,
+                found: step,
             });
+        }
+        Ok(true)
+    }
+
+    fn announce(&mut self, a: &Announce, drops: &Drops) -> Result<(), AgentError> {
+        let id = self.patient.id;
+        if !self.is_current(a.step, &self.keys.announce(), "announcement", drops)? {
+            return Ok(());
         }
         if self.patient.discharged || a.granted.iter().any(|g| g.patient == id) {
             return Ok(());
@@ -200,18 +212,8 @@ impl Core {
 
     fn allocation(&mut self, al: &Allocation, drops: &Drops) -> Result<(), AgentError> {
         let id = self.patient.id;
-        if al.step < self.next_step {
-            drops.ignore(
-                &self.keys.alloc(),
-                format!("allocation of past step {}", al.step),
-            );
+        if !self.is_current(al.step, &self.keys.alloc(), "allocation", drops)? {
             return Ok(());
-        }
-        if al.step > self.next_step {
-            return Err(AgentError::Missed {
-                expected: self.next_step,
-                found: al.step,
-            });
         }
         let granted = al.grants.iter().any(|g| g.patient == id);
         let u: f64 = self.stream.random();

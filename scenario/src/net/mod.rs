@@ -173,6 +173,16 @@ fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), ConfigError> {
 }
 
 /// Logs to stderr, `warn` and above unless `RUST_LOG` says otherwise.
+/// The tokio runtime every networked process runs on: multi-thread, since
+/// zenoh panics on a current-thread runtime, with `worker_threads` workers
+/// (agents use one, to stay light at hundreds of processes per machine).
+pub fn runtime(worker_threads: usize) -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(worker_threads)
+        .enable_all()
+        .build()
+}
+
 pub fn init_tracing() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
