@@ -18,8 +18,10 @@ use scenario::net::{Mode, ZenohArgs};
 use scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
+use zenoh::Wait;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -42,6 +44,9 @@ struct Cli {
     /// Round trips measured for the raw zenoh figure.
     #[arg(long, default_value_t = 2000)]
     pings: u32,
+    /// Fan-out round trips measured for each size.
+    #[arg(long, default_value_t = 1000)]
+    fanouts: u32,
     /// The mechanism of every launch.
     #[arg(long, default_value = "regret-iterative")]
     mechanism: String,
@@ -53,6 +58,15 @@ enum Sub {
     Pong {
         #[arg(long)]
         listen: String,
+    },
+    /// Internal: a client that answers every `bench/fan/ping` on
+    /// `bench/fan/pong/<index>`, from the subscriber's callback, with the
+    /// agent's thread layout.
+    Echo {
+        #[arg(long)]
+        connect: String,
+        #[arg(long)]
+        index: u32,
     },
 }
 
@@ -74,8 +88,10 @@ seed = 2026
 fn main() -> Result<()> {
     scenario::net::init_tracing();
     let cli = Cli::parse();
-    if let Some(Sub::Pong { listen }) = &cli.command {
-        return pong(listen);
+    match &cli.command {
+        Some(Sub::Pong { listen }) => return pong(listen),
+        Some(Sub::Echo { connect, index }) => return echo(connect, *index),
+        None => {}
     }
     let mechanism = Mechanism::from_name(&cli.mechanism)
         .with_context(|| format!("--mechanism: unknown mechanism \"{}\"", cli.mechanism))?;
@@ -105,6 +121,25 @@ fn main() -> Result<()> {
         mean(&rtt)
     );
     let rtt_p50 = percentile(&rtt, 50.0).max(1);
+
+    println!("## zenoh raw fan-out round trip\n");
+    println!(
+        "A router process puts a small payload; N client processes, with the agent's thread layout, echo it from their subscriber's callback; the time until every echo is back. The floor of one round of the protocol with N agents.\n"
+    );
+    println!(
+        "| N echo processes | round trips | p50 | p99 | p50 / raw RTT p50 |\n|---|---|---|---|---|"
+    );
+    for &n in &cli.sizes {
+        let times = fanout(n, cli.fanouts)?;
+        println!(
+            "| {n} | {} | {} µs | {} µs | {:.2}x |",
+            times.len(),
+            percentile(&times, 50.0),
+            percentile(&times, 99.0),
+            percentile(&times, 50.0) as f64 / rtt_p50 as f64
+        );
+    }
+    println!();
 
     println!("## One step (all rounds, announcement to allocation)\n");
     println!("| N agents | launches | steps | step p50 | step p99 | p50 / raw RTT p50 | agent RSS median | agent RSS max | auctioneer RSS |");
@@ -214,39 +249,43 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(scenario::net::runtime(1)?)
 }
 
-/// The echo side of the round trip: a router process.
+/// The echo side of the raw round trip, as zenoh's own `z_pong` does it: a
+/// router process that puts every ping back from the subscriber's
+/// callback, with zenoh's default thread layout.
 fn pong(listen: &str) -> Result<()> {
-    runtime()?.block_on(async {
+    let rt = runtime()?;
+    let session = rt.block_on(async {
         let args = ZenohArgs {
             listen: vec![listen.to_string()],
             ..ZenohArgs::default()
         };
-        let session = scenario::net::open(&args, Mode::Router).await?;
-        let publisher = session
-            .declare_publisher("bench/pong")
-            .congestion_control(CongestionControl::Block)
-            .express(true)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let subscriber = session
-            .declare_subscriber("bench/ping")
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        while let Ok(sample) = subscriber.recv_async().await {
+        scenario::net::open(&args, Mode::Router).await
+    })?;
+    let publisher = session
+        .declare_publisher("bench/pong")
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let _subscriber = session
+        .declare_subscriber("bench/ping")
+        .callback(move |sample| {
             let payload = sample.payload().to_bytes().into_owned();
             if payload == b"stop" {
-                break;
+                let _ = tx.send(());
+            } else {
+                let _ = publisher.put(payload).wait();
             }
-            publisher
-                .put(payload)
-                .await
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-        }
-        anyhow::Ok(())
-    })
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _ = rx.recv();
+    Ok(())
 }
 
-/// Round trips to a `pong` child process, in microseconds.
+/// Round trips to a `pong` child process, in microseconds, as zenoh's own
+/// `z_ping` measures them: a client puts and waits, blocking, for the echo.
 fn ping(count: u32) -> Result<Vec<u64>> {
     let endpoint = format!("tcp/127.0.0.1:{}", launch::free_port()?);
     let exe: PathBuf = std::env::current_exe()?;
@@ -255,49 +294,51 @@ fn ping(count: u32) -> Result<Vec<u64>> {
         .stdin(Stdio::null())
         .spawn()
         .context("starting the pong process")?;
-    let result = runtime()?.block_on(async {
-        let session = scenario::net::open(&ZenohArgs::client(&endpoint), Mode::Client).await?;
+    let result = (|| {
+        let rt = runtime()?;
+        let session = rt.block_on(scenario::net::open(
+            &ZenohArgs::client(&endpoint),
+            Mode::Client,
+        ))?;
         let publisher = session
             .declare_publisher("bench/ping")
             .congestion_control(CongestionControl::Block)
             .express(true)
-            .await
+            .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let subscriber = session
             .declare_subscriber("bench/pong")
-            .await
+            .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let put = |payload: Vec<u8>| {
+            publisher
+                .put(payload)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("{e}"))
+        };
         // Until the echo works, a ping can fall on nobody: retry the first.
         let deadline = Instant::now() + Duration::from_secs(30);
         loop {
-            publisher
-                .put(b"warmup".to_vec())
-                .await
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            if tokio::time::timeout(Duration::from_millis(200), subscriber.recv_async())
-                .await
-                .is_ok()
-            {
+            put(b"warmup".to_vec())?;
+            if let Ok(Some(_)) = subscriber.recv_timeout(Duration::from_millis(200)) {
                 break;
             }
             if Instant::now() > deadline {
                 bail!("the pong process did not answer within 30 s");
             }
         }
+        std::thread::sleep(Duration::from_millis(100));
         while subscriber.try_recv().ok().flatten().is_some() {}
         let mut rtt = Vec::with_capacity(count as usize);
         for i in 0..count + 100 {
             let payload = i.to_le_bytes().to_vec();
             let started = Instant::now();
-            publisher
-                .put(payload.clone())
-                .await
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            put(payload.clone())?;
             loop {
-                let sample = tokio::time::timeout(Duration::from_secs(5), subscriber.recv_async())
-                    .await
-                    .context("a ping got no pong within 5 s")?
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let sample = subscriber
+                    .recv_timeout(Duration::from_secs(5))
+                    .map_err(|e| anyhow::anyhow!("{e}"))?
+                    .context("a ping got no pong within 5 s")?;
                 if sample.payload().to_bytes().as_ref() == payload.as_slice() {
                     break;
                 }
@@ -307,12 +348,141 @@ fn ping(count: u32) -> Result<Vec<u64>> {
                 rtt.push(started.elapsed().as_micros() as u64);
             }
         }
-        let _ = publisher.put(b"stop".to_vec()).await;
-        tokio::time::sleep(Duration::from_millis(100)).await;
-        let _ = session.close().await;
+        let _ = put(b"stop".to_vec());
+        std::thread::sleep(Duration::from_millis(100));
+        let _ = session.close().wait();
         Ok(rtt)
-    });
+    })();
     let _ = child.kill();
     let _ = child.wait();
     result
+}
+
+/// One echo process of the fan-out measurement.
+fn echo(connect: &str, index: u32) -> Result<()> {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", scenario::net::AGENT_ZENOH_RUNTIME);
+    }
+    runtime()?.block_on(async {
+        let session = scenario::net::open(&ZenohArgs::client(connect), Mode::Client).await?;
+        // The agent's publisher, on the agent's thread layout.
+        let publisher =
+            scenario::net::batched_publisher(&session, format!("bench/fan/pong/{index}")).await?;
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<()>();
+        let _sub = session
+            .declare_subscriber("bench/fan/ping")
+            .callback(move |sample| {
+                let payload = sample.payload().to_bytes().into_owned();
+                if payload == b"stop" {
+                    let _ = tx.send(());
+                    return;
+                }
+                let _ = publisher.put(payload).wait();
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let _ = rx.recv().await;
+        let _ = session.close().await;
+        anyhow::Ok(())
+    })
+}
+
+/// Round trips from a router to `n` echo client processes: the time from a
+/// put until every echo has come back, in microseconds. The floor of one
+/// round of the protocol with `n` agents.
+fn fanout(n: u32, count: u32) -> Result<Vec<u64>> {
+    let endpoint = format!("tcp/127.0.0.1:{}", launch::free_port()?);
+    let exe: PathBuf = std::env::current_exe()?;
+    runtime()?.block_on(async {
+        let args = ZenohArgs {
+            listen: vec![endpoint.clone()],
+            ..ZenohArgs::default()
+        };
+        let session = scenario::net::open(&args, Mode::Router).await?;
+        let publisher = session
+            .declare_publisher("bench/fan/ping")
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // As the auctioneer does: the callback counts the echoes of the
+        // current ping and wakes the main task once, when all are back.
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u32>();
+        let current: Arc<Mutex<(u32, u32)>> = Arc::new(Mutex::new((u32::MAX, 0)));
+        let c = current.clone();
+        let _sub = session
+            .declare_subscriber("bench/fan/pong/*")
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let Ok(b) = <[u8; 4]>::try_from(bytes.as_ref()) else {
+                    return;
+                };
+                let mut cur = c.lock().unwrap_or_else(|p| p.into_inner());
+                if u32::from_le_bytes(b) == cur.0 {
+                    cur.1 += 1;
+                    if cur.1 == n {
+                        let _ = tx.send(cur.0);
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut children = Vec::new();
+        for i in 0..n {
+            children.push(
+                Command::new(&exe)
+                    .args(["echo", "--connect", &endpoint, "--index", &i.to_string()])
+                    .stdin(Stdio::null())
+                    .spawn()
+                    .context("starting an echo process")?,
+            );
+        }
+        let ping = |seq: u32| {
+            *current.lock().unwrap_or_else(|p| p.into_inner()) = (seq, 0);
+            publisher.put(seq.to_le_bytes().to_vec()).wait()
+        };
+        // Until every echo answers, repeat a warm-up ping.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut seq: u32 = u32::MAX - 1;
+        loop {
+            ping(seq).map_err(|e| anyhow::anyhow!("{e}"))?;
+            if let Ok(Some(s)) = tokio::time::timeout(Duration::from_millis(300), rx.recv()).await {
+                if s == seq {
+                    break;
+                }
+            }
+            if Instant::now() > deadline {
+                bail!("the echo processes did not all answer within 60 s");
+            }
+            seq -= 1;
+        }
+        // Let stragglers of the warm-up land.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        while rx.try_recv().is_ok() {}
+        let mut times = Vec::with_capacity(count as usize);
+        for i in 0..count + 100 {
+            let started = Instant::now();
+            ping(i).map_err(|e| anyhow::anyhow!("{e}"))?;
+            loop {
+                let s = tokio::time::timeout(Duration::from_secs(5), rx.recv())
+                    .await
+                    .context("an echo did not come back within 5 s")?
+                    .context("the echo subscriber closed")?;
+                if s == i {
+                    break;
+                }
+            }
+            if i >= 100 {
+                times.push(started.elapsed().as_micros() as u64);
+            }
+        }
+        let _ = publisher.put(b"stop".to_vec()).await;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        for mut c in children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        let _ = session.close().await;
+        Ok(times)
+    })
 }

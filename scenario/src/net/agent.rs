@@ -9,7 +9,7 @@
 //! and `sickest-first` also its public attributes) and its reports. Its
 //! model and policy never do.
 
-use super::{decode_sample, publisher, Drops};
+use super::{batched_publisher, decode_sample, Drops};
 use crate::config::SweepPoint;
 use crate::population;
 use agent::seed::health_rng;
@@ -362,8 +362,8 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         config.trial,
         id,
     );
-    let bid_pub = publisher(session, keys.bid(id)).await?;
-    let report_pub = publisher(session, keys.report(id)).await?;
+    let bid_pub = batched_publisher(session, keys.bid(id)).await?;
+    let report_pub = batched_publisher(session, keys.report(id)).await?;
     *lock(&shared) = Some(Core {
         keys: keys.clone(),
         patient: Patient::admit(id),

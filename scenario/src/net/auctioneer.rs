@@ -8,17 +8,16 @@
 //! round's deadline: an agent still silent then is taken as resigned for the
 //! round, and an agent whose liveliness token goes away is out for good.
 //!
-//! The bookkeeping ([`Registry`], [`RoundBook`], [`validate_answer`]) is pure
-//! and tested here without zenoh.
+//! The bookkeeping is pure and tested without zenoh: [`Registry`] here, the
+//! rounds in [`super::rounds`] ([`StepMachine`], `RoundBook`,
+//! `validate_answer`).
 
+use super::rounds::{Next, Offer, StepMachine};
 use super::{decode_payload, decode_sample, publisher, put, Drops};
-use auctioneer::{Allocator, IterativeAuction, Mechanism};
+use auctioneer::Mechanism;
 use protocol::keys::{Family, Keys, RunId};
-use protocol::wire::{
-    Allocation, Announce, Answer, Ask, Finish, Message, Register, Registration, Report, RunCheck,
-    Status,
-};
-use protocol::{Bid, Grant, Health, PatientId, PublicAttributes, ResourceId};
+use protocol::wire::{Answer, Finish, Message, Register, Registration, Report, RunCheck, Status};
+use protocol::{Grant, PatientId};
 use serde_json::json;
 use std::collections::BTreeSet;
 use std::fs::File;
@@ -160,209 +159,133 @@ impl Registry {
     }
 }
 
-/// What happened to an answer offered to a round.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Offer {
-    Accepted,
-    /// A second answer of the same patient to the same round.
-    Duplicate,
-    /// An answer to an earlier round or step.
-    Late,
-    /// An answer to a round that has not been announced.
-    Early,
-    /// An answer from a patient this round does not wait for.
-    NotExpected,
-}
-
-/// One round's answers: who it waits for, who answered.
-#[derive(Clone, Debug, Default)]
-pub struct RoundBook {
-    step: u32,
-    round: u32,
-    waiting: BTreeSet<PatientId>,
-    answered: BTreeSet<PatientId>,
-    answers: Vec<Answer>,
-}
-
-impl RoundBook {
-    pub fn open(step: u32, round: u32, waiting: BTreeSet<PatientId>) -> RoundBook {
-        RoundBook {
-            step,
-            round,
-            waiting,
-            answered: BTreeSet::new(),
-            answers: Vec::new(),
-        }
-    }
-
-    /// Records `answer` if it is the first of an expected patient to this
-    /// round; anything else is left out.
-    pub fn offer(&mut self, answer: Answer) -> Offer {
-        match (answer.step, answer.round).cmp(&(self.step, self.round)) {
-            std::cmp::Ordering::Less => return Offer::Late,
-            std::cmp::Ordering::Greater => return Offer::Early,
-            std::cmp::Ordering::Equal => {}
-        }
-        if self.answered.contains(&answer.patient) {
-            return Offer::Duplicate;
-        }
-        if !self.waiting.remove(&answer.patient) {
-            return Offer::NotExpected;
-        }
-        self.answered.insert(answer.patient);
-        self.answers.push(answer);
-        Offer::Accepted
-    }
-
-    /// Stops waiting for `patient` (it left, or its deadline passed).
-    pub fn give_up(&mut self, patient: PatientId) {
-        self.waiting.remove(&patient);
-    }
-
-    pub fn waiting(&self) -> &BTreeSet<PatientId> {
-        &self.waiting
-    }
-
-    pub fn is_complete(&self) -> bool {
-        self.waiting.is_empty()
-    }
-
-    /// The accepted answers, by patient.
-    pub fn into_answers(mut self) -> Vec<Answer> {
-        self.answers.sort_by_key(|a| a.patient);
-        self.answers
-    }
-}
-
-/// Checks an answer against the round it claims to answer: the key's
-/// patient, known resources, and the shape the round's [`Ask`] allows.
-/// (The codec already checked that every number is finite and every bid is
-/// the answer's own patient's.)
-pub fn validate_answer(
-    answer: &Answer,
-    key_patient: PatientId,
-    ask: Ask,
-    n_resources: usize,
-    free: &[ResourceId],
-) -> Result<(), String> {
-    if answer.patient != key_patient {
-        return Err(format!(
-            "an answer of patient {} on patient {key_patient}'s key",
-            answer.patient
-        ));
-    }
-    if let Some(b) = answer
-        .bids
-        .iter()
-        .find(|b| b.resource as usize >= n_resources)
-    {
-        return Err(format!(
-            "a bid on resource {}, but there are only {n_resources} resources",
-            b.resource
-        ));
-    }
-    let mut resources: Vec<ResourceId> = answer.bids.iter().map(|b| b.resource).collect();
-    resources.sort_unstable();
-    if resources.windows(2).any(|w| w[0] == w[1]) {
-        return Err("two bids on the same resource".to_string());
-    }
-    match ask {
-        Ask::Iterative(_) => {
-            if answer.bids.len() > 1 {
-                return Err(format!(
-                    "{} bids in an iterative round, which takes at most one",
-                    answer.bids.len()
-                ));
-            }
-            if let Some(b) = answer.bids.first() {
-                if !free.contains(&b.resource) {
-                    return Err(format!("a bid on resource {}, which is taken", b.resource));
-                }
-            }
-        }
-        Ask::Single(_) => {}
-        Ask::Attributes => {
-            match &answer.attributes {
-                None => return Err("no public attributes in an attributes round".to_string()),
-                Some(a) if a.arrival != answer.patient => {
-                    return Err(format!(
-                        "patient {} claims arrival {}",
-                        answer.patient, a.arrival
-                    ))
-                }
-                Some(_) => {}
-            }
-            if answer.bids.len() > 1 {
-                return Err(format!(
-                    "{} eligible resources declared, at most one allowed",
-                    answer.bids.len()
-                ));
-            }
-        }
-    }
-    Ok(())
-}
-
-/// The round being collected, shared with the bid subscriber's callback.
-/// Answers are offered to it as they arrive, on zenoh's receiving thread,
-/// and the main task is woken once, when the round is complete, rather than
-/// once per answer.
-#[derive(Debug, Default)]
+/// The step under way, shared by the main task and the bid subscriber's
+/// callback. Answers are offered to the [`StepMachine`] as they arrive, on
+/// zenoh's receiving thread, and the answer that completes a round also
+/// publishes what comes next (the next round's announcement or the step's
+/// allocation) from that thread, with no hop to the main task: on a loaded
+/// machine a thread wake-up is a good part of a round's latency. The main
+/// task drives the same machine at a round's deadline and when a patient
+/// leaves.
 struct Gate {
-    open: Option<OpenRound>,
-}
-
-#[derive(Debug)]
-struct OpenRound {
-    book: RoundBook,
-    ask: Ask,
-    free: Vec<ResourceId>,
-    n_resources: usize,
-    /// The main task has been told the round is complete.
-    signalled: bool,
-    opened: Instant,
-    /// When the first and the last accepted answer came.
+    machine: StepMachine,
+    announce_pub: Arc<zenoh::pubsub::Publisher<'static>>,
+    alloc_pub: Arc<zenoh::pubsub::Publisher<'static>>,
+    /// Tells the main task the step's allocation is out (or failed).
+    tx: mpsc::UnboundedSender<Inbound>,
+    /// When the step opened (just before its first announcement).
+    started: Instant,
+    /// When the round being collected opened.
+    round_opened: Instant,
+    /// The step's first round: when its first and last accepted answer
+    /// came.
     first_answer: Option<Instant>,
     last_answer: Option<Instant>,
+    /// The step's outcome, once its allocation is published.
+    outcome: Option<StepOutcome>,
 }
 
-impl OpenRound {
-    /// Validates and offers one answer, counting what is left out.
+/// A step whose allocation has been published.
+#[derive(Debug)]
+struct StepOutcome {
+    grants: Vec<Grant>,
+    rounds: u32,
+    /// From the step's opening to its allocation's publication.
+    micros: u64,
+    first_answer_micros: u64,
+    last_answer_micros: u64,
+}
+
+impl Gate {
+    /// Offers one answer that came on `key`, counting what is left out;
+    /// publishes what comes next if it completes the round.
     fn offer(&mut self, key: &str, key_patient: PatientId, answer: Answer, drops: &Drops) {
-        if let Err(why) =
-            validate_answer(&answer, key_patient, self.ask, self.n_resources, &self.free)
-        {
-            // A stale answer is judged by its round, not its shape.
-            if (answer.step, answer.round) < (self.book.step, self.book.round) {
-                drops.ignore(key, "an answer to an earlier round");
-            } else {
-                drops.reject(key, why);
-            }
+        if !self.machine.is_open() {
+            drops.ignore(key, "an answer while no round is open");
             return;
         }
-        match self.book.offer(answer) {
-            Offer::Accepted => {
-                let now = Instant::now();
-                self.first_answer.get_or_insert(now);
-                self.last_answer = Some(now);
+        match self.machine.offer(key_patient, answer) {
+            Err(why) => drops.reject(key, why),
+            Ok(Offer::Accepted) => {
+                if self.machine.round() == 0 {
+                    let now = Instant::now();
+                    self.first_answer.get_or_insert(now);
+                    self.last_answer = Some(now);
+                }
+                if self.machine.is_complete() {
+                    if let Err(e) = self.advance() {
+                        let _ = self.tx.send(Inbound::Failed(e));
+                    }
+                }
             }
-            Offer::Duplicate => drops.ignore(key, "a duplicate answer"),
-            Offer::Late => drops.ignore(key, "an answer to an earlier round"),
-            Offer::Early => drops.ignore(key, "an answer to a round not announced"),
-            Offer::NotExpected => {
+            Ok(Offer::Duplicate) => drops.ignore(key, "a duplicate answer"),
+            Ok(Offer::Late) => drops.ignore(key, "an answer to an earlier round"),
+            Ok(Offer::Early) => drops.ignore(key, "an answer to a round not announced"),
+            Ok(Offer::NotExpected) => {
                 drops.ignore(key, "an answer from a patient the round does not wait for")
             }
         }
     }
+
+    /// Resolves the complete round and publishes what comes next. Called
+    /// with the gate locked, so that no answer to the next round can be
+    /// offered before that round is open.
+    fn advance(&mut self) -> Result<(), AuctioneerError> {
+        let step = self.machine.step();
+        let next = self
+            .machine
+            .advance()
+            .map_err(|e| AuctioneerError::Mechanism {
+                step,
+                message: e.to_string(),
+            })?;
+        match next {
+            Next::Round(announce) => {
+                self.round_opened = Instant::now();
+                put_now(&self.announce_pub, &Message::Announce(announce))?;
+            }
+            Next::Allocate(allocation) => {
+                let grants = allocation.grants.clone();
+                put_now(&self.alloc_pub, &Message::Allocation(allocation))?;
+                let micros = |at: Option<Instant>| {
+                    at.map_or(0, |at| at.duration_since(self.started).as_micros() as u64)
+                };
+                self.outcome = Some(StepOutcome {
+                    grants,
+                    rounds: self.machine.round() + 1,
+                    micros: self.started.elapsed().as_micros() as u64,
+                    first_answer_micros: micros(self.first_answer),
+                    last_answer_micros: micros(self.last_answer),
+                });
+                let _ = self.tx.send(Inbound::StepDone);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Puts from a callback (or with the gate locked), which must not await.
+fn put_now(
+    publisher: &zenoh::pubsub::Publisher<'_>,
+    message: &Message,
+) -> Result<(), AuctioneerError> {
+    let bytes = super::encode(message)?;
+    publisher.put(bytes).wait().map_err(|e| {
+        AuctioneerError::Zenoh(anyhow::anyhow!(
+            "publishing a {} on {}: {e}",
+            message.name(),
+            publisher.key_expr()
+        ))
+    })
 }
 
 /// What the subscribers pass to the main loop, in arrival order.
 #[derive(Debug)]
 enum Inbound {
-    /// An answer that came while no round was open.
-    Answer(PatientId),
-    /// The open round has every answer it waits for.
-    RoundComplete,
+    /// The step's allocation is published; its outcome is in the gate.
+    StepDone,
+    /// Publishing from the bid subscriber's callback failed.
+    Failed(AuctioneerError),
     Report(PatientId, Report),
     Joined(PatientId),
     Left(PatientId),
@@ -467,7 +390,6 @@ struct Auction<'a> {
     config: &'a AuctioneerConfig,
     keys: Keys,
     n: usize,
-    m: usize,
     rx: mpsc::UnboundedReceiver<Inbound>,
     gate: Arc<Mutex<Gate>>,
     roster: Roster,
@@ -476,10 +398,6 @@ struct Auction<'a> {
     log: Log,
     departed: Vec<(PatientId, u32)>,
     step: u32,
-    round: u32,
-    /// This step's first round: microseconds from opening it to its first
-    /// and its last accepted answer (for the benchmark's breakdown).
-    first_round_micros: (u64, u64),
 }
 
 /// Runs the auctioneer until the run ends.
@@ -500,8 +418,21 @@ pub async fn run(
     }));
     let (tx, rx) = mpsc::unbounded_channel::<Inbound>();
 
-    let gate: Arc<Mutex<Gate>> = Arc::default();
-    let (t, d, k, g) = (tx.clone(), drops.clone(), keys.clone(), gate.clone());
+    // Publishers first: the gate publishes from the bid callback.
+    let announce_pub = Arc::new(publisher(session, keys.announce()).await?);
+    let alloc_pub = Arc::new(publisher(session, keys.alloc()).await?);
+    let gate = Arc::new(Mutex::new(Gate {
+        machine: StepMachine::new(config.mechanism, n, m),
+        announce_pub: announce_pub.clone(),
+        alloc_pub,
+        tx: tx.clone(),
+        started: Instant::now(),
+        round_opened: Instant::now(),
+        first_answer: None,
+        last_answer: None,
+        outcome: None,
+    }));
+    let (d, k, g) = (drops.clone(), keys.clone(), gate.clone());
     let _bids = session
         .declare_subscriber(keys.bids())
         .callback(move |sample| {
@@ -511,21 +442,7 @@ pub async fn run(
                 return;
             };
             match decode_sample(&sample) {
-                Ok(Message::Answer(a)) => {
-                    let mut gate = lock(&g);
-                    match gate.open.as_mut() {
-                        Some(round) => {
-                            round.offer(key, patient, a, &d);
-                            if round.book.is_complete() && !round.signalled {
-                                round.signalled = true;
-                                let _ = t.send(Inbound::RoundComplete);
-                            }
-                        }
-                        None => {
-                            let _ = t.send(Inbound::Answer(patient));
-                        }
-                    }
-                }
+                Ok(Message::Answer(a)) => lock(&g).offer(key, patient, a, &d),
                 Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
                 Err(e) => d.reject(key, e),
             }
@@ -643,8 +560,6 @@ pub async fn run(
         })
         .await
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.register()))?;
-    let announce_pub = publisher(session, keys.announce()).await?;
-    let alloc_pub = publisher(session, keys.alloc()).await?;
     let _token = session
         .liveliness()
         .declare_token(keys.auctioneer_token())
@@ -667,7 +582,6 @@ pub async fn run(
         config,
         keys,
         n,
-        m,
         rx,
         gate,
         roster: Roster::new(n),
@@ -676,12 +590,10 @@ pub async fn run(
         log,
         departed: Vec::new(),
         step: 0,
-        round: 0,
-        first_round_micros: (0, 0),
     };
     auction.join(&registry).await?;
     lock(&registry).close();
-    let summary = auction.run_steps(&announce_pub, &alloc_pub).await?;
+    let summary = auction.run_steps().await?;
     put(
         &announce_pub,
         &Message::Finish(Finish {
@@ -721,22 +633,28 @@ impl Auction<'_> {
                 if pi < self.n && self.roster.joined[pi] && !self.roster.departed[pi] {
                     self.roster.departed[pi] = true;
                     self.departed.push((p, self.step));
-                    tracing::warn!(
-                        "patient {p} left at step {} round {}",
-                        self.step,
-                        self.round
-                    );
+                    // Out for good: the open round stops waiting for it, and
+                    // the step grants it nothing.
+                    let round = {
+                        let mut gate = lock(&self.gate);
+                        gate.machine.depart(p);
+                        if gate.machine.is_complete() {
+                            gate.advance()?;
+                        }
+                        gate.machine.round()
+                    };
+                    tracing::warn!("patient {p} left at step {} round {round}", self.step);
                     self.log.line(json!({
                         "event": "left",
                         "patient": p,
                         "step": self.step,
-                        "round": self.round,
+                        "round": round,
                     }))?;
                     self.log.flush()?;
                 }
             }
             Inbound::CollectorJoined => self.roster.collector = true,
-            Inbound::Answer(_) | Inbound::Report(..) | Inbound::RoundComplete => {}
+            Inbound::Report(..) | Inbound::StepDone | Inbound::Failed(_) => {}
         }
         self.publish_status();
         Ok(())
@@ -745,7 +663,7 @@ impl Auction<'_> {
     fn publish_status(&self) {
         let mut s = lock(&self.status);
         s.step = self.step;
-        s.round = self.round;
+        s.round = lock(&self.gate).machine.round();
         s.active = self.roster.active().into_iter().collect();
         s.departed = (0..self.n)
             .filter(|&p| self.roster.departed[p])
@@ -780,9 +698,6 @@ impl Auction<'_> {
                     });
                 }
                 Ok(Some(inbound)) => match inbound {
-                    Inbound::Answer(p) => self
-                        .drops
-                        .ignore(&self.keys.bid(p), "an answer before the run"),
                     Inbound::Report(p, _) => self
                         .drops
                         .ignore(&self.keys.report(p), "a report before the run"),
@@ -795,90 +710,77 @@ impl Auction<'_> {
         Ok(())
     }
 
-    /// Opens a round (before its announcement goes out, so that no answer
-    /// can arrive before the round is there to take it).
-    fn open_round(&mut self, book: RoundBook, ask: Ask, free: &[ResourceId]) {
-        lock(&self.gate).open = Some(OpenRound {
-            book,
-            ask,
-            free: free.to_vec(),
-            n_resources: self.m,
-            signalled: false,
-            opened: Instant::now(),
-            first_answer: None,
-            last_answer: None,
-        });
-    }
-
-    /// Collects the open round's answers until every expected agent
-    /// answered, left, or the deadline passed.
-    async fn collect_round(&mut self) -> Result<Vec<Answer>, AuctioneerError> {
-        let deadline = tokio::time::Instant::now() + self.config.round_timeout;
+    /// Runs step `t`'s rounds for the active patients until its allocation
+    /// is published: announces the first round, then waits while the bid
+    /// callback drives the rounds. At a round's deadline the patients it
+    /// still waits for are taken as resigned for the round (`silent`), and
+    /// the main task drives the round on.
+    async fn run_step(&mut self, t: u32) -> Result<StepOutcome, AuctioneerError> {
+        let announce = {
+            let mut gate = lock(&self.gate);
+            let announce = gate.machine.start(t, self.roster.active());
+            let now = Instant::now();
+            gate.started = now;
+            gate.round_opened = now;
+            gate.first_answer = None;
+            gate.last_answer = None;
+            gate.outcome = None;
+            announce
+        };
+        self.publish_status();
+        let announce_pub = lock(&self.gate).announce_pub.clone();
+        put(&announce_pub, &Message::Announce(announce)).await?;
         loop {
-            if lock(&self.gate)
-                .open
-                .as_ref()
-                .is_none_or(|r| r.book.is_complete())
-            {
-                break;
-            }
+            let (deadline, round) = {
+                let mut gate = lock(&self.gate);
+                if let Some(outcome) = gate.outcome.take() {
+                    return Ok(outcome);
+                }
+                let opened = tokio::time::Instant::from_std(gate.round_opened);
+                (opened + self.config.round_timeout, gate.machine.round())
+            };
             let inbound = match tokio::time::timeout_at(deadline, self.rx.recv()).await {
                 Ok(Some(inbound)) => inbound,
-                Err(_) | Ok(None) => {
-                    let silent: Vec<PatientId> = lock(&self.gate)
-                        .open
-                        .as_mut()
-                        .map(|r| {
-                            let silent: Vec<PatientId> = r.book.waiting().iter().copied().collect();
-                            for &p in &silent {
-                                r.book.give_up(p);
-                            }
-                            silent
-                        })
-                        .unwrap_or_default();
+                Ok(None) => {
+                    return Err(AuctioneerError::Zenoh(anyhow::anyhow!(
+                        "the subscribers closed during step {t}"
+                    )))
+                }
+                Err(_) => {
+                    let silent = {
+                        let mut gate = lock(&self.gate);
+                        // The callback may have moved on to another round.
+                        if !gate.machine.is_open() || gate.machine.round() != round {
+                            continue;
+                        }
+                        let silent = gate.machine.waiting();
+                        for &p in &silent {
+                            gate.machine.give_up(p);
+                        }
+                        gate.advance()?;
+                        silent
+                    };
                     for p in silent {
                         tracing::warn!(
-                            "patient {p} silent past the deadline of step {} round {}: resigned for the round",
-                            self.step,
-                            self.round
+                            "patient {p} silent past the deadline of step {t} round {round}: resigned for the round"
                         );
                         self.log.line(json!({
                             "event": "silent",
                             "patient": p,
-                            "step": self.step,
-                            "round": self.round,
+                            "step": t,
+                            "round": round,
                         }))?;
                     }
-                    break;
+                    continue;
                 }
             };
             match inbound {
-                Inbound::RoundComplete => {}
-                Inbound::Answer(p) => self
-                    .drops
-                    .ignore(&self.keys.bid(p), "an answer to an earlier round"),
+                Inbound::StepDone => {}
+                Inbound::Failed(e) => return Err(e),
                 Inbound::Report(p, report) => self.late_report(p, report),
-                Inbound::Left(p) => {
-                    self.note(&Inbound::Left(p), None)?;
-                    if let Some(r) = lock(&self.gate).open.as_mut() {
-                        r.book.give_up(p);
-                    }
-                }
                 other => self.note(&other, None)?,
             }
         }
-        let round = lock(&self.gate).open.take();
-        Ok(round
-            .map(|r| {
-                if self.round == 0 {
-                    let micros = |at: Option<Instant>| {
-                        at.map_or(0, |at| at.duration_since(r.opened).as_micros() as u64)
-                    };
-                    self.first_round_micros = (micros(r.first_answer), micros(r.last_answer));
-                }
-                r.book.into_answers()
-            })
-            .unwrap_or_default())
     }
 
     /// A report that arrived after its step's deadline still counts for
@@ -930,33 +832,18 @@ impl Auction<'_> {
                         self.drops.ignore(&key, "a duplicate report");
                     }
                 }
-                Inbound::Answer(p) => self
-                    .drops
-                    .ignore(&self.keys.bid(p), "an answer between steps"),
                 Inbound::Left(p) => {
                     self.note(&Inbound::Left(p), None)?;
                     expected.remove(&p);
                 }
+                Inbound::Failed(e) => return Err(e),
                 other => self.note(&other, None)?,
             }
         }
         Ok(())
     }
 
-    async fn run_steps(
-        &mut self,
-        announce_pub: &zenoh::pubsub::Publisher<'_>,
-        alloc_pub: &zenoh::pubsub::Publisher<'_>,
-    ) -> Result<RunSummary, AuctioneerError> {
-        let mechanism = self.config.mechanism;
-        let kind = mechanism.bid_kind();
-        let iterative = matches!(
-            mechanism,
-            Mechanism::RegretIterative | Mechanism::ValueIterative
-        );
-        let (n, m) = (self.n, self.m);
-        let mut auction = IterativeAuction::new(n, m);
-        let mut allocator = Allocator::new();
+    async fn run_steps(&mut self) -> Result<RunSummary, AuctioneerError> {
         let mut allocations = Vec::new();
         let mut steps = 0;
         for t in 0..self.config.check.horizon {
@@ -965,118 +852,19 @@ impl Auction<'_> {
                 break;
             }
             self.step = t;
-            self.round = 0;
-            self.first_round_micros = (0, 0);
-            let started = Instant::now();
-            let mut grants: Vec<Grant> = if iterative {
-                auction.reset(n, m);
-                let ask = Ask::Iterative(kind);
-                let mut waiting = self.roster.active();
-                let mut round = 0;
-                while !waiting.is_empty() {
-                    self.round = round;
-                    self.publish_status();
-                    let free: Vec<ResourceId> = auction.free_resources().collect();
-                    let announce = Announce {
-                        step: t,
-                        round,
-                        ask,
-                        free: free.clone(),
-                        granted: auction.grants().to_vec(),
-                    };
-                    self.open_round(RoundBook::open(t, round, waiting), ask, &free);
-                    put(announce_pub, &Message::Announce(announce)).await?;
-                    let answers = self.collect_round().await?;
-                    let bids: Vec<Bid> = answers
-                        .iter()
-                        .filter_map(|a| a.bids.first().copied())
-                        .collect();
-                    if bids.is_empty() {
-                        break;
-                    }
-                    auction.resolve_round(&bids);
-                    // Who bids again: a loser with other bids on free
-                    // resources. A winner is done, and so is an agent that
-                    // resigned (the free resources only shrink).
-                    waiting = answers
-                        .iter()
-                        .filter(|a| {
-                            !a.bids.is_empty()
-                                && a.more
-                                && !auction.is_assigned(a.patient)
-                                && self.roster.is_active(a.patient as usize)
-                        })
-                        .map(|a| a.patient)
-                        .collect();
-                    round += 1;
-                }
-                auction.grants().to_vec()
-            } else {
-                let ask = if mechanism.uses_attributes() {
-                    Ask::Attributes
-                } else {
-                    Ask::Single(kind)
-                };
-                self.publish_status();
-                let free: Vec<ResourceId> = (0..m as ResourceId).collect();
-                let announce = Announce {
-                    step: t,
-                    round: 0,
-                    ask,
-                    free: free.clone(),
-                    granted: Vec::new(),
-                };
-                self.open_round(RoundBook::open(t, 0, self.roster.active()), ask, &free);
-                put(announce_pub, &Message::Announce(announce)).await?;
-                let answers = self.collect_round().await?;
-                let bids: Vec<Bid> = answers
-                    .iter()
-                    .flat_map(|a| a.bids.iter().copied())
-                    .collect();
-                // Only bidders' attributes are read; the others are never
-                // looked at, whatever they hold.
-                let mut attributes: Vec<PublicAttributes> = (0..n as u32)
-                    .map(|i| PublicAttributes {
-                        arrival: i,
-                        health: Health::Sick,
-                        criticality: 1.0,
-                    })
-                    .collect();
-                for a in &answers {
-                    if let Some(attr) = a.attributes {
-                        attributes[a.patient as usize] = attr;
-                    }
-                }
-                allocator
-                    .allocate(mechanism, n, m, &bids, &attributes)
-                    .map_err(|e| AuctioneerError::Mechanism {
-                        step: t,
-                        message: e.to_string(),
-                    })?
-                    .to_vec()
-            };
-            grants.sort_unstable();
-            // A patient that left during the step takes nothing.
-            grants.retain(|g| !self.roster.departed[g.patient as usize]);
+            let outcome = self.run_step(t).await?;
+            // Who reports: every patient still active once the step is out.
             let stepping = self.roster.active();
-            put(
-                alloc_pub,
-                &Message::Allocation(Allocation {
-                    step: t,
-                    grants: grants.clone(),
-                }),
-            )
-            .await?;
-            let micros = started.elapsed().as_micros() as u64;
+            let grants = outcome.grants;
             let pairs: Vec<[u32; 2]> = grants.iter().map(|g| [g.patient, g.resource]).collect();
             self.log.line(json!({
                 "event": "allocation",
                 "step": t,
-                "rounds": self.round + 1,
+                "rounds": outcome.rounds,
                 "grants": pairs,
-                "micros": micros,
-                "first_answer_micros": self.first_round_micros.0,
-                "last_answer_micros": self.first_round_micros.1,
+                "micros": outcome.micros,
+                "first_answer_micros": outcome.first_answer_micros,
+                "last_answer_micros": outcome.last_answer_micros,
             }))?;
             self.log.flush()?;
             {
@@ -1092,7 +880,6 @@ impl Auction<'_> {
             }
         }
         self.step = steps;
-        self.round = 0;
         self.publish_status();
         lock(&self.status).phase = "finished".to_string();
         self.log.line(json!({
@@ -1134,7 +921,6 @@ impl Auction<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::BidKind;
 
     const CHECK: RunCheck = RunCheck {
         seed: 1,
@@ -1189,81 +975,5 @@ mod tests {
         let mut reg = Registry::new(CHECK);
         reg.close();
         assert!(refused_with(&reg.register(&request(Some(0), 1)), "started"));
-    }
-
-    fn answer(step: u32, round: u32, patient: PatientId) -> Answer {
-        Answer {
-            step,
-            round,
-            patient,
-            bids: vec![Bid {
-                patient,
-                resource: 0,
-                amount: 1.0,
-            }],
-            more: false,
-            attributes: None,
-        }
-    }
-
-    #[test]
-    fn a_round_takes_the_first_answer_of_each_expected_patient() {
-        let mut book = RoundBook::open(5, 1, [0, 1].into_iter().collect());
-        assert_eq!(book.offer(answer(5, 0, 0)), Offer::Late);
-        assert_eq!(book.offer(answer(4, 3, 0)), Offer::Late);
-        assert_eq!(book.offer(answer(5, 2, 0)), Offer::Early);
-        assert_eq!(book.offer(answer(5, 1, 2)), Offer::NotExpected);
-        assert_eq!(book.offer(answer(5, 1, 1)), Offer::Accepted);
-        assert_eq!(book.offer(answer(5, 1, 1)), Offer::Duplicate);
-        assert!(!book.is_complete());
-        book.give_up(0);
-        assert!(book.is_complete());
-        assert_eq!(book.into_answers(), vec![answer(5, 1, 1)]);
-    }
-
-    #[test]
-    fn answers_must_fit_their_round() {
-        let iterative = Ask::Iterative(BidKind::Regret);
-        let ok = answer(0, 0, 1);
-        assert_eq!(validate_answer(&ok, 1, iterative, 2, &[0, 1]), Ok(()));
-        let mut two = ok.clone();
-        two.bids.push(Bid {
-            patient: 1,
-            resource: 1,
-            amount: 2.0,
-        });
-        let mut same = ok.clone();
-        same.bids.push(ok.bids[0]);
-        let mut unknown = ok.clone();
-        unknown.bids[0].resource = 7;
-        let mut liar = ok.clone();
-        liar.attributes = Some(PublicAttributes {
-            arrival: 0,
-            health: Health::Critical,
-            criticality: 2.0,
-        });
-        let cases: Vec<(&Answer, PatientId, Ask, &[ResourceId], &str)> = vec![
-            (&ok, 2, iterative, &[0, 1], "patient 2's key"),
-            (&ok, 1, iterative, &[1], "taken"),
-            (&two, 1, iterative, &[0, 1], "at most one"),
-            (
-                &same,
-                1,
-                Ask::Single(BidKind::Regret),
-                &[0, 1],
-                "same resource",
-            ),
-            (&unknown, 1, iterative, &[0, 1], "only 2 resources"),
-            (&ok, 1, Ask::Attributes, &[0, 1], "no public attributes"),
-            (&liar, 1, Ask::Attributes, &[0, 1], "claims arrival 0"),
-        ];
-        for (a, key, ask, free, word) in cases {
-            let err = validate_answer(a, key, ask, 2, free).expect_err(word);
-            assert!(err.contains(word), "{err}");
-        }
-        assert_eq!(
-            validate_answer(&two, 1, Ask::Single(BidKind::Value), 2, &[0, 1]),
-            Ok(())
-        );
     }
 }

@@ -12,10 +12,13 @@
 //! - [`auctioneer`]: the auctioneer's process (`pub async fn run`), with its
 //!   pure bookkeeping (registration, rounds) unit-tested apart from zenoh.
 //! - [`collect`]: the statistics collector that gathers the agents' reports.
+//! - [`rounds`]: one step's rounds as a pure state machine, which the
+//!   auctioneer drives.
 
 pub mod agent;
 pub mod auctioneer;
 pub mod collect;
+pub mod rounds;
 
 use crate::config::{Scenario, SweepPoint};
 use protocol::codec::{self, DecodeError, MAX_MESSAGE_BYTES};
@@ -31,17 +34,25 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::Session;
 
-/// The agent's default `ZENOH_RUNTIME`: one thread for each of zenoh's
-/// internal runtimes (rx has two by default).
+/// The agent's default `ZENOH_RUNTIME`: every zenoh runtime handed over to
+/// one thread, the receiving one.
 ///
-/// Handing them all over to one thread (`rx: (handover: app)`, ...) cuts a
-/// round's latency by about a third, since the answer is then written by
-/// the thread that received the announcement; but the agent answers from
-/// inside the subscriber's callback with a blocking put, and on a backlog
-/// (an agent thawed after a freeze) that put waits for a transmit task that
-/// only the blocked thread could run, until zenoh closes the link. The test
-/// `a_frozen_agent_is_resigned_at_the_round_deadline` caught it.
-pub const AGENT_ZENOH_RUNTIME: &str = "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1), net: (worker_threads: 1))";
+/// An agent answers an announcement (and reports an allocation) from inside
+/// the subscriber's callback, on that thread; the transmit task that writes
+/// the answer then runs on the same thread as soon as the callback returns,
+/// with no wake-up of another thread. That is most of a round's cost on a
+/// loaded machine: netbench's fan-out round trip with 10 echo processes
+/// drops from about 470 µs to about 370 µs (BENCHMARKS.md).
+///
+/// The catch: a put that finds the transmit queue full waits for the
+/// transmit task, which only the waiting thread could run. The agent's
+/// publishers are therefore not `express` (see [`batched_publisher`]): a
+/// put appends to the current 64 KiB batch instead of taking a batch of its
+/// own, so a backlog of hundreds of messages (an agent thawed after a
+/// freeze) fits in one batch, and the put never waits. The test
+/// `a_frozen_agent_is_resigned_at_the_round_deadline` deadlocked with
+/// express publishers and passes with batched ones.
+pub const AGENT_ZENOH_RUNTIME: &str = "(app: (handover: rx), acc: (handover: rx), tx: (handover: rx), net: (handover: rx), rx: (worker_threads: 1))";
 
 /// A zenoh session's role.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -416,6 +427,24 @@ pub async fn publisher(
         .declare_publisher(key.clone())
         .congestion_control(CongestionControl::Block)
         .express(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))
+}
+
+/// A publisher for an agent's answers and reports: blocking congestion
+/// control, like [`publisher`], but batched rather than express, so that a
+/// put from a callback on the agent's single zenoh thread never waits for a
+/// free batch (see [`AGENT_ZENOH_RUNTIME`]). On that thread the transmit
+/// task sends the batch as soon as the callback returns, so batching adds
+/// no delay: it only packs a report and the next answer into one write.
+pub async fn batched_publisher(
+    session: &Session,
+    key: String,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    session
+        .declare_publisher(key.clone())
+        .congestion_control(CongestionControl::Block)
+        .express(false)
         .await
         .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))
 }
