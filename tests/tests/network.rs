@@ -287,6 +287,38 @@ fn a_run_through_a_real_router_gives_the_same_answer() {
     assert_eq!(text(&out.stdout), expected);
 }
 
+/// With a hundred agents the allocation takes long enough to fan out that
+/// the first agents report before the auctioneer's main task hears that the
+/// step is done (the allocation goes out from the bid callback): no report
+/// may be lost to that race, nor any round wait for a patient whose
+/// discharge report was missed. The log shows neither `no-report` nor
+/// `silent`, and the run is the simulator's.
+#[test]
+fn a_hundred_agents_lose_no_report() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let expected = simulate(100, "regret-iterative", 0, 1);
+    let out = launch(
+        100,
+        "regret-iterative",
+        0,
+        1,
+        &["--log", log.to_str().expect("utf-8 path")],
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), expected);
+    let log = std::fs::read_to_string(&log).expect("log");
+    for line in log.lines() {
+        let event: serde_json::Value = serde_json::from_str(line).expect("a JSON line");
+        assert!(
+            event["event"] != "no-report" && event["event"] != "silent",
+            "{line}"
+        );
+    }
+    assert!(parse_log(&log).finished);
+}
+
 fn auctioneer(run: &str, patients: u32, log: &Path, zenoh: &[&str], extra: &[&str]) -> Spawned {
     Spawned::new(
         "auctioneer",

@@ -398,6 +398,9 @@ struct Auction<'a> {
     log: Log,
     departed: Vec<(PatientId, u32)>,
     step: u32,
+    /// Reports of the step being allocated that came before the main task
+    /// learnt that its allocation was out.
+    early_reports: Vec<(PatientId, Report)>,
 }
 
 /// Runs the auctioneer until the run ends.
@@ -590,6 +593,7 @@ pub async fn run(
         log,
         departed: Vec::new(),
         step: 0,
+        early_reports: Vec::new(),
     };
     auction.join(&registry).await?;
     lock(&registry).close();
@@ -777,6 +781,13 @@ impl Auction<'_> {
             match inbound {
                 Inbound::StepDone => {}
                 Inbound::Failed(e) => return Err(e),
+                // The allocation goes out from the bid callback, so a fast
+                // agent's report of this step can come before the main task
+                // hears that the step is done: it is kept for the step's
+                // report collection.
+                Inbound::Report(p, report) if report.step == t => {
+                    self.early_reports.push((p, report))
+                }
                 Inbound::Report(p, report) => self.late_report(p, report),
                 other => self.note(&other, None)?,
             }
@@ -803,6 +814,9 @@ impl Auction<'_> {
         t: u32,
         mut expected: BTreeSet<PatientId>,
     ) -> Result<(), AuctioneerError> {
+        for (p, report) in std::mem::take(&mut self.early_reports) {
+            self.take_report(t, &mut expected, p, report);
+        }
         let deadline = tokio::time::Instant::now() + self.config.report_timeout;
         while !expected.is_empty() {
             let inbound = match tokio::time::timeout_at(deadline, self.rx.recv()).await {
@@ -817,21 +831,7 @@ impl Auction<'_> {
                 }
             };
             match inbound {
-                Inbound::Report(p, report) => {
-                    let key = self.keys.report(p);
-                    if report.patient != p || p as usize >= self.n {
-                        self.drops.reject(&key, "a report of another patient");
-                    } else if report.step != t {
-                        self.drops
-                            .ignore(&key, format!("a report of step {}", report.step));
-                    } else if expected.remove(&p) {
-                        if report.discharged {
-                            self.roster.discharged[p as usize] = true;
-                        }
-                    } else {
-                        self.drops.ignore(&key, "a duplicate report");
-                    }
-                }
+                Inbound::Report(p, report) => self.take_report(t, &mut expected, p, report),
                 Inbound::Left(p) => {
                     self.note(&Inbound::Left(p), None)?;
                     expected.remove(&p);
@@ -841,6 +841,29 @@ impl Auction<'_> {
             }
         }
         Ok(())
+    }
+
+    /// One report while step `t`'s reports are collected.
+    fn take_report(
+        &mut self,
+        t: u32,
+        expected: &mut BTreeSet<PatientId>,
+        p: PatientId,
+        report: Report,
+    ) {
+        let key = self.keys.report(p);
+        if report.patient != p || p as usize >= self.n {
+            self.drops.reject(&key, "a report of another patient");
+        } else if report.step != t {
+            self.drops
+                .ignore(&key, format!("a report of step {}", report.step));
+        } else if expected.remove(&p) {
+            if report.discharged {
+                self.roster.discharged[p as usize] = true;
+            }
+        } else {
+            self.drops.ignore(&key, "a duplicate report");
+        }
     }
 
     async fn run_steps(&mut self) -> Result<RunSummary, AuctioneerError> {
