@@ -110,7 +110,7 @@ fn main() -> Result<()> {
     let rtt = ping(cli.pings)?;
     println!("## zenoh raw round trip\n");
     println!(
-        "A client process puts a small payload, a router process echoes it: {} round trips.\n",
+        "As zenoh's own z_ping and z_pong measure it: a client process puts a 4-byte payload and waits, blocking, for the echo; a router process puts it back from its subscriber's callback (Block, express): {} round trips after 100 of warm-up.\n",
         rtt.len()
     );
     println!("| p50 | p99 | mean |\n|---|---|---|");
@@ -124,13 +124,15 @@ fn main() -> Result<()> {
 
     println!("## zenoh raw fan-out round trip\n");
     println!(
-        "A router process puts a small payload; N client processes, with the agent's thread layout, echo it from their subscriber's callback; the time until every echo is back. The floor of one round of the protocol with N agents.\n"
+        "A router process (the auctioneer's role) puts a 4-byte payload; N client processes, with the agent's thread layout and publisher, put it back from their subscriber's callback; the router's callback counts the echoes and wakes the main task once, when all are back. No protocol, no model: the floor of any step that needs an answer from each of N agents.\n"
     );
     println!(
         "| N echo processes | round trips | p50 | p99 | p50 / raw RTT p50 |\n|---|---|---|---|---|"
     );
+    let mut floors = Vec::new();
     for &n in &cli.sizes {
         let times = fanout(n, cli.fanouts)?;
+        floors.push(percentile(&times, 50.0).max(1));
         println!(
             "| {n} | {} | {} µs | {} µs | {:.2}x |",
             times.len(),
@@ -142,9 +144,9 @@ fn main() -> Result<()> {
     println!();
 
     println!("## One step (all rounds, announcement to allocation)\n");
-    println!("| N agents | launches | steps | step p50 | step p99 | p50 / raw RTT p50 | agent RSS median | agent RSS max | auctioneer RSS |");
-    println!("|---|---|---|---|---|---|---|---|---|");
-    for &n in &cli.sizes {
+    println!("| N agents | launches | steps | step p50 | step p99 | p50 / raw RTT p50 | p50 / fan-out p50 | agent RSS median | agent RSS max | auctioneer RSS |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (&n, &floor) in cli.sizes.iter().zip(&floors) {
         let mut steps = Vec::new();
         let mut rss = Vec::new();
         let mut auctioneer_rss = 0;
@@ -156,12 +158,13 @@ fn main() -> Result<()> {
         }
         let p50 = percentile(&steps, 50.0);
         println!(
-            "| {n} | {} | {} | {} µs | {} µs | {:.2}x | {:.1} MiB | {:.1} MiB | {:.1} MiB |",
+            "| {n} | {} | {} | {} µs | {} µs | {:.2}x | {:.2}x | {:.1} MiB | {:.1} MiB | {:.1} MiB |",
             cli.repeats,
             steps.len(),
             p50,
             percentile(&steps, 99.0),
             p50 as f64 / rtt_p50 as f64,
+            p50 as f64 / floor as f64,
             percentile(&rss, 50.0) as f64 / 1024.0,
             rss.iter().max().copied().unwrap_or(0) as f64 / 1024.0,
             auctioneer_rss as f64 / 1024.0,
