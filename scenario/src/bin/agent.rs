@@ -42,9 +42,9 @@ struct Cli {
 
 fn main() -> ExitCode {
     // A patient process is small and mostly idle: zenoh's internal runtimes
-    // get one thread each unless the environment says otherwise (see
-    // `AGENT_ZENOH_RUNTIME` for why not fewer). This runs before any thread
-    // exists.
+    // all run on one thread unless the environment says otherwise (see
+    // `AGENT_ZENOH_RUNTIME` for why, and what makes it safe). This runs
+    // before any thread exists.
     if std::env::var_os("ZENOH_RUNTIME").is_none() {
         std::env::set_var("ZENOH_RUNTIME", scenario::net::AGENT_ZENOH_RUNTIME);
     }

@@ -23,6 +23,7 @@ use std::collections::BTreeSet;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
@@ -183,6 +184,9 @@ struct Gate {
     last_answer: Option<Instant>,
     /// The step's outcome, once its allocation is published.
     outcome: Option<StepOutcome>,
+    /// The round under way, for the status queryable, which must not take
+    /// the gate's lock (a put under that lock can wait on a congested link).
+    round: Arc<AtomicU32>,
 }
 
 /// A step whose allocation has been published.
@@ -242,6 +246,7 @@ impl Gate {
         match next {
             Next::Round(announce) => {
                 self.round_opened = Instant::now();
+                self.round.store(announce.round, Ordering::Relaxed);
                 put_now(&self.announce_pub, &Message::Announce(announce))?;
             }
             Next::Allocate(allocation) => {
@@ -399,8 +404,10 @@ struct Auction<'a> {
     departed: Vec<(PatientId, u32)>,
     step: u32,
     /// Reports of the step being allocated that came before the main task
-    /// learnt that its allocation was out.
+    /// learnt that its allocation was out (at most one per patient).
     early_reports: Vec<(PatientId, Report)>,
+    /// The round under way (shared with the gate and the status queryable).
+    round: Arc<AtomicU32>,
 }
 
 /// Runs the auctioneer until the run ends.
@@ -421,6 +428,7 @@ pub async fn run(
     }));
     let (tx, rx) = mpsc::unbounded_channel::<Inbound>();
 
+    let round = Arc::new(AtomicU32::new(0));
     // Publishers first: the gate publishes from the bid callback.
     let announce_pub = Arc::new(publisher(session, keys.announce()).await?);
     let alloc_pub = Arc::new(publisher(session, keys.alloc()).await?);
@@ -434,6 +442,7 @@ pub async fn run(
         first_answer: None,
         last_answer: None,
         outcome: None,
+        round: round.clone(),
     }));
     let (d, k, g) = (drops.clone(), keys.clone(), gate.clone());
     let _bids = session
@@ -503,7 +512,7 @@ pub async fn run(
         .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.collector_token()))?;
     drop(tx);
 
-    let (s, d) = (status.clone(), drops.clone());
+    let (s, d, r) = (status.clone(), drops.clone(), round.clone());
     let _status = session
         .declare_queryable(keys.status())
         .callback(move |query| {
@@ -511,6 +520,9 @@ pub async fn run(
                 let mut doc = lock(&s).clone();
                 doc.dropped = d.dropped();
                 doc.ignored = d.ignored();
+                if doc.phase == "running" {
+                    doc.round = r.load(Ordering::Relaxed);
+                }
                 doc
             };
             let body = serde_json::to_vec(&doc).unwrap_or_default();
@@ -594,6 +606,7 @@ pub async fn run(
         departed: Vec::new(),
         step: 0,
         early_reports: Vec::new(),
+        round,
     };
     auction.join(&registry).await?;
     lock(&registry).close();
@@ -641,11 +654,12 @@ impl Auction<'_> {
                     // the step grants it nothing.
                     let round = {
                         let mut gate = lock(&self.gate);
+                        let round = gate.machine.round();
                         gate.machine.depart(p);
                         if gate.machine.is_complete() {
                             gate.advance()?;
                         }
-                        gate.machine.round()
+                        round
                     };
                     tracing::warn!("patient {p} left at step {} round {round}", self.step);
                     self.log.line(json!({
@@ -667,7 +681,7 @@ impl Auction<'_> {
     fn publish_status(&self) {
         let mut s = lock(&self.status);
         s.step = self.step;
-        s.round = lock(&self.gate).machine.round();
+        s.round = self.round.load(Ordering::Relaxed);
         s.active = self.roster.active().into_iter().collect();
         s.departed = (0..self.n)
             .filter(|&p| self.roster.departed[p])
@@ -729,6 +743,7 @@ impl Auction<'_> {
             gate.first_answer = None;
             gate.last_answer = None;
             gate.outcome = None;
+            gate.round.store(0, Ordering::Relaxed);
             announce
         };
         self.publish_status();
@@ -783,9 +798,15 @@ impl Auction<'_> {
                 Inbound::Failed(e) => return Err(e),
                 // The allocation goes out from the bid callback, so a fast
                 // agent's report of this step can come before the main task
-                // hears that the step is done: it is kept for the step's
-                // report collection.
-                Inbound::Report(p, report) if report.step == t => {
+                // hears that the step is done: once the allocation is out,
+                // the first such report of each patient is kept for the
+                // step's report collection. Anything else is late.
+                Inbound::Report(p, report)
+                    if report.step == t
+                        && report.patient == p
+                        && !lock(&self.gate).machine.is_open()
+                        && !self.early_reports.iter().any(|(q, _)| *q == p) =>
+                {
                     self.early_reports.push((p, report))
                 }
                 Inbound::Report(p, report) => self.late_report(p, report),
@@ -903,6 +924,7 @@ impl Auction<'_> {
             }
         }
         self.step = steps;
+        self.round.store(0, Ordering::Relaxed);
         self.publish_status();
         lock(&self.status).phase = "finished".to_string();
         self.log.line(json!({

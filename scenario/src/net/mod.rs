@@ -49,7 +49,10 @@ use zenoh::Session;
 /// publishers are therefore not `express` (see [`batched_publisher`]): a
 /// put appends to the current 64 KiB batch instead of taking a batch of its
 /// own, so a backlog of hundreds of messages (an agent thawed after a
-/// freeze) fits in one batch, and the put never waits. The test
+/// freeze) fits in one batch. A put could only wait if more than the two
+/// batches of zenoh's default queue (128 KiB, over a thousand messages)
+/// piled up before the transmit task ran again; an agent writes at most two
+/// small messages per message it receives. The test
 /// `a_frozen_agent_is_resigned_at_the_round_deadline` deadlocked with
 /// express publishers and passes with batched ones.
 pub const AGENT_ZENOH_RUNTIME: &str = "(app: (handover: rx), acc: (handover: rx), tx: (handover: rx), net: (handover: rx), rx: (worker_threads: 1))";

@@ -370,9 +370,18 @@ impl StepMachine {
                     attributes[a.patient as usize] = attr;
                 }
             }
-            self.allocator
-                .allocate(self.mechanism, self.n, self.m, &bids, &attributes)?
-                .to_vec()
+            match self
+                .allocator
+                .allocate(self.mechanism, self.n, self.m, &bids, &attributes)
+            {
+                Ok(grants) => grants.to_vec(),
+                Err(e) => {
+                    // The round's answers are gone: the step is over, and
+                    // nothing may resolve it again.
+                    self.done = true;
+                    return Err(e);
+                }
+            }
         };
         self.done = true;
         grants.sort_unstable();
@@ -414,9 +423,28 @@ fn honest_answer(patient: PatientId, bids: &[Bid], announce: &Announce) -> Answe
                 .any(|b| free(b.resource) && Some(b.resource) != best.map(|x| x.resource));
             out.bids.extend(best);
         }
-        _ => out.bids.extend_from_slice(bids),
+        Ask::Single(_) => out.bids.extend_from_slice(bids),
+        Ask::Attributes => {
+            out.bids.extend(bids.first().copied());
+            out.attributes = Some(test_attributes(patient));
+        }
     }
     out
+}
+
+/// The public attributes an honest agent declares in the tests: arrival
+/// order is the patient id, health and criticality vary with it.
+#[cfg(test)]
+fn test_attributes(patient: PatientId) -> PublicAttributes {
+    PublicAttributes {
+        arrival: patient,
+        health: if patient % 3 == 0 {
+            Health::Critical
+        } else {
+            Health::Sick
+        },
+        criticality: 1.0 + (patient % 2) as f64,
+    }
 }
 
 #[cfg(test)]
@@ -673,23 +701,27 @@ mod tests {
 
     proptest! {
         /// The rounds over the wire give exactly `Allocator::allocate`'s
-        /// grants, for every mechanism the auctioneer runs over bids.
+        /// grants, for every mechanism.
         #[test]
         fn the_rounds_allocate_as_the_core_does(
             (m, held) in (1usize..5).prop_flat_map(|m| (Just(m), held_bids(6, m, false)))
         ) {
-            for mechanism in [Mechanism::RegretIterative, Mechanism::ValueIterative, Mechanism::RegretSingle] {
+            for mechanism in Mechanism::ALL {
                 let (grants, rounds) = run_honest(mechanism, m, &held, None);
-                let all: Vec<Bid> = held.iter().flatten().copied().collect();
-                let attributes: Vec<PublicAttributes> = (0..held.len() as u32)
-                    .map(|i| PublicAttributes { arrival: i, health: Health::Sick, criticality: 1.0 })
-                    .collect();
+                // The heuristics' agents declare one eligible resource.
+                let all: Vec<Bid> = if mechanism.uses_attributes() {
+                    held.iter().filter_map(|b| b.first().copied()).collect()
+                } else {
+                    held.iter().flatten().copied().collect()
+                };
+                let attributes: Vec<PublicAttributes> =
+                    (0..held.len() as u32).map(test_attributes).collect();
                 let expected = Allocator::new()
                     .allocate(mechanism, held.len(), m, &all, &attributes)
                     .expect("valid bids")
                     .to_vec();
                 prop_assert_eq!(grants, expected);
-                if mechanism == Mechanism::RegretSingle {
+                if !matches!(mechanism, Mechanism::RegretIterative | Mechanism::ValueIterative) {
                     prop_assert_eq!(rounds, 1);
                 }
             }
