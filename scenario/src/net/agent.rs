@@ -9,12 +9,12 @@
 //! and `sickest-first` also its public attributes) and its reports. Its
 //! model and policy never do.
 
-use super::{batched_publisher, decode_sample, Drops};
+use super::rounds::answer_round;
+use super::{batched_publisher, decode_sample, put_now, Drops};
 use crate::config::SweepPoint;
 use crate::population;
 use agent::seed::health_rng;
 use agent::{Patient, Policy, Request};
-use auctioneer::best_free_bid;
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
     Allocation, Announce, Answer, Ask, Finish, Message, Register, Registration, Report, RunCheck,
@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::sample::SampleKind;
-use zenoh::{Session, Wait};
+use zenoh::Session;
 
 /// What an agent needs to know before it starts.
 #[derive(Clone, Debug)]
@@ -207,7 +207,7 @@ impl Core {
             return Ok(());
         }
         let answer = answer(&self.patient, &self.model, &self.policy, a);
-        put_now(&self.bid_pub, &Message::Answer(answer))
+        put_now(&self.bid_pub, &Message::Answer(answer)).map_err(AgentError::from)
     }
 
     fn allocation(&mut self, al: &Allocation, drops: &Drops) -> Result<(), AgentError> {
@@ -231,20 +231,8 @@ impl Core {
             health: outcome.health,
             discharged: outcome.discharged,
         };
-        put_now(&self.report_pub, &Message::Report(report))
+        put_now(&self.report_pub, &Message::Report(report)).map_err(AgentError::from)
     }
-}
-
-/// Puts from a callback, which must not await.
-fn put_now(publisher: &zenoh::pubsub::Publisher<'_>, message: &Message) -> Result<(), AgentError> {
-    let bytes = super::encode(message)?;
-    publisher.put(bytes).wait().map_err(|e| {
-        AgentError::Zenoh(anyhow::anyhow!(
-            "publishing a {} on {}: {e}",
-            message.name(),
-            publisher.key_expr()
-        ))
-    })
 }
 
 type Shared = Arc<Mutex<Option<Core>>>;
@@ -415,7 +403,8 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     })
 }
 
-/// The agent's answer to one announcement (see [`Ask`]).
+/// The agent's answer to one announcement (see [`Ask`]): what the patient
+/// holds for the round's ask, through the rounds' one answer rule.
 fn answer(
     patient: &Patient,
     model: &agent::PatientModel,
@@ -423,40 +412,25 @@ fn answer(
     announce: &Announce,
 ) -> Answer {
     let t = announce.step;
-    let mut out = Answer {
-        step: t,
-        round: announce.round,
-        patient: patient.id,
-        bids: Vec::new(),
-        more: false,
-        attributes: None,
-    };
-    match announce.ask {
-        Ask::Single(kind) => {
-            out.bids
-                .extend(patient.request(model, policy, Request::Bid(kind), t));
-        }
-        Ask::Iterative(kind) => {
-            let bids: Vec<Bid> = patient
+    let (held, attributes): (Vec<Bid>, _) = match announce.ask {
+        Ask::Single(kind) | Ask::Iterative(kind) => (
+            patient
                 .request(model, policy, Request::Bid(kind), t)
                 .into_iter()
-                .collect();
-            let free = |r| announce.free.contains(&r);
-            let best = best_free_bid(&bids, free);
-            out.more = bids
-                .iter()
-                .any(|b| free(b.resource) && Some(b.resource) != best.map(|x| x.resource));
-            out.bids.extend(best);
-        }
-        Ask::Attributes => {
-            // The heuristics serve every eligible patient: the "bid" only
-            // declares the eligible resource, exactly as the simulator does.
-            out.bids
-                .extend(patient.request(model, policy, Request::Eligibility, t));
-            out.attributes = Some(patient.attributes(model));
-        }
-    }
-    out
+                .collect(),
+            None,
+        ),
+        // The heuristics serve every eligible patient: the "bid" only
+        // declares the eligible resource, exactly as the simulator does.
+        Ask::Attributes => (
+            patient
+                .request(model, policy, Request::Eligibility, t)
+                .into_iter()
+                .collect(),
+            Some(patient.attributes(model)),
+        ),
+    };
+    answer_round(patient.id, &held, attributes, announce)
 }
 
 /// Asks the auctioneer for a patient index until it answers or the join

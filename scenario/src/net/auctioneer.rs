@@ -13,7 +13,7 @@
 //! `validate_answer`).
 
 use super::rounds::{Next, Offer, StepMachine};
-use super::{decode_payload, decode_sample, publisher, put, Drops};
+use super::{decode_payload, decode_sample, publisher, put, put_now, Drops};
 use auctioneer::Mechanism;
 use protocol::keys::{Family, Keys, RunId};
 use protocol::wire::{Answer, Finish, Message, Register, Registration, Report, RunCheck, Status};
@@ -267,21 +267,6 @@ impl Gate {
         }
         Ok(())
     }
-}
-
-/// Puts from a callback (or with the gate locked), which must not await.
-fn put_now(
-    publisher: &zenoh::pubsub::Publisher<'_>,
-    message: &Message,
-) -> Result<(), AuctioneerError> {
-    let bytes = super::encode(message)?;
-    publisher.put(bytes).wait().map_err(|e| {
-        AuctioneerError::Zenoh(anyhow::anyhow!(
-            "publishing a {} on {}: {e}",
-            message.name(),
-            publisher.key_expr()
-        ))
-    })
 }
 
 /// What the subscribers pass to the main loop, in arrival order.

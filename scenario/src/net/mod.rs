@@ -32,7 +32,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 /// The agent's default `ZENOH_RUNTIME`: every zenoh runtime handed over to
 /// one thread, the receiving one.
@@ -419,19 +419,13 @@ pub fn encode(message: &Message) -> anyhow::Result<Vec<u8>> {
     Ok(codec::encode(message)?)
 }
 
-/// A publisher for bids, allocations, announcements and reports: blocking
-/// congestion control (dropping one of them would change the run) and no
-/// batching delay.
+/// A publisher for allocations and announcements: blocking congestion
+/// control (dropping one would change the run) and no batching delay.
 pub async fn publisher(
     session: &Session,
     key: String,
 ) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
-    session
-        .declare_publisher(key.clone())
-        .congestion_control(CongestionControl::Block)
-        .express(true)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))
+    declare_publisher(session, key, true).await
 }
 
 /// A publisher for an agent's answers and reports: blocking congestion
@@ -444,12 +438,32 @@ pub async fn batched_publisher(
     session: &Session,
     key: String,
 ) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    declare_publisher(session, key, false).await
+}
+
+async fn declare_publisher(
+    session: &Session,
+    key: String,
+    express: bool,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
     session
         .declare_publisher(key.clone())
         .congestion_control(CongestionControl::Block)
-        .express(false)
+        .express(express)
         .await
         .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))
+}
+
+/// Puts one message from a callback, or with a lock held: no await.
+pub fn put_now(publisher: &zenoh::pubsub::Publisher<'_>, message: &Message) -> anyhow::Result<()> {
+    let bytes = encode(message)?;
+    publisher.put(bytes).wait().map_err(|e| {
+        anyhow::anyhow!(
+            "publishing a {} on {}: {e}",
+            message.name(),
+            publisher.key_expr()
+        )
+    })
 }
 
 /// Puts one message on a publisher.
