@@ -1,24 +1,44 @@
-//! A patient agent: its private model, its MDP and its bids. Pure: no I/O,
-//! no clock; randomness only through generators the caller passes in.
+//! A patient agent: its private model, its MDP and its bids, and the
+//! process that takes part in a run with them.
 //!
 //! # Layout
+//!
+//! The pure parts (no I/O, no clock, no files; randomness only through
+//! generators the caller passes in):
 //!
 //! - [`model`]: the patient's state (`health`, `had`, `have`), its private
 //!   health and obtention models, the reward table and the true one-step
 //!   dynamics, shared by the planner, the simulator and the full MMDP.
-//! - [`prior`]: the paper's priors: condition profiles and patient models.
-//! - [`seed`]: how every random stream is derived from the scenario seed, so
-//!   that any process can rebuild any patient alone.
+//! - [`prior`]: the paper's priors: condition profiles and patient models
+//!   (the experimenter's `scenario deploy` draws with them; a patient's
+//!   process never does).
+//! - [`seed`]: how every random stream is derived from the scenario seed.
 //! - [`solver`]: backward induction, `V`, regret and `Q`, and the bid rule.
 //! - [`patient`]: one patient moving through a run: what it bids, and how it
 //!   advances given its allocation and its health uniform.
+//! - [`card`]: the patient card, the one file a patient's process is
+//!   started from, parsed and validated.
+//! - [`answer`]: the patient's move in a round ([`answer::answer_round`]).
+//! - [`machine`]: the patient's side of a run as a sans-I/O state machine
+//!   ([`machine::AgentMachine`]: announcement in, answer out; allocation in,
+//!   report out).
+//!
+//! The process (zenoh, tokio):
+//!
+//! - [`service`]: registration, liveliness, and the subscribers that drive
+//!   the machine; `src/main.rs` is the `agent` binary.
 
+pub mod answer;
+pub mod card;
+pub mod machine;
 pub mod model;
 pub mod patient;
 pub mod prior;
 pub mod seed;
+pub mod service;
 pub mod solver;
 
+pub use card::PatientCard;
 pub use model::{Category, ObtentionCase, PatientModel, ResourceState};
 pub use patient::{Patient, Request, StepOutcome};
 pub use solver::Policy;

@@ -197,6 +197,7 @@ pub fn is_discharge(health: Health, resources: ResourceState, k: u32) -> bool {
 /// `(w1, w2, w3)` per resource category. The transition rows are the
 /// paper's literal permutations of it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct HealthModel {
     /// `weights[c]` is the draw for category `Category::ALL[c]`.
     pub weights: [[f64; 3]; 4],
@@ -219,6 +220,7 @@ impl HealthModel {
 /// A patient's belief `Lambda_R` that a bid wins: `p[h][case]` is the
 /// `have` component of its Dirichlet draw for health `h` and case `case`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ObtentionModel {
     pub p: [[f64; 2]; 3],
 }
@@ -232,6 +234,7 @@ impl ObtentionModel {
 /// Everything private to one patient: what its agent plans with and what the
 /// simulator uses as ground truth.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PatientModel {
     /// Index of the patient's condition profile in the draw.
     pub condition: usize,

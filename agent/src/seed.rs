@@ -109,6 +109,22 @@ pub fn health_rng(seed: u64, point: Point, draw: u32, trial: u32, patient: u32) 
     )
 }
 
+/// The first `steps` uniforms of [`health_rng`]: exactly the numbers the
+/// simulator draws for this patient, step by step, in this trial. A patient
+/// card carries them instead of the stream, so that it holds no seed.
+pub fn health_uniforms(
+    seed: u64,
+    point: Point,
+    draw: u32,
+    trial: u32,
+    patient: u32,
+    steps: u32,
+) -> Vec<f64> {
+    use rand::Rng;
+    let mut rng = health_rng(seed, point, draw, trial, patient);
+    (0..steps).map(|_| rng.random::<f64>()).collect()
+}
+
 /// The seed of a centralised planner's own randomness for one decision
 /// (UCT's rollouts at one step of one trial).
 pub fn planner_seed(seed: u64, point: Point, draw: u32, trial: u32, step: u32) -> u64 {

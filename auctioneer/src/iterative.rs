@@ -117,26 +117,3 @@ impl IterativeAuction {
     }
 }
 
-/// A bidder's move in a round: among its bids, the highest amount on a
-/// resource that is still free, ties to the smaller resource id.
-pub fn best_free_bid<'a>(
-    bids: impl IntoIterator<Item = &'a Bid>,
-    is_free: impl Fn(ResourceId) -> bool,
-) -> Option<Bid> {
-    let mut best: Option<Bid> = None;
-    for bid in bids {
-        if !is_free(bid.resource) {
-            continue;
-        }
-        let better = match best {
-            None => true,
-            Some(b) => {
-                bid.amount > b.amount || (bid.amount == b.amount && bid.resource < b.resource)
-            }
-        };
-        if better {
-            best = Some(*bid);
-        }
-    }
-    best
-}

@@ -1,13 +1,25 @@
-//! The allocation mechanisms: pure functions from one step's bids (and, for
-//! the heuristics, public attributes) to a feasible allocation.
+//! The auctioneer: the allocation mechanisms, the rounds of a networked
+//! step, and the auctioneer's process.
 //!
 //! # Layout
+//!
+//! The pure parts (no I/O, no clock, no files):
 //!
 //! - [`mechanism`]: the [`Mechanism`] names, the bid kind each one asks the
 //!   agents for, and [`Allocator`], which runs any of them over a step's bids
 //!   after checking them.
 //! - [`iterative`]: the iterative auction as a round-by-round state machine,
 //!   so that an in-process step and a networked step run the same rounds.
+//! - [`rounds`]: one networked step's rounds as a state machine
+//!   ([`rounds::StepMachine`]): answers in, the next announcement or the
+//!   allocation out, tested against [`Allocator`].
+//! - [`registry`]: which agent holds which patient index.
+//!
+//! The process (zenoh, tokio, the log file):
+//!
+//! - [`service`]: registration, the step loop, the log and the status
+//!   queryable, driving the pure parts; `src/main.rs` is the `auctioneer`
+//!   binary.
 //!
 //! Every rule gives each resource to at most one patient and each patient at
 //! most one resource, only on resources the patient bid on (for the
@@ -16,6 +28,9 @@
 
 pub mod iterative;
 pub mod mechanism;
+pub mod registry;
+pub mod rounds;
+pub mod service;
 
-pub use iterative::{best_free_bid, IterativeAuction};
+pub use iterative::IterativeAuction;
 pub use mechanism::{Allocator, Mechanism, MechanismError};

@@ -1,6 +1,7 @@
 //! The mechanism names and [`Allocator`], which runs one step of any of them.
 
-use crate::iterative::{best_free_bid, IterativeAuction};
+use crate::iterative::IterativeAuction;
+use protocol::round::best_free_bid;
 use protocol::{Bid, BidKind, Grant, PatientId, PublicAttributes, ResourceId};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;

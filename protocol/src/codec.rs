@@ -161,16 +161,14 @@ mod tests {
                 discharged: false,
             }),
             Message::Register(Register {
-                claim: Some(3),
+                claim: 3,
                 nonce: u64::MAX,
                 run: RunCheck {
-                    seed: 2013,
+                    ward: [7; 32],
                     patients: 8,
                     resources: 4,
                     pathway_length: 4,
                     horizon: 80,
-                    draw: 0,
-                    trial: 1,
                 },
             }),
             Message::Registration(Registration::Refused {

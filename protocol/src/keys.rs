@@ -8,7 +8,7 @@
 //! | `aucmdp/<run>/alloc` | auctioneer | agents | [`Allocation`] |
 //! | `aucmdp/<run>/bid/<patient>` | agent | auctioneer | [`Answer`] |
 //! | `aucmdp/<run>/report/<patient>` | agent | auctioneer, statistics | [`Report`] |
-//! | `aucmdp/<run>/register` | agent | auctioneer (queryable) | [`Register`] -> [`Registration`] |
+//! | `aucmdp/<run>/register/<patient>` | agent | auctioneer (queryable) | [`Register`] -> [`Registration`] |
 //! | `aucmdp/<run>/status` | anyone | auctioneer (queryable) | JSON [`Status`] |
 //! | `aucmdp/<run>/live/agent/<patient>` | agent | liveliness token | |
 //! | `aucmdp/<run>/live/auctioneer` | auctioneer | liveliness token | |
@@ -107,6 +107,7 @@ pub struct Keys {
 pub enum Family {
     Bid,
     Report,
+    Register,
     AgentToken,
 }
 
@@ -115,6 +116,7 @@ impl Family {
         match self {
             Family::Bid => "bid",
             Family::Report => "report",
+            Family::Register => "register",
             Family::AgentToken => "live/agent",
         }
     }
@@ -140,8 +142,14 @@ impl Keys {
         format!("{}/alloc", self.prefix)
     }
 
-    pub fn register(&self) -> String {
-        format!("{}/register", self.prefix)
+    /// Patient `patient`'s registration key: only its agent queries it.
+    pub fn register(&self, patient: PatientId) -> String {
+        self.patient_key(Family::Register, patient)
+    }
+
+    /// Every patient's registration key, which the auctioneer answers.
+    pub fn registrations(&self) -> String {
+        self.family_wildcard(Family::Register)
     }
 
     pub fn status(&self) -> String {
@@ -235,6 +243,9 @@ mod tests {
         };
         check(Family::Bid, "aucmdp/r1/bid/7", Some(7));
         check(Family::Report, "aucmdp/r1/report/0", Some(0));
+        check(Family::Register, "aucmdp/r1/register/4", Some(4));
+        assert_eq!(keys.register(4), "aucmdp/r1/register/4");
+        assert_eq!(keys.registrations(), "aucmdp/r1/register/*");
         check(Family::AgentToken, "aucmdp/r1/live/agent/12", Some(12));
         check(Family::Bid, "aucmdp/r1/bid/07", None);
         check(Family::Bid, "aucmdp/r1/bid/-1", None);

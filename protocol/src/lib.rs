@@ -19,12 +19,20 @@
 //! - [`codec`]: bytes to messages and back (bincode behind one module), with
 //!   a byte limit and typed errors.
 //! - [`keys`]: every key expression of a run, under `aucmdp/<run>/`.
+//! - [`round`]: the rule of an iterative round both sides follow
+//!   ([`round::best_free_bid`]).
+//! - [`ward`]: the run's public facts (`ward.json`) and their digest.
+//! - [`input`]: the one error type for input files ([`input::InputError`]:
+//!   file, field, message) and JSON parsing that names the field.
 //!
 //! This crate knows nothing of sessions, sockets or the clock; the wire
 //! encoding lives beside these types, never inside the services.
 
 pub mod codec;
+pub mod input;
 pub mod keys;
+pub mod round;
+pub mod ward;
 pub mod wire;
 
 use serde::{Deserialize, Serialize};

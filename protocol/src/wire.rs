@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 /// The version every encoded message starts with. A process drops a message
 /// of any other version. Bump it whenever a message below changes shape.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// What the auctioneer asks of the agents in a round.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -87,45 +87,45 @@ pub struct Report {
     pub discharged: bool,
 }
 
-/// The run an agent believes it joins. The auctioneer refuses an agent whose
-/// belief differs from its own, naming the field.
+/// The run an agent believes it joins: its ward's size and digest (see
+/// `protocol::ward`). The auctioneer refuses an agent whose belief differs
+/// from its own, naming the field. Nothing here is private: no seed, no
+/// model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RunCheck {
-    pub seed: u64,
+    /// The ward's SHA-256 digest.
+    pub ward: [u8; 32],
     pub patients: u32,
     pub resources: u32,
     pub pathway_length: u32,
     pub horizon: u32,
-    pub draw: u32,
-    pub trial: u32,
 }
 
 impl RunCheck {
     /// The first field where `self` and `other` differ, with both values.
-    pub fn mismatch(&self, other: &RunCheck) -> Option<(&'static str, u64, u64)> {
+    pub fn mismatch(&self, other: &RunCheck) -> Option<(&'static str, String, String)> {
+        let hex = |d: &[u8; 32]| {
+            let s: String = d.iter().map(|b| format!("{b:02x}")).collect();
+            format!("sha256:{s}")
+        };
         let fields = [
-            ("seed", self.seed, other.seed),
-            ("patients", self.patients.into(), other.patients.into()),
-            ("resources", self.resources.into(), other.resources.into()),
-            (
-                "pathway_length",
-                self.pathway_length.into(),
-                other.pathway_length.into(),
-            ),
-            ("horizon", self.horizon.into(), other.horizon.into()),
-            ("draw", self.draw.into(), other.draw.into()),
-            ("trial", self.trial.into(), other.trial.into()),
+            ("patients", self.patients, other.patients),
+            ("resources", self.resources, other.resources),
+            ("pathway_length", self.pathway_length, other.pathway_length),
+            ("horizon", self.horizon, other.horizon),
         ];
-        fields.into_iter().find(|(_, a, b)| a != b)
+        if let Some((f, a, b)) = fields.into_iter().find(|(_, a, b)| a != b) {
+            return Some((f, a.to_string(), b.to_string()));
+        }
+        (self.ward != other.ward).then(|| ("ward digest", hex(&self.ward), hex(&other.ward)))
     }
 }
 
-/// A registration query's payload: `aucmdp/<run>/register`.
+/// A registration query's payload: `aucmdp/<run>/register/<patient>`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Register {
-    /// The patient index the agent was started with; `None` asks the
-    /// auctioneer for the smallest free one.
-    pub claim: Option<PatientId>,
+    /// The patient index on the agent's card; it must equal the key's.
+    pub claim: PatientId,
     /// Chosen at random by the agent process. A repeated query with the
     /// same nonce gets the same answer, so a lost reply can be asked again.
     pub nonce: u64,

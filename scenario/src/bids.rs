@@ -12,8 +12,8 @@
 
 use protocol::{Bid, Health, PublicAttributes};
 use serde_json::Value;
-use std::fmt;
-use std::path::{Path, PathBuf};
+use protocol::input::InputError;
+use std::path::Path;
 
 /// A validated bid matrix.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,8 +33,8 @@ impl BidMatrix {
             .map(|b| b.amount)
     }
 
-    pub fn load(path: &Path) -> Result<BidMatrix, BidFileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| BidFileError {
+    pub fn load(path: &Path) -> Result<BidMatrix, InputError> {
+        let text = std::fs::read_to_string(path).map_err(|e| InputError {
             file: path.to_path_buf(),
             field: None,
             message: format!("cannot read the file: {e}"),
@@ -42,8 +42,8 @@ impl BidMatrix {
         BidMatrix::parse(&text, path)
     }
 
-    pub fn parse(text: &str, path: &Path) -> Result<BidMatrix, BidFileError> {
-        let err = |field: Option<String>, message: String| BidFileError {
+    pub fn parse(text: &str, path: &Path) -> Result<BidMatrix, InputError> {
+        let err = |field: Option<String>, message: String| InputError {
             file: path.to_path_buf(),
             field,
             message,
@@ -281,27 +281,6 @@ fn show(v: &Value) -> String {
     }
 }
 
-/// A bid file that could not be used.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub struct BidFileError {
-    pub file: PathBuf,
-    pub field: Option<String>,
-    pub message: String,
-}
-
-impl fmt::Display for BidFileError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.field {
-            Some(field) => write!(
-                f,
-                "{}: field `{field}`: {}",
-                self.file.display(),
-                self.message
-            ),
-            None => write!(f, "{}: {}", self.file.display(), self.message),
-        }
-    }
-}
 
 #[cfg(test)]
 mod tests {

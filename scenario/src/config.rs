@@ -21,10 +21,10 @@
 //! ```
 
 use crate::method::Method;
-use crate::uct::{Budget, UctConfig};
 use agent::seed::Point;
+use protocol::input::{one_line, InputError};
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The horizon `tau`: fixed, or proportional to the number of patients.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -126,8 +126,8 @@ impl Scenario {
     }
 
     /// Parses and validates a scenario file.
-    pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+    pub fn load(path: &Path) -> Result<Scenario, InputError> {
+        let text = std::fs::read_to_string(path).map_err(|e| InputError {
             file: path.to_path_buf(),
             field: None,
             message: format!("cannot read the file: {e}"),
@@ -137,7 +137,7 @@ impl Scenario {
 
     /// Parses and validates scenario text; `path` names it in errors and
     /// gives the default name.
-    pub fn parse(text: &str, path: &Path) -> Result<Scenario, ConfigError> {
+    pub fn parse(text: &str, path: &Path) -> Result<Scenario, InputError> {
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             let place = e
                 .span()
@@ -146,13 +146,13 @@ impl Scenario {
                     format!(" at line {line} column {col}")
                 })
                 .unwrap_or_default();
-            ConfigError {
+            InputError {
                 file: path.to_path_buf(),
                 field: None,
                 message: format!("not valid TOML{place}: {}", one_line(e.message())),
             }
         })?;
-        let err = |field: &str, message: String| ConfigError {
+        let err = |field: &str, message: String| InputError {
             file: path.to_path_buf(),
             field: Some(field.to_string()),
             message,
@@ -232,7 +232,7 @@ impl Scenario {
         };
         if mechanisms.contains(&Method::Uct) {
             for &n in &patients {
-                crate::uct::check_patients(n).map_err(|m| err("patients", m))?;
+                check_patients(n).map_err(|m| err("patients", m))?;
             }
         }
         if let Some(t) = uct.trials {
@@ -259,31 +259,53 @@ impl Scenario {
     }
 }
 
-/// A scenario file that could not be used.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub struct ConfigError {
-    pub file: PathBuf,
-    pub field: Option<String>,
-    pub message: String,
+/// How much search one decision gets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Budget {
+    /// A fixed number of rollouts (iterations): deterministic.
+    Rollouts(u64),
+    /// Wall-clock milliseconds: as many rollouts as fit.
+    Millis(u64),
 }
 
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.field {
-            Some(field) => write!(
-                f,
-                "{}: field `{field}`: {}",
-                self.file.display(),
-                self.message
-            ),
-            None => write!(f, "{}: {}", self.file.display(), self.message),
+/// UCT's settings (the scenario file's `[uct]` table).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UctConfig {
+    pub budget: Budget,
+    /// The UCB1 exploration constant `c`, in units of the spread of returns.
+    pub exploration: f64,
+    /// Independent trees searched in parallel (root parallelism).
+    pub threads: u32,
+    /// Run UCT on only the first this-many trials of each draw (the paper ran
+    /// 10 UCT trials against 100 for the auctions); `None`: all of them.
+    pub trials: Option<u32>,
+}
+
+impl Default for UctConfig {
+    fn default() -> UctConfig {
+        UctConfig {
+            budget: Budget::Rollouts(1000),
+            exploration: 1.0,
+            threads: 1,
+            trials: None,
         }
     }
 }
 
-fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
+/// The most patients a tree can key (two bits of health each in a `u128`).
+pub const MAX_PATIENTS: usize = 64;
+
+/// Refuses populations UCT cannot key: more than [`MAX_PATIENTS`].
+pub fn check_patients(patients: u32) -> Result<(), String> {
+    if patients as usize > MAX_PATIENTS {
+        Err(format!(
+            "{patients} patients: uct supports at most {MAX_PATIENTS}"
+        ))
+    } else {
+        Ok(())
+    }
 }
+
 
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];

@@ -1,7 +1,9 @@
-//! `scenario launch`: one trial as real processes. It starts the auctioneer
-//! and N agent processes on this machine, collects the agents' reports with
-//! its own zenoh session (the [`Collector`]) and the auctioneer's allocations
-//! from its JSON-lines log, and returns the same [`TrialOutcome`] as the
+//! `scenario launch`: one trial as real processes. It deploys the trial
+//! (`deploy::build`, `deploy::write`) into a private temporary directory,
+//! starts the auctioneer with the ward file and each of N agent processes
+//! with its own patient card only, collects the agents' reports with its own
+//! zenoh session (the [`Collector`]) and the auctioneer's allocations from
+//! its JSON-lines log, and returns the same [`TrialOutcome`] as the
 //! in-process simulator.
 //!
 //! By default the auctioneer is the zenoh router, listening on a free
@@ -9,12 +11,13 @@
 //! every process, the auctioneer included, is a client of that router
 //! instead, which is how a run spans hosts.
 
-use crate::config::SweepPoint;
-use crate::net::collect::Collector;
-use crate::net::{Mode, ZenohArgs};
+use crate::collect::Collector;
+use crate::deploy::{self, ModelOverride};
 use crate::simulate::{PatientStep, TrialOutcome};
+use crate::trial::Trial;
 use agent::StepOutcome;
 use auctioneer::Mechanism;
+use net::{Mode, ZenohArgs};
 use protocol::keys::{Keys, RunId};
 use protocol::{Grant, PatientId};
 use std::path::{Path, PathBuf};
@@ -24,11 +27,10 @@ use std::time::{Duration, Instant};
 /// One launch.
 #[derive(Clone, Debug)]
 pub struct LaunchConfig {
-    pub scenario_path: PathBuf,
-    pub point: SweepPoint,
+    pub trial: Trial,
     pub mechanism: Mechanism,
-    pub draw: u32,
-    pub trial: u32,
+    /// Models given in files instead of the drawn ones (`--model P=FILE`).
+    pub models: Vec<ModelOverride>,
     /// A zenoh router to join instead of the embedded default.
     pub connect: Option<String>,
     pub run: RunId,
@@ -176,32 +178,24 @@ fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
     }
 }
 
-/// The trial arguments every process is given.
-fn trial_args(config: &LaunchConfig) -> Vec<String> {
-    let p = config.point.point;
-    vec![
-        "--run".into(),
-        config.run.to_string(),
-        "--scenario".into(),
-        config.scenario_path.display().to_string(),
-        "--patients".into(),
-        p.patients.to_string(),
-        "--resources".into(),
-        p.resources.to_string(),
-        "--pathway-length".into(),
-        p.pathway_length.to_string(),
-        "--draw".into(),
-        config.draw.to_string(),
-        "--trial".into(),
-        config.trial.to_string(),
-    ]
-}
-
 /// Runs the trial as processes and waits for all of them.
 pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     let agent_bin = binary(&config.bin_dir, "agent")?;
     let auctioneer_bin = binary(&config.bin_dir, "auctioneer")?;
-    let n = config.point.point.patients as usize;
+    let n = config.trial.point.point.patients as usize;
+    // The deployment lives in a private directory (mode 0700, cards 0600)
+    // removed when the launch ends.
+    let deployment = deploy::build(
+        &config.trial,
+        config.mechanism,
+        config.run.clone(),
+        &config.models,
+    )?;
+    let dir = tempfile::Builder::new()
+        .prefix("aucmdp-launch-")
+        .tempdir()
+        .map_err(|e| anyhow::anyhow!("creating a private directory for the deployment: {e}"))?;
+    let written = deploy::write(&deployment, dir.path())?;
     let (endpoint, auctioneer_zenoh) = match &config.connect {
         Some(ep) => (ep.clone(), vec!["--connect".to_string(), ep.clone()]),
         None => {
@@ -217,13 +211,13 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     if temp_log {
         let _ = std::fs::remove_file(&log);
     }
-    let runtime = crate::net::runtime(1)?;
+    let runtime = net::runtime(1)?;
 
     let mut procs = Procs(Vec::with_capacity(n + 1));
     let mut auctioneer = Command::new(&auctioneer_bin);
     auctioneer
-        .args(trial_args(config))
-        .args(["--mechanism", config.mechanism.name()])
+        .arg("--ward")
+        .arg(&written.ward)
         .arg("--log")
         .arg(&log)
         .args(["--wait-collector"])
@@ -237,16 +231,16 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
 
     let keys = Keys::new(&config.run);
     let (session, collector) = runtime.block_on(async {
-        let session = crate::net::open(&ZenohArgs::client(&endpoint), Mode::Client).await?;
+        let session = net::open(&ZenohArgs::client(&endpoint), Mode::Client).await?;
         let collector = Collector::start(&session, &keys).await?;
         anyhow::Ok((session, collector))
     })?;
 
-    for i in 0..n {
+    for (i, card) in written.cards.iter().enumerate() {
         let mut agent = Command::new(&agent_bin);
         agent
-            .args(trial_args(config))
-            .args(["--patient", &i.to_string()])
+            .arg("--card")
+            .arg(card)
             .args(["--join-timeout", &config.join_timeout_s.to_string()])
             .args(["--connect", &endpoint]);
         procs.0.push(Proc::spawn(format!("agent {i}"), &mut agent)?);

@@ -19,24 +19,30 @@
 //! - [`report`]: JSON, CSV and table output.
 //! - [`plot`]: paper-style figures (SVG or PNG) of a run's results and of the
 //!   compute time per allocation step.
-//! - [`net`]: the networked system's services over zenoh: the agent, the
-//!   auctioneer and the report collector.
-//! - [`launch`]: `scenario launch`, one trial as real processes.
+//! - [`trial`]: one trial of a scenario (sizes, draw, trial), resolved and
+//!   checked: what `simulate`, `inspect`, `deploy` and `launch` share.
+//! - [`deploy`]: `scenario deploy`: a trial's ward file and one patient card
+//!   per patient, and the compose override that runs them.
+//! - [`collect`]: the statistics collector that gathers the agents' reports.
+//! - [`launch`]: `scenario launch`, one trial as real processes started
+//!   from a deployment.
 //! - [`router`]: `scenario router`, a plain zenoh router.
 
 pub mod bids;
+pub mod collect;
 pub mod config;
+pub mod deploy;
 pub mod experiment;
 pub mod launch;
 pub mod method;
 pub mod mmdp;
-pub mod net;
 pub mod optimum;
 pub mod plot;
 pub mod population;
 pub mod report;
 pub mod router;
 pub mod simulate;
+pub mod trial;
 pub mod uct;
 
 pub use config::{Scenario, SweepPoint};

@@ -6,8 +6,9 @@ use anyhow::{bail, Context, Result};
 use auctioneer::{Allocator, Mechanism};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use scenario::bids::{BidFileError, BidMatrix};
-use scenario::config::ConfigError;
+use protocol::input::InputError;
+use scenario::bids::BidMatrix;
+use scenario::trial::{self, FlagError, Sizes, Trial};
 use scenario::{experiment, report, Method, Population, Scenario, Simulator};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -65,11 +66,17 @@ enum Command {
     /// processes over zenoh on this machine. With --json it prints the same
     /// document as `simulate`, then exits non-zero if any process failed.
     Launch(LaunchArgs),
+    /// Write one trial's deployment: DIR/ward.json (the run's public facts,
+    /// for the auctioneer), one DIR/patient-<p>.json card per patient (its
+    /// private model and health uniforms, for its agent alone, mode 0600)
+    /// and DIR/compose.yml (a compose override with one agent service per
+    /// patient).
+    Deploy(DeployArgs),
     /// Run a plain zenoh router (multicast scouting off) until SIGINT or
     /// SIGTERM, for runs whose processes are its clients.
     Router {
         #[command(flatten)]
-        zenoh: scenario::net::ZenohArgs,
+        zenoh: net::ZenohArgs,
     },
     /// Exact optimum and exact mechanism values by dynamic programming over
     /// the joint state, for each size and draw of a small scenario.
@@ -107,24 +114,24 @@ struct SizeArgs {
     pathway_length: Option<u32>,
 }
 
-/// An error in what the user gave: exit status 2.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-struct InputError(String);
+impl SizeArgs {
+    fn sizes(&self) -> Sizes {
+        Sizes {
+            patients: self.patients,
+            resources: self.resources,
+            pathway_length: self.pathway_length,
+        }
+    }
+}
 
+/// An error in what the user gave (a flag, or a flag against the
+/// scenario): exit status 2.
 fn input(msg: impl Into<String>) -> anyhow::Error {
-    InputError(msg.into()).into()
+    FlagError(msg.into()).into()
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .init();
+    net::init_tracing();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -138,7 +145,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             let is_input = e
                 .chain()
-                .any(|c| c.is::<InputError>() || c.is::<ConfigError>() || c.is::<BidFileError>());
+                .any(|c| c.is::<InputError>() || c.is::<FlagError>());
             ExitCode::from(if is_input { 2 } else { 1 })
         }
     }
@@ -170,6 +177,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
         } => inspect(&file, &size, draw, patient, json),
         Command::Launch(args) => launch(args),
+        Command::Deploy(args) => deploy(&args),
         Command::Router { zenoh } => router(&zenoh),
         Command::Optimum { file, json } => optimum(&file, json),
         Command::Allocate {
@@ -269,40 +277,8 @@ fn method(name: &str) -> Result<Method> {
 
 /// The population for the size flags, checked against the scenario.
 fn population(file: &Path, scenario: &Scenario, size: &SizeArgs, draw: u32) -> Result<Population> {
-    if size.patients == 0 {
-        bail!(input("--patients: expected at least 1, found 0"));
-    }
-    let pick = |flag: &str, given: Option<u32>, values: &[u32]| -> Result<u32> {
-        match (given, values) {
-            (Some(0), _) => Err(input(format!("--{flag}: expected at least 1, found 0"))),
-            (Some(v), _) => Ok(v),
-            (None, [only]) => Ok(*only),
-            (None, _) => Err(input(format!(
-                "--{flag} is needed: {} sweeps it over {values:?}",
-                file.display()
-            ))),
-        }
-    };
-    let m = pick("resources", size.resources, &scenario.resources)?;
-    let k = pick(
-        "pathway-length",
-        size.pathway_length,
-        &scenario.pathway_length,
-    )?;
-    if k > m {
-        bail!(input(format!(
-            "--pathway-length: {k} is larger than the number of resources {m}"
-        )));
-    }
-    if draw >= scenario.draws {
-        bail!(input(format!(
-            "--draw: {draw} is out of range: {} has draws = {} (0..{})",
-            file.display(),
-            scenario.draws,
-            scenario.draws
-        )));
-    }
-    let point = scenario.point(size.patients, m, k);
+    let point = trial::point(file, scenario, size.sizes())?;
+    trial::check_draw(file, scenario, draw)?;
     Population::draw(scenario.seed, point, draw)
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
@@ -319,14 +295,7 @@ fn simulate(args: &TrialArgs) -> Result<()> {
     let (file, draw, trial, json) = (file.as_path(), *draw, *trial, *json);
     let scenario = Scenario::load(file)?;
     let method = method(mechanism)?;
-    if trial >= scenario.trials {
-        bail!(input(format!(
-            "--trial: {trial} is out of range: {} has trials = {} (0..{})",
-            file.display(),
-            scenario.trials,
-            scenario.trials
-        )));
-    }
+    trial::check_trial(file, &scenario, trial)?;
     if method == Method::Uct {
         scenario::uct::check_patients(size.patients)
             .map_err(|m| input(format!("--patients: {m}")))?;
@@ -411,71 +380,22 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    let rows: Vec<report::OptimumRow> = rows
+        .into_iter()
+        .map(|(patients, draw, optimal, values)| report::OptimumRow {
+            patients,
+            draw,
+            optimal,
+            values,
+        })
+        .collect();
     if json {
-        let results: Vec<_> = rows
-            .iter()
-            .map(|(n, d, opt, values)| {
-                serde_json::json!({"patients": n, "draw": d, "optimal": opt, "mechanisms": values})
-            })
-            .collect();
-        return print_json(&serde_json::json!({ "results": results }));
+        return print_json(&report::optimum_json(&rows));
     }
-    println!(
-        "{}: exact expected average reward per patient, and % of the optimum (mean rows: mean value / mean optimum; gap rows: mean of optimum - value)",
-        scenario.name
+    print!(
+        "{}",
+        report::optimum_table(&scenario, &mechanisms, &rows)
     );
-    if scenario.mechanisms.contains(&Method::Uct) {
-        println!("(uct is not listed: its policy is randomised, so it has no exact value; `scenario run` measures it)");
-    }
-    print!("{:>4} {:>5} {:>9}", "N", "draw", "optimal");
-    for m in &mechanisms {
-        print!(" {:>24}", m.name());
-    }
-    println!();
-    let pct = |v: f64, opt: f64| {
-        if opt.abs() > 1e-12 {
-            100.0 * v / opt
-        } else {
-            f64::NAN
-        }
-    };
-    for chunk in rows.chunks(scenario.draws as usize) {
-        for (n, d, opt, values) in chunk {
-            print!("{n:>4} {d:>5} {opt:>9.3}");
-            for m in &mechanisms {
-                let v = values[m.name()].as_f64().unwrap_or(f64::NAN);
-                print!(" {:>24}", format!("{v:.3} ({:.1}%)", pct(v, *opt)));
-            }
-            println!();
-        }
-        let n = chunk[0].0;
-        let mean_opt = chunk.iter().map(|r| r.2).sum::<f64>() / chunk.len() as f64;
-        print!("{n:>4} {:>5} {mean_opt:>9.3}", "mean");
-        for m in &mechanisms {
-            let mean = chunk
-                .iter()
-                .map(|r| r.3[m.name()].as_f64().unwrap_or(f64::NAN))
-                .sum::<f64>()
-                / chunk.len() as f64;
-            // The ratio of the means: per-draw ratios blow up where a
-            // draw's optimum is near zero.
-            let mean_pct = pct(mean, mean_opt);
-            print!(" {:>24}", format!("{mean:.3} ({mean_pct:.1}%)"));
-        }
-        println!();
-        // The ratio means little when the optimum is near zero or negative;
-        // the gap to the optimum always does.
-        print!("{n:>4} {:>5} {:>9}", "gap", "");
-        for m in &mechanisms {
-            let gap = chunk
-                .iter()
-                .map(|r| r.2 - r.3[m.name()].as_f64().unwrap_or(f64::NAN))
-                .sum::<f64>()
-                / chunk.len() as f64;
-            print!(" {:>24}", format!("{gap:.3}"));
-        }
-        println!();
-    }
     Ok(())
 }
 
@@ -585,46 +505,138 @@ struct LaunchArgs {
     /// Seconds the whole run may take before every process is stopped.
     #[arg(long, value_name = "SECONDS", default_value_t = 1800)]
     timeout: u64,
+    /// Give patient P the model in FILE (JSON, as a card's `model` field
+    /// holds it) instead of the one the scenario draws (repeatable).
+    #[arg(long = "model", value_name = "P=FILE")]
+    models: Vec<String>,
+}
+
+/// `scenario deploy`'s flags: the trial, the run id and where to write.
+#[derive(clap::Args, Debug)]
+struct DeployArgs {
+    /// The scenario file (TOML).
+    file: PathBuf,
+    #[command(flatten)]
+    size: SizeArgs,
+    /// The mechanism, by name (regret-iterative, fcfs, ...).
+    #[arg(long)]
+    mechanism: String,
+    /// The draw index, below the scenario's `draws`.
+    #[arg(long)]
+    draw: u32,
+    /// The trial index, below the scenario's `trials`.
+    #[arg(long)]
+    trial: u32,
+    /// The run id (default: the scenario's name).
+    #[arg(long)]
+    run: Option<String>,
+    /// The directory to write into (created, mode 0700, if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Give patient P the model in FILE (JSON, as a card's `model` field
+    /// holds it) instead of the one the scenario draws (repeatable).
+    #[arg(long = "model", value_name = "P=FILE")]
+    models: Vec<String>,
+}
+
+/// The bid mechanism a networked run uses: UCT reads every model, so it
+/// cannot be deployed.
+fn bid_mechanism(name: &str) -> Result<(Method, auctioneer::Mechanism)> {
+    let method = method(name)?;
+    match method {
+        Method::Auction(m) => Ok((method, m)),
+        Method::Uct => bail!(input(format!(
+            "--mechanism: {method} is a centralised planner that reads every patient's model; only the bid mechanisms run as processes"
+        ))),
+    }
+}
+
+fn model_overrides(specs: &[String], trial: &Trial) -> Result<Vec<scenario::deploy::ModelOverride>> {
+    let mut out: Vec<scenario::deploy::ModelOverride> = Vec::new();
+    for spec in specs {
+        let o = scenario::deploy::ModelOverride::parse(spec, trial).map_err(input)?;
+        if out.iter().any(|x| x.patient == o.patient) {
+            bail!(input(format!(
+                "--model: patient {} is given twice",
+                o.patient
+            )));
+        }
+        out.push(o);
+    }
+    Ok(out)
+}
+
+fn deploy(args: &DeployArgs) -> Result<()> {
+    let scenario = Scenario::load(&args.file)?;
+    let (_, mechanism) = bid_mechanism(&args.mechanism)?;
+    let run_name = args.run.clone().unwrap_or_else(|| scenario.name.clone());
+    let run = protocol::keys::RunId::new(&run_name).map_err(|e| {
+        input(format!(
+            "--run: {e}{}",
+            if args.run.is_none() {
+                " (the default is the scenario's name: give --run)"
+            } else {
+                ""
+            }
+        ))
+    })?;
+    let seed = scenario.seed;
+    let trial = Trial::resolve(&args.file, scenario, args.size.sizes(), args.draw, args.trial)?;
+    let models = model_overrides(&args.models, &trial)?;
+    let deployment = scenario::deploy::build(&trial, mechanism, run, &models)?;
+    let written = scenario::deploy::write(&deployment, &args.out)?;
+    let n = deployment.cards.len();
+    println!(
+        "wrote {} (run {}, {} patients, {} resources, horizon {}, {}, {})",
+        written.ward.display(),
+        deployment.ward.run,
+        deployment.ward.patients,
+        deployment.ward.resources,
+        deployment.ward.horizon,
+        deployment.ward.mechanism,
+        deployment.ward.digest
+    );
+    println!(
+        "wrote {n} patient cards, mode 0600: {} .. {}",
+        written.cards[0].display(),
+        written.cards[n - 1].display()
+    );
+    println!(
+        "wrote {} (docker compose -f docker-compose.yml -f {} up)",
+        written.compose.display(),
+        written.compose.display()
+    );
+    if let Some(note) = scenario::deploy::weak_seed_note(seed) {
+        eprintln!("{note}");
+    }
+    Ok(())
 }
 
 fn launch(args: LaunchArgs) -> Result<()> {
     use scenario::launch::{self, LaunchConfig};
     let scenario = Scenario::load(&args.trial.file)?;
-    let method = method(&args.trial.mechanism)?;
-    let Method::Auction(mechanism) = method else {
-        bail!(input(format!(
-            "--mechanism: {method} is a centralised planner that reads every patient's model; launch runs the bid mechanisms only"
-        )));
-    };
-    let trial = scenario::net::Trial::resolve(
+    let (method, mechanism) = bid_mechanism(&args.trial.mechanism)?;
+    let trial = Trial::resolve(
         &args.trial.file,
         scenario,
-        args.trial.size.patients,
-        args.trial.size.resources,
-        args.trial.size.pathway_length,
+        args.trial.size.sizes(),
         args.trial.draw,
         args.trial.trial,
-    )
-    .map_err(input)?;
+    )?;
+    let models = model_overrides(&args.models, &trial)?;
     let run = match &args.run {
         Some(r) => protocol::keys::RunId::new(r).map_err(|e| input(format!("--run: {e}")))?,
         None => launch::fresh_run_id(),
     };
     if let Some(ep) = &args.connect {
-        scenario::net::ZenohArgs::client(ep)
-            .config(scenario::net::Mode::Client)
+        net::ZenohArgs::client(ep)
+            .config(net::Mode::Client)
             .map_err(|e| input(e.to_string()))?;
     }
-    // The processes read the scenario file themselves, perhaps from another
-    // working directory.
-    let scenario_path = std::fs::canonicalize(&args.trial.file)
-        .with_context(|| format!("resolving {}", args.trial.file.display()))?;
     let config = LaunchConfig {
-        scenario_path,
-        point: trial.point,
+        trial,
         mechanism,
-        draw: args.trial.draw,
-        trial: args.trial.trial,
+        models,
         connect: args.connect,
         run,
         log: args.log,
@@ -686,10 +698,10 @@ fn launch(args: LaunchArgs) -> Result<()> {
     Ok(())
 }
 
-fn router(zenoh: &scenario::net::ZenohArgs) -> Result<()> {
+fn router(zenoh: &net::ZenohArgs) -> Result<()> {
     zenoh
-        .config(scenario::net::Mode::Router)
+        .config(net::Mode::Router)
         .map_err(|e| input(e.to_string()))?;
-    let runtime = scenario::net::runtime(2).context("starting the runtime")?;
+    let runtime = net::runtime(2).context("starting the runtime")?;
     runtime.block_on(scenario::router::run(zenoh))
 }

@@ -153,3 +153,94 @@ pub fn inspect_json(population: &Population, index: usize) -> Value {
         "states": states,
     })
 }
+
+/// One size and draw of `scenario optimum`: the exact optimum and each
+/// mechanism's exact value (by name).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptimumRow {
+    pub patients: u32,
+    pub draw: u32,
+    pub optimal: f64,
+    pub values: Map<String, Value>,
+}
+
+/// `scenario optimum --json`: `{"results": [{"patients", "draw",
+/// "optimal", "mechanisms": {name: value}}, ...]}`.
+pub fn optimum_json(rows: &[OptimumRow]) -> Value {
+    let results: Vec<Value> = rows
+        .iter()
+        .map(|r| json!({"patients": r.patients, "draw": r.draw, "optimal": r.optimal, "mechanisms": r.values}))
+        .collect();
+    json!({ "results": results })
+}
+
+/// `scenario optimum`'s table: per size, a row per draw, then the mean
+/// row (mean value / mean optimum) and the gap row (mean of optimum -
+/// value).
+pub fn optimum_table(
+    scenario: &crate::Scenario,
+    mechanisms: &[auctioneer::Mechanism],
+    rows: &[OptimumRow],
+) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, 
+        "{}: exact expected average reward per patient, and % of the optimum (mean rows: mean value / mean optimum; gap rows: mean of optimum - value)",
+        scenario.name
+    );
+    if scenario.mechanisms.contains(&Method::Uct) {
+        let _ = writeln!(
+            out,
+            "(uct is not listed: its policy is randomised, so it has no exact value; `scenario run` measures it)");
+    }
+    let _ = write!(out, "{:>4} {:>5} {:>9}", "N", "draw", "optimal");
+    for m in mechanisms {
+        let _ = write!(out, " {:>24}", m.name());
+    }
+    out.push('\n');
+    let pct = |v: f64, opt: f64| {
+        if opt.abs() > 1e-12 {
+            100.0 * v / opt
+        } else {
+            f64::NAN
+        }
+    };
+    for chunk in rows.chunks(scenario.draws as usize) {
+        for row in chunk {
+            let (n, d, opt, values) = (row.patients, row.draw, &row.optimal, &row.values);
+            let _ = write!(out, "{n:>4} {d:>5} {opt:>9.3}");
+            for m in mechanisms {
+                let v = values[m.name()].as_f64().unwrap_or(f64::NAN);
+                let _ = write!(out, " {:>24}", format!("{v:.3} ({:.1}%)", pct(v, *opt)));
+            }
+            out.push('\n');
+        }
+        let n = chunk[0].patients;
+        let mean_opt = chunk.iter().map(|r| r.optimal).sum::<f64>() / chunk.len() as f64;
+        let _ = write!(out, "{n:>4} {:>5} {mean_opt:>9.3}", "mean");
+        for m in mechanisms {
+            let mean = chunk
+                .iter()
+                .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            // The ratio of the means: per-draw ratios blow up where a
+            // draw's optimum is near zero.
+            let mean_pct = pct(mean, mean_opt);
+            let _ = write!(out, " {:>24}", format!("{mean:.3} ({mean_pct:.1}%)"));
+        }
+        out.push('\n');
+        // The ratio means little when the optimum is near zero or negative;
+        // the gap to the optimum always does.
+        let _ = write!(out, "{n:>4} {:>5} {:>9}", "gap", "");
+        for m in mechanisms {
+            let gap = chunk
+                .iter()
+                .map(|r| r.optimal - r.values[m.name()].as_f64().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            let _ = write!(out, " {:>24}", format!("{gap:.3}"));
+        }
+        out.push('\n');
+    }
+    out
+}

@@ -2,11 +2,11 @@
 //! compose file runs `eclipse/zenoh` in its place). Multicast scouting is
 //! off; it serves the endpoints it listens on until SIGINT or SIGTERM.
 
-use crate::net::{Mode, ZenohArgs};
+use net::{Mode, ZenohArgs};
 
 /// Runs a router until the process is asked to stop.
 pub async fn run(args: &ZenohArgs) -> anyhow::Result<()> {
-    let session = crate::net::open(args, Mode::Router).await?;
+    let session = net::open(args, Mode::Router).await?;
     tracing::info!("router {} listening on {:?}", session.zid(), args.listen);
     wait_for_stop().await?;
     session

@@ -26,6 +26,9 @@
 //! parallelism) and sums their root statistics; the result then depends on
 //! `threads` but never on scheduling.
 
+// The `[uct]` table's types live with the scenario file's other settings,
+// so that reading a scenario does not depend on the search.
+pub use crate::config::{check_patients, Budget, UctConfig, MAX_PATIENTS};
 use crate::mmdp::ActionSpace;
 use agent::seed::mix64;
 use agent::{Patient, PatientModel};
@@ -35,59 +38,12 @@ use rand_chacha::ChaCha8Rng;
 use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
 
-/// How much search one decision gets.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Budget {
-    /// A fixed number of rollouts (iterations): deterministic.
-    Rollouts(u64),
-    /// Wall-clock milliseconds: as many rollouts as fit.
-    Millis(u64),
-}
-
-/// UCT's settings (the scenario file's `[uct]` table).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct UctConfig {
-    pub budget: Budget,
-    /// The UCB1 exploration constant `c`, in units of the spread of returns.
-    pub exploration: f64,
-    /// Independent trees searched in parallel (root parallelism).
-    pub threads: u32,
-    /// Run UCT on only the first this-many trials of each draw (the paper ran
-    /// 10 UCT trials against 100 for the auctions); `None`: all of them.
-    pub trials: Option<u32>,
-}
-
-impl Default for UctConfig {
-    fn default() -> UctConfig {
-        UctConfig {
-            budget: Budget::Rollouts(1000),
-            exploration: 1.0,
-            threads: 1,
-            trials: None,
-        }
-    }
-}
-
 /// What one decision did, for benchmarks and logs.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SearchStats {
     pub rollouts: u64,
     pub nodes: usize,
     pub root_actions: u128,
-}
-
-/// The most patients a tree can key (two bits of health each in a `u128`).
-pub const MAX_PATIENTS: usize = 64;
-
-/// Refuses populations UCT cannot key: more than [`MAX_PATIENTS`].
-pub fn check_patients(patients: u32) -> Result<(), String> {
-    if patients as usize > MAX_PATIENTS {
-        Err(format!(
-            "{patients} patients: uct supports at most {MAX_PATIENTS}"
-        ))
-    } else {
-        Ok(())
-    }
 }
 
 /// One decision: the joint action UCT picks in `patients`' joint state at step

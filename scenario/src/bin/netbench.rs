@@ -14,9 +14,9 @@ use anyhow::{bail, Context, Result};
 use auctioneer::Mechanism;
 use clap::{Parser, Subcommand};
 use scenario::launch::{self, LaunchConfig};
-use scenario::net::{Mode, ZenohArgs};
+use net::{Mode, ZenohArgs};
 use scenario::Scenario;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -86,7 +86,7 @@ seed = 2026
 "#;
 
 fn main() -> Result<()> {
-    scenario::net::init_tracing();
+    net::init_tracing();
     let cli = Cli::parse();
     match &cli.command {
         Some(Sub::Pong { listen }) => return pong(listen),
@@ -151,7 +151,7 @@ fn main() -> Result<()> {
         let mut rss = Vec::new();
         let mut auctioneer_rss = 0;
         for r in 0..cli.repeats {
-            let out = run_launch(&scenario_path, &scenario, mechanism, n, r % 20, r / 20)?;
+            let out = run_launch(&scenario, mechanism, n, r % 20, r / 20)?;
             steps.extend(out.step_micros.iter().copied());
             rss.extend(out.agent_rss_kib.iter().copied());
             auctioneer_rss = auctioneer_rss.max(out.auctioneer_rss_kib);
@@ -176,7 +176,7 @@ fn main() -> Result<()> {
     println!("|---|---|---|---|---|---|---|---|");
     for &n in &cli.scale {
         let started = Instant::now();
-        let out = run_launch(&scenario_path, &scenario, mechanism, n, 0, 0);
+        let out = run_launch(&scenario, mechanism, n, 0, 0);
         let wall = started.elapsed();
         match out {
             Ok(out) => {
@@ -204,7 +204,6 @@ fn main() -> Result<()> {
 }
 
 fn run_launch(
-    path: &Path,
     scenario: &Scenario,
     mechanism: Mechanism,
     n: u32,
@@ -212,11 +211,14 @@ fn run_launch(
     trial: u32,
 ) -> Result<launch::LaunchOutcome> {
     let config = LaunchConfig {
-        scenario_path: path.to_path_buf(),
-        point: scenario.point(n, 4, 4),
+        trial: scenario::trial::Trial {
+            scenario: scenario.clone(),
+            point: scenario.point(n, 4, 4),
+            draw,
+            trial,
+        },
         mechanism,
-        draw,
-        trial,
+        models: Vec::new(),
         connect: None,
         run: launch::fresh_run_id(),
         log: None,
@@ -249,7 +251,7 @@ fn mean(values: &[u64]) -> f64 {
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(scenario::net::runtime(1)?)
+    Ok(net::runtime(1)?)
 }
 
 /// The echo side of the raw round trip, as zenoh's own `z_pong` does it: a
@@ -262,7 +264,7 @@ fn pong(listen: &str) -> Result<()> {
             listen: vec![listen.to_string()],
             ..ZenohArgs::default()
         };
-        scenario::net::open(&args, Mode::Router).await
+        net::open(&args, Mode::Router).await
     })?;
     let publisher = session
         .declare_publisher("bench/pong")
@@ -299,7 +301,7 @@ fn ping(count: u32) -> Result<Vec<u64>> {
         .context("starting the pong process")?;
     let result = (|| {
         let rt = runtime()?;
-        let session = rt.block_on(scenario::net::open(
+        let session = rt.block_on(net::open(
             &ZenohArgs::client(&endpoint),
             Mode::Client,
         ))?;
@@ -364,13 +366,13 @@ fn ping(count: u32) -> Result<Vec<u64>> {
 /// One echo process of the fan-out measurement.
 fn echo(connect: &str, index: u32) -> Result<()> {
     if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        std::env::set_var("ZENOH_RUNTIME", scenario::net::AGENT_ZENOH_RUNTIME);
+        std::env::set_var("ZENOH_RUNTIME", net::AGENT_ZENOH_RUNTIME);
     }
     runtime()?.block_on(async {
-        let session = scenario::net::open(&ZenohArgs::client(connect), Mode::Client).await?;
+        let session = net::open(&ZenohArgs::client(connect), Mode::Client).await?;
         // The agent's publisher, on the agent's thread layout.
         let publisher =
-            scenario::net::batched_publisher(&session, format!("bench/fan/pong/{index}")).await?;
+            net::batched_publisher(&session, format!("bench/fan/pong/{index}")).await?;
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<()>();
         let _sub = session
             .declare_subscriber("bench/fan/ping")
@@ -401,7 +403,7 @@ fn fanout(n: u32, count: u32) -> Result<Vec<u64>> {
             listen: vec![endpoint.clone()],
             ..ZenohArgs::default()
         };
-        let session = scenario::net::open(&args, Mode::Router).await?;
+        let session = net::open(&args, Mode::Router).await?;
         let publisher = session
             .declare_publisher("bench/fan/ping")
             .congestion_control(CongestionControl::Block)

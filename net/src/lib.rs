@@ -1,33 +1,23 @@
-//! The networked system's shell: zenoh sessions, the agent and auctioneer
-//! services, and the report collector. Everything the services compute comes
-//! from the pure crates (`agent`, `auctioneer`) and the wire format from
-//! `protocol`; this module only moves messages.
+//! The zenoh plumbing the networked processes share (the agent, the
+//! auctioneer, `scenario launch`'s collector, `scenario router`, netbench):
+//! nothing of the model, the mechanisms or the experiments.
 //!
-//! # Layout
-//!
-//! - this file: [`ZenohArgs`], the connection flags every process shares,
-//!   turned into a [`zenoh::Config`]; [`Drops`], the count of what a process
-//!   dropped or ignored; helpers that decode a sample and open publishers.
-//! - [`agent`]: one patient's process (`pub async fn run`).
-//! - [`auctioneer`]: the auctioneer's process (`pub async fn run`), with its
-//!   pure bookkeeping (registration, rounds) unit-tested apart from zenoh.
-//! - [`collect`]: the statistics collector that gathers the agents' reports.
-//! - [`rounds`]: one step's rounds as a pure state machine, which the
-//!   auctioneer drives.
+//! - [`ZenohArgs`]: the connection flags every process takes, and
+//!   `--zenoh-config FILE` for any other zenoh option, turned into a
+//!   [`zenoh::Config`]; [`open`] a session with them.
+//! - [`runtime`], [`init_tracing`]: the tokio runtime and the log setup of
+//!   every process; [`AGENT_ZENOH_RUNTIME`], the agent's one-thread layout.
+//! - [`Drops`]: the count of what a process dropped or ignored, with a log
+//!   that a flood cannot flood.
+//! - [`decode_sample`], [`encode`], [`publisher`], [`batched_publisher`],
+//!   [`put_now`], [`put`]: messages in and out.
 
-pub mod agent;
-pub mod auctioneer;
-pub mod collect;
-pub mod rounds;
-
-use crate::config::{Scenario, SweepPoint};
 use protocol::codec::{self, DecodeError, MAX_MESSAGE_BYTES};
 use protocol::wire::Message;
-use protocol::wire::RunCheck;
 use std::collections::HashMap;
 use std::fmt::Display;
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use zenoh::qos::CongestionControl;
@@ -94,10 +84,10 @@ pub struct ZenohArgs {
     pub connect_timeout_ms: u64,
 }
 
-/// A zenoh configuration that could not be built.
+/// A connection flag (or `--zenoh-config` file) that could not be used.
 #[derive(Debug, thiserror::Error)]
 #[error("{flag}: {message}")]
-pub struct ConfigError {
+pub struct FlagError {
     pub flag: String,
     pub message: String,
 }
@@ -115,10 +105,10 @@ impl ZenohArgs {
 
     /// The zenoh configuration, with `default_mode` unless `--mode` says
     /// otherwise. A client must be given an endpoint.
-    pub fn config(&self, default_mode: Mode) -> Result<zenoh::Config, ConfigError> {
+    pub fn config(&self, default_mode: Mode) -> Result<zenoh::Config, FlagError> {
         let mode = self.mode.unwrap_or(default_mode);
         if mode == Mode::Client && self.connect.is_empty() {
-            return Err(ConfigError {
+            return Err(FlagError {
                 flag: "--connect".to_string(),
                 message: "a client needs an endpoint, such as --connect tcp/127.0.0.1:7447"
                     .to_string(),
@@ -126,7 +116,7 @@ impl ZenohArgs {
         }
         let mut config = zenoh::Config::default();
         let mut set = |flag: &str, key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| ConfigError {
+            config.insert_json5(key, &value).map_err(|e| FlagError {
                 flag: flag.to_string(),
                 message: format!("invalid value {value}: {e}"),
             })
@@ -174,10 +164,10 @@ fn json_list(items: &[String]) -> String {
 }
 
 /// An endpoint must be `PROTOCOL/ADDRESS`; zenoh checks the rest.
-fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), ConfigError> {
+fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), FlagError> {
     match endpoint.split_once('/') {
         Some((proto, addr)) if !proto.is_empty() && !addr.is_empty() => Ok(()),
-        _ => Err(ConfigError {
+        _ => Err(FlagError {
             flag: flag.to_string(),
             message: format!(
                 "invalid endpoint \"{endpoint}\": expected PROTOCOL/ADDRESS such as tcp/127.0.0.1:7447"
@@ -186,7 +176,6 @@ fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), ConfigError> {
     }
 }
 
-/// Logs to stderr, `warn` and above unless `RUST_LOG` says otherwise.
 /// The tokio runtime every networked process runs on: multi-thread, since
 /// zenoh panics on a current-thread runtime, with `worker_threads` workers
 /// (agents use one, to stay light at hundreds of processes per machine).
@@ -197,6 +186,8 @@ pub fn runtime(worker_threads: usize) -> std::io::Result<tokio::runtime::Runtime
         .build()
 }
 
+/// Logs to stderr, `warn` and above unless `RUST_LOG` says otherwise: every
+/// process of the workspace sets up its log with this.
 pub fn init_tracing() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
@@ -218,128 +209,6 @@ pub async fn open(args: &ZenohArgs, default_mode: Mode) -> anyhow::Result<Sessio
             args.listen
         )
     })
-}
-
-/// Which run of which scenario a process takes part in: the flags the agent
-/// and the auctioneer share.
-#[derive(clap::Args, Clone, Debug)]
-pub struct RunArgs {
-    /// The scenario file (TOML).
-    #[arg(long, value_name = "FILE")]
-    pub scenario: PathBuf,
-    /// The number of patients N.
-    #[arg(long)]
-    pub patients: u32,
-    /// The number of resources M; needed only when the scenario sweeps it.
-    #[arg(long)]
-    pub resources: Option<u32>,
-    /// The pathway length K; needed only when the scenario sweeps it.
-    #[arg(long)]
-    pub pathway_length: Option<u32>,
-    /// The draw index, below the scenario's `draws`.
-    #[arg(long)]
-    pub draw: u32,
-    /// The trial index, below the scenario's `trials`.
-    #[arg(long)]
-    pub trial: u32,
-}
-
-/// A scenario, a sweep point, a draw and a trial, checked.
-#[derive(Clone, Debug)]
-pub struct Trial {
-    pub scenario: Scenario,
-    pub point: SweepPoint,
-    pub draw: u32,
-    pub trial: u32,
-}
-
-impl Trial {
-    /// Checks sizes, draw and trial against the scenario; every error names
-    /// the flag and the value.
-    pub fn resolve(
-        file: &Path,
-        scenario: Scenario,
-        patients: u32,
-        resources: Option<u32>,
-        pathway_length: Option<u32>,
-        draw: u32,
-        trial: u32,
-    ) -> Result<Trial, String> {
-        if patients == 0 {
-            return Err("--patients: expected at least 1, found 0".to_string());
-        }
-        let pick = |flag: &str, given: Option<u32>, values: &[u32]| -> Result<u32, String> {
-            match (given, values) {
-                (Some(0), _) => Err(format!("--{flag}: expected at least 1, found 0")),
-                (Some(v), _) => Ok(v),
-                (None, [only]) => Ok(*only),
-                (None, _) => Err(format!(
-                    "--{flag} is needed: {} sweeps it over {values:?}",
-                    file.display()
-                )),
-            }
-        };
-        let m = pick("resources", resources, &scenario.resources)?;
-        let k = pick("pathway-length", pathway_length, &scenario.pathway_length)?;
-        if k > m {
-            return Err(format!(
-                "--pathway-length: {k} is larger than the number of resources {m}"
-            ));
-        }
-        if draw >= scenario.draws {
-            return Err(format!(
-                "--draw: {draw} is out of range: {} has draws = {} (0..{})",
-                file.display(),
-                scenario.draws,
-                scenario.draws
-            ));
-        }
-        if trial >= scenario.trials {
-            return Err(format!(
-                "--trial: {trial} is out of range: {} has trials = {} (0..{})",
-                file.display(),
-                scenario.trials,
-                scenario.trials
-            ));
-        }
-        let point = scenario.point(patients, m, k);
-        Ok(Trial {
-            scenario,
-            point,
-            draw,
-            trial,
-        })
-    }
-
-    /// What the auctioneer checks every agent's registration against.
-    pub fn check(&self) -> RunCheck {
-        RunCheck {
-            seed: self.scenario.seed,
-            patients: self.point.point.patients,
-            resources: self.point.point.resources,
-            pathway_length: self.point.point.pathway_length,
-            horizon: self.point.horizon,
-            draw: self.draw,
-            trial: self.trial,
-        }
-    }
-}
-
-impl RunArgs {
-    /// Loads the scenario and resolves the trial.
-    pub fn resolve(&self) -> anyhow::Result<Trial> {
-        let scenario = Scenario::load(&self.scenario)?;
-        Trial::resolve(
-            &self.scenario,
-            scenario,
-            self.patients,
-            self.resources,
-            self.pathway_length,
-            self.draw,
-            self.trial,
-        )
-        .map_err(anyhow::Error::msg)
-    }
 }
 
 /// What a process dropped (bad payloads) and ignored (well-formed but

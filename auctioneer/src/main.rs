@@ -1,12 +1,13 @@
-//! `auctioneer`: the auctioneer's process. It parses its flags, sets up
-//! tracing and the runtime, and calls `scenario::net::auctioneer::run`.
+//! `auctioneer`: the auctioneer's process. It reads the ward file (the
+//! run's public facts: no model, no seed), sets up tracing and the runtime,
+//! and calls `auctioneer::service::run`.
 
 use anyhow::Context;
+use auctioneer::service::{self, AuctioneerConfig};
 use auctioneer::Mechanism;
 use clap::Parser;
-use protocol::keys::RunId;
-use scenario::net::auctioneer::{self as service, AuctioneerConfig};
-use scenario::net::{Mode, RunArgs, ZenohArgs};
+use net::{Mode, ZenohArgs};
+use protocol::ward::Ward;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -16,14 +17,10 @@ use std::time::Duration;
 #[derive(Parser, Debug)]
 #[command(name = "auctioneer", version, about)]
 struct Cli {
-    /// The run id, shared by the auctioneer and every agent of the run.
-    #[arg(long)]
-    run: RunId,
-    #[command(flatten)]
-    trial: RunArgs,
-    /// The mechanism, by name (regret-iterative, fcfs, ...).
-    #[arg(long)]
-    mechanism: String,
+    /// The ward file (JSON), as `scenario deploy` writes it: the run id,
+    /// the sizes, the horizon and the mechanism.
+    #[arg(long, value_name = "FILE")]
+    ward: PathBuf,
     /// Append every allocation to this JSON-lines file.
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
@@ -50,7 +47,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    scenario::net::init_tracing();
+    net::init_tracing();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -62,15 +59,16 @@ fn main() -> ExitCode {
         eprintln!("error: {msg}");
         ExitCode::from(2)
     };
-    let trial = match cli.trial.resolve() {
-        Ok(t) => t,
-        Err(e) => return input(format!("{e:#}")),
+    let ward = match Ward::load(&cli.ward) {
+        Ok(w) => w,
+        Err(e) => return input(format!("--ward: {e}")),
     };
-    let Some(mechanism) = Mechanism::from_name(&cli.mechanism) else {
+    let Some(mechanism) = Mechanism::from_name(&ward.mechanism) else {
         let known: Vec<&str> = Mechanism::ALL.iter().map(|m| m.name()).collect();
         return input(format!(
-            "--mechanism: unknown mechanism \"{}\" (known: {})",
-            cli.mechanism,
+            "--ward: {}: field `mechanism`: unknown mechanism \"{}\" (known: {})",
+            cli.ward.display(),
+            ward.mechanism,
             known.join(", ")
         ));
     };
@@ -85,10 +83,12 @@ fn main() -> ExitCode {
     } else {
         Mode::Client
     };
+    if let Err(e) = cli.zenoh.config(default_mode) {
+        return input(e.to_string());
+    }
     let config = AuctioneerConfig {
-        run: cli.run,
+        ward,
         mechanism,
-        check: trial.check(),
         join_timeout: Duration::from_secs(cli.join_timeout),
         round_timeout: Duration::from_millis(cli.round_timeout_ms),
         report_timeout: Duration::from_millis(cli.report_timeout_ms),
@@ -97,7 +97,7 @@ fn main() -> ExitCode {
         wait_collector: cli.wait_collector,
         log: cli.log,
     };
-    let runtime = match scenario::net::runtime(2) {
+    let runtime = match net::runtime(2) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");
@@ -105,7 +105,7 @@ fn main() -> ExitCode {
         }
     };
     let result = runtime.block_on(async {
-        let session = scenario::net::open(&cli.zenoh, default_mode).await?;
+        let session = net::open(&cli.zenoh, default_mode).await?;
         let outcome = service::run(&session, &config).await;
         let _ = session.close().await;
         outcome.context("auctioneer")

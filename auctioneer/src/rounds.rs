@@ -3,11 +3,11 @@
 //! or the step's allocation), computed with the core's mechanisms
 //! (`IterativeAuction::resolve_round` for the iterative auctions,
 //! `Allocator::allocate` for the others). No I/O: the auctioneer's shell
-//! (`net::auctioneer`) feeds it answers from zenoh's callback, departures
+//! (`service`) feeds it answers from zenoh's callback, departures
 //! and deadlines from its main task, and publishes what it returns. Tested
 //! here without zenoh, including against `Allocator::allocate` itself.
 
-use auctioneer::{best_free_bid, Allocator, IterativeAuction, Mechanism, MechanismError};
+use crate::{Allocator, IterativeAuction, Mechanism, MechanismError};
 use protocol::wire::{Allocation, Announce, Answer, Ask};
 use protocol::{Bid, Grant, Health, PatientId, PublicAttributes, ResourceId};
 use std::collections::BTreeSet;
@@ -400,60 +400,21 @@ fn is_iterative(mechanism: Mechanism) -> bool {
     )
 }
 
-/// An agent's answer to `announce`, given what it holds for the round's
-/// ask: its bids (`Ask::Single`, `Ask::Iterative`) or its declared
-/// eligible resource and public attributes (`Ask::Attributes`). The one
-/// rule every agent process follows (`net::agent`), here so that the tests
-/// of the rounds run it too.
-///
-/// An iterative round takes the best bid on a free resource
-/// (`best_free_bid`, the core's function that `Allocator` uses), and says
-/// whether other bids on free resources remain (`more`); a single round
-/// takes every bid; an attributes round takes the declaration as it is.
-pub fn answer_round(
-    patient: PatientId,
-    held: &[Bid],
-    attributes: Option<PublicAttributes>,
-    announce: &Announce,
-) -> Answer {
-    let mut out = Answer {
-        step: announce.step,
-        round: announce.round,
-        patient,
-        bids: Vec::new(),
-        more: false,
-        attributes: None,
-    };
-    match announce.ask {
-        Ask::Iterative(_) => {
-            let free = |r| announce.free.contains(&r);
-            let best = best_free_bid(held, free);
-            out.more = held
-                .iter()
-                .any(|b| free(b.resource) && Some(b.resource) != best.map(|x| x.resource));
-            out.bids.extend(best);
-        }
-        Ask::Single(_) => out.bids.extend_from_slice(held),
-        Ask::Attributes => {
-            out.bids.extend_from_slice(held);
-            out.attributes = attributes;
-        }
-    }
-    out
-}
-
-/// What an honest agent holding `bids` answers to `announce` in the tests:
-/// under the heuristics it declares its first bid's resource as eligible.
+/// What an honest agent holding `bids` answers to `announce` in the tests,
+/// by the agents' own rule (`agent::answer::answer_round`): under the
+/// heuristics it declares its first bid's resource as eligible.
 #[cfg(test)]
 fn honest_answer(patient: PatientId, bids: &[Bid], announce: &Announce) -> Answer {
     match announce.ask {
-        Ask::Attributes => answer_round(
+        Ask::Attributes => agent::answer::answer_round(
             patient,
             &bids[..bids.len().min(1)],
             Some(test_attributes(patient)),
             announce,
         ),
-        _ => answer_round(patient, bids, None, announce),
+        Ask::Single(_) | Ask::Iterative(_) => {
+            agent::answer::answer_round(patient, bids, None, announce)
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 //! run before it sees that token, so no report can be published before the
 //! collector listens.
 
-use super::{decode_sample, Drops};
+use net::{decode_sample, Drops};
 use protocol::keys::{Family, Keys};
 use protocol::wire::{Message, Report};
 use protocol::PatientId;

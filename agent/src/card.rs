@@ -1,0 +1,320 @@
+//! The patient card: the one file a patient's process is started from.
+//!
+//! It holds what this patient alone knows, and the public facts of the ward
+//! it joins:
+//!
+//! - `ward`: a copy of the run's ward (`protocol::ward`: run id, sizes,
+//!   horizon, mechanism, digest), which the agent registers with;
+//! - `patient`: its index in the run;
+//! - `model`: its private model (pathway, criticality, health model,
+//!   obtention beliefs), exactly as the simulator draws it;
+//! - `rewards`: the reward table `Phi` it plans with, which must be SPEC's
+//!   (this build implements no other);
+//! - `health_uniforms`: one uniform in `[0, 1)` per step of the horizon, the
+//!   numbers the simulator's health stream gives this patient in this trial.
+//!
+//! There is no seed in a card, and nothing that depends on another patient:
+//! the uniforms are the stream's outputs, not the stream's seed (a stream
+//! seed from `seed::derive` together with the public coordinates would give
+//! the scenario seed back). Two deployments that differ only in another
+//! patient's model give this patient the same card, byte for byte.
+//!
+//! Parsing is pure (text in, validated [`PatientCard`] out); the process
+//! reads the file. Every error names the file, the field and the value.
+
+use crate::model::{PatientModel, REWARD};
+use protocol::input::{from_json, InputError};
+use protocol::ward::{Ward, WardFile};
+use protocol::PatientId;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The `format` field of a patient card.
+pub const CARD_FORMAT: &str = "aucmdp-patient-card";
+/// The card's format version.
+pub const CARD_VERSION: u32 = 1;
+
+/// A validated patient card.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatientCard {
+    pub ward: Ward,
+    pub patient: PatientId,
+    pub model: PatientModel,
+    /// `health_uniforms[t]` is step `t`'s health uniform; one per step of
+    /// the ward's horizon.
+    pub health_uniforms: Vec<f64>,
+}
+
+/// The card as it is written, before validation.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CardFile {
+    format: String,
+    version: u32,
+    ward: WardFile,
+    patient: PatientId,
+    model: PatientModel,
+    rewards: [[f64; 3]; 3],
+    health_uniforms: Vec<f64>,
+}
+
+impl PatientCard {
+    /// A card from its parts, validated as a loaded one is (`file` names it
+    /// in errors).
+    pub fn new(
+        ward: Ward,
+        patient: PatientId,
+        model: PatientModel,
+        health_uniforms: Vec<f64>,
+        file: &Path,
+    ) -> Result<PatientCard, InputError> {
+        let card = PatientCard {
+            ward,
+            patient,
+            model,
+            health_uniforms,
+        };
+        card.validate(file)?;
+        Ok(card)
+    }
+
+    /// Pretty JSON, with a final newline. Every number is written so that
+    /// it reads back to the same bits.
+    pub fn to_json(&self) -> String {
+        let file = CardFile {
+            format: CARD_FORMAT.to_string(),
+            version: CARD_VERSION,
+            ward: self.ward.to_file(),
+            patient: self.patient,
+            model: self.model.clone(),
+            rewards: REWARD,
+            health_uniforms: self.health_uniforms.clone(),
+        };
+        let mut s = serde_json::to_string_pretty(&file).unwrap_or_default();
+        s.push('\n');
+        s
+    }
+
+    /// Parses and validates card text; `file` names it in errors.
+    pub fn parse(text: &str, file: &Path) -> Result<PatientCard, InputError> {
+        let raw: CardFile = from_json(text, file)?;
+        if raw.format != CARD_FORMAT {
+            return Err(InputError::field(
+                file,
+                "format",
+                format!("\"{}\", expected \"{CARD_FORMAT}\"", raw.format),
+            ));
+        }
+        if raw.version != CARD_VERSION {
+            return Err(InputError::field(
+                file,
+                "version",
+                format!(
+                    "{}, but this build reads version {CARD_VERSION}",
+                    raw.version
+                ),
+            ));
+        }
+        if raw.rewards != REWARD {
+            return Err(InputError::field(
+                file,
+                "rewards",
+                format!(
+                    "{:?} is not SPEC's reward table {REWARD:?}, the only one this build plans with",
+                    raw.rewards
+                ),
+            ));
+        }
+        let ward = Ward::from_file(raw.ward, file).map_err(|e| e.under("ward"))?;
+        PatientCard::new(ward, raw.patient, raw.model, raw.health_uniforms, file)
+    }
+
+    /// Reads, parses and validates a card file.
+    pub fn load(file: &Path) -> Result<PatientCard, InputError> {
+        PatientCard::parse(&InputError::read(file)?, file)
+    }
+
+    fn validate(&self, file: &Path) -> Result<(), InputError> {
+        let n = self.ward.patients;
+        if self.patient >= n {
+            return Err(InputError::field(
+                file,
+                "patient",
+                format!(
+                    "{} is out of range: the ward has {n} patients (0..{n})",
+                    self.patient
+                ),
+            ));
+        }
+        check_model(&self.model, self.ward.resources, self.ward.pathway_length)
+            .map_err(|(field, message)| InputError::field(file, field, message).under("model"))?;
+        let horizon = self.ward.horizon as usize;
+        if self.health_uniforms.len() != horizon {
+            return Err(InputError::field(
+                file,
+                "health_uniforms",
+                format!(
+                    "{} values, but the ward's horizon is {horizon} steps (one each)",
+                    self.health_uniforms.len()
+                ),
+            ));
+        }
+        if let Some((t, u)) = self
+            .health_uniforms
+            .iter()
+            .enumerate()
+            .find(|(_, u)| !(0.0..1.0).contains(*u))
+        {
+            return Err(InputError::field(
+                file,
+                format!("health_uniforms[{t}]"),
+                format!("{u} is not in [0, 1)"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Checks a model against a run of `m` resources and pathways of length
+/// `k`: a pathway of `k` distinct known resources, a finite criticality,
+/// probability vectors and probabilities. The error is `(field, message)`,
+/// the field relative to the model.
+pub fn check_model(model: &PatientModel, m: u32, k: u32) -> Result<(), (String, String)> {
+    let err = |field: &str, message: String| Err((field.to_string(), message));
+    if model.pathway.len() != k as usize {
+        return err(
+            "pathway",
+            format!(
+                "{} resources, but the run's pathway length is {k}",
+                model.pathway.len()
+            ),
+        );
+    }
+    if let Some((i, r)) = model.pathway.iter().enumerate().find(|(_, &r)| r >= m) {
+        return err(
+            &format!("pathway[{i}]"),
+            format!("resource {r}, but the run has {m} resources (0..{m})"),
+        );
+    }
+    let mut sorted = model.pathway.clone();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return err(
+            "pathway",
+            format!("resource {} is listed twice in {:?}", w[0], model.pathway),
+        );
+    }
+    if !model.criticality.is_finite() || model.criticality < 0.0 {
+        return err(
+            "criticality",
+            format!("{} is not a finite non-negative number", model.criticality),
+        );
+    }
+    for (c, row) in model.health.weights.iter().enumerate() {
+        let sum: f64 = row.iter().sum();
+        if row.iter().any(|w| !(0.0..=1.0).contains(w)) || (sum - 1.0).abs() > 1e-9 {
+            return err(
+                &format!("health.weights[{c}]"),
+                format!("{row:?} is not a probability vector"),
+            );
+        }
+    }
+    for (h, row) in model.obtention.p.iter().enumerate() {
+        if let Some(p) = row.iter().find(|p| !(0.0..=1.0).contains(*p)) {
+            return err(
+                &format!("obtention.p[{h}]"),
+                format!("{p} in {row:?} is not a probability"),
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{HealthModel, ObtentionModel};
+    use protocol::keys::RunId;
+
+    fn card() -> PatientCard {
+        let ward = Ward::new(RunId::new("r").expect("run"), 3, 4, 2, 4, "fcfs").expect("ward");
+        let model = PatientModel {
+            condition: 1,
+            criticality: 1.5,
+            pathway: vec![2, 0],
+            health: HealthModel {
+                weights: [[0.1, 0.2, 0.7], [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0], [0.5, 0.25, 0.25], [0.0, 0.0, 1.0]],
+            },
+            obtention: ObtentionModel {
+                p: [[0.1, 0.9], [0.5, 0.123_456_789_012_345_67], [1.0, 0.0]],
+            },
+        };
+        // Values whose shortest decimal form needs all 17 digits.
+        let uniforms = vec![0.1 + 0.2, 1.0 - f64::EPSILON, 0.0, 0.123_456_789_012_345_67];
+        PatientCard::new(ward, 1, model, uniforms, Path::new("c.json")).expect("valid")
+    }
+
+    #[test]
+    fn a_card_reads_back_bit_for_bit() {
+        let c = card();
+        let text = c.to_json();
+        let back = PatientCard::parse(&text, Path::new("c.json")).expect("parses");
+        assert_eq!(back, c);
+        for (a, b) in back.health_uniforms.iter().zip(&c.health_uniforms) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        for (ra, rb) in back.model.health.weights.iter().zip(&c.model.health.weights) {
+            for (a, b) in ra.iter().zip(rb) {
+                assert_eq!(a.to_bits(), b.to_bits());
+            }
+        }
+        assert_eq!(back.to_json(), text);
+        assert!(!text.contains("seed"), "{text}");
+    }
+
+    #[test]
+    fn bad_cards_name_the_field_and_the_value() {
+        let good = card().to_json();
+        let cases: &[(&str, &str, &str)] = &[
+            ("\"patient\": 1", "\"patient\": 3", "field `patient`: 3 is out of range"),
+            ("\"condition\": 1", "\"condition\": 1, \"seed\": 5", "field `model.seed`: unknown field `seed`"),
+            ("\"patient\": 1", "\"patient\": 1, \"seed\": 5", "unknown field `seed`"),
+            ("\"criticality\": 1.5", "\"criticality\": -1.0", "field `model.criticality`: -1"),
+            ("\"criticality\": 1.5", "\"criticality\": \"high\"", "field `model.criticality`: invalid type"),
+            ("0.30000000000000004", "1.0", "field `health_uniforms[0]`: 1 is not in [0, 1)"),
+            ("0.30000000000000004,", "", "field `health_uniforms`: 3 values, but the ward's horizon is 4"),
+            ("0.7", "0.8", "field `model.health.weights[0]`"),
+            ("\"horizon\": 4", "\"horizon\": 5", "field `ward.digest`"),
+            ("\"format\": \"aucmdp-patient-card\"", "\"format\": \"aucmdp-ward\"", "field `format`"),
+            ("\"version\": 1,\n  \"ward\"", "\"version\": 2,\n  \"ward\"", "field `version`: 2"),
+            ("-10.0", "-11.0", "field `rewards`"),
+            ("0.9", "1.5", "field `model.obtention.p[0]`: 1.5"),
+        ];
+        for (from, to, word) in cases {
+            assert!(good.contains(from), "{from} not in {good}");
+            let text = good.replacen(from, to, 1);
+            let msg = PatientCard::parse(&text, Path::new("c.json"))
+                .expect_err(to)
+                .to_string();
+            assert!(msg.starts_with("c.json: "), "{msg}");
+            assert!(msg.contains(word), "{to}: {msg}");
+        }
+    }
+
+    #[test]
+    fn models_are_checked_against_the_run() {
+        let m = card().model;
+        let cases: &[(u32, u32, Vec<u32>, &str)] = &[
+            (4, 3, vec![2, 0], "pathway length is 3"),
+            (2, 2, vec![2, 0], "pathway[0]"),
+            (4, 2, vec![1, 1], "listed twice"),
+        ];
+        for (mm, k, pathway, word) in cases {
+            let mut model = m.clone();
+            model.pathway = pathway.clone();
+            let (field, message) = check_model(&model, *mm, *k).expect_err(word);
+            assert!(format!("{field}: {message}").contains(word), "{field}: {message}");
+        }
+        assert_eq!(check_model(&m, 4, 2), Ok(()));
+    }
+}

@@ -1,0 +1,255 @@
+//! One patient's side of a run as a sans-I/O state machine: an announcement
+//! in, an answer out; an allocation in, a report out. No zenoh, no clock, no
+//! files: the agent's process (`service`) feeds it the messages it hears and
+//! publishes what it returns, and the tests drive it directly.
+
+use crate::answer::answer;
+use crate::card::PatientCard;
+use crate::model::PatientModel;
+use crate::patient::Patient;
+use crate::solver::Policy;
+use protocol::wire::{Allocation, Announce, Answer, Report};
+use protocol::PatientId;
+
+/// What a message asks the process to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Reply<T> {
+    /// Publish this.
+    Send(T),
+    /// Nothing to say: the patient is discharged, or was granted a
+    /// resource earlier in this step.
+    Quiet,
+    /// A message of a step already done (a repeat, or a late copy): to be
+    /// counted and ignored.
+    Stale { step: u32 },
+}
+
+/// Why the patient cannot go on with the run.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum MachineError {
+    #[error("missed the allocation of step {expected}: received a message for step {found}")]
+    Missed { expected: u32, found: u32 },
+    #[error("an allocation for step {step}, past the ward's horizon of {horizon} steps")]
+    PastHorizon { step: u32, horizon: u32 },
+}
+
+/// A patient taking part in a run.
+#[derive(Clone, Debug)]
+pub struct AgentMachine {
+    patient: Patient,
+    model: PatientModel,
+    policy: Policy,
+    uniforms: Vec<f64>,
+    /// The step whose allocation comes next.
+    next_step: u32,
+    total_reward: f64,
+}
+
+impl AgentMachine {
+    /// The patient at the start of the run, its MDP solved for the ward's
+    /// horizon.
+    pub fn new(card: &PatientCard) -> AgentMachine {
+        AgentMachine {
+            patient: Patient::admit(card.patient),
+            policy: Policy::solve(&card.model, card.ward.horizon),
+            model: card.model.clone(),
+            uniforms: card.health_uniforms.clone(),
+            next_step: 0,
+            total_reward: 0.0,
+        }
+    }
+
+    pub fn patient(&self) -> PatientId {
+        self.patient.id
+    }
+
+    /// The number of allocations applied so far.
+    pub fn steps(&self) -> u32 {
+        self.next_step
+    }
+
+    pub fn total_reward(&self) -> f64 {
+        self.total_reward
+    }
+
+    pub fn discharged(&self) -> bool {
+        self.patient.discharged
+    }
+
+    /// Whether a message of `step` is for the step under way.
+    fn current(&self, step: u32) -> Result<bool, MachineError> {
+        match step.cmp(&self.next_step) {
+            std::cmp::Ordering::Less => Ok(false),
+            std::cmp::Ordering::Equal => Ok(true),
+            std::cmp::Ordering::Greater => Err(MachineError::Missed {
+                expected: self.next_step,
+                found: step,
+            }),
+        }
+    }
+
+    /// The answer to a round's announcement.
+    pub fn announce(&mut self, a: &Announce) -> Result<Reply<Answer>, MachineError> {
+        if !self.current(a.step)? {
+            return Ok(Reply::Stale { step: a.step });
+        }
+        let id = self.patient.id;
+        if self.patient.discharged || a.granted.iter().any(|g| g.patient == id) {
+            return Ok(Reply::Quiet);
+        }
+        Ok(Reply::Send(answer(
+            &self.patient,
+            &self.model,
+            &self.policy,
+            a,
+        )))
+    }
+
+    /// Applies a step's allocation: the patient's health moves by the
+    /// step's uniform, as the simulator moves it, and the step's report
+    /// goes out (none once discharged).
+    pub fn allocation(&mut self, al: &Allocation) -> Result<Reply<Report>, MachineError> {
+        if !self.current(al.step)? {
+            return Ok(Reply::Stale { step: al.step });
+        }
+        let Some(&u) = self.uniforms.get(al.step as usize) else {
+            return Err(MachineError::PastHorizon {
+                step: al.step,
+                horizon: self.uniforms.len() as u32,
+            });
+        };
+        let id = self.patient.id;
+        let granted = al.grants.iter().any(|g| g.patient == id);
+        let was_discharged = self.patient.discharged;
+        let outcome = self.patient.step(&self.model, granted, u);
+        self.total_reward += outcome.reward;
+        self.next_step += 1;
+        if was_discharged {
+            return Ok(Reply::Quiet);
+        }
+        Ok(Reply::Send(Report {
+            patient: id,
+            step: al.step,
+            reward: outcome.reward,
+            health: outcome.health,
+            discharged: outcome.discharged,
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{HealthModel, ObtentionModel};
+    use protocol::keys::RunId;
+    use protocol::ward::Ward;
+    use protocol::wire::Ask;
+    use protocol::{BidKind, Grant, Health};
+    use std::path::Path;
+
+    /// One resource, a pathway of one; from `Sick` health moves to
+    /// `Healthy` when the uniform is below 0.5 and to `Critical` otherwise,
+    /// from `Healthy` to `Healthy` or `Sick`.
+    fn machine() -> AgentMachine {
+        let ward = Ward::new(RunId::new("r").expect("run"), 2, 1, 1, 3, "regret-iterative")
+            .expect("ward");
+        let model = PatientModel {
+            condition: 0,
+            criticality: 1.0,
+            pathway: vec![0],
+            health: HealthModel {
+                weights: [[0.5, 0.0, 0.5]; 4],
+            },
+            obtention: ObtentionModel { p: [[0.5; 2]; 3] },
+        };
+        let card = PatientCard::new(ward, 1, model, vec![0.1, 0.9, 0.2], Path::new("c"))
+            .expect("card");
+        AgentMachine::new(&card)
+    }
+
+    fn announce(step: u32, granted: Vec<Grant>) -> Announce {
+        Announce {
+            step,
+            round: 0,
+            ask: Ask::Iterative(BidKind::Regret),
+            free: vec![0],
+            granted,
+        }
+    }
+
+    #[test]
+    fn an_announcement_gets_an_answer_and_an_allocation_a_report() {
+        let mut m = machine();
+        let Reply::Send(a) = m.announce(&announce(0, vec![])).expect("current") else {
+            panic!("an answer")
+        };
+        assert_eq!((a.step, a.round, a.patient), (0, 0, 1));
+        assert!(a.bids.iter().all(|b| b.patient == 1 && b.resource == 0));
+        // Granted earlier in the step: nothing to say.
+        let g = Grant {
+            patient: 1,
+            resource: 0,
+        };
+        assert_eq!(m.announce(&announce(0, vec![g])), Ok(Reply::Quiet));
+        let al = Allocation {
+            step: 0,
+            grants: vec![g],
+        };
+        let Reply::Send(r) = m.allocation(&al).expect("current") else {
+            panic!("a report")
+        };
+        // Sick -> Healthy with u = 0.1: Phi(sick, healthy) = 15.
+        assert_eq!((r.patient, r.step, r.health, r.reward), (1, 0, Health::Healthy, 15.0));
+        assert_eq!(m.steps(), 1);
+        // A repeat of the allocation, or of an announcement, is stale.
+        assert_eq!(m.allocation(&al), Ok(Reply::Stale { step: 0 }));
+        assert_eq!(m.announce(&announce(0, vec![])), Ok(Reply::Stale { step: 0 }));
+        // A message of a later step means this patient missed one.
+        assert_eq!(
+            m.announce(&announce(2, vec![])),
+            Err(MachineError::Missed {
+                expected: 1,
+                found: 2
+            })
+        );
+    }
+
+    #[test]
+    fn the_patient_moves_with_its_cards_uniforms_up_to_the_horizon() {
+        let mut m = machine();
+        let step = |m: &mut AgentMachine, t, granted: bool| {
+            let grants = if granted {
+                vec![Grant {
+                    patient: 1,
+                    resource: 0,
+                }]
+            } else {
+                vec![]
+            };
+            m.allocation(&Allocation { step: t, grants })
+        };
+        let Ok(Reply::Send(r0)) = step(&mut m, 0, true) else {
+            panic!("step 0")
+        };
+        assert_eq!(r0.health, Health::Healthy);
+        // u = 0.9: Healthy -> Sick, -5.
+        let Ok(Reply::Send(r1)) = step(&mut m, 1, false) else {
+            panic!("step 1")
+        };
+        assert_eq!((r1.health, r1.reward, r1.discharged), (Health::Sick, -5.0, false));
+        let Ok(Reply::Send(r2)) = step(&mut m, 2, false) else {
+            panic!("step 2")
+        };
+        assert_eq!(r2.step, 2);
+        // u = 0.2: Sick -> Healthy, +15.
+        assert_eq!((r2.health, r2.reward), (Health::Healthy, 15.0));
+        assert_eq!(m.total_reward(), 15.0 - 5.0 + 15.0);
+        assert_eq!(
+            step(&mut m, 3, false),
+            Err(MachineError::PastHorizon {
+                step: 3,
+                horizon: 3
+            })
+        );
+    }
+}

@@ -1,0 +1,76 @@
+//! The registration queryable, `aucmdp/<run>/register/<patient>`: each
+//! agent asks on its own patient's key, and the [`Registry`] answers. A
+//! refusal is logged (a few in full, then one in a thousand).
+
+use super::{lock, AuctioneerError};
+use crate::registry::Registry;
+use net::{decode_payload, Drops};
+use protocol::keys::{Family, Keys};
+use protocol::wire::{Message, Registration};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use zenoh::query::Queryable;
+use zenoh::{Session, Wait};
+
+/// Declares the registration queryable.
+pub(super) async fn declare(
+    session: &Session,
+    keys: &Keys,
+    registry: &Arc<Mutex<Registry>>,
+    drops: &Arc<Drops>,
+) -> Result<Queryable<()>, AuctioneerError> {
+    let (r, d, k) = (registry.clone(), drops.clone(), keys.clone());
+    let refusals = AtomicU64::new(0);
+    session
+        .declare_queryable(keys.registrations())
+        .callback(move |query| {
+            let key = query.key_expr().as_str();
+            let Some(key_patient) = k.patient_of(Family::Register, key) else {
+                d.reject(key, "not a patient's registration key");
+                return;
+            };
+            let request = match query.payload().map(decode_payload) {
+                None => {
+                    d.reject(key, "a registration query without a payload");
+                    return;
+                }
+                Some(Err(e)) => {
+                    d.reject(key, e);
+                    return;
+                }
+                Some(Ok(Message::Register(request))) => request,
+                Some(Ok(other)) => {
+                    d.reject(key, format!("an unexpected {} message", other.name()));
+                    return;
+                }
+            };
+            let answer = lock(&r).register(key_patient, &request);
+            match &answer {
+                Registration::Accepted { patient } => {
+                    tracing::info!("registered patient {patient}")
+                }
+                Registration::Refused { reason } => {
+                    // A flood of bad registrations cannot flood the log.
+                    let n = refusals.fetch_add(1, Ordering::Relaxed) + 1;
+                    if n <= 5 || n % 1000 == 0 {
+                        tracing::warn!("refused registration {n} on {key}: {reason}");
+                    }
+                }
+            }
+            match net::encode(&Message::Registration(answer)) {
+                Ok(bytes) => {
+                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
+                        tracing::warn!("replying to a registration: {e}");
+                    }
+                }
+                Err(e) => tracing::warn!("{e:#}"),
+            }
+        })
+        .await
+        .map_err(|e| {
+            AuctioneerError::Zenoh(anyhow::anyhow!(
+                "declaring {}: {e}",
+                keys.registrations()
+            ))
+        })
+}

@@ -1,0 +1,274 @@
+//! The ward: the public facts of one run, which the auctioneer and every
+//! agent of the run share. No model, no seed, nothing private: the
+//! auctioneer is started from the ward file alone (`DIR/ward.json`, written
+//! by `scenario deploy`), and every patient card carries a copy of it.
+//!
+//! ```json
+//! {"format": "aucmdp-ward", "version": 1, "run": "demo", "patients": 10,
+//!  "resources": 4, "pathway_length": 4, "horizon": 100,
+//!  "mechanism": "regret-iterative", "digest": "sha256:5b1e..."}
+//! ```
+//!
+//! The digest is SHA-256 over the ward's other fields, written one per line
+//! in the order above as `name=value` after the line `aucmdp-ward/1`
+//! ([`Ward::compute_digest`]). Agents register with it instead of the
+//! scenario's seed, so that the auctioneer refuses an agent deployed for
+//! another ward without either side revealing anything private.
+
+use crate::input::{from_json, InputError};
+use crate::keys::RunId;
+use crate::wire::RunCheck;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::Path;
+
+/// The `format` field of a ward file.
+pub const WARD_FORMAT: &str = "aucmdp-ward";
+/// The ward file's format version.
+pub const WARD_VERSION: u32 = 1;
+
+/// A run's public facts, validated.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Ward {
+    pub run: RunId,
+    pub patients: u32,
+    pub resources: u32,
+    pub pathway_length: u32,
+    pub horizon: u32,
+    /// The mechanism's name (the auctioneer checks that it knows it).
+    pub mechanism: String,
+    /// `sha256:` and 64 hex digits; see [`Ward::compute_digest`].
+    pub digest: String,
+}
+
+/// The ward as it is written, before validation.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WardFile {
+    pub format: String,
+    pub version: u32,
+    pub run: String,
+    pub patients: u32,
+    pub resources: u32,
+    pub pathway_length: u32,
+    pub horizon: u32,
+    pub mechanism: String,
+    pub digest: String,
+}
+
+impl Ward {
+    /// A ward from its facts, with its digest computed. Errors name the
+    /// field as it is named in the file.
+    pub fn new(
+        run: RunId,
+        patients: u32,
+        resources: u32,
+        pathway_length: u32,
+        horizon: u32,
+        mechanism: &str,
+    ) -> Result<Ward, (&'static str, String)> {
+        for (field, v) in [
+            ("patients", patients),
+            ("resources", resources),
+            ("pathway_length", pathway_length),
+            ("horizon", horizon),
+        ] {
+            if v == 0 {
+                return Err((field, "expected at least 1, found 0".to_string()));
+            }
+        }
+        if pathway_length > resources {
+            return Err((
+                "pathway_length",
+                format!("{pathway_length} is larger than the number of resources {resources}"),
+            ));
+        }
+        if mechanism.is_empty()
+            || !mechanism
+                .chars()
+                .all(|c| c.is_ascii_lowercase() || c == '-')
+        {
+            return Err((
+                "mechanism",
+                format!("\"{mechanism}\" is not a mechanism name"),
+            ));
+        }
+        let mut ward = Ward {
+            run,
+            patients,
+            resources,
+            pathway_length,
+            horizon,
+            mechanism: mechanism.to_string(),
+            digest: String::new(),
+        };
+        ward.digest = ward.compute_digest();
+        Ok(ward)
+    }
+
+    /// SHA-256 over every field but the digest, as `sha256:<hex>`.
+    pub fn compute_digest(&self) -> String {
+        let text = format!(
+            "{WARD_FORMAT}/{WARD_VERSION}\nrun={}\npatients={}\nresources={}\npathway_length={}\nhorizon={}\nmechanism={}\n",
+            self.run, self.patients, self.resources, self.pathway_length, self.horizon, self.mechanism
+        );
+        let hash = Sha256::digest(text.as_bytes());
+        let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
+        format!("sha256:{hex}")
+    }
+
+    /// The digest's 32 bytes, as the wire carries them.
+    pub fn digest_bytes(&self) -> [u8; 32] {
+        let mut out = [0u8; 32];
+        let hex = self.digest.strip_prefix("sha256:").unwrap_or("");
+        for (i, byte) in out.iter_mut().enumerate() {
+            *byte = hex
+                .get(2 * i..2 * i + 2)
+                .and_then(|h| u8::from_str_radix(h, 16).ok())
+                .unwrap_or(0);
+        }
+        out
+    }
+
+    /// What an agent registers with and the auctioneer checks it against.
+    pub fn check(&self) -> RunCheck {
+        RunCheck {
+            ward: self.digest_bytes(),
+            patients: self.patients,
+            resources: self.resources,
+            pathway_length: self.pathway_length,
+            horizon: self.horizon,
+        }
+    }
+
+    /// The ward as it is written.
+    pub fn to_file(&self) -> WardFile {
+        WardFile {
+            format: WARD_FORMAT.to_string(),
+            version: WARD_VERSION,
+            run: self.run.to_string(),
+            patients: self.patients,
+            resources: self.resources,
+            pathway_length: self.pathway_length,
+            horizon: self.horizon,
+            mechanism: self.mechanism.clone(),
+            digest: self.digest.clone(),
+        }
+    }
+
+    /// Pretty JSON, with a final newline.
+    pub fn to_json(&self) -> String {
+        let mut s = serde_json::to_string_pretty(&self.to_file()).unwrap_or_default();
+        s.push('\n');
+        s
+    }
+
+    /// Validates a written ward; errors name `file` and the field.
+    pub fn from_file(raw: WardFile, file: &Path) -> Result<Ward, InputError> {
+        if raw.format != WARD_FORMAT {
+            return Err(InputError::field(
+                file,
+                "format",
+                format!("\"{}\", expected \"{WARD_FORMAT}\"", raw.format),
+            ));
+        }
+        if raw.version != WARD_VERSION {
+            return Err(InputError::field(
+                file,
+                "version",
+                format!(
+                    "{}, but this build reads version {WARD_VERSION}",
+                    raw.version
+                ),
+            ));
+        }
+        let run = RunId::new(&raw.run).map_err(|e| InputError::field(file, "run", e.to_string()))?;
+        let ward = Ward::new(
+            run,
+            raw.patients,
+            raw.resources,
+            raw.pathway_length,
+            raw.horizon,
+            &raw.mechanism,
+        )
+        .map_err(|(field, message)| InputError::field(file, field, message))?;
+        if raw.digest != ward.digest {
+            return Err(InputError::field(
+                file,
+                "digest",
+                format!(
+                    "\"{}\" does not match the ward's fields, whose digest is \"{}\": the file was edited or damaged",
+                    raw.digest, ward.digest
+                ),
+            ));
+        }
+        Ok(ward)
+    }
+
+    /// Parses and validates ward text.
+    pub fn parse(text: &str, file: &Path) -> Result<Ward, InputError> {
+        Ward::from_file(from_json(text, file)?, file)
+    }
+
+    /// Reads, parses and validates a ward file.
+    pub fn load(file: &Path) -> Result<Ward, InputError> {
+        Ward::parse(&InputError::read(file)?, file)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ward() -> Ward {
+        Ward::new(RunId::new("demo").expect("run"), 10, 4, 4, 100, "regret-iterative")
+            .expect("valid")
+    }
+
+    #[test]
+    fn a_ward_round_trips_and_its_digest_binds_every_field() {
+        let w = ward();
+        let f = Path::new("ward.json");
+        assert_eq!(Ward::parse(&w.to_json(), f), Ok(w.clone()));
+        assert!(w.digest.starts_with("sha256:") && w.digest.len() == 7 + 64);
+        // Pinned: the digest is part of every card and registration.
+        assert_eq!(
+            w.digest,
+            "sha256:".to_string()
+                + &Sha256::digest(
+                    b"aucmdp-ward/1\nrun=demo\npatients=10\nresources=4\npathway_length=4\nhorizon=100\nmechanism=regret-iterative\n"
+                )
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect::<String>()
+        );
+        let mut other = w.clone();
+        other.horizon = 101;
+        assert_ne!(other.compute_digest(), w.digest);
+        assert_ne!(w.check().ward, [0; 32]);
+    }
+
+    #[test]
+    fn bad_wards_name_the_field_and_the_value() {
+        let good = ward().to_json();
+        let f = Path::new("w.json");
+        let cases: &[(&str, &str, &str)] = &[
+            ("\"patients\": 10", "\"patients\": 0", "field `patients`: expected at least 1, found 0"),
+            ("\"pathway_length\": 4", "\"pathway_length\": 5", "field `pathway_length`: 5 is larger"),
+            ("\"horizon\": 100", "\"horizon\": 99", "field `digest`"),
+            ("\"run\": \"demo\"", "\"run\": \"a/b\"", "field `run`: run id \"a/b\""),
+            ("\"version\": 1", "\"version\": 7", "field `version`: 7"),
+            ("\"format\": \"aucmdp-ward\"", "\"format\": \"x\"", "field `format`: \"x\""),
+            ("\"patients\": 10", "\"patients\": -1", "field `patients`: invalid value"),
+            ("\"patients\": 10", "\"patients\": 10, \"seed\": 1", "unknown field `seed`"),
+            ("\"mechanism\": \"regret-iterative\"", "\"mechanism\": \"A B\"", "field `mechanism`"),
+        ];
+        for (from, to, word) in cases {
+            assert!(good.contains(from), "{from}");
+            let text = good.replace(from, to);
+            let msg = Ward::parse(&text, f).expect_err(to).to_string();
+            assert!(msg.starts_with("w.json: "), "{msg}");
+            assert!(msg.contains(word), "{to}: {msg}");
+        }
+    }
+}

@@ -1,0 +1,148 @@
+//! One trial of a scenario, resolved from the command line's sizes and
+//! indices and checked against the scenario: what `simulate`, `inspect`,
+//! `deploy` and `launch` share. Every error names the flag and the value.
+
+use crate::config::{Scenario, SweepPoint};
+use std::path::Path;
+
+/// The size flags, as given: `--patients`, and `--resources` and
+/// `--pathway-length` where the scenario sweeps them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sizes {
+    pub patients: u32,
+    pub resources: Option<u32>,
+    pub pathway_length: Option<u32>,
+}
+
+/// A bad flag: `--flag: message`, exit status 2.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct FlagError(pub String);
+
+/// The sweep point for `sizes`: a size given on the command line, or the
+/// scenario's only value; a swept size must be given.
+pub fn point(file: &Path, scenario: &Scenario, sizes: Sizes) -> Result<SweepPoint, FlagError> {
+    if sizes.patients == 0 {
+        return Err(FlagError(
+            "--patients: expected at least 1, found 0".to_string(),
+        ));
+    }
+    let m = pick(file, "resources", sizes.resources, &scenario.resources)?;
+    let k = pick(
+        file,
+        "pathway-length",
+        sizes.pathway_length,
+        &scenario.pathway_length,
+    )?;
+    if k > m {
+        return Err(FlagError(format!(
+            "--pathway-length: {k} is larger than the number of resources {m}"
+        )));
+    }
+    Ok(scenario.point(sizes.patients, m, k))
+}
+
+/// The one size resolver: the flag's value, or the scenario's only one.
+fn pick(file: &Path, flag: &str, given: Option<u32>, values: &[u32]) -> Result<u32, FlagError> {
+    match (given, values) {
+        (Some(0), _) => Err(FlagError(format!("--{flag}: expected at least 1, found 0"))),
+        (Some(v), _) => Ok(v),
+        (None, [only]) => Ok(*only),
+        (None, _) => Err(FlagError(format!(
+            "--{flag} is needed: {} sweeps it over {values:?}",
+            file.display()
+        ))),
+    }
+}
+
+/// Checks `--draw` against the scenario's `draws`.
+pub fn check_draw(file: &Path, scenario: &Scenario, draw: u32) -> Result<(), FlagError> {
+    check_index(file, "draw", "draws", draw, scenario.draws)
+}
+
+/// Checks `--trial` against the scenario's `trials`.
+pub fn check_trial(file: &Path, scenario: &Scenario, trial: u32) -> Result<(), FlagError> {
+    check_index(file, "trial", "trials", trial, scenario.trials)
+}
+
+fn check_index(file: &Path, flag: &str, field: &str, v: u32, n: u32) -> Result<(), FlagError> {
+    if v >= n {
+        return Err(FlagError(format!(
+            "--{flag}: {v} is out of range: {} has {field} = {n} (0..{n})",
+            file.display()
+        )));
+    }
+    Ok(())
+}
+
+/// A scenario's trial: its sweep point, draw and trial, checked.
+#[derive(Clone, Debug)]
+pub struct Trial {
+    pub scenario: Scenario,
+    pub point: SweepPoint,
+    pub draw: u32,
+    pub trial: u32,
+}
+
+impl Trial {
+    /// Resolves and checks the sizes, the draw and the trial.
+    pub fn resolve(
+        file: &Path,
+        scenario: Scenario,
+        sizes: Sizes,
+        draw: u32,
+        trial: u32,
+    ) -> Result<Trial, FlagError> {
+        let point = point(file, &scenario, sizes)?;
+        check_draw(file, &scenario, draw)?;
+        check_trial(file, &scenario, trial)?;
+        Ok(Trial {
+            scenario,
+            point,
+            draw,
+            trial,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_indices_are_checked_against_the_scenario() {
+        let text = r#"
+            patients = 3
+            resources = [2, 4]
+            conditions = 2
+            pathway_length = 2
+            horizon = 6
+            draws = 2
+            trials = 3
+            mechanisms = ["fcfs"]
+            seed = 1
+        "#;
+        let f = Path::new("s.toml");
+        let s = Scenario::parse(text, f).expect("valid");
+        let sizes = |patients, resources, pathway_length| Sizes {
+            patients,
+            resources,
+            pathway_length,
+        };
+        let ok = Trial::resolve(f, s.clone(), sizes(3, Some(4), None), 1, 2).expect("valid");
+        assert_eq!(ok.point.point.resources, 4);
+        assert_eq!(ok.point.point.pathway_length, 2);
+        let cases: &[(Sizes, u32, u32, &str)] = &[
+            (sizes(3, None, None), 0, 0, "--resources is needed: s.toml sweeps it over [2, 4]"),
+            (sizes(0, Some(2), None), 0, 0, "--patients: expected at least 1"),
+            (sizes(3, Some(0), None), 0, 0, "--resources: expected at least 1"),
+            (sizes(3, Some(2), Some(3)), 0, 0, "--pathway-length: 3 is larger"),
+            (sizes(3, Some(2), None), 2, 0, "--draw: 2 is out of range: s.toml has draws = 2"),
+            (sizes(3, Some(2), None), 0, 3, "--trial: 3 is out of range"),
+        ];
+        for (sz, draw, trial, word) in cases {
+            let e = Trial::resolve(f, s.clone(), *sz, *draw, *trial).expect_err(word);
+            assert!(e.0.contains(word), "{e}");
+        }
+    }
+}
