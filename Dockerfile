@@ -3,7 +3,7 @@
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
-RUN cargo build --release --locked -p scenario --bins
+RUN cargo build --release --locked --workspace --bins
 
 FROM debian:bookworm-slim
 COPY --from=build /src/target/release/scenario /src/target/release/agent /src/target/release/auctioneer /usr/local/bin/

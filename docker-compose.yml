@@ -1,13 +1,17 @@
-# The networked system as containers: a zenoh router, the auctioneer and a
-# scalable agent service, all clients of the router (docs/network.md).
+# The networked system as containers: a zenoh router, the auctioneer and
+# one agent service per patient, all clients of the router
+# (docs/network.md). The patient services come from the override that
+# `scenario deploy` writes, since each patient's card is its own:
 #
+#   cargo run --release -p scenario -- deploy scenarios/demo.toml \
+#       --patients 10 --mechanism regret-iterative --draw 0 --trial 0 --out deploy
 #   docker compose build
-#   docker compose up --scale agent=10
+#   docker compose -f docker-compose.yml -f deploy/compose.yml up
 #
-# The agents start without a patient index: each asks the auctioneer for one
-# through the registration query, so scale `agent` to exactly the run's
-# `--patients` (10 here); extra agents are refused and exit. The
-# allocations land in ./out/allocations.jsonl, one JSON line per step.
+# The override mounts the ward file (public facts only) into the auctioneer
+# at /ward/ward.json and each patient's card into that patient's service
+# alone, read-only. The allocations land in ./out/allocations.jsonl, one
+# JSON line per step.
 services:
   router:
     image: eclipse/zenoh:1.10.2
@@ -24,31 +28,8 @@ services:
       - ./out:/data
     command:
       - auctioneer
-      - --run=demo
-      - --scenario=/scenarios/demo.toml
-      - --patients=10
-      - --draw=0
-      - --trial=0
-      - --mechanism=regret-iterative
+      - --ward=/ward/ward.json
       - --log=/data/allocations.jsonl
-      - --join-timeout=600
-      - --connect=tcp/router:7447
-      - --connect-timeout-ms=120000
-
-  agent:
-    image: aucmdp:latest
-    depends_on:
-      - router
-      - auctioneer
-    environment:
-      RUST_LOG: warn
-    command:
-      - agent
-      - --run=demo
-      - --scenario=/scenarios/demo.toml
-      - --patients=10
-      - --draw=0
-      - --trial=0
       - --join-timeout=600
       - --connect=tcp/router:7447
       - --connect-timeout-ms=120000

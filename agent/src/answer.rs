@@ -104,20 +104,40 @@ mod tests {
             amount,
         };
         let held = [b(0, 1.0), b(1, 3.0), b(2, 2.0)];
-        let it = answer_round(2, &held, None, &announce(Ask::Iterative(BidKind::Regret), vec![0, 2]));
+        let it = answer_round(
+            2,
+            &held,
+            None,
+            &announce(Ask::Iterative(BidKind::Regret), vec![0, 2]),
+        );
         assert_eq!((it.step, it.round, it.patient), (4, 1, 2));
         assert_eq!(it.bids, vec![b(2, 2.0)]);
         assert!(it.more, "the bid on free resource 0 remains");
-        let last = answer_round(2, &held, None, &announce(Ask::Iterative(BidKind::Regret), vec![1]));
+        let last = answer_round(
+            2,
+            &held,
+            None,
+            &announce(Ask::Iterative(BidKind::Regret), vec![1]),
+        );
         assert_eq!((last.bids, last.more), (vec![b(1, 3.0)], false));
-        let single = answer_round(2, &held, None, &announce(Ask::Single(BidKind::Value), vec![]));
+        let single = answer_round(
+            2,
+            &held,
+            None,
+            &announce(Ask::Single(BidKind::Value), vec![]),
+        );
         assert_eq!(single.bids, held.to_vec());
         let attr = PublicAttributes {
             arrival: 2,
             health: protocol::Health::Critical,
             criticality: 2.0,
         };
-        let a = answer_round(2, &held[..1], Some(attr), &announce(Ask::Attributes, vec![0]));
+        let a = answer_round(
+            2,
+            &held[..1],
+            Some(attr),
+            &announce(Ask::Attributes, vec![0]),
+        );
         assert_eq!((a.bids, a.attributes), (vec![b(0, 1.0)], Some(attr)));
     }
 }

@@ -243,7 +243,12 @@ mod tests {
             criticality: 1.5,
             pathway: vec![2, 0],
             health: HealthModel {
-                weights: [[0.1, 0.2, 0.7], [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0], [0.5, 0.25, 0.25], [0.0, 0.0, 1.0]],
+                weights: [
+                    [0.1, 0.2, 0.7],
+                    [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0],
+                    [0.5, 0.25, 0.25],
+                    [0.0, 0.0, 1.0],
+                ],
             },
             obtention: ObtentionModel {
                 p: [[0.1, 0.9], [0.5, 0.123_456_789_012_345_67], [1.0, 0.0]],
@@ -263,7 +268,13 @@ mod tests {
         for (a, b) in back.health_uniforms.iter().zip(&c.health_uniforms) {
             assert_eq!(a.to_bits(), b.to_bits());
         }
-        for (ra, rb) in back.model.health.weights.iter().zip(&c.model.health.weights) {
+        for (ra, rb) in back
+            .model
+            .health
+            .weights
+            .iter()
+            .zip(&c.model.health.weights)
+        {
             for (a, b) in ra.iter().zip(rb) {
                 assert_eq!(a.to_bits(), b.to_bits());
             }
@@ -276,17 +287,53 @@ mod tests {
     fn bad_cards_name_the_field_and_the_value() {
         let good = card().to_json();
         let cases: &[(&str, &str, &str)] = &[
-            ("\"patient\": 1", "\"patient\": 3", "field `patient`: 3 is out of range"),
-            ("\"condition\": 1", "\"condition\": 1, \"seed\": 5", "field `model.seed`: unknown field `seed`"),
-            ("\"patient\": 1", "\"patient\": 1, \"seed\": 5", "unknown field `seed`"),
-            ("\"criticality\": 1.5", "\"criticality\": -1.0", "field `model.criticality`: -1"),
-            ("\"criticality\": 1.5", "\"criticality\": \"high\"", "field `model.criticality`: invalid type"),
-            ("0.30000000000000004", "1.0", "field `health_uniforms[0]`: 1 is not in [0, 1)"),
-            ("0.30000000000000004,", "", "field `health_uniforms`: 3 values, but the ward's horizon is 4"),
+            (
+                "\"patient\": 1",
+                "\"patient\": 3",
+                "field `patient`: 3 is out of range",
+            ),
+            (
+                "\"condition\": 1",
+                "\"condition\": 1, \"seed\": 5",
+                "field `model.seed`: unknown field `seed`",
+            ),
+            (
+                "\"patient\": 1",
+                "\"patient\": 1, \"seed\": 5",
+                "unknown field `seed`",
+            ),
+            (
+                "\"criticality\": 1.5",
+                "\"criticality\": -1.0",
+                "field `model.criticality`: -1",
+            ),
+            (
+                "\"criticality\": 1.5",
+                "\"criticality\": \"high\"",
+                "field `model.criticality`: invalid type",
+            ),
+            (
+                "0.30000000000000004",
+                "1.0",
+                "field `health_uniforms[0]`: 1 is not in [0, 1)",
+            ),
+            (
+                "0.30000000000000004,",
+                "",
+                "field `health_uniforms`: 3 values, but the ward's horizon is 4",
+            ),
             ("0.7", "0.8", "field `model.health.weights[0]`"),
             ("\"horizon\": 4", "\"horizon\": 5", "field `ward.digest`"),
-            ("\"format\": \"aucmdp-patient-card\"", "\"format\": \"aucmdp-ward\"", "field `format`"),
-            ("\"version\": 1,\n  \"ward\"", "\"version\": 2,\n  \"ward\"", "field `version`: 2"),
+            (
+                "\"format\": \"aucmdp-patient-card\"",
+                "\"format\": \"aucmdp-ward\"",
+                "field `format`",
+            ),
+            (
+                "\"version\": 1,\n  \"ward\"",
+                "\"version\": 2,\n  \"ward\"",
+                "field `version`: 2",
+            ),
             ("-10.0", "-11.0", "field `rewards`"),
             ("0.9", "1.5", "field `model.obtention.p[0]`: 1.5"),
         ];
@@ -313,7 +360,10 @@ mod tests {
             let mut model = m.clone();
             model.pathway = pathway.clone();
             let (field, message) = check_model(&model, *mm, *k).expect_err(word);
-            assert!(format!("{field}: {message}").contains(word), "{field}: {message}");
+            assert!(
+                format!("{field}: {message}").contains(word),
+                "{field}: {message}"
+            );
         }
         assert_eq!(check_model(&m, 4, 2), Ok(()));
     }

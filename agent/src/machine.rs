@@ -151,8 +151,15 @@ mod tests {
     /// `Healthy` when the uniform is below 0.5 and to `Critical` otherwise,
     /// from `Healthy` to `Healthy` or `Sick`.
     fn machine() -> AgentMachine {
-        let ward = Ward::new(RunId::new("r").expect("run"), 2, 1, 1, 3, "regret-iterative")
-            .expect("ward");
+        let ward = Ward::new(
+            RunId::new("r").expect("run"),
+            2,
+            1,
+            1,
+            3,
+            "regret-iterative",
+        )
+        .expect("ward");
         let model = PatientModel {
             condition: 0,
             criticality: 1.0,
@@ -162,8 +169,8 @@ mod tests {
             },
             obtention: ObtentionModel { p: [[0.5; 2]; 3] },
         };
-        let card = PatientCard::new(ward, 1, model, vec![0.1, 0.9, 0.2], Path::new("c"))
-            .expect("card");
+        let card =
+            PatientCard::new(ward, 1, model, vec![0.1, 0.9, 0.2], Path::new("c")).expect("card");
         AgentMachine::new(&card)
     }
 
@@ -199,11 +206,17 @@ mod tests {
             panic!("a report")
         };
         // Sick -> Healthy with u = 0.1: Phi(sick, healthy) = 15.
-        assert_eq!((r.patient, r.step, r.health, r.reward), (1, 0, Health::Healthy, 15.0));
+        assert_eq!(
+            (r.patient, r.step, r.health, r.reward),
+            (1, 0, Health::Healthy, 15.0)
+        );
         assert_eq!(m.steps(), 1);
         // A repeat of the allocation, or of an announcement, is stale.
         assert_eq!(m.allocation(&al), Ok(Reply::Stale { step: 0 }));
-        assert_eq!(m.announce(&announce(0, vec![])), Ok(Reply::Stale { step: 0 }));
+        assert_eq!(
+            m.announce(&announce(0, vec![])),
+            Ok(Reply::Stale { step: 0 })
+        );
         // A message of a later step means this patient missed one.
         assert_eq!(
             m.announce(&announce(2, vec![])),
@@ -236,7 +249,10 @@ mod tests {
         let Ok(Reply::Send(r1)) = step(&mut m, 1, false) else {
             panic!("step 1")
         };
-        assert_eq!((r1.health, r1.reward, r1.discharged), (Health::Sick, -5.0, false));
+        assert_eq!(
+            (r1.health, r1.reward, r1.discharged),
+            (Health::Sick, -5.0, false)
+        );
         let Ok(Reply::Send(r2)) = step(&mut m, 2, false) else {
             panic!("step 2")
         };

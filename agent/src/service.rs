@@ -134,16 +134,18 @@ impl Bedside {
             Heard::Announce(a) => match self.machine.announce(&a)? {
                 Reply::Send(answer) => put_now(&self.bid_pub, &Message::Answer(answer))?,
                 Reply::Quiet => {}
-                Reply::Stale { step } => {
-                    drops.ignore(&self.keys.announce(), format!("announcement of past step {step}"))
-                }
+                Reply::Stale { step } => drops.ignore(
+                    &self.keys.announce(),
+                    format!("announcement of past step {step}"),
+                ),
             },
             Heard::Allocation(al) => match self.machine.allocation(&al)? {
                 Reply::Send(report) => put_now(&self.report_pub, &Message::Report(report))?,
                 Reply::Quiet => {}
-                Reply::Stale { step } => {
-                    drops.ignore(&self.keys.alloc(), format!("allocation of past step {step}"))
-                }
+                Reply::Stale { step } => drops.ignore(
+                    &self.keys.alloc(),
+                    format!("allocation of past step {step}"),
+                ),
             },
             Heard::Finish(f) => return Ok(Some(f)),
         }
@@ -213,8 +215,15 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     // Subscribers first: the liveliness token, declared last, tells the
     // auctioneer that they are in place.
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
-    let _announcements =
-        listen(session, keys.announce(), &shared, &tx, &drops, on_announce_key).await?;
+    let _announcements = listen(
+        session,
+        keys.announce(),
+        &shared,
+        &tx,
+        &drops,
+        on_announce_key,
+    )
+    .await?;
     let _allocations = listen(session, keys.alloc(), &shared, &tx, &drops, on_alloc_key).await?;
     let t = tx.clone();
     let _auctioneer_watch = session

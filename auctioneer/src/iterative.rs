@@ -116,4 +116,3 @@ impl IterativeAuction {
         self.grants.len() - before
     }
 }
-

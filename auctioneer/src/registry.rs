@@ -105,7 +105,11 @@ mod tests {
         let cases: &[(PatientId, Register, &str)] = &[
             (1, request(1, 11), "patient 1 is taken"),
             (3, request(3, 12), "out of range"),
-            (0, request(2, 13), "a claim of patient 2 on patient 0's registration key"),
+            (
+                0,
+                request(2, 13),
+                "a claim of patient 2 on patient 0's registration key",
+            ),
         ];
         for (key, r, word) in cases {
             let answer = reg.register(*key, r);
@@ -113,10 +117,16 @@ mod tests {
         }
         let mut other = request(0, 16);
         other.run.horizon = 31;
-        assert!(refused_with(&reg.register(0, &other), "horizon 30, the agent's card has horizon 31"));
+        assert!(refused_with(
+            &reg.register(0, &other),
+            "horizon 30, the agent's card has horizon 31"
+        ));
         other.run = CHECK;
         other.run.ward = [2; 32];
-        assert!(refused_with(&reg.register(0, &other), "ward digest sha256:0101"));
+        assert!(refused_with(
+            &reg.register(0, &other),
+            "ward digest sha256:0101"
+        ));
         assert_eq!(reg.register(0, &request(0, 17)), accepted(0));
         let mut reg = Registry::new(CHECK);
         assert_eq!(reg.register(2, &request(2, 1)), accepted(2));

@@ -114,7 +114,10 @@ mod tests {
         let f = Path::new("d.json");
         let cases: &[(&str, &str)] = &[
             (r#"{"a": "x", "b": []}"#, "d.json: field `a`: invalid type"),
-            (r#"{"a": 1, "b": [{"x": 1}, {"x": true}]}"#, "field `b[1].x`"),
+            (
+                r#"{"a": 1, "b": [{"x": 1}, {"x": true}]}"#,
+                "field `b[1].x`",
+            ),
             (r#"{"a": 1, "b": [], "c": 2}"#, "unknown field `c`"),
             (r#"{"a": 1}"#, "missing field `b`"),
             (r#"{"a": 1, "b": []} x"#, "trailing text"),

@@ -182,7 +182,8 @@ impl Ward {
                 ),
             ));
         }
-        let run = RunId::new(&raw.run).map_err(|e| InputError::field(file, "run", e.to_string()))?;
+        let run =
+            RunId::new(&raw.run).map_err(|e| InputError::field(file, "run", e.to_string()))?;
         let ward = Ward::new(
             run,
             raw.patients,
@@ -221,8 +222,15 @@ mod tests {
     use super::*;
 
     fn ward() -> Ward {
-        Ward::new(RunId::new("demo").expect("run"), 10, 4, 4, 100, "regret-iterative")
-            .expect("valid")
+        Ward::new(
+            RunId::new("demo").expect("run"),
+            10,
+            4,
+            4,
+            100,
+            "regret-iterative",
+        )
+        .expect("valid")
     }
 
     #[test]
@@ -253,15 +261,43 @@ mod tests {
         let good = ward().to_json();
         let f = Path::new("w.json");
         let cases: &[(&str, &str, &str)] = &[
-            ("\"patients\": 10", "\"patients\": 0", "field `patients`: expected at least 1, found 0"),
-            ("\"pathway_length\": 4", "\"pathway_length\": 5", "field `pathway_length`: 5 is larger"),
+            (
+                "\"patients\": 10",
+                "\"patients\": 0",
+                "field `patients`: expected at least 1, found 0",
+            ),
+            (
+                "\"pathway_length\": 4",
+                "\"pathway_length\": 5",
+                "field `pathway_length`: 5 is larger",
+            ),
             ("\"horizon\": 100", "\"horizon\": 99", "field `digest`"),
-            ("\"run\": \"demo\"", "\"run\": \"a/b\"", "field `run`: run id \"a/b\""),
+            (
+                "\"run\": \"demo\"",
+                "\"run\": \"a/b\"",
+                "field `run`: run id \"a/b\"",
+            ),
             ("\"version\": 1", "\"version\": 7", "field `version`: 7"),
-            ("\"format\": \"aucmdp-ward\"", "\"format\": \"x\"", "field `format`: \"x\""),
-            ("\"patients\": 10", "\"patients\": -1", "field `patients`: invalid value"),
-            ("\"patients\": 10", "\"patients\": 10, \"seed\": 1", "unknown field `seed`"),
-            ("\"mechanism\": \"regret-iterative\"", "\"mechanism\": \"A B\"", "field `mechanism`"),
+            (
+                "\"format\": \"aucmdp-ward\"",
+                "\"format\": \"x\"",
+                "field `format`: \"x\"",
+            ),
+            (
+                "\"patients\": 10",
+                "\"patients\": -1",
+                "field `patients`: invalid value",
+            ),
+            (
+                "\"patients\": 10",
+                "\"patients\": 10, \"seed\": 1",
+                "unknown field `seed`",
+            ),
+            (
+                "\"mechanism\": \"regret-iterative\"",
+                "\"mechanism\": \"A B\"",
+                "field `mechanism`",
+            ),
         ];
         for (from, to, word) in cases {
             assert!(good.contains(from), "{from}");

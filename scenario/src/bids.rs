@@ -10,9 +10,9 @@
 //! `attributes` (one per row) is needed only by `sickest-first`; `fcfs`
 //! serves by row order.
 
+use protocol::input::InputError;
 use protocol::{Bid, Health, PublicAttributes};
 use serde_json::Value;
-use protocol::input::InputError;
 use std::path::Path;
 
 /// A validated bid matrix.
@@ -280,7 +280,6 @@ fn show(v: &Value) -> String {
         Value::Object(_) => "an object".into(),
     }
 }
-
 
 #[cfg(test)]
 mod tests {

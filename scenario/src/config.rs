@@ -306,7 +306,6 @@ pub fn check_patients(patients: u32) -> Result<(), String> {
     }
 }
 
-
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
     let line = before.matches('\n').count() + 1;

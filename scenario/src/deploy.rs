@@ -52,16 +52,17 @@ impl ModelOverride {
             ));
         };
         let n = trial.point.point.patients;
-        let patient: PatientId = p
-            .parse()
-            .ok()
-            .filter(|&p| p < n)
-            .ok_or_else(|| format!("--model: patient \"{p}\" is not an index below --patients {n}"))?;
+        let patient: PatientId = p.parse().ok().filter(|&p| p < n).ok_or_else(|| {
+            format!("--model: patient \"{p}\" is not an index below --patients {n}")
+        })?;
         let file = PathBuf::from(file);
         let model: PatientModel = InputError::read(&file)
             .and_then(|text| from_json(&text, &file))
             .map_err(|e| format!("--model: {e}"))?;
-        let (m, k) = (trial.point.point.resources, trial.point.point.pathway_length);
+        let (m, k) = (
+            trial.point.point.resources,
+            trial.point.point.pathway_length,
+        );
         check_model(&model, m, k).map_err(|(field, message)| {
             format!("--model: {}", InputError::field(&file, field, message))
         })?;
@@ -109,7 +110,13 @@ pub fn build(
         };
         let uniforms = health_uniforms(seed, p, trial.draw, trial.trial, i, trial.point.horizon);
         let name = card_name(i);
-        cards.push(PatientCard::new(ward.clone(), i, model, uniforms, Path::new(&name))?);
+        cards.push(PatientCard::new(
+            ward.clone(),
+            i,
+            model,
+            uniforms,
+            Path::new(&name),
+        )?);
     }
     Ok(Deployment { ward, cards })
 }
@@ -150,7 +157,11 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         cards.push(path);
     }
     let compose = dir.join("compose.yml");
-    write_file(&compose, compose_override(deployment, &dir).as_bytes(), 0o644)?;
+    write_file(
+        &compose,
+        compose_override(deployment, &dir).as_bytes(),
+        0o644,
+    )?;
     Ok(Written {
         dir,
         ward,

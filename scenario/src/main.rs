@@ -392,10 +392,7 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
     if json {
         return print_json(&report::optimum_json(&rows));
     }
-    print!(
-        "{}",
-        report::optimum_table(&scenario, &mechanisms, &rows)
-    );
+    print!("{}", report::optimum_table(&scenario, &mechanisms, &rows));
     Ok(())
 }
 
@@ -551,7 +548,10 @@ fn bid_mechanism(name: &str) -> Result<(Method, auctioneer::Mechanism)> {
     }
 }
 
-fn model_overrides(specs: &[String], trial: &Trial) -> Result<Vec<scenario::deploy::ModelOverride>> {
+fn model_overrides(
+    specs: &[String],
+    trial: &Trial,
+) -> Result<Vec<scenario::deploy::ModelOverride>> {
     let mut out: Vec<scenario::deploy::ModelOverride> = Vec::new();
     for spec in specs {
         let o = scenario::deploy::ModelOverride::parse(spec, trial).map_err(input)?;
@@ -581,7 +581,13 @@ fn deploy(args: &DeployArgs) -> Result<()> {
         ))
     })?;
     let seed = scenario.seed;
-    let trial = Trial::resolve(&args.file, scenario, args.size.sizes(), args.draw, args.trial)?;
+    let trial = Trial::resolve(
+        &args.file,
+        scenario,
+        args.size.sizes(),
+        args.draw,
+        args.trial,
+    )?;
     let models = model_overrides(&args.models, &trial)?;
     let deployment = scenario::deploy::build(&trial, mechanism, run, &models)?;
     let written = scenario::deploy::write(&deployment, &args.out)?;

@@ -183,7 +183,8 @@ pub fn optimum_table(
     rows: &[OptimumRow],
 ) -> String {
     let mut out = String::new();
-    let _ = writeln!(out, 
+    let _ = writeln!(
+        out,
         "{}: exact expected average reward per patient, and % of the optimum (mean rows: mean value / mean optimum; gap rows: mean of optimum - value)",
         scenario.name
     );

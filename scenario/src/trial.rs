@@ -133,11 +133,36 @@ mod tests {
         assert_eq!(ok.point.point.resources, 4);
         assert_eq!(ok.point.point.pathway_length, 2);
         let cases: &[(Sizes, u32, u32, &str)] = &[
-            (sizes(3, None, None), 0, 0, "--resources is needed: s.toml sweeps it over [2, 4]"),
-            (sizes(0, Some(2), None), 0, 0, "--patients: expected at least 1"),
-            (sizes(3, Some(0), None), 0, 0, "--resources: expected at least 1"),
-            (sizes(3, Some(2), Some(3)), 0, 0, "--pathway-length: 3 is larger"),
-            (sizes(3, Some(2), None), 2, 0, "--draw: 2 is out of range: s.toml has draws = 2"),
+            (
+                sizes(3, None, None),
+                0,
+                0,
+                "--resources is needed: s.toml sweeps it over [2, 4]",
+            ),
+            (
+                sizes(0, Some(2), None),
+                0,
+                0,
+                "--patients: expected at least 1",
+            ),
+            (
+                sizes(3, Some(0), None),
+                0,
+                0,
+                "--resources: expected at least 1",
+            ),
+            (
+                sizes(3, Some(2), Some(3)),
+                0,
+                0,
+                "--pathway-length: 3 is larger",
+            ),
+            (
+                sizes(3, Some(2), None),
+                2,
+                0,
+                "--draw: 2 is out of range: s.toml has draws = 2",
+            ),
             (sizes(3, Some(2), None), 0, 3, "--trial: 3 is out of range"),
         ];
         for (sz, draw, trial, word) in cases {

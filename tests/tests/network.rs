@@ -1,9 +1,10 @@
-//! The networked system as real processes: `scenario launch`, `scenario
-//! router`, `agent` and `auctioneer` on loopback TCP, multicast scouting
-//! off, ports from the OS. Every wait has a generous timeout, and nothing
+//! The networked system as real processes: `scenario deploy`, `scenario
+//! launch`, `scenario router`, `agent` and `auctioneer` on loopback TCP,
+//! multicast scouting off, ports from the OS. Every wait has a generous timeout, and nothing
 //! here measures speed (that is `netbench`'s job).
 
 use crate::support::{bin, root};
+use net::{Mode, ZenohArgs};
 use protocol::codec::{encode, HEADER_BYTES, MAX_MESSAGE_BYTES};
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
@@ -11,7 +12,6 @@ use protocol::wire::{
 };
 use protocol::{Bid, BidKind, Health};
 use scenario::launch::{free_port, parse_log, ParsedLog};
-use scenario::net::{Mode, ZenohArgs};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -142,7 +142,7 @@ impl Router {
 async fn client(endpoint: &str) -> Session {
     tokio::time::timeout(
         Duration::from_secs(60),
-        scenario::net::open(&ZenohArgs::client(endpoint), Mode::Client),
+        net::open(&ZenohArgs::client(endpoint), Mode::Client),
     )
     .await
     .expect("connect within 60 s")
@@ -319,20 +319,56 @@ fn a_hundred_agents_lose_no_report() {
     assert!(parse_log(&log).finished);
 }
 
-fn auctioneer(run: &str, patients: u32, log: &Path, zenoh: &[&str], extra: &[&str]) -> Spawned {
+/// A deployment of the demo ward written by `scenario deploy` into a
+/// temporary directory, with a run id of its own.
+struct Deployed {
+    dir: tempfile::TempDir,
+    run: String,
+}
+
+impl Deployed {
+    fn ward(&self) -> PathBuf {
+        self.dir.path().join("ward.json")
+    }
+
+    fn card(&self, patient: u32) -> PathBuf {
+        self.dir.path().join(format!("patient-{patient}.json"))
+    }
+
+    fn keys(&self) -> Keys {
+        keys(&self.run)
+    }
+}
+
+/// `scenario deploy` of the demo scenario.
+fn deploy(tag: &str, patients: u32, mechanism: &str, draw: u32, trial: u32) -> Deployed {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let run = unique_run(tag);
+    let out = Command::new(bin("scenario"))
+        .args([
+            "deploy",
+            &demo_str(),
+            "--mechanism",
+            mechanism,
+            "--run",
+            &run,
+        ])
+        .args(["--patients", &patients.to_string()])
+        .args(["--draw", &draw.to_string(), "--trial", &trial.to_string()])
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .expect("deploy runs");
+    assert!(out.status.success(), "deploy: {}", text(&out.stderr));
+    Deployed { dir, run }
+}
+
+fn auctioneer(dep: &Deployed, log: &Path, zenoh: &[&str], extra: &[&str]) -> Spawned {
     Spawned::new(
         "auctioneer",
         Command::new(bin("auctioneer"))
-            .args(["--run", run, "--scenario", &demo_str()])
-            .args(["--patients", &patients.to_string()])
-            .args([
-                "--draw",
-                "0",
-                "--trial",
-                "0",
-                "--mechanism",
-                "regret-iterative",
-            ])
+            .arg("--ward")
+            .arg(dep.ward())
             .arg("--log")
             .arg(log)
             .args(zenoh)
@@ -340,33 +376,65 @@ fn auctioneer(run: &str, patients: u32, log: &Path, zenoh: &[&str], extra: &[&st
     )
 }
 
-fn agent(run: &str, patients: u32, patient: Option<u32>, endpoint: &str) -> Spawned {
-    let mut command = Command::new(bin("agent"));
-    command
-        .args(["--run", run, "--scenario", &demo_str()])
-        .args(["--patients", &patients.to_string()])
-        .args(["--draw", "0", "--trial", "0", "--connect", endpoint]);
-    if let Some(p) = patient {
-        command.args(["--patient", &p.to_string()]);
-    }
-    Spawned::new(&format!("agent {patient:?}"), &mut command)
+fn agent(dep: &Deployed, patient: u32, endpoint: &str) -> Spawned {
+    Spawned::new(
+        &format!("agent {patient}"),
+        Command::new(bin("agent"))
+            .arg("--card")
+            .arg(dep.card(patient))
+            .args(["--connect", endpoint]),
+    )
 }
 
-/// Issue 3, items 3, 6, 7 and 8: agents started without an index get one by
-/// registration (as the compose file's scaled agents do), a second agent
-/// claiming a taken index is refused, and the status queryable answers an
-/// outside client.
+/// Issue 9: the auctioneer and the agents run from a deployment alone
+/// (the scenario file it came from is gone by then); a second agent with a
+/// card already registered is refused, and so is an agent whose card is of
+/// another ward; the status queryable answers an outside client.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn registration_hands_out_indices_and_refuses_a_taken_one() {
+async fn registration_takes_each_card_once_and_refuses_another_ward() {
     let router = Router::start();
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
+    // Deploy from a copy of the scenario, then remove the copy: nothing the
+    // processes do can read it.
+    let copy = dir.path().join("ward-scenario.toml");
+    std::fs::copy(demo(), &copy).expect("copy the scenario");
+    let deploy_dir = dir.path().join("deploy");
     let run = unique_run("register");
+    let out = Command::new(bin("scenario"))
+        .arg("deploy")
+        .arg(&copy)
+        .args(["--patients", "4", "--mechanism", "regret-iterative"])
+        .args(["--draw", "0", "--trial", "0", "--run", &run])
+        .arg("--out")
+        .arg(&deploy_dir)
+        .output()
+        .expect("deploy runs");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    std::fs::remove_file(&copy).expect("remove the copy");
+    let card = |p: u32| deploy_dir.join(format!("patient-{p}.json"));
     let keys = keys(&run);
     let session = client(&router.endpoint).await;
     let ep = router.endpoint.as_str();
-    let auctioneer = auctioneer(&run, 4, &log, &["--connect", ep], &["--pace-ms", "20"]);
-    let first = agent(&run, 4, Some(0), ep);
+    let auctioneer = Spawned::new(
+        "auctioneer",
+        Command::new(bin("auctioneer"))
+            .arg("--ward")
+            .arg(deploy_dir.join("ward.json"))
+            .arg("--log")
+            .arg(&log)
+            .args(["--connect", ep, "--pace-ms", "20"]),
+    );
+    let start = |p: u32, path: &Path| {
+        Spawned::new(
+            &format!("agent {p}"),
+            Command::new(bin("agent"))
+                .arg("--card")
+                .arg(path)
+                .args(["--connect", ep]),
+        )
+    };
+    let first = start(0, &card(0));
     let joining = status_until(&session, &keys, Duration::from_secs(120), |s| {
         s.active.contains(&0)
     })
@@ -374,16 +442,44 @@ async fn registration_hands_out_indices_and_refuses_a_taken_one() {
     assert_eq!(joining.phase, "joining");
     assert_eq!(joining.mechanism, "regret-iterative");
 
-    let duplicate = agent(&run, 4, Some(0), ep);
-    let out = wait(duplicate).await;
-    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("patient 0 is taken"),
+    let duplicate = wait(start(0, &card(0))).await;
+    assert_eq!(
+        duplicate.status.code(),
+        Some(1),
         "{}",
-        text(&out.stderr)
+        text(&duplicate.stderr)
+    );
+    assert!(
+        text(&duplicate.stderr).contains("patient 0 is taken"),
+        "{}",
+        text(&duplicate.stderr)
+    );
+    // The same run id and sizes, another mechanism: another ward digest.
+    let other = tempfile::tempdir().expect("temp dir");
+    let out = Command::new(bin("scenario"))
+        .args([
+            "deploy",
+            &demo_str(),
+            "--patients",
+            "4",
+            "--mechanism",
+            "fcfs",
+        ])
+        .args(["--draw", "0", "--trial", "0", "--run", &run])
+        .arg("--out")
+        .arg(other.path())
+        .output()
+        .expect("deploy runs");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stranger = wait(start(1, &other.path().join("patient-1.json"))).await;
+    let err = text(&stranger.stderr);
+    assert_eq!(stranger.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("refused") && err.contains("ward digest"),
+        "{err}"
     );
 
-    let others: Vec<Spawned> = (0..3).map(|_| agent(&run, 4, None, ep)).collect();
+    let others: Vec<Spawned> = (1..4).map(|p| start(p, &card(p))).collect();
     let running = status_until(&session, &keys, Duration::from_secs(120), |s| {
         s.phase == "running" && s.step >= 2
     })
@@ -399,106 +495,114 @@ async fn registration_hands_out_indices_and_refuses_a_taken_one() {
     assert!(parsed.finished);
 }
 
-/// The `command:` list of one service of docker-compose.yml. The file is
-/// checked by a real parser in CI (`docker-compose config`); this reads only
-/// the flat lists it writes, `    command:` then `      - item` lines.
-fn compose_command(compose: &str, service: &str) -> Vec<String> {
+/// A flat list (`command:` or `volumes:`) of one service of a compose
+/// file. The files are checked by a real parser in CI (`docker-compose
+/// config`); this reads only the flat lists they hold, `    KEY:` then
+/// `      - item` lines.
+fn compose_list(compose: &str, service: &str, key: &str) -> Vec<String> {
     let mut lines = compose
         .lines()
         .skip_while(|l| *l != format!("  {service}:"));
-    lines.next().expect("the service is in docker-compose.yml");
-    let mut in_command = false;
+    lines
+        .next()
+        .unwrap_or_else(|| panic!("no service {service} in {compose}"));
+    let mut inside = false;
     let mut out = Vec::new();
     for line in lines {
         if !line.starts_with("    ") && !line.is_empty() {
             break;
         }
-        if line.trim() == "command:" {
-            in_command = true;
-        } else if in_command {
+        if line.trim() == format!("{key}:") {
+            inside = true;
+        } else if inside {
             match line.trim().strip_prefix("- ") {
                 Some(item) if line.starts_with("      ") => out.push(item.to_string()),
-                _ => in_command = false,
+                _ => inside = false,
             }
         }
     }
-    assert!(!out.is_empty(), "no command list for {service}");
     out
 }
 
-/// Issue 3, item 7: the compose file's topology with real processes on
-/// localhost: its auctioneer and agent commands, verbatim but for the
-/// router's address and the paths, against `scenario router`, with as many
-/// agents (started without an index) as the run has patients.
+/// Issue 9, item 7 (and issue 3, item 7): the compose deployment with
+/// real processes on localhost: the auctioneer's command from
+/// docker-compose.yml and each patient service's command from the override
+/// `scenario deploy` writes, verbatim but for the router's address and the
+/// container paths, which become the host paths of their read-only volumes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_compose_topology_runs_on_localhost() {
+async fn the_compose_deployment_runs_on_localhost() {
     let compose = std::fs::read_to_string(root().join("docker-compose.yml")).expect("compose file");
     let router = Router::start();
-    let dir = tempfile::tempdir().expect("temp dir");
-    let fix = |args: Vec<String>| -> Vec<String> {
-        args.into_iter()
-            .map(|a| {
-                a.replace("tcp/router:7447", &router.endpoint)
-                    .replace("/scenarios/", &format!("{}/scenarios/", root().display()))
-                    .replace("/data/", &format!("{}/", dir.path().display()))
-            })
-            .collect()
-    };
-    let auctioneer_cmd = fix(compose_command(&compose, "auctioneer"));
-    let agent_cmd = fix(compose_command(&compose, "agent"));
-    assert_eq!(auctioneer_cmd[0], "auctioneer");
-    assert_eq!(agent_cmd[0], "agent");
-    assert!(
-        !agent_cmd.iter().any(|a| a.starts_with("--patient=")),
-        "{agent_cmd:?}"
-    );
-    let patients: u32 = agent_cmd
-        .iter()
-        .find_map(|a| a.strip_prefix("--patients="))
-        .and_then(|n| n.parse().ok())
-        .expect("--patients=N");
-    let run = unique_run("compose");
-    let run_flag = format!("--run={run}");
-    let with_run = |args: &[String]| -> Vec<String> {
-        args[1..]
+    let data = tempfile::tempdir().expect("temp dir");
+    let dep = deploy("compose", 10, "regret-iterative", 0, 0);
+    let over = std::fs::read_to_string(dep.dir.path().join("compose.yml")).expect("override");
+    // Each service's volumes, `HOST:CONTAINER:ro`, as a path map.
+    let volumes = |service: &str| -> Vec<(String, String)> {
+        compose_list(&over, service, "volumes")
             .iter()
-            .map(|a| {
-                if a.starts_with("--run=") {
-                    run_flag.clone()
-                } else {
-                    a.clone()
-                }
+            .map(|v| {
+                let parts: Vec<&str> = v.split(':').collect();
+                assert_eq!(parts.len(), 3, "{v}");
+                assert_eq!(parts[2], "ro", "{v}: read-only");
+                (parts[1].to_string(), parts[0].to_string())
             })
             .collect()
     };
+    let fix = |args: Vec<String>, mounts: &[(String, String)]| -> Vec<String> {
+        args.into_iter()
+            .skip(1)
+            .map(|a| {
+                let mut a = a
+                    .replace("tcp/router:7447", &router.endpoint)
+                    .replace("/data/", &format!("{}/", data.path().display()));
+                for (inside, host) in mounts {
+                    a = a.replace(inside.as_str(), host);
+                }
+                a
+            })
+            .collect()
+    };
+    let auctioneer_cmd = compose_list(&compose, "auctioneer", "command");
+    assert_eq!(auctioneer_cmd[0], "auctioneer");
+    let ward_mounts = volumes("auctioneer");
+    assert_eq!(ward_mounts.len(), 1, "the auctioneer sees the ward only");
+    assert!(ward_mounts[0].1.ends_with("/ward.json"), "{ward_mounts:?}");
+    let auctioneer_args = fix(auctioneer_cmd, &ward_mounts);
     let auctioneer = Spawned::new(
         "auctioneer",
-        Command::new(bin("auctioneer")).args(with_run(&auctioneer_cmd)),
+        Command::new(bin("auctioneer")).args(&auctioneer_args),
     );
-    let agents: Vec<Spawned> = (0..patients)
-        .map(|_| {
-            Spawned::new(
-                "agent",
-                Command::new(bin("agent")).args(with_run(&agent_cmd)),
-            )
-        })
-        .collect();
+    let mut agents = Vec::new();
+    for p in 0..10 {
+        let service = format!("patient-{p}");
+        let mounts = volumes(&service);
+        assert_eq!(mounts.len(), 1, "{service} sees its own card only");
+        assert!(
+            mounts[0].1.ends_with(&format!("/patient-{p}.json")),
+            "{mounts:?}"
+        );
+        let cmd = compose_list(&over, &service, "command");
+        assert_eq!(cmd[0], "agent");
+        agents.push(Spawned::new(
+            &service,
+            Command::new(bin("agent")).args(fix(cmd, &mounts)),
+        ));
+    }
+    assert!(
+        !over.contains("  agent:"),
+        "no scaled agent service is left: {over}"
+    );
     wait_ok(auctioneer).await;
     for a in agents {
         wait_ok(a).await;
     }
-    let flag = |name: &str| {
-        auctioneer_cmd
-            .iter()
-            .find_map(|a| a.strip_prefix(&format!("--{name}=")).map(str::to_string))
-            .unwrap_or_else(|| panic!("--{name}= in the auctioneer's command"))
-    };
-    let log = std::fs::read_to_string(flag("log")).expect("the allocation log");
-    let parsed = parse_log(&log);
+    let log_flag = auctioneer_args
+        .iter()
+        .find_map(|a| a.strip_prefix("--log="))
+        .expect("--log= in the auctioneer's command");
+    let parsed = parse_log(&std::fs::read_to_string(log_flag).expect("the allocation log"));
     assert!(parsed.finished);
-    let draw: u32 = flag("draw").parse().expect("draw");
-    let trial: u32 = flag("trial").parse().expect("trial");
-    assert_log_matches_simulate(&parsed, patients, &flag("mechanism"), draw, trial);
+    assert_log_matches_simulate(&parsed, 10, "regret-iterative", 0, 0);
 }
 
 /// Issue 3, item 3: an auctioneer whose agents never come ends with a clear
@@ -508,9 +612,9 @@ fn the_join_timeout_names_the_missing_agents() {
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port().expect("port"));
+    let dep = deploy("join", 3, "regret-iterative", 0, 0);
     let out = auctioneer(
-        &unique_run("join"),
-        3,
+        &dep,
         &log,
         &["--listen", &endpoint],
         &["--join-timeout", "1"],
@@ -522,9 +626,9 @@ fn the_join_timeout_names_the_missing_agents() {
     assert!(err.contains("patients [0, 1, 2]"), "{err}");
 }
 
-/// The pid of the agent process of `patient` in `run`, from /proc.
+/// The pid of the agent process of `patient` in `run`, from /proc: an
+/// `agent` whose `--card` is that patient's card of that run.
 fn agent_pid(run: &str, patient: u32) -> Option<u32> {
-    let want = ["--run", run, "--patient", &patient.to_string()];
     for entry in std::fs::read_dir("/proc").ok()?.flatten() {
         let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
             continue;
@@ -537,8 +641,16 @@ fn agent_pid(run: &str, patient: u32) -> Option<u32> {
             .map(|a| String::from_utf8_lossy(a).into_owned())
             .collect();
         let is_agent = args.first().is_some_and(|a| a.ends_with("/agent"));
-        let has = |pair: &[&str]| args.windows(2).any(|w| w[0] == pair[0] && w[1] == pair[1]);
-        if is_agent && has(&want[..2]) && has(&want[2..]) {
+        let Some(card) = args.windows(2).find(|w| w[0] == "--card").map(|w| &w[1]) else {
+            continue;
+        };
+        let Ok(text) = std::fs::read_to_string(card) else {
+            continue;
+        };
+        let Ok(doc) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
+        if is_agent && doc["ward"]["run"] == run && doc["patient"] == patient {
             return Some(pid);
         }
     }
@@ -692,16 +804,14 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
         ));
     }
     let register = Message::Register(Register {
-        claim: Some(0),
+        claim: 0,
         nonce: 1,
         run: protocol::wire::RunCheck {
-            seed: 0,
+            ward: [0; 32],
             patients: 0,
             resources: 0,
             pathway_length: 0,
             horizon: 0,
-            draw: 0,
-            trial: 0,
         },
     });
     let register_payloads = bad_payloads(&encode(&register).expect("encode"), &finish);
@@ -709,7 +819,7 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
     // replies, which it must drop while it takes the auctioneer's.
     let replies = register_payloads.clone();
     let _bogus_registrar = session
-        .declare_queryable(keys.register())
+        .declare_queryable(keys.registrations())
         .callback(move |query| {
             for payload in &replies {
                 let _ = query
@@ -728,13 +838,13 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
         }
         for payload in &register_payloads {
             let _ = session
-                .get(keys.register())
+                .get(keys.register(0))
                 .payload(payload.clone())
                 .timeout(Duration::from_millis(200))
                 .await;
         }
         let _ = session
-            .get(keys.register())
+            .get(keys.register(1))
             .timeout(Duration::from_millis(200))
             .await;
         tokio::time::sleep(Duration::from_millis(25)).await;
@@ -865,14 +975,14 @@ async fn bad_payloads_on_every_key_are_dropped_and_change_nothing() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_agent_drops_bogus_registration_replies() {
     let router = Router::start();
-    let run = unique_run("bogus");
-    let keys = keys(&run);
+    let dep = deploy("bogus", 4, "regret-iterative", 0, 0);
+    let keys = dep.keys();
     let session = client(&router.endpoint).await;
     let valid = encode(&Message::Finish(Finish { steps: 1 })).expect("encode");
     let replies = bad_payloads(&valid, &Message::Finish(Finish { steps: 1 }));
     let n_replies = replies.len();
     let _bogus = session
-        .declare_queryable(keys.register())
+        .declare_queryable(keys.registrations())
         .callback(move |query| {
             for payload in &replies {
                 let _ = query
@@ -885,9 +995,9 @@ async fn an_agent_drops_bogus_registration_replies() {
     let lone = Spawned::new(
         "agent",
         Command::new(bin("agent"))
-            .args(["--run", &run, "--scenario", &demo_str()])
-            .args(["--patients", "4", "--draw", "0", "--trial", "0"])
-            .args(["--patient", "1", "--join-timeout", "3"])
+            .arg("--card")
+            .arg(dep.card(1))
+            .args(["--join-timeout", "3"])
             .args(["--connect", &router.endpoint]),
     );
     let out = wait(lone).await;
@@ -921,6 +1031,21 @@ async fn duplicate_and_late_bids_are_ignored() {
 #[test]
 fn bad_launch_and_agent_flags_are_named() {
     let demo = demo_str();
+    let dep = deploy("flags", 4, "fcfs", 0, 0);
+    let good_card = dep.card(0).display().to_string();
+    let good_ward = dep.ward().display().to_string();
+    let mut card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dep.card(0)).expect("card")).expect("json");
+    card["health_uniforms"][2] = serde_json::json!(7.0);
+    let bad_card = dep.dir.path().join("bad-card.json");
+    std::fs::write(&bad_card, card.to_string()).expect("write");
+    let bad_card = bad_card.display().to_string();
+    let mut ward: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dep.ward()).expect("ward")).expect("json");
+    ward["horizon"] = serde_json::json!(1000);
+    let bad_ward = dep.dir.path().join("bad-ward.json");
+    std::fs::write(&bad_ward, ward.to_string()).expect("write");
+    let bad_ward = bad_ward.display().to_string();
     let cases: Vec<(PathBuf, Vec<&str>, &str)> = vec![
         (
             bin("scenario"),
@@ -1008,41 +1133,34 @@ fn bad_launch_and_agent_flags_are_named() {
         ),
         (
             bin("agent"),
-            vec![
-                "--run",
-                "r",
-                "--scenario",
-                &demo,
-                "--patients",
-                "4",
-                "--draw",
-                "0",
-                "--trial",
-                "0",
-                "--patient",
-                "4",
-                "--connect",
-                "tcp/127.0.0.1:1",
-            ],
-            "--patient: 4",
+            vec!["--card", "/nonexistent/patient-0.json"],
+            "--card: /nonexistent/patient-0.json: cannot read the file",
+        ),
+        (
+            bin("agent"),
+            vec!["--card", &bad_card, "--connect", "tcp/127.0.0.1:1"],
+            "field `health_uniforms[2]`: 7 is not in [0, 1)",
+        ),
+        (
+            bin("agent"),
+            vec!["--card", &good_card, "--connect", "localhost"],
+            "\"localhost\"",
+        ),
+        (
+            bin("agent"),
+            vec!["--run", "r", "--scenario", &demo],
+            "--run",
+        ),
+        (bin("auctioneer"), vec!["--ward", &good_ward], "--listen"),
+        (
+            bin("auctioneer"),
+            vec!["--ward", &bad_ward, "--listen", "tcp/127.0.0.1:1"],
+            "field `digest`",
         ),
         (
             bin("auctioneer"),
-            vec![
-                "--run",
-                "r",
-                "--scenario",
-                &demo,
-                "--patients",
-                "4",
-                "--draw",
-                "0",
-                "--trial",
-                "0",
-                "--mechanism",
-                "fcfs",
-            ],
-            "--listen",
+            vec!["--ward", &good_card, "--listen", "tcp/127.0.0.1:1"],
+            "unknown field `ward`",
         ),
     ];
     for (program, args, word) in cases {
@@ -1054,80 +1172,49 @@ fn bad_launch_and_agent_flags_are_named() {
     }
 }
 
-/// Issue 3, item 2: an agent can be given its patient model as a file
-/// instead of rebuilding it from the scenario; given the model the scenario
-/// draws (`agent --print-model`), the run is the in-process one.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_agent_plans_with_a_model_file() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let print = Command::new(bin("agent"))
-        .args(["--run", "r", "--scenario", &demo_str()])
-        .args(["--patients", "2", "--draw", "0", "--trial", "0"])
-        .args(["--patient", "1", "--print-model"])
-        .output()
-        .expect("agent runs");
-    assert!(print.status.success(), "{}", text(&print.stderr));
-    let model_file = dir.path().join("patient-1.json");
-    std::fs::write(&model_file, &print.stdout).expect("write the model");
+/// Issue 9: a patient's model can be given as a file (`--model P=FILE`,
+/// for `deploy` and `launch`) instead of the one the scenario draws; given
+/// the drawn one (a card's `model` field), the run is the in-process one,
+/// and a model that does not fit the run is refused, naming the field.
+#[test]
+fn a_patient_can_be_given_a_model_file() {
+    let dep = deploy("model", 2, "regret-iterative", 0, 0);
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dep.card(1)).expect("card")).expect("json");
+    let model_file = dep.dir.path().join("model-1.json");
+    std::fs::write(&model_file, card["model"].to_string()).expect("write the model");
+    let spec = format!("1={}", model_file.display());
+    let out = launch(2, "regret-iterative", 0, 0, &["--model", &spec]).wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), simulate(2, "regret-iterative", 0, 0));
 
-    // A model that does not fit the run is refused, naming the field.
-    let mut bad: serde_json::Value = serde_json::from_slice(&print.stdout).expect("json");
+    let mut bad = card["model"].clone();
     bad["pathway"][0] = serde_json::json!(9);
-    let bad_file = dir.path().join("bad.json");
+    let bad_file = dep.dir.path().join("bad.json");
     std::fs::write(&bad_file, bad.to_string()).expect("write");
-    let out = Command::new(bin("agent"))
-        .args(["--run", "r", "--scenario", &demo_str()])
-        .args([
-            "--patients",
-            "2",
-            "--draw",
-            "0",
-            "--trial",
-            "0",
-            "--patient",
-            "1",
-        ])
-        .arg("--model")
-        .arg(&bad_file)
-        .args(["--connect", "tcp/127.0.0.1:1"])
-        .output()
-        .expect("agent runs");
-    let err = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("`pathway`") && err.contains("resource 9"),
-        "{err}"
-    );
-
-    let router = Router::start();
-    let run = unique_run("model");
-    let log = dir.path().join("alloc.jsonl");
-    let ep = router.endpoint.as_str();
-    let auctioneer = auctioneer(&run, 2, &log, &["--connect", ep], &[]);
-    let plain = agent(&run, 2, Some(0), ep);
-    let from_file = Spawned::new(
-        "agent with a model file",
-        Command::new(bin("agent"))
-            .args(["--run", &run, "--scenario", &demo_str()])
-            .args([
-                "--patients",
-                "2",
-                "--draw",
-                "0",
-                "--trial",
-                "0",
-                "--patient",
-                "1",
-            ])
-            .arg("--model")
-            .arg(&model_file)
-            .args(["--connect", ep]),
-    );
-    for p in [auctioneer, plain, from_file] {
-        wait_ok(p).await;
+    for (spec, word) in [
+        (
+            format!("1={}", bad_file.display()),
+            "field `pathway[0]`: resource 9".to_string(),
+        ),
+        (
+            format!("2={}", model_file.display()),
+            "patient \"2\" is not an index below --patients 2".to_string(),
+        ),
+        ("1".to_string(), "expected PATIENT=FILE".to_string()),
+        (
+            format!("0={}", dep.card(0).display()),
+            "unknown field `format`".to_string(),
+        ),
+    ] {
+        let out = launch(2, "regret-iterative", 0, 0, &["--model", &spec]).wait(RUN_TIMEOUT);
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{spec}: {err}");
+        assert!(
+            err.contains("--model") && err.contains(&word),
+            "{spec}: {err}"
+        );
     }
-    let parsed = parse_log(&std::fs::read_to_string(&log).expect("log"));
-    assert_log_matches_simulate(&parsed, 2, "regret-iterative", 0, 0);
 }
 
 /// Issue 3, item 3: an agent that is frozen (SIGSTOP) keeps its liveliness
@@ -1139,13 +1226,12 @@ async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
     let router = Router::start();
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let run = unique_run("frozen");
-    let keys = keys(&run);
+    let dep = deploy("frozen", 4, "regret-iterative", 0, 0);
+    let keys = dep.keys();
     let session = client(&router.endpoint).await;
     let ep = router.endpoint.as_str();
     let auctioneer = auctioneer(
-        &run,
-        4,
+        &dep,
         &log,
         &["--connect", ep],
         // Steps at least 100 ms apart: patient 1 (which cannot be discharged
@@ -1159,12 +1245,12 @@ async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
             "100",
         ],
     );
-    let agents: Vec<Spawned> = (0..4).map(|p| agent(&run, 4, Some(p), ep)).collect();
+    let agents: Vec<Spawned> = (0..4).map(|p| agent(&dep, p, ep)).collect();
     status_until(&session, &keys, Duration::from_secs(120), |s| {
         s.phase == "running" && s.step >= 2
     })
     .await;
-    let pid = agent_pid(&run, 1).expect("agent 1 runs").to_string();
+    let pid = agent_pid(&dep.run, 1).expect("agent 1 runs").to_string();
     let signal = |sig: &str| {
         let ok = Command::new("kill")
             .args([sig, &pid])

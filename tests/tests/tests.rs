@@ -9,6 +9,9 @@ mod support;
 /// The `scenario` command line: its output contracts and its errors.
 mod cli;
 
+/// `scenario deploy`: the ward, the patient cards, and what a card holds.
+mod deploy;
+
 /// The networked system: `scenario launch`, the router topology,
 /// registration, faults and bad input on the wire.
 mod network;

@@ -331,4 +331,3 @@ pub async fn run(
     auction.linger().await;
     Ok(summary)
 }
-

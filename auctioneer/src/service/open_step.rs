@@ -55,7 +55,13 @@ pub(super) struct StepOutcome {
 impl OpenStep {
     /// Offers one answer that came on `key`, counting what is left out;
     /// publishes what comes next if it completes the round.
-    pub(super) fn offer(&mut self, key: &str, key_patient: PatientId, answer: Answer, drops: &Drops) {
+    pub(super) fn offer(
+        &mut self,
+        key: &str,
+        key_patient: PatientId,
+        answer: Answer,
+        drops: &Drops,
+    ) {
         if !self.machine.is_open() {
             drops.ignore(key, "an answer while no round is open");
             return;
@@ -120,4 +126,3 @@ impl OpenStep {
         Ok(())
     }
 }
-

@@ -68,9 +68,6 @@ pub(super) async fn declare(
         })
         .await
         .map_err(|e| {
-            AuctioneerError::Zenoh(anyhow::anyhow!(
-                "declaring {}: {e}",
-                keys.registrations()
-            ))
+            AuctioneerError::Zenoh(anyhow::anyhow!("declaring {}: {e}", keys.registrations()))
         })
 }

@@ -59,5 +59,4 @@ impl RunState<'_> {
             .map(|p| p as PatientId)
             .collect();
     }
-
 }

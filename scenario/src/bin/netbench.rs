@@ -13,8 +13,8 @@
 use anyhow::{bail, Context, Result};
 use auctioneer::Mechanism;
 use clap::{Parser, Subcommand};
-use scenario::launch::{self, LaunchConfig};
 use net::{Mode, ZenohArgs};
+use scenario::launch::{self, LaunchConfig};
 use scenario::Scenario;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -301,10 +301,7 @@ fn ping(count: u32) -> Result<Vec<u64>> {
         .context("starting the pong process")?;
     let result = (|| {
         let rt = runtime()?;
-        let session = rt.block_on(net::open(
-            &ZenohArgs::client(&endpoint),
-            Mode::Client,
-        ))?;
+        let session = rt.block_on(net::open(&ZenohArgs::client(&endpoint), Mode::Client))?;
         let publisher = session
             .declare_publisher("bench/ping")
             .congestion_control(CongestionControl::Block)
@@ -371,8 +368,7 @@ fn echo(connect: &str, index: u32) -> Result<()> {
     runtime()?.block_on(async {
         let session = net::open(&ZenohArgs::client(connect), Mode::Client).await?;
         // The agent's publisher, on the agent's thread layout.
-        let publisher =
-            net::batched_publisher(&session, format!("bench/fan/pong/{index}")).await?;
+        let publisher = net::batched_publisher(&session, format!("bench/fan/pong/{index}")).await?;
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<()>();
         let _sub = session
             .declare_subscriber("bench/fan/ping")

@@ -1,0 +1,261 @@
+//! `scenario deploy` and the patient card: what each process is given, and
+//! that a card gives its holder nothing of any other patient.
+
+use crate::support::{bin, root, stderr, stdout};
+use std::os::unix::fs::PermissionsExt;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn deploy(out: &Path, extra: &[&str]) -> Output {
+    Command::new(bin("scenario"))
+        .arg("deploy")
+        .arg(root().join("scenarios/demo.toml"))
+        .args(["--patients", "10", "--mechanism", "regret-iterative"])
+        .args(["--draw", "0", "--trial", "1", "--run", "ward-7"])
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("deploy runs")
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&read(path)).expect("json")
+}
+
+fn mode(path: &Path) -> u32 {
+    std::fs::metadata(path)
+        .expect("metadata")
+        .permissions()
+        .mode()
+        & 0o777
+}
+
+/// Issue 9, items 1 to 3: the ward, one card per patient (mode 0600, in a
+/// directory of mode 0700) and the compose override, and a line for each.
+#[test]
+fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("ward");
+    let out = deploy(&dir, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let said = stdout(&out);
+    for word in [
+        "ward.json",
+        "10 patient cards, mode 0600",
+        "compose.yml",
+        "sha256:",
+    ] {
+        assert!(said.contains(word), "{word}: {said}");
+    }
+    // The demo's seed is small: deploy says what that costs.
+    assert!(
+        stderr(&out).contains("small enough to find by search"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(mode(&dir), 0o700);
+    let ward = json(&dir.join("ward.json"));
+    let keys: Vec<&str> = ward
+        .as_object()
+        .expect("object")
+        .keys()
+        .map(String::as_str)
+        .collect();
+    assert_eq!(
+        keys,
+        [
+            "digest",
+            "format",
+            "horizon",
+            "mechanism",
+            "pathway_length",
+            "patients",
+            "resources",
+            "run",
+            "version"
+        ]
+    );
+    assert_eq!(ward["run"], "ward-7");
+    assert_eq!(ward["horizon"], 40);
+    for p in 0..10 {
+        let path = dir.join(format!("patient-{p}.json"));
+        assert_eq!(mode(&path), 0o600, "{}", path.display());
+        let card = json(&path);
+        let keys: Vec<&str> = card
+            .as_object()
+            .expect("object")
+            .keys()
+            .map(String::as_str)
+            .collect();
+        assert_eq!(
+            keys,
+            [
+                "format",
+                "health_uniforms",
+                "model",
+                "patient",
+                "rewards",
+                "version",
+                "ward"
+            ]
+        );
+        assert_eq!(card["patient"], p);
+        assert_eq!(card["ward"], ward);
+        assert_eq!(card["health_uniforms"].as_array().map(Vec::len), Some(40));
+    }
+    let compose = String::from_utf8(read(&dir.join("compose.yml"))).expect("utf-8");
+    for p in 0..10 {
+        assert!(compose.contains(&format!("  patient-{p}:")), "{compose}");
+        assert_eq!(
+            compose
+                .matches(&format!("/patient-{p}.json:/card/patient.json:ro"))
+                .count(),
+            1
+        );
+    }
+    // Deploying again over files with looser modes tightens them.
+    let card0 = dir.join("patient-0.json");
+    std::fs::set_permissions(&card0, std::fs::Permissions::from_mode(0o644)).expect("chmod");
+    let again = deploy(&dir, &[]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert_eq!(mode(&card0), 0o600);
+}
+
+/// Issue 9, standing requirement: an agent given card `p` cannot produce
+/// any other patient's model or health draw from what it was given. Two
+/// deployments that differ only in patient 3's model give every other
+/// patient byte-identical cards, and a card holds nothing of another
+/// patient: no seed, none of another patient's uniforms.
+#[test]
+fn a_card_reveals_nothing_of_any_other_patient() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let a = tmp.path().join("a");
+    let b = tmp.path().join("b");
+    let out = deploy(&a, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    // Patient 3 gets another model: patient 5's, with another criticality.
+    let mut model = json(&a.join("patient-5.json"))["model"].clone();
+    model["criticality"] = serde_json::json!(0.25);
+    let file = tmp.path().join("model-3.json");
+    std::fs::write(&file, model.to_string()).expect("write");
+    let spec = format!("3={}", file.display());
+    let out = deploy(&b, &["--model", &spec]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for p in 0..10 {
+        let name = format!("patient-{p}.json");
+        let (ca, cb) = (read(&a.join(&name)), read(&b.join(&name)));
+        if p == 3 {
+            assert_ne!(ca, cb, "patient 3's card changed");
+            assert_eq!(json(&b.join(&name))["model"], model);
+        } else {
+            assert_eq!(ca, cb, "patient {p}'s card is byte-identical");
+        }
+    }
+    assert_eq!(read(&a.join("ward.json")), read(&b.join("ward.json")));
+    let card0 = String::from_utf8(read(&a.join("patient-0.json"))).expect("utf-8");
+    assert!(!card0.contains("seed"), "{card0}");
+    assert!(
+        !card0.contains("2026"),
+        "the scenario's seed is not in the card"
+    );
+    for q in 1..10 {
+        let other = json(&a.join(format!("patient-{q}.json")));
+        for u in other["health_uniforms"].as_array().expect("array") {
+            let u = u.to_string();
+            assert!(
+                !card0.contains(&u),
+                "patient {q}'s uniform {u} is in patient 0's card"
+            );
+        }
+    }
+}
+
+/// Issue 9, item 4: the agent is started from its card alone; the flags
+/// that let it rebuild any patient are gone.
+#[test]
+fn the_agent_takes_a_card_and_no_scenario() {
+    let help = Command::new(bin("agent"))
+        .arg("--help")
+        .output()
+        .expect("runs");
+    let text = stdout(&help);
+    assert!(text.contains("--card <FILE>"), "{text}");
+    for gone in [
+        "--print-model",
+        "--scenario",
+        "--patient ",
+        "--seed",
+        "--draw",
+    ] {
+        assert!(!text.contains(gone), "{gone}: {text}");
+    }
+    let help = Command::new(bin("auctioneer"))
+        .arg("--help")
+        .output()
+        .expect("runs");
+    let text = stdout(&help);
+    assert!(text.contains("--ward <FILE>"), "{text}");
+    for gone in ["--scenario", "--seed", "--draw", "--mechanism"] {
+        assert!(!text.contains(gone), "{gone}: {text}");
+    }
+}
+
+/// Bad deploy flags fail before anything is written, naming the flag.
+#[test]
+fn bad_deploy_flags_are_named() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let demo = root().join("scenarios/demo.toml");
+    let demo = demo.to_str().expect("utf-8");
+    let out_dir = tmp.path().join("never");
+    let out = out_dir.to_str().expect("utf-8");
+    let base = |mechanism: &'static str, patients: &'static str, draw: &'static str| {
+        vec![
+            "deploy",
+            demo,
+            "--patients",
+            patients,
+            "--mechanism",
+            mechanism,
+            "--draw",
+            draw,
+            "--trial",
+            "0",
+            "--out",
+            out,
+        ]
+    };
+    let mut with_run = base("fcfs", "3", "0");
+    with_run.extend(["--run", "a b"]);
+    let mut with_model = base("fcfs", "3", "0");
+    with_model.extend(["--model", "7=x.json"]);
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (base("uct", "3", "0"), "centralised planner"),
+        (
+            base("lottery", "3", "0"),
+            "--mechanism: unknown mechanism \"lottery\"",
+        ),
+        (base("fcfs", "0", "0"), "--patients: expected at least 1"),
+        (base("fcfs", "3", "99"), "--draw: 99 is out of range"),
+        (with_run, "--run: run id \"a b\""),
+        (
+            with_model,
+            "--model: patient \"7\" is not an index below --patients 3",
+        ),
+    ];
+    for (args, word) in cases {
+        let out = Command::new(bin("scenario"))
+            .args(&args)
+            .output()
+            .expect("runs");
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(word), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(!out_dir.exists(), "nothing was written");
+}
