@@ -59,7 +59,11 @@ impl Mechanism {
     pub fn bid_kind(self) -> BidKind {
         match self {
             Mechanism::ValueIterative => BidKind::Value,
-            _ => BidKind::Regret,
+            Mechanism::RegretIterative
+            | Mechanism::RegretSingle
+            | Mechanism::Fcfs
+            | Mechanism::SickestFirst
+            | Mechanism::RegretMatching => BidKind::Regret,
         }
     }
 
