@@ -1,23 +1,28 @@
-# The networked system as containers: a zenoh router, the auctioneer and
-# one agent service per patient, all clients of the router
-# (docs/network.md). The patient services come from the override that
-# `scenario deploy` writes, since each patient's card is its own:
+# The networked system as containers: a zenoh router enforcing the run's
+# access control, the auctioneer and one agent service per patient, every
+# one of them authenticated with its own credentials (docs/network.md,
+# "Threat model"). What is the run's own comes from the override that
+# `scenario deploy` writes: the router's configuration and users, the
+# auctioneer's ward and credentials, and one service per patient with its
+# own card and credentials:
 #
 #   cargo run --release -p scenario -- deploy scenarios/demo.toml \
 #       --patients 10 --mechanism regret-iterative --draw 0 --trial 0 --out deploy
 #   docker compose build
 #   docker compose -f docker-compose.yml -f deploy/compose.yml up
 #
-# The override mounts the ward file (public facts only) into the auctioneer
-# at /ward/ward.json and each patient's card into that patient's service
-# alone, read-only. The allocations land in ./out/allocations.jsonl, one
-# JSON line per step.
+# Every file is mounted read-only. The allocations land in
+# ./out/allocations.jsonl, one JSON line per step. The router's port is
+# published on this host's loopback only: publish it on another interface
+# (and deploy with --tls) for agents on other hosts.
 services:
   router:
     image: eclipse/zenoh:1.10.2
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    command:
+      - -c
+      - /etc/zenoh/router.json5
     ports:
-      - "7447:7447"
+      - "127.0.0.1:7447:7447"
 
   auctioneer:
     build: .
@@ -29,6 +34,7 @@ services:
     command:
       - auctioneer
       - --ward=/ward/ward.json
+      - --zenoh-config=/zenoh/auctioneer.json5
       - --log=/data/allocations.jsonl
       - --join-timeout=600
       - --connect=tcp/router:7447

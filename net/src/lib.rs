@@ -69,6 +69,11 @@ impl Mode {
 /// process talks to the endpoints it is given and to nothing else.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct ZenohArgs {
+    /// A zenoh configuration file (json5, zenoh's own keys: credentials,
+    /// TLS, access control, ...), as `scenario deploy` writes one per
+    /// process. The flags below are applied over it.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<std::path::PathBuf>,
     /// An endpoint to connect to, such as tcp/127.0.0.1:7447 (repeatable).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
@@ -96,6 +101,7 @@ impl ZenohArgs {
     /// Client-mode args connecting to `endpoint`.
     pub fn client(endpoint: &str) -> ZenohArgs {
         ZenohArgs {
+            zenoh_config: None,
             connect: vec![endpoint.to_string()],
             listen: Vec::new(),
             mode: Some(Mode::Client),
@@ -103,18 +109,23 @@ impl ZenohArgs {
         }
     }
 
+    /// The same args with the zenoh configuration file `file`.
+    pub fn with_config(mut self, file: impl Into<std::path::PathBuf>) -> ZenohArgs {
+        self.zenoh_config = Some(file.into());
+        self
+    }
+
     /// The zenoh configuration, with `default_mode` unless `--mode` says
     /// otherwise. A client must be given an endpoint.
     pub fn config(&self, default_mode: Mode) -> Result<zenoh::Config, FlagError> {
         let mode = self.mode.unwrap_or(default_mode);
-        if mode == Mode::Client && self.connect.is_empty() {
-            return Err(FlagError {
-                flag: "--connect".to_string(),
-                message: "a client needs an endpoint, such as --connect tcp/127.0.0.1:7447"
-                    .to_string(),
-            });
-        }
-        let mut config = zenoh::Config::default();
+        let mut config = match &self.zenoh_config {
+            None => zenoh::Config::default(),
+            Some(file) => zenoh::Config::from_file(file).map_err(|e| FlagError {
+                flag: "--zenoh-config".to_string(),
+                message: format!("{}: {}", file.display(), one_line(&e.to_string())),
+            })?,
+        };
         let mut set = |flag: &str, key: &str, value: String| {
             config.insert_json5(key, &value).map_err(|e| FlagError {
                 flag: flag.to_string(),
@@ -128,8 +139,12 @@ impl ZenohArgs {
         for endpoint in &self.listen {
             check_endpoint("--listen", endpoint)?;
         }
-        set("--connect", "connect/endpoints", json_list(&self.connect))?;
-        set("--listen", "listen/endpoints", json_list(&self.listen))?;
+        if !self.connect.is_empty() || self.zenoh_config.is_none() {
+            set("--connect", "connect/endpoints", json_list(&self.connect))?;
+        }
+        if !self.listen.is_empty() || self.zenoh_config.is_none() {
+            set("--listen", "listen/endpoints", json_list(&self.listen))?;
+        }
         let timeout = i64::try_from(self.connect_timeout_ms).unwrap_or(i64::MAX);
         set(
             "--connect-timeout-ms",
@@ -155,8 +170,23 @@ impl ZenohArgs {
             "transport/unicast/max_sessions",
             "100000".to_string(),
         )?;
+        let no_endpoint = config
+            .get_json("connect/endpoints")
+            .map(|j| j.replace(char::is_whitespace, "") == "[]")
+            .unwrap_or(true);
+        if mode == Mode::Client && no_endpoint {
+            return Err(FlagError {
+                flag: "--connect".to_string(),
+                message: "a client needs an endpoint, such as --connect tcp/127.0.0.1:7447"
+                    .to_string(),
+            });
+        }
         Ok(config)
     }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 fn json_list(items: &[String]) -> String {

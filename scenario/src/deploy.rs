@@ -9,9 +9,20 @@
 //!   draws it, and its health uniforms for the trial, the numbers the
 //!   simulator's stream gives it. With them the deployed run is the
 //!   in-process one, bit for bit.
+//! - `DIR/users.txt` (0600): one zenoh user per process with a random
+//!   password, as `user:password` lines, which the router reads.
+//! - `DIR/zenoh/<user>.json5` (0600): each process's zenoh configuration,
+//!   with its own credentials only (`auctioneer`, `patient-<p>`, `observer`,
+//!   and with `--collector` the experimenter's `collector`).
+//! - `DIR/router.json5`: the router's configuration (`scenario router
+//!   --zenoh-config`, `zenohd -c`): the dictionary, access control deny by
+//!   default with a rule set per user (see `trust`), TLS with `--tls`.
+//! - `DIR/tls/` with `--tls`: the run's authority (`ca.pem`) and the
+//!   router's certificate and key.
 //! - `DIR/compose.yml`: a compose override with one agent service per
-//!   patient, each given its own card by a read-only volume, and the ward
-//!   for the auctioneer (`docker compose -f docker-compose.yml -f
+//!   patient, each given its own card and credentials by read-only volumes,
+//!   the ward and its credentials for the auctioneer, and the router's
+//!   configuration (`docker compose -f docker-compose.yml -f
 //!   DIR/compose.yml up`).
 //!
 //! `scenario launch` deploys into a private temporary directory through the
@@ -19,6 +30,7 @@
 
 use crate::population;
 use crate::trial::Trial;
+use crate::trust::{self, Credentials, Role, Tls};
 use agent::card::{check_model, PatientCard};
 use agent::seed::health_uniforms;
 use agent::PatientModel;
@@ -30,7 +42,7 @@ use protocol::PatientId;
 use std::collections::BTreeMap;
 use std::fs::{DirBuilder, OpenOptions};
 use std::io::Write;
-use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 /// A model given in a file (`--model P=FILE`) for patient `P` instead of
@@ -74,19 +86,44 @@ impl ModelOverride {
     }
 }
 
-/// A trial's ward and every patient's card, in memory.
+/// How a deployment's processes prove who they are.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TrustOptions {
+    /// Also a `collector` user, which may read the reports (the
+    /// experimenter's statistics; `scenario launch` needs it).
+    pub collector: bool,
+    /// Encrypt the links with TLS; the router's certificate is valid for
+    /// these host names and addresses.
+    pub tls_hosts: Option<Vec<String>>,
+}
+
+/// The host names a router certificate covers by default: this machine
+/// and the compose file's `router` service.
+pub fn default_tls_hosts() -> Vec<String> {
+    ["localhost", "127.0.0.1", "router"]
+        .into_iter()
+        .map(str::to_string)
+        .collect()
+}
+
+/// A trial's ward, every patient's card and every process's credentials,
+/// in memory.
 #[derive(Clone, Debug)]
 pub struct Deployment {
     pub ward: Ward,
     pub cards: Vec<PatientCard>,
+    pub credentials: Credentials,
+    pub tls: Option<Tls>,
 }
 
-/// The ward and the cards of `trial` under `mechanism`, as run `run`.
+/// The ward and the cards of `trial` under `mechanism`, as run `run`, with
+/// fresh credentials.
 pub fn build(
     trial: &Trial,
     mechanism: Mechanism,
     run: RunId,
     overrides: &[ModelOverride],
+    trust_options: &TrustOptions,
 ) -> anyhow::Result<Deployment> {
     let p = trial.point.point;
     let ward = Ward::new(
@@ -118,7 +155,32 @@ pub fn build(
             Path::new(&name),
         )?);
     }
-    Ok(Deployment { ward, cards })
+    let credentials = Credentials::generate(p.patients, trust_options.collector)?;
+    let tls = match &trust_options.tls_hosts {
+        Some(hosts) => Some(Tls::generate(ward.run.as_str(), hosts)?),
+        None => None,
+    };
+    Ok(Deployment {
+        ward,
+        cards,
+        credentials,
+        tls,
+    })
+}
+
+/// A process's zenoh configuration file in a deployment directory.
+pub fn zenoh_config_path(dir: &Path, role: &Role) -> PathBuf {
+    dir.join("zenoh")
+        .join(format!("{}.json5", role.user_name()))
+}
+
+/// The endpoint the router of a deployment listens on by default.
+pub fn router_endpoint(deployment: &Deployment) -> &'static str {
+    if deployment.tls.is_some() {
+        "tls/0.0.0.0:7447"
+    } else {
+        "tcp/0.0.0.0:7447"
+    }
 }
 
 /// `patient-<p>.json`.
@@ -132,20 +194,23 @@ pub struct Written {
     pub dir: PathBuf,
     pub ward: PathBuf,
     pub cards: Vec<PathBuf>,
+    pub users: PathBuf,
+    pub router: PathBuf,
     pub compose: PathBuf,
+}
+
+impl Written {
+    /// The zenoh configuration file of `role`.
+    pub fn zenoh_config(&self, role: &Role) -> PathBuf {
+        zenoh_config_path(&self.dir, role)
+    }
 }
 
 /// Writes `deployment` into `dir` (created with mode 0700 if it does not
 /// exist): the ward, one card per patient (mode 0600) and the compose
 /// override.
 pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
-    if !dir.exists() {
-        DirBuilder::new()
-            .recursive(true)
-            .mode(0o700)
-            .create(dir)
-            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
-    }
+    make_dir(dir)?;
     let dir = std::fs::canonicalize(dir)
         .map_err(|e| anyhow::anyhow!("resolving {}: {e}", dir.display()))?;
     let ward = dir.join("ward.json");
@@ -156,18 +221,150 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         write_file(&path, card.to_json().as_bytes(), 0o600)?;
         cards.push(path);
     }
+    let users = dir.join("users.txt");
+    write_file(
+        &users,
+        deployment.credentials.dictionary().as_bytes(),
+        0o600,
+    )?;
+    let tls_paths = match &deployment.tls {
+        None => None,
+        Some(tls) => {
+            let tls_dir = dir.join("tls");
+            make_dir(&tls_dir)?;
+            let (ca, cert, key) = (
+                tls_dir.join("ca.pem"),
+                tls_dir.join("router.pem"),
+                tls_dir.join("router-key.pem"),
+            );
+            write_file(&ca, tls.ca_pem.as_bytes(), 0o644)?;
+            write_file(&cert, tls.router_pem.as_bytes(), 0o644)?;
+            write_file(&key, tls.router_key_pem.as_bytes(), 0o600)?;
+            Some((ca, cert, key))
+        }
+    };
+    let paths = trust::Paths {
+        users: &users,
+        tls: tls_paths
+            .as_ref()
+            .map(|(a, b, c)| (a.as_path(), b.as_path(), c.as_path())),
+    };
+    make_dir(&dir.join("zenoh"))?;
+    for (role, user) in &deployment.credentials.users {
+        let config = trust::client_config(user, &paths);
+        write_file(
+            &zenoh_config_path(&dir, role),
+            pretty(&config).as_bytes(),
+            0o600,
+        )?;
+    }
+    let router = dir.join("router.json5");
+    let router_config = trust::router_config(
+        &deployment.ward,
+        &deployment.credentials,
+        &paths,
+        router_endpoint(deployment),
+    );
+    write_file(&router, pretty(&router_config).as_bytes(), 0o644)?;
     let compose = dir.join("compose.yml");
+    let owner = std::fs::metadata(&ward)
+        .map(|m| (m.uid(), m.gid()))
+        .map_err(|e| anyhow::anyhow!("reading {}: {e}", ward.display()))?;
     write_file(
         &compose,
-        compose_override(deployment, &dir).as_bytes(),
+        compose_override(deployment, &dir, owner).as_bytes(),
         0o644,
     )?;
     Ok(Written {
         dir,
         ward,
         cards,
+        users,
+        router,
         compose,
     })
+}
+
+fn pretty(value: &serde_json::Value) -> String {
+    let mut s = serde_json::to_string_pretty(value).unwrap_or_default();
+    s.push('\n');
+    s
+}
+
+/// Creates `dir` with mode 0700 if it does not exist.
+fn make_dir(dir: &Path) -> anyhow::Result<()> {
+    if !dir.exists() {
+        DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(dir)
+            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// An existing deployment in `dir`, checked against `expected` (the same
+/// trial built afresh): its ward and every card must be byte for byte the
+/// trial's, and its credentials must be there, the collector's included.
+pub fn open(dir: &Path, expected: &Deployment) -> anyhow::Result<Written> {
+    let dir = std::fs::canonicalize(dir)
+        .map_err(|e| anyhow::anyhow!("--deploy: {}: {e}", dir.display()))?;
+    let read = |path: &Path| {
+        std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("--deploy: {}: {e}", path.display()))
+    };
+    let ward = dir.join("ward.json");
+    if read(&ward)? != expected.ward.to_json() {
+        anyhow::bail!(
+            "--deploy: {} is not this trial's ward (run {}, {} patients, {}): deploy it with the same flags",
+            ward.display(),
+            expected.ward.run,
+            expected.ward.patients,
+            expected.ward.mechanism
+        );
+    }
+    let mut cards = Vec::with_capacity(expected.cards.len());
+    for card in &expected.cards {
+        let path = dir.join(card_name(card.patient));
+        if read(&path)? != card.to_json() {
+            anyhow::bail!(
+                "--deploy: {} is not this trial's card of patient {}",
+                path.display(),
+                card.patient
+            );
+        }
+        cards.push(path);
+    }
+    let written = Written {
+        ward,
+        cards,
+        users: dir.join("users.txt"),
+        router: dir.join("router.json5"),
+        compose: dir.join("compose.yml"),
+        dir,
+    };
+    let mut needed = vec![written.users.clone(), written.router.clone()];
+    needed.extend(
+        expected
+            .credentials
+            .users
+            .iter()
+            .map(|(role, _)| written.zenoh_config(role)),
+    );
+    for path in needed {
+        if !path.is_file() {
+            anyhow::bail!(
+                "--deploy: {} is missing{}",
+                path.display(),
+                if path.ends_with("collector.json5") {
+                    ": `scenario launch` reads the reports as the collector; deploy with --collector"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    Ok(written)
 }
 
 /// Writes `bytes` to `path` with `mode`, whatever the file had before.
@@ -187,29 +384,59 @@ fn write_file(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
     file.sync_all().map_err(fail)
 }
 
-/// The compose override: the ward for the auctioneer service of
-/// `docker-compose.yml`, and one agent service per patient, each with its
-/// own card only, by read-only volumes with this machine's absolute paths.
-pub fn compose_override(deployment: &Deployment, dir: &Path) -> String {
+/// The compose override: the router's configuration, the ward and the
+/// auctioneer's credentials for the auctioneer, and one agent service per
+/// patient with its own card and credentials only, by read-only volumes
+/// with this machine's absolute paths. Every service of the image runs as
+/// `owner` (the deploying user, who owns the 0600 files).
+pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) -> String {
     let ward = &deployment.ward;
+    let (uid, gid) = owner;
+    let scheme = if deployment.tls.is_some() {
+        "tls"
+    } else {
+        "tcp"
+    };
+    let ro = |host: PathBuf, inside: &str| format!("      - {}:{inside}:ro\n", host.display());
+    let same = |host: PathBuf| ro(host.clone(), &host.display().to_string());
+    let tls_files = |with_key: bool| -> String {
+        if deployment.tls.is_none() {
+            return String::new();
+        }
+        let mut v = same(dir.join("tls/ca.pem"));
+        if with_key {
+            v.push_str(&same(dir.join("tls/router.pem")));
+            v.push_str(&same(dir.join("tls/router-key.pem")));
+        }
+        v
+    };
     let mut out = format!(
         "# Written by `scenario deploy` for run {run} ({n} patients, {mechanism}).\n\
          # Use it over the repository's compose file:\n\
          #   docker compose -f docker-compose.yml -f {compose} up\n\
-         # Each agent service sees its own patient card only; the auctioneer\n\
-         # sees the ward (public facts), never a card.\n\
-         services:\n  auctioneer:\n    volumes:\n      - {ward_path}:/ward/ward.json:ro\n",
+         # Each agent service sees its own patient card and credentials only;\n\
+         # the auctioneer sees the ward (public facts) and its credentials,\n\
+         # never a card. The router enforces {dir}/router.json5.\n\
+         services:\n  router:\n    volumes:\n{router_vol}{users_vol}{router_tls}\n  auctioneer:\n    user: \"{uid}:{gid}\"\n    volumes:\n{ward_vol}{auct_vol}{client_tls}    command:\n      - auctioneer\n      - --ward=/ward/ward.json\n      - --zenoh-config=/zenoh/auctioneer.json5\n      - --log=/data/allocations.jsonl\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
         run = ward.run,
         n = ward.patients,
         mechanism = ward.mechanism,
         compose = dir.join("compose.yml").display(),
-        ward_path = dir.join("ward.json").display(),
+        dir = dir.display(),
+        router_vol = ro(dir.join("router.json5"), "/etc/zenoh/router.json5"),
+        users_vol = same(dir.join("users.txt")),
+        router_tls = tls_files(true),
+        ward_vol = ro(dir.join("ward.json"), "/ward/ward.json"),
+        auct_vol = ro(zenoh_config_path(dir, &Role::Auctioneer), "/zenoh/auctioneer.json5"),
+        client_tls = tls_files(false),
     );
     for card in &deployment.cards {
         let p = card.patient;
         out.push_str(&format!(
-            "\n  patient-{p}:\n    image: aucmdp:latest\n    depends_on:\n      - router\n      - auctioneer\n    environment:\n      RUST_LOG: warn\n    volumes:\n      - {card}:/card/patient.json:ro\n    command:\n      - agent\n      - --card=/card/patient.json\n      - --join-timeout=600\n      - --connect=tcp/router:7447\n      - --connect-timeout-ms=120000\n",
-            card = dir.join(card_name(p)).display(),
+            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: \"no\"\n    depends_on:\n      - router\n      - auctioneer\n    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
+            card = ro(dir.join(card_name(p)), "/card/patient.json"),
+            creds = ro(zenoh_config_path(dir, &Role::Patient(p)), "/zenoh/patient.json5"),
+            tls = tls_files(false),
         ));
     }
     out

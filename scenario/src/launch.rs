@@ -12,9 +12,10 @@
 //! instead, which is how a run spans hosts.
 
 use crate::collect::Collector;
-use crate::deploy::{self, ModelOverride};
+use crate::deploy::{self, ModelOverride, TrustOptions};
 use crate::simulate::{PatientStep, TrialOutcome};
 use crate::trial::Trial;
+use crate::trust::Role;
 use agent::StepOutcome;
 use auctioneer::Mechanism;
 use net::{Mode, ZenohArgs};
@@ -33,6 +34,13 @@ pub struct LaunchConfig {
     pub models: Vec<ModelOverride>,
     /// A zenoh router to join instead of the embedded default.
     pub connect: Option<String>,
+    /// Run the processes of this deployment (`scenario deploy --collector`)
+    /// instead of deploying into a private temporary directory: its ward
+    /// and cards must be the trial's, and its credentials are used.
+    pub deployment: Option<PathBuf>,
+    /// Benchmarks only: no credentials and no access control, as before
+    /// issue 10, to measure what the secure default costs.
+    pub plain: bool,
     pub run: RunId,
     /// Where to keep the auctioneer's log; by default a temporary file,
     /// removed afterwards.
@@ -183,24 +191,64 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     let agent_bin = binary(&config.bin_dir, "agent")?;
     let auctioneer_bin = binary(&config.bin_dir, "auctioneer")?;
     let n = config.trial.point.point.patients as usize;
-    // The deployment lives in a private directory (mode 0700, cards 0600)
-    // removed when the launch ends.
+    let trust_options = TrustOptions {
+        collector: true,
+        tls_hosts: None,
+    };
     let deployment = deploy::build(
         &config.trial,
         config.mechanism,
         config.run.clone(),
         &config.models,
+        &trust_options,
     )?;
-    let dir = tempfile::Builder::new()
-        .prefix("aucmdp-launch-")
-        .tempdir()
-        .map_err(|e| anyhow::anyhow!("creating a private directory for the deployment: {e}"))?;
-    let written = deploy::write(&deployment, dir.path())?;
-    let (endpoint, auctioneer_zenoh) = match &config.connect {
-        Some(ep) => (ep.clone(), vec!["--connect".to_string(), ep.clone()]),
+    // By default the deployment lives in a private directory (mode 0700,
+    // cards and credentials 0600) removed when the launch ends.
+    let _temp_dir;
+    let written = match &config.deployment {
+        Some(dir) => deploy::open(dir, &deployment)?,
         None => {
+            let dir = tempfile::Builder::new()
+                .prefix("aucmdp-launch-")
+                .tempdir()
+                .map_err(|e| {
+                    anyhow::anyhow!("creating a private directory for the deployment: {e}")
+                })?;
+            let written = deploy::write(&deployment, dir.path())?;
+            _temp_dir = dir;
+            written
+        }
+    };
+    let credentials = |role: &Role| -> Vec<String> {
+        if config.plain {
+            Vec::new()
+        } else {
+            vec![
+                "--zenoh-config".to_string(),
+                written.zenoh_config(role).display().to_string(),
+            ]
+        }
+    };
+    let (endpoint, auctioneer_zenoh) = match &config.connect {
+        Some(ep) => {
+            let mut args = credentials(&Role::Auctioneer);
+            args.extend(["--connect".to_string(), ep.clone()]);
+            (ep.clone(), args)
+        }
+        None => {
+            // The auctioneer is the router: it enforces the deployment's
+            // router configuration, authentication and access control.
             let ep = format!("tcp/127.0.0.1:{}", free_port()?);
-            (ep.clone(), vec!["--listen".to_string(), ep])
+            let mut args = if config.plain {
+                Vec::new()
+            } else {
+                vec![
+                    "--zenoh-config".to_string(),
+                    written.router.display().to_string(),
+                ]
+            };
+            args.extend(["--listen".to_string(), ep.clone()]);
+            (ep, args)
         }
     };
     let temp_log = config.log.is_none();
@@ -231,7 +279,11 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
 
     let keys = Keys::new(&config.run);
     let (session, collector) = runtime.block_on(async {
-        let session = net::open(&ZenohArgs::client(&endpoint), Mode::Client).await?;
+        let mut args = ZenohArgs::client(&endpoint);
+        if !config.plain {
+            args = args.with_config(written.zenoh_config(&Role::Collector));
+        }
+        let session = net::open(&args, Mode::Client).await?;
         let collector = Collector::start(&session, &keys).await?;
         anyhow::Ok((session, collector))
     })?;
@@ -241,6 +293,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         agent
             .arg("--card")
             .arg(card)
+            .args(credentials(&Role::Patient(i as u32)))
             .args(["--join-timeout", &config.join_timeout_s.to_string()])
             .args(["--connect", &endpoint]);
         procs.0.push(Proc::spawn(format!("agent {i}"), &mut agent)?);

@@ -43,6 +43,7 @@ pub mod report;
 pub mod router;
 pub mod simulate;
 pub mod trial;
+pub mod trust;
 pub mod uct;
 
 pub use config::{Scenario, SweepPoint};

@@ -481,7 +481,8 @@ struct LaunchArgs {
     #[command(flatten)]
     trial: TrialArgs,
     /// Join this zenoh router (such as tcp/HOST:7447) instead of making
-    /// the auctioneer the router on a free loopback port.
+    /// the auctioneer the router on a free loopback port. Needs --deploy:
+    /// the router enforces that deployment's router.json5.
     #[arg(long, value_name = "ENDPOINT")]
     connect: Option<String>,
     /// The run id (default: a fresh one).
@@ -506,6 +507,11 @@ struct LaunchArgs {
     /// holds it) instead of the one the scenario draws (repeatable).
     #[arg(long = "model", value_name = "P=FILE")]
     models: Vec<String>,
+    /// Run the processes of the deployment in DIR (`scenario deploy
+    /// --collector`, with this trial's flags) with its credentials, instead
+    /// of deploying into a private temporary directory.
+    #[arg(long = "deploy", value_name = "DIR")]
+    deployment: Option<PathBuf>,
 }
 
 /// `scenario deploy`'s flags: the trial, the run id and where to write.
@@ -534,6 +540,19 @@ struct DeployArgs {
     /// holds it) instead of the one the scenario draws (repeatable).
     #[arg(long = "model", value_name = "P=FILE")]
     models: Vec<String>,
+    /// Also write credentials for the experimenter's report collector
+    /// (`collector`, which may read every report), as `scenario launch
+    /// --deploy DIR` needs.
+    #[arg(long)]
+    collector: bool,
+    /// Encrypt every link with TLS: write the run's certificate authority
+    /// and the router's certificate; endpoints become tls/HOST:PORT.
+    #[arg(long)]
+    tls: bool,
+    /// A host name or address the router's certificate is valid for
+    /// (repeatable; default localhost, 127.0.0.1 and router). Needs --tls.
+    #[arg(long = "tls-host", value_name = "HOST", requires = "tls")]
+    tls_hosts: Vec<String>,
 }
 
 /// The bid mechanism a networked run uses: UCT reads every model, so it
@@ -589,7 +608,17 @@ fn deploy(args: &DeployArgs) -> Result<()> {
         args.trial,
     )?;
     let models = model_overrides(&args.models, &trial)?;
-    let deployment = scenario::deploy::build(&trial, mechanism, run, &models)?;
+    let trust_options = scenario::deploy::TrustOptions {
+        collector: args.collector,
+        tls_hosts: args.tls.then(|| {
+            if args.tls_hosts.is_empty() {
+                scenario::deploy::default_tls_hosts()
+            } else {
+                args.tls_hosts.clone()
+            }
+        }),
+    };
+    let deployment = scenario::deploy::build(&trial, mechanism, run, &models, &trust_options)?;
     let written = scenario::deploy::write(&deployment, &args.out)?;
     let n = deployment.cards.len();
     println!(
@@ -607,6 +636,28 @@ fn deploy(args: &DeployArgs) -> Result<()> {
         written.cards[0].display(),
         written.cards[n - 1].display()
     );
+    println!(
+        "wrote {} ({} zenoh users) and one zenoh configuration per process, mode 0600, in {}",
+        written.users.display(),
+        deployment.credentials.users.len(),
+        written.dir.join("zenoh").display()
+    );
+    println!(
+        "wrote {} (access control, deny by default{}; scenario router --zenoh-config, zenohd -c)",
+        written.router.display(),
+        if deployment.tls.is_some() {
+            ", TLS"
+        } else {
+            ""
+        }
+    );
+    if let Some(tls) = &deployment.tls {
+        println!(
+            "wrote {} (the run's authority; its key was not kept) and the router's certificate for {}",
+            written.dir.join("tls/ca.pem").display(),
+            tls.hosts.join(", ")
+        );
+    }
     println!(
         "wrote {} (docker compose -f docker-compose.yml -f {} up)",
         written.compose.display(),
@@ -630,20 +681,33 @@ fn launch(args: LaunchArgs) -> Result<()> {
         args.trial.trial,
     )?;
     let models = model_overrides(&args.models, &trial)?;
-    let run = match &args.run {
-        Some(r) => protocol::keys::RunId::new(r).map_err(|e| input(format!("--run: {e}")))?,
-        None => launch::fresh_run_id(),
+    let run = match (&args.run, &args.deployment) {
+        (Some(r), _) => protocol::keys::RunId::new(r).map_err(|e| input(format!("--run: {e}")))?,
+        // A deployment's run is its ward's.
+        (None, Some(dir)) => {
+            protocol::ward::Ward::load(&dir.join("ward.json"))
+                .map_err(|e| input(format!("--deploy: {e}")))?
+                .run
+        }
+        (None, None) => launch::fresh_run_id(),
     };
     if let Some(ep) = &args.connect {
         net::ZenohArgs::client(ep)
             .config(net::Mode::Client)
             .map_err(|e| input(e.to_string()))?;
     }
+    if args.connect.is_some() && args.deployment.is_none() {
+        bail!(input(
+            "--connect needs --deploy DIR: the router must enforce that deployment's router.json5 (scenario deploy ... --collector --out DIR; scenario router --zenoh-config DIR/router.json5), since every process authenticates with the deployment's credentials"
+        ));
+    }
     let config = LaunchConfig {
         trial,
         mechanism,
         models,
         connect: args.connect,
+        deployment: args.deployment,
+        plain: false,
         run,
         log: args.log,
         bin_dir: launch::default_bin_dir()?,

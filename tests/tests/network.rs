@@ -105,6 +105,16 @@ impl Spawned {
     }
 }
 
+impl Spawned {
+    /// Kills the process and returns what it wrote.
+    fn kill(mut self) -> Output {
+        if let Some(child) = &mut self.child {
+            let _ = child.kill();
+        }
+        self.wait(Duration::from_secs(30))
+    }
+}
+
 impl Drop for Spawned {
     fn drop(&mut self) {
         if let Some(child) = &mut self.child {
@@ -118,35 +128,69 @@ fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
-/// A real zenoh router (`scenario router`) on a free loopback port.
+/// A real zenoh router (`scenario router`) on a free loopback port,
+/// enforcing a deployment's `router.json5` (its users, its access control).
+/// Its access-control decisions are traced to its stderr.
 struct Router {
     endpoint: String,
-    _process: Spawned,
+    process: Spawned,
 }
 
 impl Router {
-    fn start() -> Router {
+    fn start(config: &Path) -> Router {
+        Router::start_on("tcp", config)
+    }
+
+    fn start_on(scheme: &str, config: &Path) -> Router {
         let port = free_port().expect("free port");
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let endpoint = format!("{scheme}/127.0.0.1:{port}");
         let process = Spawned::new(
             "scenario router",
-            Command::new(bin("scenario")).args(["router", "--listen", &endpoint]),
+            Command::new(bin("scenario"))
+                .env(
+                    "RUST_LOG",
+                    "warn,zenoh::net::routing::interceptor::access_control=trace",
+                )
+                .arg("router")
+                .arg("--zenoh-config")
+                .arg(config)
+                .args(["--listen", &endpoint]),
         );
-        Router {
-            endpoint,
-            _process: process,
-        }
+        Router { endpoint, process }
+    }
+
+    /// Stops the router and returns what it logged.
+    fn stop(self) -> String {
+        text(&self.process.kill().stderr)
     }
 }
 
-async fn client(endpoint: &str) -> Session {
+/// A session as `user` of the deployment (its zenoh configuration file).
+async fn client(endpoint: &str, dep: &Deployed, user: &str) -> Session {
     tokio::time::timeout(
         Duration::from_secs(60),
-        net::open(&ZenohArgs::client(endpoint), Mode::Client),
+        net::open(
+            &ZenohArgs::client(endpoint).with_config(dep.zenoh_config(user)),
+            Mode::Client,
+        ),
     )
     .await
     .expect("connect within 60 s")
     .expect("open a zenoh session")
+}
+
+/// Tries to open a session with `config` (or none), giving up after 3 s.
+async fn try_client(endpoint: &str, config: Option<&Path>) -> Result<Session, String> {
+    let mut args = ZenohArgs::client(endpoint);
+    args.connect_timeout_ms = 3000;
+    if let Some(c) = config {
+        args = args.with_config(c);
+    }
+    match tokio::time::timeout(Duration::from_secs(20), net::open(&args, Mode::Client)).await {
+        Ok(Ok(session)) => Ok(session),
+        Ok(Err(e)) => Err(format!("{e:#}")),
+        Err(_) => Err("timed out".to_string()),
+    }
 }
 
 /// The auctioneer's status, if it answers within 2 s.
@@ -269,12 +313,25 @@ fn launch_prints_what_simulate_prints_for_every_mechanism() {
     }
 }
 
-/// Issue 3, item 6: a real router, the auctioneer and the agents as its
-/// clients, as in the compose file.
+/// Issue 3, item 6, and issue 10: a real router enforcing the deployment's
+/// router.json5, the auctioneer and the agents as its clients, each with
+/// its own credentials, as in the compose file.
 #[test]
 fn a_run_through_a_real_router_gives_the_same_answer() {
-    let router = Router::start();
+    let dep = deploy("router", 8, "regret-iterative", 1, 0);
+    let router = Router::start(&dep.router_config());
     let expected = simulate(8, "regret-iterative", 1, 0);
+    let out = launch(
+        8,
+        "regret-iterative",
+        1,
+        0,
+        &["--deploy", &dep.path(), "--connect", &router.endpoint],
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), expected);
+    // Without --deploy there are no credentials the router knows.
     let out = launch(
         8,
         "regret-iterative",
@@ -283,8 +340,8 @@ fn a_run_through_a_real_router_gives_the_same_answer() {
         &["--connect", &router.endpoint],
     )
     .wait(RUN_TIMEOUT);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert_eq!(text(&out.stdout), expected);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--connect needs --deploy DIR"));
 }
 
 /// With a hundred agents the allocation takes long enough to fan out that
@@ -338,37 +395,65 @@ impl Deployed {
     fn keys(&self) -> Keys {
         keys(&self.run)
     }
+
+    fn path(&self) -> String {
+        self.dir.path().display().to_string()
+    }
+
+    fn zenoh_config(&self, user: &str) -> PathBuf {
+        self.dir.path().join("zenoh").join(format!("{user}.json5"))
+    }
+
+    fn router_config(&self) -> PathBuf {
+        self.dir.path().join("router.json5")
+    }
 }
 
-/// `scenario deploy` of the demo scenario.
+/// `scenario deploy --collector` of the demo scenario.
 fn deploy(tag: &str, patients: u32, mechanism: &str, draw: u32, trial: u32) -> Deployed {
+    deploy_with(tag, patients, mechanism, draw, trial, &[])
+}
+
+fn deploy_with(
+    tag: &str,
+    patients: u32,
+    mechanism: &str,
+    draw: u32,
+    trial: u32,
+    extra: &[&str],
+) -> Deployed {
     let dir = tempfile::tempdir().expect("temp dir");
     let run = unique_run(tag);
     let out = Command::new(bin("scenario"))
-        .args([
-            "deploy",
-            &demo_str(),
-            "--mechanism",
-            mechanism,
-            "--run",
-            &run,
-        ])
+        .args(["deploy", &demo_str(), "--mechanism", mechanism])
+        .args(["--run", &run, "--collector"])
         .args(["--patients", &patients.to_string()])
         .args(["--draw", &draw.to_string(), "--trial", &trial.to_string()])
         .arg("--out")
         .arg(dir.path())
+        .args(extra)
         .output()
         .expect("deploy runs");
     assert!(out.status.success(), "deploy: {}", text(&out.stderr));
     Deployed { dir, run }
 }
 
+/// The deployment's auctioneer, as a client of a router (`--connect`), or
+/// as the router itself (`--listen`) enforcing the deployment's
+/// router.json5.
 fn auctioneer(dep: &Deployed, log: &Path, zenoh: &[&str], extra: &[&str]) -> Spawned {
+    let config = if zenoh.contains(&"--listen") {
+        dep.router_config()
+    } else {
+        dep.zenoh_config("auctioneer")
+    };
     Spawned::new(
         "auctioneer",
         Command::new(bin("auctioneer"))
             .arg("--ward")
             .arg(dep.ward())
+            .arg("--zenoh-config")
+            .arg(config)
             .arg("--log")
             .arg(log)
             .args(zenoh)
@@ -382,6 +467,8 @@ fn agent(dep: &Deployed, patient: u32, endpoint: &str) -> Spawned {
         Command::new(bin("agent"))
             .arg("--card")
             .arg(dep.card(patient))
+            .arg("--zenoh-config")
+            .arg(dep.zenoh_config(&format!("patient-{patient}")))
             .args(["--connect", endpoint]),
     )
 }
@@ -392,7 +479,6 @@ fn agent(dep: &Deployed, patient: u32, endpoint: &str) -> Spawned {
 /// another ward; the status queryable answers an outside client.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn registration_takes_each_card_once_and_refuses_another_ward() {
-    let router = Router::start();
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
     // Deploy from a copy of the scenario, then remove the copy: nothing the
@@ -412,15 +498,21 @@ async fn registration_takes_each_card_once_and_refuses_another_ward() {
         .expect("deploy runs");
     assert!(out.status.success(), "{}", text(&out.stderr));
     std::fs::remove_file(&copy).expect("remove the copy");
+    let router = Router::start(&deploy_dir.join("router.json5"));
     let card = |p: u32| deploy_dir.join(format!("patient-{p}.json"));
+    let creds = |user: &str| deploy_dir.join("zenoh").join(format!("{user}.json5"));
     let keys = keys(&run);
-    let session = client(&router.endpoint).await;
     let ep = router.endpoint.as_str();
+    let session = try_client(ep, Some(&creds("observer")))
+        .await
+        .expect("the observer connects");
     let auctioneer = Spawned::new(
         "auctioneer",
         Command::new(bin("auctioneer"))
             .arg("--ward")
             .arg(deploy_dir.join("ward.json"))
+            .arg("--zenoh-config")
+            .arg(creds("auctioneer"))
             .arg("--log")
             .arg(&log)
             .args(["--connect", ep, "--pace-ms", "20"]),
@@ -431,6 +523,8 @@ async fn registration_takes_each_card_once_and_refuses_another_ward() {
             Command::new(bin("agent"))
                 .arg("--card")
                 .arg(path)
+                .arg("--zenoh-config")
+                .arg(creds(&format!("patient-{p}")))
                 .args(["--connect", ep]),
         )
     };
@@ -455,6 +549,7 @@ async fn registration_takes_each_card_once_and_refuses_another_ward() {
         text(&duplicate.stderr)
     );
     // The same run id and sizes, another mechanism: another ward digest.
+    // Patient 1's own credentials, with a card of that other ward.
     let other = tempfile::tempdir().expect("temp dir");
     let out = Command::new(bin("scenario"))
         .args([
@@ -524,15 +619,16 @@ fn compose_list(compose: &str, service: &str, key: &str) -> Vec<String> {
     out
 }
 
-/// Issue 9, item 7 (and issue 3, item 7): the compose deployment with
-/// real processes on localhost: the auctioneer's command from
-/// docker-compose.yml and each patient service's command from the override
-/// `scenario deploy` writes, verbatim but for the router's address and the
-/// container paths, which become the host paths of their read-only volumes.
+/// Issue 9, item 7, and issue 10, item 5: the compose deployment with real
+/// processes on localhost. The router enforces the router.json5 mounted
+/// into it (as `zenohd -c` would), and the auctioneer's and each patient
+/// service's commands come from the override `scenario deploy` writes,
+/// verbatim but for the router's address and the container paths, which
+/// become the host paths of their read-only volumes: each patient service
+/// sees its own card and credentials and nothing else.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_compose_deployment_runs_on_localhost() {
     let compose = std::fs::read_to_string(root().join("docker-compose.yml")).expect("compose file");
-    let router = Router::start();
     let data = tempfile::tempdir().expect("temp dir");
     let dep = deploy("compose", 10, "regret-iterative", 0, 0);
     let over = std::fs::read_to_string(dep.dir.path().join("compose.yml")).expect("override");
@@ -548,6 +644,15 @@ async fn the_compose_deployment_runs_on_localhost() {
             })
             .collect()
     };
+    let router_cmd = compose_list(&compose, "router", "command");
+    assert_eq!(router_cmd, ["-c", "/etc/zenoh/router.json5"]);
+    let router_mounts = volumes("router");
+    let router_config = router_mounts
+        .iter()
+        .find(|(inside, _)| inside == "/etc/zenoh/router.json5")
+        .map(|(_, host)| PathBuf::from(host))
+        .expect("the router's configuration is mounted");
+    let router = Router::start(&router_config);
     let fix = |args: Vec<String>, mounts: &[(String, String)]| -> Vec<String> {
         args.into_iter()
             .skip(1)
@@ -562,12 +667,16 @@ async fn the_compose_deployment_runs_on_localhost() {
             })
             .collect()
     };
-    let auctioneer_cmd = compose_list(&compose, "auctioneer", "command");
+    let auctioneer_cmd = compose_list(&over, "auctioneer", "command");
     assert_eq!(auctioneer_cmd[0], "auctioneer");
-    let ward_mounts = volumes("auctioneer");
-    assert_eq!(ward_mounts.len(), 1, "the auctioneer sees the ward only");
-    assert!(ward_mounts[0].1.ends_with("/ward.json"), "{ward_mounts:?}");
-    let auctioneer_args = fix(auctioneer_cmd, &ward_mounts);
+    let mounts = volumes("auctioneer");
+    let inside: Vec<&str> = mounts.iter().map(|(i, _)| i.as_str()).collect();
+    assert_eq!(
+        inside,
+        ["/ward/ward.json", "/zenoh/auctioneer.json5"],
+        "the auctioneer sees the ward and its own credentials only"
+    );
+    let auctioneer_args = fix(auctioneer_cmd, &mounts);
     let auctioneer = Spawned::new(
         "auctioneer",
         Command::new(bin("auctioneer")).args(&auctioneer_args),
@@ -576,10 +685,15 @@ async fn the_compose_deployment_runs_on_localhost() {
     for p in 0..10 {
         let service = format!("patient-{p}");
         let mounts = volumes(&service);
-        assert_eq!(mounts.len(), 1, "{service} sees its own card only");
+        let hosts: Vec<&str> = mounts.iter().map(|(_, h)| h.as_str()).collect();
+        assert_eq!(hosts.len(), 2, "{service}: {hosts:?}");
         assert!(
-            mounts[0].1.ends_with(&format!("/patient-{p}.json")),
-            "{mounts:?}"
+            hosts[0].ends_with(&format!("/patient-{p}.json")),
+            "{hosts:?}"
+        );
+        assert!(
+            hosts[1].ends_with(&format!("/zenoh/patient-{p}.json5")),
+            "{hosts:?}"
         );
         let cmd = compose_list(&over, &service, "command");
         assert_eq!(cmd[0], "agent");
@@ -603,6 +717,11 @@ async fn the_compose_deployment_runs_on_localhost() {
     let parsed = parse_log(&std::fs::read_to_string(log_flag).expect("the allocation log"));
     assert!(parsed.finished);
     assert_log_matches_simulate(&parsed, 10, "regret-iterative", 0, 0);
+    // The image runs as a non-root user, and the router's port is not
+    // published to every interface.
+    let dockerfile = std::fs::read_to_string(root().join("Dockerfile")).expect("Dockerfile");
+    assert!(dockerfile.contains("\nUSER 10001:10001\n"), "{dockerfile}");
+    assert!(compose.contains("\"127.0.0.1:7447:7447\""), "{compose}");
 }
 
 /// Issue 3, item 3: an auctioneer whose agents never come ends with a clear
@@ -662,12 +781,13 @@ fn agent_pid(run: &str, patient: u32) -> Option<u32> {
 /// the launch reports the failed process with a non-zero exit.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_agent_killed_mid_run_is_out_for_good() {
-    let router = Router::start();
+    let dep = deploy("kill", 8, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let run = unique_run("kill");
-    let keys = keys(&run);
-    let session = client(&router.endpoint).await;
+    let run = dep.run.clone();
+    let keys = dep.keys();
+    let session = client(&router.endpoint, &dep, "observer").await;
     let log_arg = log.display().to_string();
     let launched = launch(
         8,
@@ -677,8 +797,8 @@ async fn an_agent_killed_mid_run_is_out_for_good() {
         &[
             "--connect",
             &router.endpoint,
-            "--run",
-            &run,
+            "--deploy",
+            &dep.path(),
             "--log",
             &log_arg,
             "--pace-ms",
@@ -746,8 +866,11 @@ fn bad_payloads(valid: &[u8], wrong_kind: &Message) -> Vec<Vec<u8>> {
 }
 
 /// Floods every key the auctioneer and the agents read with bad payloads
-/// until `stop`.
-async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
+/// until `stop`, each from a peer the router lets write there: the
+/// announcements and allocations as the auctioneer (a second session with
+/// its credentials), each patient's bids and reports as that patient.
+async fn inject(auctioneer: Session, patients: Vec<Session>, keys: Keys, stop: Arc<AtomicBool>) {
+    let n = patients.len() as u32;
     let finish = Message::Finish(Finish { steps: 0 });
     let report = Message::Report(Report {
         patient: 0,
@@ -781,13 +904,16 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
             attributes: None,
         })
     };
-    let mut targets: Vec<(String, Vec<Vec<u8>>)> = vec![
+    // (who writes, key, payloads): None is the auctioneer, Some(p) patient p.
+    let mut targets: Vec<(Option<u32>, String, Vec<Vec<u8>>)> = vec![
         // The agents read these two keys.
         (
+            None,
             keys.announce(),
             bad_payloads(&encode(&announce).expect("encode"), &report),
         ),
         (
+            None,
             keys.alloc(),
             bad_payloads(&encode(&alloc).expect("encode"), &announce),
         ),
@@ -797,8 +923,9 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
         bid.push(encode(&nan_bid(p)).expect("encode"));
         // Another patient's answer on this patient's key.
         bid.push(encode(&nan_bid((p + 1) % n)).expect("encode"));
-        targets.push((keys.bid(p), bid));
+        targets.push((Some(p), keys.bid(p), bid));
         targets.push((
+            Some(p),
             keys.report(p),
             bad_payloads(&encode(&report).expect("encode"), &alloc),
         ));
@@ -818,7 +945,7 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
     // A bogus registrar: every agent's registration query also gets these
     // replies, which it must drop while it takes the auctioneer's.
     let replies = register_payloads.clone();
-    let _bogus_registrar = session
+    let _bogus_registrar = auctioneer
         .declare_queryable(keys.registrations())
         .callback(move |query| {
             for payload in &replies {
@@ -831,19 +958,20 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
         .expect("declare a queryable");
 
     while !stop.load(Ordering::Relaxed) {
-        for (key, payloads) in &targets {
+        for (who, key, payloads) in &targets {
+            let session = who.map_or(&auctioneer, |p| &patients[p as usize]);
             for payload in payloads {
                 let _ = session.put(key, payload.clone()).await;
             }
         }
         for payload in &register_payloads {
-            let _ = session
+            let _ = patients[0]
                 .get(keys.register(0))
                 .payload(payload.clone())
                 .timeout(Duration::from_millis(200))
                 .await;
         }
-        let _ = session
+        let _ = patients[1]
             .get(keys.register(1))
             .timeout(Duration::from_millis(200))
             .await;
@@ -854,18 +982,22 @@ async fn inject(session: Session, keys: Keys, n: u32, stop: Arc<AtomicBool>) {
 /// Runs a paced launch of 8 agents through a router while `inject` runs,
 /// and returns its output and the auctioneer's log.
 async fn launch_under_fire(mechanism: &str, garbage: bool, replay: bool) -> (Output, String) {
-    let router = Router::start();
+    let dep = deploy("fire", 8, mechanism, 0, 1);
+    let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let run = unique_run("fire");
-    let keys = keys(&run);
-    let session = client(&router.endpoint).await;
+    let keys = dep.keys();
+    let as_auctioneer = client(&router.endpoint, &dep, "auctioneer").await;
+    let mut as_patients = Vec::new();
+    for p in 0..8 {
+        as_patients.push(client(&router.endpoint, &dep, &format!("patient-{p}")).await);
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let injector = if garbage {
         Some(tokio::spawn(inject(
-            session.clone(),
+            as_auctioneer.clone(),
+            as_patients.clone(),
             keys.clone(),
-            8,
             stop.clone(),
         )))
     } else {
@@ -873,7 +1005,8 @@ async fn launch_under_fire(mechanism: &str, garbage: bool, replay: bool) -> (Out
     };
     let replayer = if replay {
         Some(tokio::spawn(inject_replays_only(
-            session.clone(),
+            as_auctioneer.clone(),
+            as_patients.clone(),
             keys.clone(),
             stop.clone(),
         )))
@@ -889,8 +1022,8 @@ async fn launch_under_fire(mechanism: &str, garbage: bool, replay: bool) -> (Out
         &[
             "--connect",
             &router.endpoint,
-            "--run",
-            &run,
+            "--deploy",
+            &dep.path(),
             "--log",
             &log_arg,
             "--pace-ms",
@@ -911,9 +1044,16 @@ async fn launch_under_fire(mechanism: &str, garbage: bool, replay: bool) -> (Out
 
 /// Republishes every real bid twice: at once (a duplicate of the current
 /// round) and 60 ms later (a bid for an earlier round, by then).
-async fn inject_replays_only(session: Session, keys: Keys, stop: Arc<AtomicBool>) {
+async fn inject_replays_only(
+    auctioneer: Session,
+    patients: Vec<Session>,
+    keys: Keys,
+    stop: Arc<AtomicBool>,
+) {
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-    let _subscriber = session
+    // Reading the bids takes the auctioneer's credentials; writing a bid
+    // takes its patient's.
+    let _subscriber = auctioneer
         .declare_subscriber(keys.bids())
         .callback(move |sample| {
             let _ = tx.send((
@@ -929,6 +1069,10 @@ async fn inject_replays_only(session: Session, keys: Keys, stop: Arc<AtomicBool>
         else {
             continue;
         };
+        let Some(p) = keys.patient_of(protocol::keys::Family::Bid, &key) else {
+            continue;
+        };
+        let session = &patients[p as usize];
         let _ = session.put(&key, payload.clone()).await;
         let s = session.clone();
         tokio::spawn(async move {
@@ -974,10 +1118,12 @@ async fn bad_payloads_on_every_key_are_dropped_and_change_nothing() {
 /// asking, and gives up at its join timeout with a clear error.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_agent_drops_bogus_registration_replies() {
-    let router = Router::start();
     let dep = deploy("bogus", 4, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
     let keys = dep.keys();
-    let session = client(&router.endpoint).await;
+    // Only the auctioneer's credentials may answer registrations: a peer
+    // holding them, without the auctioneer's process.
+    let session = client(&router.endpoint, &dep, "auctioneer").await;
     let valid = encode(&Message::Finish(Finish { steps: 1 })).expect("encode");
     let replies = bad_payloads(&valid, &Message::Finish(Finish { steps: 1 }));
     let n_replies = replies.len();
@@ -997,6 +1143,8 @@ async fn an_agent_drops_bogus_registration_replies() {
         Command::new(bin("agent"))
             .arg("--card")
             .arg(dep.card(1))
+            .arg("--zenoh-config")
+            .arg(dep.zenoh_config("patient-1"))
             .args(["--join-timeout", "3"])
             .args(["--connect", &router.endpoint]),
     );
@@ -1223,12 +1371,12 @@ fn a_patient_can_be_given_a_model_file() {
 /// catches up, its late answers are ignored, and the run finishes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
-    let router = Router::start();
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
     let dep = deploy("frozen", 4, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
     let keys = dep.keys();
-    let session = client(&router.endpoint).await;
+    let session = client(&router.endpoint, &dep, "observer").await;
     let ep = router.endpoint.as_str();
     let auctioneer = auctioneer(
         &dep,
@@ -1279,4 +1427,277 @@ async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
     );
     assert!(!events.iter().any(|e| e["event"] == "left"), "{log}");
     assert!(parse_log(&log).finished);
+}
+
+/// Counts the samples a subscriber of `key` gets, in the background.
+async fn count_samples(
+    session: &Session,
+    key: String,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    Arc<std::sync::atomic::AtomicU64>,
+) {
+    let count = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let c = count.clone();
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |_| {
+            c.fetch_add(1, Ordering::Relaxed);
+        })
+        .await
+        .expect("a declaration is sent even when the router refuses it");
+    (sub, count)
+}
+
+/// How many replies a query gets within 2 s.
+async fn replies(session: &Session, key: String, payload: Option<Vec<u8>>) -> usize {
+    let mut get = session.get(key).timeout(Duration::from_secs(2));
+    if let Some(p) = payload {
+        get = get.payload(p);
+    }
+    let Ok(replies) = get.await else {
+        return 0;
+    };
+    let mut n = 0;
+    while let Ok(reply) = replies.recv_async().await {
+        if reply.result().is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Issue 10, item 6: a real router enforcing the deployment's
+/// router.json5. A client with no credentials, or a wrong password, cannot
+/// open a session. A client holding patient 3's credentials cannot put on
+/// another patient's keys, forge an announcement, an allocation or a
+/// finish, read the bids or the reports, claim patient 0 or read the
+/// status; it can still write on its own keys. The observer can read the
+/// status and nothing else. The run is the in-process one all the same,
+/// and the router's log shows each refusal.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_router_holds_every_user_to_its_own_keys() {
+    let dep = deploy("acl", 8, "regret-iterative", 0, 1);
+    let router = Router::start(&dep.router_config());
+    let ep = router.endpoint.clone();
+    let keys = dep.keys();
+    let run = dep.run.clone();
+
+    let nobody = try_client(&ep, None).await;
+    assert!(nobody.is_err(), "a client with no credentials connected");
+    let mut wrong: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dep.zenoh_config("patient-3")).expect("config"),
+    )
+    .expect("json");
+    wrong["transport"]["auth"]["usrpwd"]["password"] = serde_json::json!("0".repeat(64));
+    let wrong_file = dep.dir.path().join("wrong.json5");
+    std::fs::write(&wrong_file, wrong.to_string()).expect("write");
+    assert!(
+        try_client(&ep, Some(&wrong_file)).await.is_err(),
+        "a wrong password connected"
+    );
+
+    let mallory = client(&ep, &dep, "patient-3").await;
+    let observer = client(&ep, &dep, "observer").await;
+    // The readers are sessions of their own: a session hears its own puts
+    // without the router.
+    let mallory_reads = client(&ep, &dep, "patient-3").await;
+    let observer_reads = client(&ep, &dep, "observer").await;
+    let mut spies = Vec::new();
+    for (who, session) in [("patient-3", &mallory_reads), ("observer", &observer_reads)] {
+        for key in [
+            format!("{}/bid/**", keys.prefix()),
+            format!("{}/report/**", keys.prefix()),
+        ] {
+            let (sub, count) = count_samples(session, key.clone()).await;
+            spies.push((who, key, sub, count));
+        }
+    }
+    let log_dir = tempfile::tempdir().expect("temp dir");
+    let log = log_dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let launched = launch(
+        8,
+        "regret-iterative",
+        0,
+        1,
+        &[
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &ep,
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "30",
+        ],
+    );
+    let running = status_until(&observer, &keys, Duration::from_secs(120), |s| {
+        s.phase == "running"
+    })
+    .await;
+    assert_eq!(running.run, run);
+
+    // Mallory, as patient 3: every forgery on keys it may not write.
+    let forged_report = encode(&Message::Report(Report {
+        patient: 0,
+        step: 0,
+        reward: 15.0,
+        health: Health::Healthy,
+        discharged: true,
+    }))
+    .expect("encode");
+    let forged_alloc = encode(&Message::Allocation(Allocation {
+        step: 1,
+        grants: vec![protocol::Grant {
+            patient: 3,
+            resource: 0,
+        }],
+    }))
+    .expect("encode");
+    let forged_announce = encode(&Message::Announce(Announce {
+        step: 5,
+        round: 0,
+        ask: Ask::Iterative(BidKind::Regret),
+        free: vec![0],
+        granted: Vec::new(),
+    }))
+    .expect("encode");
+    let forged_finish = encode(&Message::Finish(Finish { steps: 0 })).expect("encode");
+    let garbage = b"not a message".to_vec();
+    for _ in 0..20 {
+        for (key, payload) in [
+            (keys.bid(0), garbage.clone()),
+            (keys.report(0), forged_report.clone()),
+            (keys.alloc(), forged_alloc.clone()),
+            (keys.announce(), forged_announce.clone()),
+            (keys.announce(), forged_finish.clone()),
+        ] {
+            mallory
+                .put(key.clone(), payload.clone())
+                .await
+                .expect("put");
+            observer.put(key, payload).await.expect("put");
+        }
+    }
+    // On its own keys patient 3 is heard: 7 bad bids and 5 bad reports,
+    // each dropped and counted by the auctioneer.
+    for _ in 0..7 {
+        mallory
+            .put(keys.bid(3), garbage.clone())
+            .await
+            .expect("put");
+    }
+    for _ in 0..5 {
+        mallory
+            .put(keys.report(3), garbage.clone())
+            .await
+            .expect("put");
+    }
+    let ward = protocol::ward::Ward::load(&dep.ward()).expect("ward");
+    let claim = encode(&Message::Register(Register {
+        claim: 0,
+        nonce: 99,
+        run: ward.check(),
+    }))
+    .expect("encode");
+    assert_eq!(
+        replies(&mallory, keys.register(0), Some(claim.clone())).await,
+        0
+    );
+    assert_eq!(replies(&observer, keys.register(0), Some(claim)).await, 0);
+    assert_eq!(replies(&mallory, keys.status(), None).await, 0);
+    assert_eq!(replies(&observer, keys.status(), None).await, 1);
+
+    let out = wait(launched).await;
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(text(&out.stdout), simulate(8, "regret-iterative", 0, 1));
+    let finish = finish_line(&std::fs::read_to_string(&log).expect("log"));
+    assert_eq!(
+        finish["dropped"], 12,
+        "{finish}: only patient 3's own 12 bad messages arrived"
+    );
+    assert!(
+        err.contains(&format!("on aucmdp/{run}/bid/3"))
+            && !err.contains(&format!("on aucmdp/{run}/bid/0")),
+        "{err}"
+    );
+    assert!(
+        !err.contains(&format!("on aucmdp/{run}/announce"))
+            && !err.contains(&format!("on aucmdp/{run}/alloc")),
+        "no agent heard a forgery: {err}"
+    );
+    for (who, key, _sub, count) in &spies {
+        assert_eq!(count.load(Ordering::Relaxed), 0, "{who} read {key}");
+    }
+    let log = router.stop();
+    for refused in [
+        format!("is unauthorized to Put (ingress) on aucmdp/{run}/bid/0"),
+        format!("is unauthorized to Put (ingress) on aucmdp/{run}/report/0"),
+        format!("is unauthorized to Put (ingress) on aucmdp/{run}/announce"),
+        format!("is unauthorized to Put (ingress) on aucmdp/{run}/alloc"),
+        format!("on aucmdp/{run}/bid/**"),
+        format!("is unauthorized to Query (ingress) on aucmdp/{run}/register/0"),
+        format!("is unauthorized to Query (ingress) on aucmdp/{run}/status"),
+        "Username(patient-3)".to_string(),
+        "Username(observer)".to_string(),
+    ] {
+        assert!(log.contains(&refused), "the router's log lacks {refused}");
+    }
+}
+
+/// Issue 10, item 3: `deploy --tls`: the run crosses a TLS router (its
+/// certificate signed by the run's own authority) and equals the in-process
+/// run; a plain TCP client cannot connect to the TLS endpoint, nor can a
+/// TLS client that trusts another authority.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tls_links_carry_the_run_and_refuse_plain_tcp() {
+    let dep = deploy_with("tls", 4, "regret-iterative", 0, 0, &["--tls"]);
+    let ca = std::fs::read_to_string(dep.dir.path().join("tls/ca.pem")).expect("ca");
+    assert!(ca.starts_with("-----BEGIN CERTIFICATE-----"));
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dep.router_config()).expect("router"))
+            .expect("json");
+    assert_eq!(config["listen"]["endpoints"][0], "tls/0.0.0.0:7447");
+    let router = Router::start_on("tls", &dep.router_config());
+    let out = launch(
+        4,
+        "regret-iterative",
+        0,
+        0,
+        &["--deploy", &dep.path(), "--connect", &router.endpoint],
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), simulate(4, "regret-iterative", 0, 0));
+
+    let tcp = router.endpoint.replace("tls/", "tcp/");
+    assert!(
+        try_client(&tcp, Some(&dep.zenoh_config("observer")))
+            .await
+            .is_err(),
+        "plain TCP reached the TLS endpoint"
+    );
+    let other = deploy_with("tls-other", 4, "regret-iterative", 0, 0, &["--tls"]);
+    let mut foreign: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dep.zenoh_config("observer")).expect("config"),
+    )
+    .expect("json");
+    foreign["transport"]["link"]["tls"]["root_ca_certificate"] =
+        serde_json::json!(other.dir.path().join("tls/ca.pem").display().to_string());
+    let foreign_file = dep.dir.path().join("foreign.json5");
+    std::fs::write(&foreign_file, foreign.to_string()).expect("write");
+    assert!(
+        try_client(&router.endpoint, Some(&foreign_file))
+            .await
+            .is_err(),
+        "a client trusting another authority connected"
+    );
+    assert!(
+        try_client(&router.endpoint, Some(&dep.zenoh_config("observer")))
+            .await
+            .is_ok(),
+        "the observer connects over TLS"
+    );
 }

@@ -151,7 +151,7 @@ fn main() -> Result<()> {
         let mut rss = Vec::new();
         let mut auctioneer_rss = 0;
         for r in 0..cli.repeats {
-            let out = run_launch(&scenario, mechanism, n, r % 20, r / 20)?;
+            let out = run_launch(&scenario, mechanism, n, r % 20, r / 20, false)?;
             steps.extend(out.step_micros.iter().copied());
             rss.extend(out.agent_rss_kib.iter().copied());
             auctioneer_rss = auctioneer_rss.max(out.auctioneer_rss_kib);
@@ -171,12 +171,49 @@ fn main() -> Result<()> {
         );
     }
 
+    println!("\n## The secure default against the plain configuration\n");
+    println!(
+        "Interleaved launches of the same trials: plain (no credentials, no access control, as before issue 10) and the secure default (every process authenticated by user and password, the auctioneer as the router enforcing access control, deny by default).\n"
+    );
+    println!("| N agents | configuration | launches | steps | step p50 | step p99 | agent RSS median | auctioneer RSS | secure / plain step p50 |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for &n in &cli.sizes {
+        let mut runs: [(Vec<u64>, Vec<u64>, u64); 2] = Default::default();
+        for r in 0..cli.repeats {
+            for (i, plain) in [true, false].into_iter().enumerate() {
+                let out = run_launch(&scenario, mechanism, n, r % 20, r / 20, plain)?;
+                runs[i].0.extend(out.step_micros.iter().copied());
+                runs[i].1.extend(out.agent_rss_kib.iter().copied());
+                runs[i].2 = runs[i].2.max(out.auctioneer_rss_kib);
+            }
+        }
+        let plain_p50 = percentile(&runs[0].0, 50.0).max(1);
+        for (i, name) in ["plain", "secure (default)"].into_iter().enumerate() {
+            let (steps, rss, auctioneer) = &runs[i];
+            let p50 = percentile(steps, 50.0);
+            println!(
+                "| {n} | {name} | {} | {} | {} µs | {} µs | {:.1} MiB | {:.1} MiB | {} |",
+                cli.repeats,
+                steps.len(),
+                p50,
+                percentile(steps, 99.0),
+                percentile(rss, 50.0) as f64 / 1024.0,
+                *auctioneer as f64 / 1024.0,
+                if i == 1 {
+                    format!("{:.3}x", p50 as f64 / plain_p50 as f64)
+                } else {
+                    String::new()
+                }
+            );
+        }
+    }
+
     println!("\n## Largest run\n");
     println!("| N agents | result | steps | wall time | step p50 | step p99 | agent RSS median | agent RSS max |");
     println!("|---|---|---|---|---|---|---|---|");
     for &n in &cli.scale {
         let started = Instant::now();
-        let out = run_launch(&scenario, mechanism, n, 0, 0);
+        let out = run_launch(&scenario, mechanism, n, 0, 0, false);
         let wall = started.elapsed();
         match out {
             Ok(out) => {
@@ -209,6 +246,7 @@ fn run_launch(
     n: u32,
     draw: u32,
     trial: u32,
+    plain: bool,
 ) -> Result<launch::LaunchOutcome> {
     let config = LaunchConfig {
         trial: scenario::trial::Trial {
@@ -219,6 +257,8 @@ fn run_launch(
         },
         mechanism,
         models: Vec::new(),
+        deployment: None,
+        plain,
         connect: None,
         run: launch::fresh_run_id(),
         log: None,
