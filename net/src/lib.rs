@@ -254,6 +254,11 @@ pub struct Drops {
     per_family: Mutex<HashMap<String, u64>>,
 }
 
+/// The most key families [`Drops`] keeps a log count for; the rest share
+/// one.
+pub const MAX_FAMILIES: usize = 32;
+const OTHER_FAMILY: &str = "(other keys)";
+
 /// A key without its trailing patient index: `aucmdp/r/bid/3` -> `aucmdp/r/bid`.
 fn family(key: &str) -> &str {
     match key.rsplit_once('/') {
@@ -265,9 +270,26 @@ fn family(key: &str) -> &str {
 impl Drops {
     fn should_log(&self, key: &str) -> bool {
         let mut map = self.per_family.lock().unwrap_or_else(|p| p.into_inner());
-        let n = map.entry(family(key).to_string()).or_insert(0);
+        // A peer that writes on ever new keys (`.../bid/x1`, `.../bid/x2`,
+        // ...) gets one shared family past the first few: the map stays
+        // bounded whatever it sends.
+        let family = family(key);
+        let family = if map.contains_key(family) || map.len() < MAX_FAMILIES {
+            family
+        } else {
+            OTHER_FAMILY
+        };
+        let n = map.entry(family.to_string()).or_insert(0);
         *n += 1;
         *n <= 5 || *n % 1000 == 0
+    }
+
+    /// The number of key families counted, at most [`MAX_FAMILIES`] + 1.
+    pub fn families(&self) -> usize {
+        self.per_family
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .len()
     }
 
     pub fn reject(&self, key: &str, why: impl Display) {
@@ -383,6 +405,20 @@ pub async fn put(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn drop_accounting_stays_bounded_whatever_the_keys() {
+        let drops = Drops::default();
+        for i in 0..10_000 {
+            drops.reject(&format!("aucmdp/r/bid/x{i}"), "bad");
+            drops.ignore(&format!("aucmdp/r/report/{i}"), "late");
+        }
+        assert_eq!(drops.dropped(), 10_000);
+        assert_eq!(drops.ignored(), 10_000);
+        // Every `report/<n>` is one family; the `bid/x<i>` keys fill the
+        // map up to its bound and then share one entry.
+        assert_eq!(drops.families(), MAX_FAMILIES + 1);
+    }
 
     #[test]
     fn bad_connection_flags_are_named() {

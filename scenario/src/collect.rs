@@ -40,7 +40,15 @@ pub struct Totals {
 }
 
 impl Collector {
-    pub async fn start(session: &Session, keys: &Keys) -> anyhow::Result<Collector> {
+    /// Starts collecting the reports of `patients` patients over `horizon`
+    /// steps; a report outside them is dropped, so the book stays bounded
+    /// whatever a peer sends.
+    pub async fn start(
+        session: &Session,
+        keys: &Keys,
+        patients: u32,
+        horizon: u32,
+    ) -> anyhow::Result<Collector> {
         let book: Arc<Mutex<Book>> = Arc::default();
         let drops: Arc<Drops> = Arc::default();
         let (b, d, k) = (book.clone(), drops.clone(), keys.clone());
@@ -53,6 +61,13 @@ impl Collector {
                     return;
                 };
                 match decode_sample(&sample) {
+                    Ok(Message::Report(r)) if patient >= patients || r.step >= horizon => d.reject(
+                        key,
+                        format!(
+                            "a report of patient {patient} for step {}, outside the run ({patients} patients, {horizon} steps)",
+                            r.step
+                        ),
+                    ),
                     Ok(Message::Report(r)) if r.patient == patient => {
                         if let Ok(mut book) = b.lock() {
                             book.entry(patient).or_default().entry(r.step).or_insert(r);

@@ -284,7 +284,13 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
             args = args.with_config(written.zenoh_config(&Role::Collector));
         }
         let session = net::open(&args, Mode::Client).await?;
-        let collector = Collector::start(&session, &keys).await?;
+        let collector = Collector::start(
+            &session,
+            &keys,
+            deployment.ward.patients,
+            deployment.ward.horizon,
+        )
+        .await?;
         anyhow::Ok((session, collector))
     })?;
 

@@ -185,6 +185,7 @@ impl RunState<'_> {
                 Inbound::Report(p, report)
                     if report.step == t
                         && report.patient == p
+                        && (p as usize) < self.n
                         && !lock(&self.open).machine.is_open()
                         && !self.early_reports.iter().any(|(q, _)| *q == p) =>
                 {
