@@ -8,6 +8,7 @@
 #
 #   cargo run --release -p scenario -- deploy scenarios/demo.toml \
 #       --patients 10 --mechanism regret-iterative --draw 0 --trial 0 --out deploy
+#   mkdir -p out
 #   docker compose build
 #   docker compose -f docker-compose.yml -f deploy/compose.yml up
 #

@@ -43,6 +43,8 @@ pub struct AgentMachine {
     /// The step whose allocation comes next.
     next_step: u32,
     total_reward: f64,
+    /// Whether any announcement of the run has come yet.
+    heard: bool,
 }
 
 impl AgentMachine {
@@ -56,7 +58,13 @@ impl AgentMachine {
             uniforms: card.health_uniforms.clone(),
             next_step: 0,
             total_reward: 0.0,
+            heard: false,
         }
+    }
+
+    /// Whether the run has started for this patient: an announcement came.
+    pub fn heard_any(&self) -> bool {
+        self.heard
     }
 
     pub fn patient(&self) -> PatientId {
@@ -90,6 +98,7 @@ impl AgentMachine {
 
     /// The answer to a round's announcement.
     pub fn announce(&mut self, a: &Announce) -> Result<Reply<Answer>, MachineError> {
+        self.heard = true;
         if !self.current(a.step)? {
             return Ok(Reply::Stale { step: a.step });
         }

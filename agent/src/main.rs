@@ -51,7 +51,11 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if let Err(e) = cli.zenoh.config(Mode::Client) {
+    if let Err(e) = cli
+        .zenoh
+        .require_credentials("agent")
+        .and_then(|()| cli.zenoh.config(Mode::Client).map(|_| ()))
+    {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }

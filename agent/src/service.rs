@@ -260,8 +260,19 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
             Ok(Some(Event::Failed(e))) => break Err(e),
             Ok(Some(Event::AuctioneerGone)) | Ok(None) => break Err(AgentError::AuctioneerLeft),
             Err(_) => {
-                if lock(&shared).last_heard.elapsed() > config.idle_timeout {
-                    break Err(AgentError::Idle(config.idle_timeout));
+                // Until the auctioneer's first message, the run may still
+                // be waiting for other agents to join: allow for that too.
+                let (elapsed, heard) = {
+                    let bedside = lock(&shared);
+                    (bedside.last_heard.elapsed(), bedside.machine.heard_any())
+                };
+                let limit = if heard {
+                    config.idle_timeout
+                } else {
+                    config.idle_timeout + config.join_timeout
+                };
+                if elapsed > limit {
+                    break Err(AgentError::Idle(limit));
                 }
             }
         }

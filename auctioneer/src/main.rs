@@ -72,7 +72,13 @@ fn main() -> ExitCode {
             known.join(", ")
         ));
     };
-    if cli.zenoh.connect.is_empty() && cli.zenoh.listen.is_empty() {
+    if let Err(e) = cli.zenoh.require_credentials("auctioneer") {
+        return input(e.to_string());
+    }
+    if cli.zenoh.connect.is_empty()
+        && cli.zenoh.listen.is_empty()
+        && cli.zenoh.zenoh_config.is_none()
+    {
         return input(
             "give --listen ENDPOINT (the auctioneer is the router) or --connect ENDPOINT (join a router)"
                 .to_string(),

@@ -87,6 +87,12 @@ pub struct ZenohArgs {
     /// milliseconds.
     #[arg(long, value_name = "MS", default_value_t = 30_000)]
     pub connect_timeout_ms: u64,
+    /// Run without --zenoh-config, so with no credentials: no router that
+    /// enforces a deployment's access control lets this process in, and a
+    /// router started so enforces nothing. For benchmarks and tests of the
+    /// plain configuration only.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 /// A connection flag (or `--zenoh-config` file) that could not be used.
@@ -106,7 +112,27 @@ impl ZenohArgs {
             listen: Vec::new(),
             mode: Some(Mode::Client),
             connect_timeout_ms: 30_000,
+            insecure: false,
         }
+    }
+
+    /// The run's processes take their credentials from `--zenoh-config`:
+    /// without it they refuse to start unless `--insecure` says so.
+    pub fn require_credentials(&self, what: &str) -> Result<(), FlagError> {
+        if self.zenoh_config.is_none() && !self.insecure {
+            return Err(FlagError {
+                flag: "--zenoh-config".to_string(),
+                message: format!(
+                    "the {what} needs its credentials: give the FILE `scenario deploy` wrote for it ({}), or --insecure to run with none",
+                    if what == "agent" {
+                        "DIR/zenoh/patient-<p>.json5"
+                    } else {
+                        "DIR/zenoh/auctioneer.json5, or DIR/router.json5 when it is the router"
+                    }
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// The same args with the zenoh configuration file `file`.

@@ -9,7 +9,7 @@
 //! | `aucmdp/<run>/bid/<patient>` | agent | auctioneer | [`Answer`] |
 //! | `aucmdp/<run>/report/<patient>` | agent | auctioneer, statistics | [`Report`] |
 //! | `aucmdp/<run>/register/<patient>` | agent | auctioneer (queryable) | [`Register`] -> [`Registration`] |
-//! | `aucmdp/<run>/status` | anyone | auctioneer (queryable) | JSON [`Status`] |
+//! | `aucmdp/<run>/status` | the observer | auctioneer (queryable) | JSON [`Status`] |
 //! | `aucmdp/<run>/live/agent/<patient>` | agent | liveliness token | |
 //! | `aucmdp/<run>/live/auctioneer` | auctioneer | liveliness token | |
 //! | `aucmdp/<run>/live/collector` | statistics collector | liveliness token | |

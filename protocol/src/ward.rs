@@ -4,14 +4,17 @@
 //! by `scenario deploy`), and every patient card carries a copy of it.
 //!
 //! ```json
-//! {"format": "aucmdp-ward", "version": 1, "run": "demo", "patients": 10,
-//!  "resources": 4, "pathway_length": 4, "horizon": 100,
-//!  "mechanism": "regret-iterative", "digest": "sha256:5b1e..."}
+//! {"format": "aucmdp-ward", "version": 1, "run": "demo", "scenario": "demo",
+//!  "draw": 0, "trial": 0, "patients": 10, "resources": 4,
+//!  "pathway_length": 4, "horizon": 100, "mechanism": "regret-iterative",
+//!  "digest": "sha256:5b1e..."}
 //! ```
 //!
 //! The digest is SHA-256 over the ward's other fields, written one per line
-//! in the order above as `name=value` after the line `aucmdp-ward/1`
-//! ([`Ward::compute_digest`]). Agents register with it instead of the
+//! as `name=value` after the line `aucmdp-ward/1` ([`Ward::compute_digest`]).
+//! `scenario`, `draw` and `trial` name the trial the cards were drawn for
+//! (public: without the seed they give nothing away), so that a card of
+//! another draw or trial of the same sizes is refused too. Agents register with it instead of the
 //! scenario's seed, so that the auctioneer refuses an agent deployed for
 //! another ward without either side revealing anything private.
 
@@ -27,10 +30,20 @@ pub const WARD_FORMAT: &str = "aucmdp-ward";
 /// The ward file's format version.
 pub const WARD_VERSION: u32 = 1;
 
+/// The most patients, and the most resources, a ward may have: a ward file
+/// cannot make a process allocate without bound.
+pub const MAX_WARD_SIZE: u32 = 100_000;
+/// The longest scenario name a ward may carry.
+pub const MAX_SCENARIO_NAME: usize = 128;
+
 /// A run's public facts, validated.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Ward {
     pub run: RunId,
+    /// The scenario's name, and the draw and trial the cards are of.
+    pub scenario: String,
+    pub draw: u32,
+    pub trial: u32,
     pub patients: u32,
     pub resources: u32,
     pub pathway_length: u32,
@@ -48,6 +61,9 @@ pub struct WardFile {
     pub format: String,
     pub version: u32,
     pub run: String,
+    pub scenario: String,
+    pub draw: u32,
+    pub trial: u32,
     pub patients: u32,
     pub resources: u32,
     pub pathway_length: u32,
@@ -77,6 +93,14 @@ impl Ward {
                 return Err((field, "expected at least 1, found 0".to_string()));
             }
         }
+        for (field, v) in [("patients", patients), ("resources", resources)] {
+            if v > MAX_WARD_SIZE {
+                return Err((
+                    field,
+                    format!("{v} is more than this build's limit of {MAX_WARD_SIZE}"),
+                ));
+            }
+        }
         if pathway_length > resources {
             return Err((
                 "pathway_length",
@@ -95,6 +119,9 @@ impl Ward {
         }
         let mut ward = Ward {
             run,
+            scenario: String::new(),
+            draw: 0,
+            trial: 0,
             patients,
             resources,
             pathway_length,
@@ -106,11 +133,34 @@ impl Ward {
         Ok(ward)
     }
 
+    /// The same ward, for draw `draw` and trial `trial` of scenario
+    /// `scenario`.
+    pub fn for_trial(
+        mut self,
+        scenario: &str,
+        draw: u32,
+        trial: u32,
+    ) -> Result<Ward, (&'static str, String)> {
+        if scenario.chars().count() > MAX_SCENARIO_NAME || scenario.chars().any(char::is_control) {
+            return Err((
+                "scenario",
+                format!(
+                    "{scenario:?}: at most {MAX_SCENARIO_NAME} characters, none a control character"
+                ),
+            ));
+        }
+        self.scenario = scenario.to_string();
+        self.draw = draw;
+        self.trial = trial;
+        self.digest = self.compute_digest();
+        Ok(self)
+    }
+
     /// SHA-256 over every field but the digest, as `sha256:<hex>`.
     pub fn compute_digest(&self) -> String {
         let text = format!(
-            "{WARD_FORMAT}/{WARD_VERSION}\nrun={}\npatients={}\nresources={}\npathway_length={}\nhorizon={}\nmechanism={}\n",
-            self.run, self.patients, self.resources, self.pathway_length, self.horizon, self.mechanism
+            "{WARD_FORMAT}/{WARD_VERSION}\nrun={}\nscenario={}\ndraw={}\ntrial={}\npatients={}\nresources={}\npathway_length={}\nhorizon={}\nmechanism={}\n",
+            self.run, self.scenario, self.draw, self.trial, self.patients, self.resources, self.pathway_length, self.horizon, self.mechanism
         );
         let hash = Sha256::digest(text.as_bytes());
         let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
@@ -147,6 +197,9 @@ impl Ward {
             format: WARD_FORMAT.to_string(),
             version: WARD_VERSION,
             run: self.run.to_string(),
+            scenario: self.scenario.clone(),
+            draw: self.draw,
+            trial: self.trial,
             patients: self.patients,
             resources: self.resources,
             pathway_length: self.pathway_length,
@@ -192,6 +245,7 @@ impl Ward {
             raw.horizon,
             &raw.mechanism,
         )
+        .and_then(|w| w.for_trial(&raw.scenario, raw.draw, raw.trial))
         .map_err(|(field, message)| InputError::field(file, field, message))?;
         if raw.digest != ward.digest {
             return Err(InputError::field(
@@ -230,6 +284,7 @@ mod tests {
             100,
             "regret-iterative",
         )
+        .and_then(|w| w.for_trial("demo", 2, 3))
         .expect("valid")
     }
 
@@ -244,15 +299,23 @@ mod tests {
             w.digest,
             "sha256:".to_string()
                 + &Sha256::digest(
-                    b"aucmdp-ward/1\nrun=demo\npatients=10\nresources=4\npathway_length=4\nhorizon=100\nmechanism=regret-iterative\n"
+                    b"aucmdp-ward/1\nrun=demo\nscenario=demo\ndraw=2\ntrial=3\npatients=10\nresources=4\npathway_length=4\nhorizon=100\nmechanism=regret-iterative\n"
                 )
                 .iter()
                 .map(|b| format!("{b:02x}"))
                 .collect::<String>()
         );
-        let mut other = w.clone();
-        other.horizon = 101;
-        assert_ne!(other.compute_digest(), w.digest);
+        let changes: [fn(&mut Ward); 4] = [
+            |w| w.horizon = 101,
+            |w| w.draw = 0,
+            |w| w.trial = 0,
+            |w| w.scenario = "other".to_string(),
+        ];
+        for change in changes {
+            let mut other = w.clone();
+            change(&mut other);
+            assert_ne!(other.compute_digest(), w.digest);
+        }
         assert_ne!(w.check().ward, [0; 32]);
     }
 
@@ -297,6 +360,17 @@ mod tests {
                 "\"mechanism\": \"regret-iterative\"",
                 "\"mechanism\": \"A B\"",
                 "field `mechanism`",
+            ),
+            (
+                "\"patients\": 10",
+                "\"patients\": 4000000000",
+                "field `patients`: 4000000000 is more than",
+            ),
+            ("\"draw\": 2", "\"draw\": 1", "field `digest`"),
+            (
+                "\"scenario\": \"demo\"",
+                "\"scenario\": \"a\\u0007b\"",
+                "field `scenario`",
             ),
         ];
         for (from, to, word) in cases {

@@ -198,7 +198,8 @@ impl Message {
 }
 
 /// The document the auctioneer's `aucmdp/<run>/status` queryable answers,
-/// as JSON, so that any zenoh client can read it without this crate.
+/// as JSON, so that any zenoh client (with the observer's credentials) can
+/// read it without this crate.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Status {
     pub run: String,

@@ -134,6 +134,7 @@ pub fn build(
         trial.point.horizon,
         mechanism.name(),
     )
+    .and_then(|w| w.for_trial(&trial.scenario.name, trial.draw, trial.trial))
     .map_err(|(field, message)| anyhow::anyhow!("the ward's {field}: {message}"))?;
     let seed = trial.scenario.seed;
     let conditions = population::conditions(seed, trial.point, trial.draw)?;
@@ -174,12 +175,16 @@ pub fn zenoh_config_path(dir: &Path, role: &Role) -> PathBuf {
         .join(format!("{}.json5", role.user_name()))
 }
 
-/// The endpoint the router of a deployment listens on by default.
+/// The endpoint the router of a deployment listens on by default: with TLS
+/// every interface, without it this host's loopback only, since plain TCP
+/// carries the passwords and the messages in the clear. (The compose
+/// override has the router listen on every interface of its container,
+/// whose port compose publishes on the host's loopback.)
 pub fn router_endpoint(deployment: &Deployment) -> &'static str {
     if deployment.tls.is_some() {
         "tls/0.0.0.0:7447"
     } else {
-        "tcp/0.0.0.0:7447"
+        "tcp/127.0.0.1:7447"
     }
 }
 
@@ -266,6 +271,7 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         router_endpoint(deployment),
     );
     write_file(&router, pretty(&router_config).as_bytes(), 0o644)?;
+    remove_stale(&dir, deployment)?;
     let compose = dir.join("compose.yml");
     let owner = std::fs::metadata(&ward)
         .map(|m| (m.uid(), m.gid()))
@@ -283,6 +289,54 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         router,
         compose,
     })
+}
+
+/// Removes what an earlier deployment into the same directory left and this
+/// one does not have: cards and credentials of patients past this run's,
+/// and the TLS files of a deployment with TLS when this one has none.
+fn remove_stale(dir: &Path, deployment: &Deployment) -> anyhow::Result<()> {
+    let cards: Vec<String> = deployment
+        .cards
+        .iter()
+        .map(|c| card_name(c.patient))
+        .collect();
+    let configs: Vec<String> = deployment
+        .credentials
+        .users
+        .iter()
+        .map(|(r, _)| format!("{}.json5", r.user_name()))
+        .collect();
+    let remove = |path: PathBuf| {
+        std::fs::remove_file(&path)
+            .map_err(|e| anyhow::anyhow!("removing the stale {}: {e}", path.display()))
+    };
+    for (sub, keep, is_ours) in [
+        (
+            dir.to_path_buf(),
+            &cards,
+            (|n: &str| n.starts_with("patient-") && n.ends_with(".json")) as fn(&str) -> bool,
+        ),
+        (dir.join("zenoh"), &configs, |n: &str| n.ends_with(".json5")),
+    ] {
+        let Ok(entries) = std::fs::read_dir(&sub) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if is_ours(&name) && !keep.contains(&name) {
+                remove(entry.path())?;
+            }
+        }
+    }
+    if deployment.tls.is_none() {
+        for name in ["ca.pem", "router.pem", "router-key.pem"] {
+            let path = dir.join("tls").join(name);
+            if path.exists() {
+                remove(path)?;
+            }
+        }
+    }
+    Ok(())
 }
 
 fn pretty(value: &serde_json::Value) -> String {
@@ -370,11 +424,13 @@ pub fn open(dir: &Path, expected: &Deployment) -> anyhow::Result<Written> {
 /// Writes `bytes` to `path` with `mode`, whatever the file had before.
 fn write_file(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
     let fail = |e: std::io::Error| anyhow::anyhow!("writing {}: {e}", path.display());
+    // Never through a symbolic link someone left in the directory.
     let mut file = OpenOptions::new()
         .write(true)
         .create(true)
         .truncate(true)
         .mode(mode)
+        .custom_flags(libc::O_NOFOLLOW)
         .open(path)
         .map_err(fail)?;
     // An existing file keeps its mode through `open`: set it.
@@ -397,7 +453,7 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
     } else {
         "tcp"
     };
-    let ro = |host: PathBuf, inside: &str| format!("      - {}:{inside}:ro\n", host.display());
+    let ro = |host: PathBuf, inside: &str| format!("      - \"{}:{inside}:ro\"\n", host.display());
     let same = |host: PathBuf| ro(host.clone(), &host.display().to_string());
     let tls_files = |with_key: bool| -> String {
         if deployment.tls.is_none() {
@@ -417,7 +473,7 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
          # Each agent service sees its own patient card and credentials only;\n\
          # the auctioneer sees the ward (public facts) and its credentials,\n\
          # never a card. The router enforces {dir}/router.json5.\n\
-         services:\n  router:\n    volumes:\n{router_vol}{users_vol}{router_tls}\n  auctioneer:\n    user: \"{uid}:{gid}\"\n    volumes:\n{ward_vol}{auct_vol}{client_tls}    command:\n      - auctioneer\n      - --ward=/ward/ward.json\n      - --zenoh-config=/zenoh/auctioneer.json5\n      - --log=/data/allocations.jsonl\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
+         services:\n  router:\n    command:\n      - -c\n      - /etc/zenoh/router.json5\n      - --listen\n      - {scheme}/0.0.0.0:7447\n    volumes:\n{router_vol}{users_vol}{router_tls}\n  auctioneer:\n    user: \"{uid}:{gid}\"\n    volumes:\n{ward_vol}{auct_vol}{client_tls}    command:\n      - auctioneer\n      - --ward=/ward/ward.json\n      - --zenoh-config=/zenoh/auctioneer.json5\n      - --log=/data/allocations.jsonl\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
         run = ward.run,
         n = ward.patients,
         mechanism = ward.mechanism,

@@ -221,7 +221,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     };
     let credentials = |role: &Role| -> Vec<String> {
         if config.plain {
-            Vec::new()
+            vec!["--insecure".to_string()]
         } else {
             vec![
                 "--zenoh-config".to_string(),
@@ -240,7 +240,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
             // router configuration, authentication and access control.
             let ep = format!("tcp/127.0.0.1:{}", free_port()?);
             let mut args = if config.plain {
-                Vec::new()
+                vec!["--insecure".to_string()]
             } else {
                 vec![
                     "--zenoh-config".to_string(),
@@ -251,14 +251,16 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
             (ep, args)
         }
     };
-    let temp_log = config.log.is_none();
+    // Without --log the log lives in a private directory of its own,
+    // removed with it: no name in a shared directory to guess or clobber.
+    let log_dir = tempfile::Builder::new()
+        .prefix("aucmdp-log-")
+        .tempdir()
+        .map_err(|e| anyhow::anyhow!("creating a private directory for the log: {e}"))?;
     let log = config
         .log
         .clone()
-        .unwrap_or_else(|| std::env::temp_dir().join(format!("aucmdp-{}.jsonl", config.run)));
-    if temp_log {
-        let _ = std::fs::remove_file(&log);
-    }
+        .unwrap_or_else(|| log_dir.path().join("allocations.jsonl"));
     let runtime = net::runtime(1)?;
 
     let mut procs = Procs(Vec::with_capacity(n + 1));
@@ -345,9 +347,6 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     }
 
     let text = std::fs::read_to_string(&log).unwrap_or_default();
-    if temp_log {
-        let _ = std::fs::remove_file(&log);
-    }
     let parsed = parse_log(&text);
     let totals = collector.totals(n, parsed.steps);
     for (p, t) in &totals.gaps {

@@ -23,6 +23,8 @@
 //!   checked: what `simulate`, `inspect`, `deploy` and `launch` share.
 //! - [`deploy`]: `scenario deploy`: a trial's ward file and one patient card
 //!   per patient, and the compose override that runs them.
+//! - [`trust`]: the run's users and passwords, each process's zenoh
+//!   configuration, the router's access control, the TLS authority.
 //! - [`collect`]: the statistics collector that gathers the agents' reports.
 //! - [`launch`]: `scenario launch`, one trial as real processes started
 //!   from a deployment.

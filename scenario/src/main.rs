@@ -68,8 +68,10 @@ enum Command {
     Launch(LaunchArgs),
     /// Write one trial's deployment: DIR/ward.json (the run's public facts,
     /// for the auctioneer), one DIR/patient-<p>.json card per patient (its
-    /// private model and health uniforms, for its agent alone, mode 0600)
-    /// and DIR/compose.yml (a compose override with one agent service per
+    /// private model and health uniforms, for its agent alone, mode 0600),
+    /// the credentials (DIR/users.txt, DIR/zenoh/<user>.json5, 0600), the
+    /// router's access control (DIR/router.json5), with --tls DIR/tls/, and
+    /// DIR/compose.yml (a compose override with one agent service per
     /// patient).
     Deploy(DeployArgs),
     /// Run a plain zenoh router (multicast scouting off) until SIGINT or

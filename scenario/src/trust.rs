@@ -287,7 +287,8 @@ pub fn access_control(ward: &Ward, credentials: &Credentials) -> Value {
     for (role, user) in &credentials.users {
         let mut ids = Vec::new();
         for (i, g) in grants(role, &keys).into_iter().enumerate() {
-            let id = format!("{}-{i}-{}-{}", user.name, g.flow, g.message);
+            // `:` is in no user name: one user's ids never prefix another's.
+            let id = format!("{}:{i}:{}:{}", user.name, g.flow, g.message);
             rules.push(json!({
                 "id": id,
                 "messages": [g.message],
@@ -361,7 +362,7 @@ mod tests {
                 .filter(|r| {
                     r["id"]
                         .as_str()
-                        .is_some_and(|id| id.starts_with(&format!("{user}-")))
+                        .is_some_and(|id| id.starts_with(&format!("{user}:")))
                         && r["flows"][0] == flow
                         && r["messages"][0] == message
                 })
@@ -405,7 +406,7 @@ mod tests {
             for r in p["rules"].as_array().expect("rules") {
                 assert!(
                     r.as_str()
-                        .is_some_and(|id| id.starts_with(&format!("{user}-"))),
+                        .is_some_and(|id| id.starts_with(&format!("{user}:"))),
                     "{p}"
                 );
             }

@@ -70,6 +70,7 @@ fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
         keys,
         [
             "digest",
+            "draw",
             "format",
             "horizon",
             "mechanism",
@@ -77,10 +78,17 @@ fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
             "patients",
             "resources",
             "run",
+            "scenario",
+            "trial",
             "version"
         ]
     );
     assert_eq!(ward["run"], "ward-7");
+    assert_eq!(ward["scenario"], "demo");
+    assert_eq!(
+        (ward["draw"].as_u64(), ward["trial"].as_u64()),
+        (Some(0), Some(1))
+    );
     assert_eq!(ward["horizon"], 40);
     for p in 0..10 {
         let path = dir.join(format!("patient-{p}.json"));
@@ -108,6 +116,40 @@ fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
         assert_eq!(card["ward"], ward);
         assert_eq!(card["health_uniforms"].as_array().map(Vec::len), Some(40));
     }
+    // The credentials: 0600, and each process's configuration holds its
+    // own password and no other.
+    assert_eq!(mode(&dir.join("users.txt")), 0o600);
+    let dictionary = String::from_utf8(read(&dir.join("users.txt"))).expect("utf-8");
+    let users: Vec<(String, String)> = dictionary
+        .lines()
+        .map(|l| {
+            let (u, p) = l.split_once(':').expect("user:password");
+            (u.to_string(), p.to_string())
+        })
+        .collect();
+    let mut names: Vec<&str> = users.iter().map(|(u, _)| u.as_str()).collect();
+    names.sort_unstable();
+    let mut expected: Vec<String> = (0..10).map(|p| format!("patient-{p}")).collect();
+    expected.extend(["auctioneer".to_string(), "observer".to_string()]);
+    expected.sort_unstable();
+    assert_eq!(names, expected, "no collector without --collector");
+    for (user, password) in &users {
+        let path = dir.join("zenoh").join(format!("{user}.json5"));
+        assert_eq!(mode(&path), 0o600, "{}", path.display());
+        let text = String::from_utf8(read(&path)).expect("utf-8");
+        assert!(text.contains(password.as_str()), "{user}'s own password");
+        for (other, theirs) in &users {
+            if other != user {
+                assert!(
+                    !text.contains(theirs.as_str()),
+                    "{user}'s file holds {other}'s password"
+                );
+            }
+        }
+    }
+    let router = json(&dir.join("router.json5"));
+    assert_eq!(router["access_control"]["default_permission"], "deny");
+    assert_eq!(router["listen"]["endpoints"][0], "tcp/127.0.0.1:7447");
     let compose = String::from_utf8(read(&dir.join("compose.yml"))).expect("utf-8");
     for p in 0..10 {
         assert!(compose.contains(&format!("  patient-{p}:")), "{compose}");
@@ -118,12 +160,40 @@ fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
             1
         );
     }
-    // Deploying again over files with looser modes tightens them.
+    // Deploying again over files with looser modes tightens them; a
+    // smaller deployment with TLS leaves nothing of the larger one, and
+    // its router key is private.
     let card0 = dir.join("patient-0.json");
     std::fs::set_permissions(&card0, std::fs::Permissions::from_mode(0o644)).expect("chmod");
     let again = deploy(&dir, &[]);
     assert!(again.status.success(), "{}", stderr(&again));
     assert_eq!(mode(&card0), 0o600);
+    let smaller = Command::new(bin("scenario"))
+        .arg("deploy")
+        .arg(root().join("scenarios/demo.toml"))
+        .args([
+            "--patients",
+            "3",
+            "--mechanism",
+            "fcfs",
+            "--draw",
+            "0",
+            "--trial",
+            "0",
+        ])
+        .args(["--run", "ward-8", "--tls", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("deploy runs");
+    assert!(smaller.status.success(), "{}", stderr(&smaller));
+    assert!(!dir.join("patient-3.json").exists() && !dir.join("zenoh/patient-9.json5").exists());
+    assert!(dir.join("patient-2.json").exists());
+    assert_eq!(mode(&dir.join("tls/router-key.pem")), 0o600);
+    assert_eq!(mode(&dir.join("tls/ca.pem")), 0o644);
+    assert!(stdout(&smaller).contains("its key was not kept"));
+    assert!(!String::from_utf8(read(&dir.join("tls/ca.pem")))
+        .expect("utf-8")
+        .contains("PRIVATE KEY"));
 }
 
 /// Issue 9, standing requirement: an agent given card `p` cannot produce

@@ -611,7 +611,9 @@ fn compose_list(compose: &str, service: &str, key: &str) -> Vec<String> {
             inside = true;
         } else if inside {
             match line.trim().strip_prefix("- ") {
-                Some(item) if line.starts_with("      ") => out.push(item.to_string()),
+                Some(item) if line.starts_with("      ") => {
+                    out.push(item.trim_matches('"').to_string())
+                }
                 _ => inside = false,
             }
         }
@@ -644,8 +646,19 @@ async fn the_compose_deployment_runs_on_localhost() {
             })
             .collect()
     };
-    let router_cmd = compose_list(&compose, "router", "command");
-    assert_eq!(router_cmd, ["-c", "/etc/zenoh/router.json5"]);
+    assert_eq!(
+        compose_list(&compose, "router", "command"),
+        ["-c", "/etc/zenoh/router.json5"]
+    );
+    assert_eq!(
+        compose_list(&over, "router", "command"),
+        [
+            "-c",
+            "/etc/zenoh/router.json5",
+            "--listen",
+            "tcp/0.0.0.0:7447"
+        ]
+    );
     let router_mounts = volumes("router");
     let router_config = router_mounts
         .iter()
@@ -1291,15 +1304,24 @@ fn bad_launch_and_agent_flags_are_named() {
         ),
         (
             bin("agent"),
-            vec!["--card", &good_card, "--connect", "localhost"],
+            vec!["--card", &good_card, "--insecure", "--connect", "localhost"],
             "\"localhost\"",
         ),
         (
             bin("agent"),
-            vec!["--run", "r", "--scenario", &demo],
-            "--run",
+            vec!["--card", &good_card, "--connect", "tcp/127.0.0.1:1"],
+            "--zenoh-config: the agent needs its credentials",
         ),
-        (bin("auctioneer"), vec!["--ward", &good_ward], "--listen"),
+        (
+            bin("auctioneer"),
+            vec!["--ward", &good_ward, "--listen", "tcp/127.0.0.1:1"],
+            "--zenoh-config: the auctioneer needs its credentials",
+        ),
+        (
+            bin("auctioneer"),
+            vec!["--ward", &good_ward, "--insecure"],
+            "--listen",
+        ),
         (
             bin("auctioneer"),
             vec!["--ward", &bad_ward, "--listen", "tcp/127.0.0.1:1"],
@@ -1594,6 +1616,28 @@ async fn the_router_holds_every_user_to_its_own_keys() {
             .await
             .expect("put");
     }
+    // Patient 3 cannot pose as the auctioneer or as patient 0: a token of
+    // theirs, dropped again (which would end every agent, or take patient
+    // 0 out), or a queryable answering registrations or the status.
+    for key in [keys.auctioneer_token(), keys.agent_token(0)] {
+        let token = mallory
+            .liveliness()
+            .declare_token(key)
+            .await
+            .expect("a declaration is sent even when the router refuses it");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        drop(token);
+    }
+    let mut fake_queryables = Vec::new();
+    for key in [keys.registrations(), keys.status()] {
+        fake_queryables.push(
+            mallory
+                .declare_queryable(key)
+                .callback(|_query| {})
+                .await
+                .expect("a declaration is sent even when the router refuses it"),
+        );
+    }
     let ward = protocol::ward::Ward::load(&dep.ward()).expect("ward");
     let claim = encode(&Message::Register(Register {
         claim: 0,
@@ -1632,18 +1676,41 @@ async fn the_router_holds_every_user_to_its_own_keys() {
         assert_eq!(count.load(Ordering::Relaxed), 0, "{who} read {key}");
     }
     let log = router.stop();
-    for refused in [
-        format!("is unauthorized to Put (ingress) on aucmdp/{run}/bid/0"),
-        format!("is unauthorized to Put (ingress) on aucmdp/{run}/report/0"),
-        format!("is unauthorized to Put (ingress) on aucmdp/{run}/announce"),
-        format!("is unauthorized to Put (ingress) on aucmdp/{run}/alloc"),
-        format!("on aucmdp/{run}/bid/**"),
-        format!("is unauthorized to Query (ingress) on aucmdp/{run}/register/0"),
-        format!("is unauthorized to Query (ingress) on aucmdp/{run}/status"),
-        "Username(patient-3)".to_string(),
-        "Username(observer)".to_string(),
+    // One refusal line: "<zid> on ...Username(<user>)... is unauthorized
+    // to <what> (ingress) on <key>" (or the cached form, "Using cached
+    // result: <zid> is unauthorized to ...").
+    let refused = |what: &str, key: String| {
+        let tail = format!("(ingress) on {key}");
+        log.lines().any(|l| {
+            l.contains("is unauthorized to") && l.contains(what) && l.trim_end().ends_with(&tail)
+        })
+    };
+    let p = keys.prefix().to_string();
+    for (what, key) in [
+        ("Put", keys.bid(0)),
+        ("Put", keys.report(0)),
+        ("Put", keys.announce()),
+        ("Put", keys.alloc()),
+        ("Subscriber", format!("{p}/bid/**")),
+        ("Subscriber", format!("{p}/report/**")),
+        ("Query", keys.register(0)),
+        ("Query", keys.status()),
+        ("Token", keys.auctioneer_token()),
+        ("Token", keys.agent_token(0)),
+        ("Queryable", keys.registrations()),
+        ("Queryable", keys.status()),
     ] {
-        assert!(log.contains(&refused), "the router's log lacks {refused}");
+        assert!(
+            refused(what, key.clone()),
+            "the router's log has no refusal of {what} on {key}"
+        );
+    }
+    for user in ["Username(patient-3)", "Username(observer)"] {
+        assert!(
+            log.lines()
+                .any(|l| l.contains("is unauthorized to") && l.contains(user)),
+            "no refusal of {user}"
+        );
     }
 }
 

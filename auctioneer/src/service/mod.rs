@@ -190,6 +190,9 @@ pub async fn run(
     let n = config.ward.patients as usize;
     let m = config.ward.resources as usize;
     let drops = Arc::new(Drops::default());
+    // The log first: an auctioneer that cannot write it must fail before
+    // any agent registers with it.
+    let mut log = Log::open(config.log.clone())?;
     let registry = Arc::new(Mutex::new(Registry::new(config.ward.check())));
     let status = Arc::new(Mutex::new(Status {
         run: config.ward.run.to_string(),
@@ -291,7 +294,6 @@ pub async fn run(
         .await
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.auctioneer_token()))?;
 
-    let mut log = Log::open(config.log.clone())?;
     log.line(json!({
         "event": "start",
         "run": config.ward.run.as_str(),
