@@ -32,7 +32,7 @@ use std::path::Path;
 /// The `format` field of a patient card.
 pub const CARD_FORMAT: &str = "aucmdp-patient-card";
 /// The card's format version.
-pub const CARD_VERSION: u32 = 1;
+pub const CARD_VERSION: u32 = 2;
 
 /// A validated patient card.
 #[derive(Clone, Debug, PartialEq)]
@@ -330,9 +330,9 @@ mod tests {
                 "field `format`",
             ),
             (
-                "\"version\": 1,\n  \"ward\"",
                 "\"version\": 2,\n  \"ward\"",
-                "field `version`: 2",
+                "\"version\": 1,\n  \"ward\"",
+                "field `version`: 1, but this build reads version 2",
             ),
             ("-10.0", "-11.0", "field `rewards`"),
             ("0.9", "1.5", "field `model.obtention.p[0]`: 1.5"),

@@ -75,12 +75,18 @@ fn main() -> ExitCode {
     if let Err(e) = cli.zenoh.require_credentials("auctioneer") {
         return input(e.to_string());
     }
-    if cli.zenoh.connect.is_empty()
-        && cli.zenoh.listen.is_empty()
-        && cli.zenoh.zenoh_config.is_none()
-    {
+    // Without --listen or --connect the auctioneer is the router on the
+    // endpoints of its --zenoh-config, which must then be a router's
+    // configuration (DIR/router.json5: mode, dictionary, access control).
+    let router_file = cli.zenoh.zenoh_config.as_ref().is_some_and(|f| {
+        zenoh::Config::from_file(f)
+            .ok()
+            .and_then(|c| c.get_json("mode").ok())
+            .is_some_and(|m| m.contains("router"))
+    });
+    if cli.zenoh.connect.is_empty() && cli.zenoh.listen.is_empty() && !router_file {
         return input(
-            "give --listen ENDPOINT (the auctioneer is the router) or --connect ENDPOINT (join a router)"
+            "give --listen ENDPOINT (the auctioneer is the router), --connect ENDPOINT (join a router), or --zenoh-config DIR/router.json5 (the router, on its endpoints)"
                 .to_string(),
         );
     }

@@ -91,7 +91,7 @@ pub struct ZenohArgs {
     /// enforces a deployment's access control lets this process in, and a
     /// router started so enforces nothing. For benchmarks and tests of the
     /// plain configuration only.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "zenoh_config")]
     pub insecure: bool,
 }
 

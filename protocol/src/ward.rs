@@ -4,7 +4,7 @@
 //! by `scenario deploy`), and every patient card carries a copy of it.
 //!
 //! ```json
-//! {"format": "aucmdp-ward", "version": 1, "run": "demo", "scenario": "demo",
+//! {"format": "aucmdp-ward", "version": 2, "run": "demo", "scenario": "demo",
 //!  "draw": 0, "trial": 0, "patients": 10, "resources": 4,
 //!  "pathway_length": 4, "horizon": 100, "mechanism": "regret-iterative",
 //!  "digest": "sha256:5b1e..."}
@@ -28,7 +28,7 @@ use std::path::Path;
 /// The `format` field of a ward file.
 pub const WARD_FORMAT: &str = "aucmdp-ward";
 /// The ward file's format version.
-pub const WARD_VERSION: u32 = 1;
+pub const WARD_VERSION: u32 = 2;
 
 /// The most patients, and the most resources, a ward may have: a ward file
 /// cannot make a process allocate without bound.
@@ -159,7 +159,7 @@ impl Ward {
     /// SHA-256 over every field but the digest, as `sha256:<hex>`.
     pub fn compute_digest(&self) -> String {
         let text = format!(
-            "{WARD_FORMAT}/{WARD_VERSION}\nrun={}\nscenario={}\ndraw={}\ntrial={}\npatients={}\nresources={}\npathway_length={}\nhorizon={}\nmechanism={}\n",
+            "{WARD_FORMAT}/1\nrun={}\nscenario={}\ndraw={}\ntrial={}\npatients={}\nresources={}\npathway_length={}\nhorizon={}\nmechanism={}\n",
             self.run, self.scenario, self.draw, self.trial, self.patients, self.resources, self.pathway_length, self.horizon, self.mechanism
         );
         let hash = Sha256::digest(text.as_bytes());
@@ -340,7 +340,7 @@ mod tests {
                 "\"run\": \"a/b\"",
                 "field `run`: run id \"a/b\"",
             ),
-            ("\"version\": 1", "\"version\": 7", "field `version`: 7"),
+            ("\"version\": 2", "\"version\": 7", "field `version`: 7"),
             (
                 "\"format\": \"aucmdp-ward\"",
                 "\"format\": \"x\"",

@@ -218,6 +218,18 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
     make_dir(dir)?;
     let dir = std::fs::canonicalize(dir)
         .map_err(|e| anyhow::anyhow!("resolving {}: {e}", dir.display()))?;
+    // The compose override and the router's configuration name the files
+    // by this path: refuse what YAML, compose's volume syntax or its
+    // variable interpolation would read otherwise.
+    let shown = dir.display().to_string();
+    if let Some(c) = shown
+        .chars()
+        .find(|c| matches!(c, ':' | '"' | '\\' | '$') || c.is_control())
+    {
+        anyhow::bail!(
+            "--out: {shown}: the path has the character {c:?}, which the compose override and the router's configuration cannot carry; deploy into another directory"
+        );
+    }
     let ward = dir.join("ward.json");
     write_file(&ward, deployment.ward.to_json().as_bytes(), 0o644)?;
     let mut cards = Vec::with_capacity(deployment.cards.len());
@@ -388,6 +400,17 @@ pub fn open(dir: &Path, expected: &Deployment) -> anyhow::Result<Written> {
             );
         }
         cards.push(path);
+    }
+    // The router's configuration names the dictionary (and the TLS files)
+    // by absolute path: they must be this directory's, not those of the
+    // place it was deployed to before a move or a copy.
+    let router_json5 = read(&dir.join("router.json5"))?;
+    let users_path = dir.join("users.txt").display().to_string();
+    if !router_json5.contains(&format!("\"{users_path}\"")) {
+        anyhow::bail!(
+            "--deploy: {} does not name {users_path}: the deployment was moved or copied after `scenario deploy`; deploy it again where it is to run",
+            dir.join("router.json5").display()
+        );
     }
     let written = Written {
         ward,

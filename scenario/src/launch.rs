@@ -14,7 +14,7 @@
 use crate::collect::Collector;
 use crate::deploy::{self, ModelOverride, TrustOptions};
 use crate::simulate::{PatientStep, TrialOutcome};
-use crate::trial::Trial;
+use crate::trial::{FlagError, Trial};
 use crate::trust::Role;
 use agent::StepOutcome;
 use auctioneer::Mechanism;
@@ -206,7 +206,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     // cards and credentials 0600) removed when the launch ends.
     let _temp_dir;
     let written = match &config.deployment {
-        Some(dir) => deploy::open(dir, &deployment)?,
+        Some(dir) => deploy::open(dir, &deployment).map_err(|e| FlagError(format!("{e:#}")))?,
         None => {
             let dir = tempfile::Builder::new()
                 .prefix("aucmdp-launch-")
@@ -261,6 +261,15 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         .log
         .clone()
         .unwrap_or_else(|| log_dir.path().join("allocations.jsonl"));
+    // One log holds one run: the auctioneer appends, and the launch reads
+    // back every line.
+    if log.exists() {
+        return Err(FlagError(format!(
+            "--log: {} exists: a log holds one run, give a new file",
+            log.display()
+        ))
+        .into());
+    }
     let runtime = net::runtime(1)?;
 
     let mut procs = Procs(Vec::with_capacity(n + 1));

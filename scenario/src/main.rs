@@ -482,7 +482,7 @@ struct TrialArgs {
 struct LaunchArgs {
     #[command(flatten)]
     trial: TrialArgs,
-    /// Join this zenoh router (such as tcp/HOST:7447) instead of making
+    /// Join this zenoh router (such as tls/HOST:7447) instead of making
     /// the auctioneer the router on a free loopback port. Needs --deploy:
     /// the router enforces that deployment's router.json5.
     #[arg(long, value_name = "ENDPOINT")]
@@ -551,8 +551,8 @@ struct DeployArgs {
     /// and the router's certificate; endpoints become tls/HOST:PORT.
     #[arg(long)]
     tls: bool,
-    /// A host name or address the router's certificate is valid for
-    /// (repeatable; default localhost, 127.0.0.1 and router). Needs --tls.
+    /// Another host name or address the router's certificate is valid for,
+    /// besides localhost, 127.0.0.1 and router (repeatable). Needs --tls.
     #[arg(long = "tls-host", value_name = "HOST", requires = "tls")]
     tls_hosts: Vec<String>,
 }
@@ -613,11 +613,13 @@ fn deploy(args: &DeployArgs) -> Result<()> {
     let trust_options = scenario::deploy::TrustOptions {
         collector: args.collector,
         tls_hosts: args.tls.then(|| {
-            if args.tls_hosts.is_empty() {
-                scenario::deploy::default_tls_hosts()
-            } else {
-                args.tls_hosts.clone()
+            let mut hosts = scenario::deploy::default_tls_hosts();
+            for h in &args.tls_hosts {
+                if !hosts.contains(h) {
+                    hosts.push(h.clone());
+                }
             }
+            hosts
         }),
     };
     let deployment = scenario::deploy::build(&trial, mechanism, run, &models, &trust_options)?;
@@ -771,6 +773,11 @@ fn launch(args: LaunchArgs) -> Result<()> {
 }
 
 fn router(zenoh: &net::ZenohArgs) -> Result<()> {
+    if zenoh.listen.is_empty() && zenoh.zenoh_config.is_none() {
+        bail!(input(
+            "give --zenoh-config DIR/router.json5 (a deployment's router: its users and access control) or --listen ENDPOINT"
+        ));
+    }
     zenoh
         .config(net::Mode::Router)
         .map_err(|e| input(e.to_string()))?;

@@ -1207,6 +1207,21 @@ fn bad_launch_and_agent_flags_are_named() {
     let bad_ward = dep.dir.path().join("bad-ward.json");
     std::fs::write(&bad_ward, ward.to_string()).expect("write");
     let bad_ward = bad_ward.display().to_string();
+    let auctioneer_creds = dep.zenoh_config("auctioneer").display().to_string();
+    let patient_creds = dep.zenoh_config("patient-0").display().to_string();
+    let dep_path = dep.path();
+    // The same deployment, copied elsewhere: its router.json5 still names
+    // the original's users.txt.
+    let copy_root = tempfile::tempdir().expect("temp dir");
+    let moved_dir = copy_root.path().join("moved");
+    let status = Command::new("cp")
+        .arg("-r")
+        .arg(dep.dir.path())
+        .arg(&moved_dir)
+        .status()
+        .expect("cp runs");
+    assert!(status.success());
+    let moved = moved_dir.display().to_string();
     let cases: Vec<(PathBuf, Vec<&str>, &str)> = vec![
         (
             bin("scenario"),
@@ -1321,6 +1336,84 @@ fn bad_launch_and_agent_flags_are_named() {
             bin("auctioneer"),
             vec!["--ward", &good_ward, "--insecure"],
             "--listen",
+        ),
+        (
+            // A client's credentials do not make it the router.
+            bin("auctioneer"),
+            vec!["--ward", &good_ward, "--zenoh-config", &auctioneer_creds],
+            "--listen",
+        ),
+        (
+            bin("agent"),
+            vec![
+                "--card",
+                &good_card,
+                "--insecure",
+                "--zenoh-config",
+                &patient_creds,
+            ],
+            "cannot be used with",
+        ),
+        (
+            bin("scenario"),
+            vec!["router"],
+            "--zenoh-config DIR/router.json5",
+        ),
+        (
+            bin("scenario"),
+            vec![
+                "launch",
+                &demo,
+                "--patients",
+                "4",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--log",
+                &good_ward,
+            ],
+            "exists: a log holds one run",
+        ),
+        (
+            bin("scenario"),
+            vec![
+                "launch",
+                &demo,
+                "--patients",
+                "4",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--deploy",
+                &moved,
+            ],
+            "was moved or copied",
+        ),
+        (
+            bin("scenario"),
+            vec![
+                "launch",
+                &demo,
+                "--patients",
+                "4",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "1",
+                "--trial",
+                "0",
+                "--deploy",
+                &dep_path,
+                "--run",
+                &dep.run,
+            ],
+            "is not this trial's ward",
         ),
         (
             bin("auctioneer"),
