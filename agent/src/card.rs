@@ -129,11 +129,6 @@ impl PatientCard {
         PatientCard::new(ward, raw.patient, raw.model, raw.health_uniforms, file)
     }
 
-    /// Reads, parses and validates a card file.
-    pub fn load(file: &Path) -> Result<PatientCard, InputError> {
-        PatientCard::parse(&InputError::read(file)?, file)
-    }
-
     fn validate(&self, file: &Path) -> Result<(), InputError> {
         let n = self.ward.patients;
         if self.patient >= n {

@@ -44,7 +44,7 @@ fn main() -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
-    let card = match PatientCard::load(&cli.card) {
+    let card = match net::read_input(&cli.card).and_then(|t| PatientCard::parse(&t, &cli.card)) {
         Ok(card) => card,
         Err(e) => {
             eprintln!("error: --card: {e}");

@@ -59,7 +59,7 @@ fn main() -> ExitCode {
         eprintln!("error: {msg}");
         ExitCode::from(2)
     };
-    let ward = match Ward::load(&cli.ward) {
+    let ward = match net::read_input(&cli.ward).and_then(|t| Ward::parse(&t, &cli.ward)) {
         Ok(w) => w,
         Err(e) => return input(format!("--ward: {e}")),
     };

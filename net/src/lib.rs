@@ -211,6 +211,14 @@ impl ZenohArgs {
     }
 }
 
+/// Reads an input file (a card, a ward, a model) as text, naming it in the
+/// error: the one place the processes read what they are given, so that
+/// the parsers stay pure.
+pub fn read_input(file: &std::path::Path) -> Result<String, protocol::input::InputError> {
+    std::fs::read_to_string(file)
+        .map_err(|e| protocol::input::InputError::file(file, format!("cannot read the file: {e}")))
+}
+
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }

@@ -1,6 +1,7 @@
 //! The one error type for input files: a scenario, a bid matrix, a ward, a
 //! patient card. Every error names the file, the field (when there is one)
-//! and what was wrong with its value, on one line.
+//! and what was wrong with its value, on one line. Parsing only: the
+//! processes read the files (`net::read_input`).
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -33,12 +34,6 @@ impl InputError {
             field: None,
             message: one_line(&message.into()),
         }
-    }
-
-    /// Reads `file` as text, naming it in the error.
-    pub fn read(file: &Path) -> Result<String, InputError> {
-        std::fs::read_to_string(file)
-            .map_err(|e| InputError::file(file, format!("cannot read the file: {e}")))
     }
 
     /// The same error about a field nested under `parent`

@@ -264,11 +264,6 @@ impl Ward {
     pub fn parse(text: &str, file: &Path) -> Result<Ward, InputError> {
         Ward::from_file(from_json(text, file)?, file)
     }
-
-    /// Reads, parses and validates a ward file.
-    pub fn load(file: &Path) -> Result<Ward, InputError> {
-        Ward::parse(&InputError::read(file)?, file)
-    }
 }
 
 #[cfg(test)]

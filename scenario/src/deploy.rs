@@ -68,7 +68,7 @@ impl ModelOverride {
             format!("--model: patient \"{p}\" is not an index below --patients {n}")
         })?;
         let file = PathBuf::from(file);
-        let model: PatientModel = InputError::read(&file)
+        let model: PatientModel = net::read_input(&file)
             .and_then(|text| from_json(&text, &file))
             .map_err(|e| format!("--model: {e}"))?;
         let (m, k) = (

@@ -689,9 +689,12 @@ fn launch(args: LaunchArgs) -> Result<()> {
         (Some(r), _) => protocol::keys::RunId::new(r).map_err(|e| input(format!("--run: {e}")))?,
         // A deployment's run is its ward's.
         (None, Some(dir)) => {
-            protocol::ward::Ward::load(&dir.join("ward.json"))
-                .map_err(|e| input(format!("--deploy: {e}")))?
-                .run
+            {
+                let file = dir.join("ward.json");
+                net::read_input(&file).and_then(|t| protocol::ward::Ward::parse(&t, &file))
+            }
+            .map_err(|e| input(format!("--deploy: {e}")))?
+            .run
         }
         (None, None) => launch::fresh_run_id(),
     };

@@ -1731,7 +1731,11 @@ async fn the_router_holds_every_user_to_its_own_keys() {
                 .expect("a declaration is sent even when the router refuses it"),
         );
     }
-    let ward = protocol::ward::Ward::load(&dep.ward()).expect("ward");
+    let ward = protocol::ward::Ward::parse(
+        &std::fs::read_to_string(dep.ward()).expect("ward"),
+        &dep.ward(),
+    )
+    .expect("ward");
     let claim = encode(&Message::Register(Register {
         claim: 0,
         nonce: 99,
