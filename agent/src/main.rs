@@ -51,6 +51,24 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // The card's policy must fit: refuse at once, not abort mid-solve.
+    let need = agent::Policy::bytes(card.ward.pathway_length, card.ward.horizon)
+        + 8 * u64::from(card.ward.horizon);
+    let fits = net::MemoryLimit::of_this_machine().and_then(|limit| {
+        limit.check(
+            &format!(
+                "--card: {}: field `ward.horizon` = {}",
+                cli.card.display(),
+                card.ward.horizon
+            ),
+            need,
+            "its policy and its health uniforms",
+        )
+    });
+    if let Err(e) = fits {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     if let Err(e) = cli
         .zenoh
         .require_credentials("agent")

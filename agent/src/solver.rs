@@ -23,6 +23,15 @@ pub struct Policy {
 }
 
 impl Policy {
+    /// The bytes of a solved policy's tables for pathways of length `k`
+    /// over `horizon` steps: `V` for `horizon + 1` steps, the regret and
+    /// `Q` for `horizon`, each `3 (2k + 1)` states of `f64`. What a run's
+    /// memory is made of (`scenario::budget`).
+    pub fn bytes(k: u32, horizon: u32) -> u64 {
+        let layer = 3 * ResourceState::count(k) as u64;
+        8 * layer * (3 * u64::from(horizon) + 1)
+    }
+
     /// Solves the patient's finite-horizon, undiscounted MDP by backward
     /// induction over every `(t, h, had, have)`.
     pub fn solve(model: &PatientModel, horizon: u32) -> Policy {

@@ -72,6 +72,26 @@ fn main() -> ExitCode {
             known.join(", ")
         ));
     };
+    // What grows with the run: the status document keeps every grant, at
+    // most one per patient (and per resource) per step.
+    let grants = u64::from(ward.horizon) * u64::from(ward.patients.min(ward.resources));
+    let need = grants * 12 + u64::from(ward.patients + ward.resources) * 256;
+    let fits = net::MemoryLimit::of_this_machine().and_then(|limit| {
+        limit.check(
+            &format!(
+                "--ward: {}: fields `horizon` = {}, `patients` = {}, `resources` = {}",
+                cli.ward.display(),
+                ward.horizon,
+                ward.patients,
+                ward.resources
+            ),
+            need,
+            "every grant of the run, kept for the status",
+        )
+    });
+    if let Err(e) = fits {
+        return input(e.to_string());
+    }
     if let Err(e) = cli.zenoh.require_credentials("auctioneer") {
         return input(e.to_string());
     }

@@ -4,6 +4,8 @@
 //!
 //! # Layout
 //!
+//! - [`budget`]: what a run will need in memory, estimated from its
+//!   scenario before anything runs, and refused when it cannot fit.
 //! - [`config`]: scenario files (TOML) parsed into a validated [`Scenario`].
 //! - [`method`]: the methods a scenario compares.
 //! - [`population`]: one draw's condition profiles, patient models and
@@ -31,6 +33,7 @@
 //! - [`router`]: `scenario router`, a plain zenoh router.
 
 pub mod bids;
+pub mod budget;
 pub mod collect;
 pub mod config;
 pub mod deploy;

@@ -147,7 +147,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             let is_input = e
                 .chain()
-                .any(|c| c.is::<InputError>() || c.is::<FlagError>());
+                .any(|c| c.is::<InputError>() || c.is::<FlagError>() || c.is::<net::FlagError>());
             ExitCode::from(if is_input { 2 } else { 1 })
         }
     }
@@ -230,6 +230,8 @@ fn run_experiment(
             .build_global()
             .context("setting up the worker threads")?;
     }
+    let threads_now = rayon::current_num_threads();
+    scenario::budget::check_run(file, &scenario, threads_now)?;
     let total = experiment::total_trials(&scenario);
     let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
     if !std::io::stderr().is_terminal() {
@@ -281,6 +283,7 @@ fn method(name: &str) -> Result<Method> {
 fn population(file: &Path, scenario: &Scenario, size: &SizeArgs, draw: u32) -> Result<Population> {
     let point = trial::point(file, scenario, size.sizes())?;
     trial::check_draw(file, scenario, draw)?;
+    scenario::budget::check_trial(file, scenario, point, true)?;
     Population::draw(scenario.seed, point, draw)
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
@@ -609,6 +612,7 @@ fn deploy(args: &DeployArgs) -> Result<()> {
         args.draw,
         args.trial,
     )?;
+    scenario::budget::check_deploy(&args.file, &trial.scenario, trial.point)?;
     let models = model_overrides(&args.models, &trial)?;
     let trust_options = scenario::deploy::TrustOptions {
         collector: args.collector,
@@ -684,6 +688,8 @@ fn launch(args: LaunchArgs) -> Result<()> {
         args.trial.draw,
         args.trial.trial,
     )?;
+    scenario::budget::check_deploy(&args.trial.file, &trial.scenario, trial.point)?;
+    scenario::budget::check_launch(&args.trial.file, &trial.scenario, trial.point)?;
     let models = model_overrides(&args.models, &trial)?;
     let run = match (&args.run, &args.deployment) {
         (Some(r), _) => protocol::keys::RunId::new(r).map_err(|e| input(format!("--run: {e}")))?,

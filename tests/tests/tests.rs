@@ -12,6 +12,9 @@ mod cli;
 /// `scenario deploy`: the ward, the patient cards, and what a card holds.
 mod deploy;
 
+/// Work that cannot fit this machine is refused before it starts.
+mod budget;
+
 /// The networked system: `scenario launch`, the router topology,
 /// registration, faults and bad input on the wire.
 mod network;

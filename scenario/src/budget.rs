@@ -1,0 +1,158 @@
+//! What a run will need, estimated from its scenario before anything runs,
+//! so that work that cannot fit this machine is refused at once, with one
+//! line naming the fields and the estimate, instead of aborting (or taking
+//! the machine down) hours later.
+//!
+//! A run's memory is its solved policies: each patient's [`Policy`] holds
+//! `3 (2K + 1)` states of `V`, regret and `Q` per step ([`Policy::bytes`]);
+//! everything else of a population is small. A whole experiment holds one
+//! population per draw under way, at most one per worker thread. A trial
+//! that records its trace (`simulate`) adds one record per patient and step.
+//! A launch runs one agent process per patient, each with its own policy.
+//! The limit is [`net::MemoryLimit`]: `AUCMDP_MEMORY_LIMIT`, or what the
+//! machine has available.
+
+use crate::config::{Scenario, SweepPoint};
+use crate::simulate::PatientStep;
+use agent::Policy;
+use net::{FlagError, MemoryLimit};
+use std::path::Path;
+
+/// What one patient's model, state and bookkeeping take beside its policy.
+pub const PATIENT_BYTES: u64 = 512;
+/// What a process of this workspace takes before any patient: the
+/// executable, the allocator, the runtime.
+pub const PROCESS_BYTES: u64 = 16 << 20;
+/// An agent process's resident memory before its policy (BENCHMARKS.md:
+/// about 12 MiB with zenoh's buffers).
+pub const AGENT_PROCESS_BYTES: u64 = 14 << 20;
+
+/// One population of `point`: every patient's policy and model.
+pub fn population_bytes(point: SweepPoint) -> u64 {
+    let p = point.point;
+    u64::from(p.patients).saturating_mul(
+        Policy::bytes(p.pathway_length, point.horizon).saturating_add(PATIENT_BYTES),
+    )
+}
+
+/// A recorded trace of one trial at `point`, at its longest.
+pub fn trace_bytes(point: SweepPoint) -> u64 {
+    u64::from(point.point.patients)
+        .saturating_mul(u64::from(point.horizon))
+        .saturating_mul(std::mem::size_of::<PatientStep>() as u64)
+}
+
+/// The scenario's fields as an error names them, with their values.
+fn fields(file: &Path, scenario: &Scenario, point: SweepPoint) -> String {
+    format!(
+        "{}: fields `patients` = {}, `pathway_length` = {}, `horizon` = {} ({} steps)",
+        file.display(),
+        point.point.patients,
+        point.point.pathway_length,
+        scenario.horizon,
+        point.horizon
+    )
+}
+
+fn detail(point: SweepPoint, copies: u64) -> String {
+    let p = point.point;
+    format!(
+        "{copies} x {} patients x {} per policy ({} steps x {} states x 3 tables of 8 bytes)",
+        p.patients,
+        net::human(Policy::bytes(p.pathway_length, point.horizon)),
+        point.horizon,
+        3 * (2 * p.pathway_length + 1)
+    )
+}
+
+/// `scenario run`: the largest point's population, once per draw that can
+/// be under way at once (`threads` workers).
+pub fn check_run(file: &Path, scenario: &Scenario, threads: usize) -> Result<u64, FlagError> {
+    let limit = MemoryLimit::of_this_machine()?;
+    let points = scenario.points();
+    let jobs = points.len() as u64 * u64::from(scenario.draws);
+    let copies = (threads as u64).clamp(1, jobs.max(1));
+    let Some(&worst) = points.iter().max_by_key(|p| population_bytes(**p)) else {
+        return Ok(PROCESS_BYTES);
+    };
+    let need = population_bytes(worst)
+        .saturating_mul(copies)
+        .saturating_add(PROCESS_BYTES);
+    limit.check(&fields(file, scenario, worst), need, &detail(worst, copies))?;
+    Ok(need)
+}
+
+/// One trial in this process (`simulate`, `inspect`): its population and,
+/// when `trace`, its recorded trace.
+pub fn check_trial(
+    file: &Path,
+    scenario: &Scenario,
+    point: SweepPoint,
+    trace: bool,
+) -> Result<u64, FlagError> {
+    let limit = MemoryLimit::of_this_machine()?;
+    let need = population_bytes(point)
+        .saturating_add(if trace { trace_bytes(point) } else { 0 })
+        .saturating_add(PROCESS_BYTES);
+    limit.check(&fields(file, scenario, point), need, &detail(point, 1))?;
+    Ok(need)
+}
+
+/// A launch on this machine: one agent process per patient, each with its
+/// policy and its card's uniforms, and the auctioneer.
+pub fn check_launch(file: &Path, scenario: &Scenario, point: SweepPoint) -> Result<u64, FlagError> {
+    let limit = MemoryLimit::of_this_machine()?;
+    let p = point.point;
+    let per_agent = Policy::bytes(p.pathway_length, point.horizon)
+        .saturating_add(8 * u64::from(point.horizon))
+        .saturating_add(AGENT_PROCESS_BYTES);
+    let need = u64::from(p.patients)
+        .saturating_mul(per_agent)
+        .saturating_add(2 * PROCESS_BYTES);
+    limit.check(
+        &fields(file, scenario, point),
+        need,
+        &format!(
+            "{} agent processes x {} each: its policy, its uniforms and {} of process",
+            p.patients,
+            net::human(per_agent),
+            net::human(AGENT_PROCESS_BYTES)
+        ),
+    )?;
+    Ok(need)
+}
+
+/// `scenario deploy`: every card in memory and on disk, its uniforms as
+/// numbers and as text (about 30 bytes each in JSON).
+pub fn check_deploy(file: &Path, scenario: &Scenario, point: SweepPoint) -> Result<u64, FlagError> {
+    let limit = MemoryLimit::of_this_machine()?;
+    let per_card = 40 * u64::from(point.horizon) + 4 * PATIENT_BYTES;
+    let need = u64::from(point.point.patients)
+        .saturating_mul(per_card)
+        .saturating_add(PROCESS_BYTES);
+    limit.check(
+        &fields(file, scenario, point),
+        need,
+        &format!(
+            "{} cards x {} steps of health uniforms",
+            point.point.patients, point.horizon
+        ),
+    )?;
+    Ok(need)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_policy_is_three_tables_of_every_state_and_step() {
+        // K = 4: 9 resource states, 27 states; horizon 100: V has 101
+        // layers, the regret and Q 100 each.
+        assert_eq!(Policy::bytes(4, 100), 8 * 27 * 301);
+        let point = SweepPoint::new(3000, 4, 4, 4, 30_000);
+        // The example: about 58 GB of policy tables.
+        let gb = population_bytes(point) as f64 / 1e9;
+        assert!((58.0..59.0).contains(&gb), "{gb}");
+    }
+}

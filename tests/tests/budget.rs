@@ -1,0 +1,217 @@
+//! Issue 11, item 10: work that cannot fit is refused before it starts,
+//! with one line naming the fields and the estimate, and the estimate is
+//! the memory a run really takes.
+
+use crate::support::{bin, root, scenario_file, stderr};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn scenario_text(patients: u32, horizon: &str) -> String {
+    format!(
+        "name = \"budget\"\npatients = {patients}\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = {horizon}\ndraws = 1\ntrials = 1\nmechanisms = [\"regret-iterative\"]\nseed = 1\n"
+    )
+}
+
+/// "needs about 534.8 MiB" in bytes.
+fn estimate(err: &str) -> f64 {
+    let rest = err.split("needs about ").nth(1).expect("an estimate");
+    let mut words = rest.split_whitespace();
+    let v: f64 = words.next().and_then(|v| v.parse().ok()).expect("a number");
+    let unit = match words.next() {
+        Some("KiB") => 1024.0,
+        Some("MiB") => 1024.0 * 1024.0,
+        Some("GiB") => 1024.0 * 1024.0 * 1024.0,
+        other => panic!("unit {other:?}"),
+    };
+    v * unit
+}
+
+#[test]
+fn a_run_that_cannot_fit_is_refused_at_once_naming_the_fields() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // The issue's example: about 58 GB of policy tables on a 24 GiB machine;
+    // and a million patients, which used to sit silent.
+    for (patients, word) in [(3000, "GiB"), (1_000_000, "PiB")] {
+        let file = scenario_file(&dir, "big.toml", &scenario_text(patients, "\"10N\""));
+        for args in [
+            vec!["run", file.to_str().expect("utf-8")],
+            vec![
+                "simulate",
+                file.to_str().expect("utf-8"),
+                "--patients",
+                &patients.to_string(),
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+            ],
+        ] {
+            let started = Instant::now();
+            let out = Command::new(bin("scenario"))
+                .args(&args)
+                .env_remove("AUCMDP_MEMORY_LIMIT")
+                .output()
+                .expect("runs");
+            let err = stderr(&out);
+            assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+            assert!(
+                started.elapsed() < Duration::from_secs(60),
+                "refused before any work"
+            );
+            for needed in [
+                format!("fields `patients` = {patients}"),
+                "`horizon` = 10N".to_string(),
+                format!("{word} of memory"),
+                "AUCMDP_MEMORY_LIMIT".to_string(),
+            ] {
+                assert!(err.contains(&needed), "{needed}: {err}");
+            }
+            assert_eq!(err.lines().count(), 1, "{err}");
+        }
+    }
+    // A bad override is named.
+    let file = scenario_file(&dir, "small.toml", &scenario_text(4, "40"));
+    let out = Command::new(bin("scenario"))
+        .args(["run", file.to_str().expect("utf-8")])
+        .env("AUCMDP_MEMORY_LIMIT", "lots")
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("AUCMDP_MEMORY_LIMIT: \"lots\""),
+        "{}",
+        stderr(&out)
+    );
+}
+
+/// The estimate against the measured peak (`VmHWM`, polled) of a trial that
+/// fits: 40 patients over 20000 steps, about half a GiB of policies.
+#[test]
+fn the_estimate_is_the_measured_peak() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = scenario_file(&dir, "mid.toml", &scenario_text(40, "20000"));
+    let file = file.to_str().expect("utf-8");
+    let args = [
+        "simulate",
+        file,
+        "--patients",
+        "40",
+        "--mechanism",
+        "regret-iterative",
+        "--draw",
+        "0",
+        "--trial",
+        "0",
+        "--json",
+    ];
+    // The estimate, as the refusal under a tiny limit states it.
+    let refused = Command::new(bin("scenario"))
+        .args(args)
+        .env("AUCMDP_MEMORY_LIMIT", "1K")
+        .output()
+        .expect("runs");
+    assert_eq!(refused.status.code(), Some(2));
+    let estimated = estimate(&stderr(&refused));
+    let mut child = Command::new(bin("scenario"))
+        .args(args)
+        .env_remove("AUCMDP_MEMORY_LIMIT")
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("runs");
+    let mut peak_kib = 0u64;
+    let status = loop {
+        if let Ok(status) = std::fs::read_to_string(format!("/proc/{}/status", child.id())) {
+            if let Some(kib) = status
+                .lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|k| k.parse::<u64>().ok())
+            {
+                peak_kib = peak_kib.max(kib);
+            }
+        }
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            break status;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    assert!(status.success());
+    let measured = (peak_kib * 1024) as f64;
+    let ratio = measured / estimated;
+    assert!(
+        (0.75..=1.25).contains(&ratio),
+        "measured peak {measured} B against the estimate {estimated} B: {ratio:.3}"
+    );
+}
+
+#[test]
+fn an_agent_and_the_auctioneer_refuse_what_cannot_fit() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = Command::new(bin("scenario"))
+        .arg("deploy")
+        .arg(root().join("scenarios/demo.toml"))
+        .args([
+            "--patients",
+            "4",
+            "--mechanism",
+            "fcfs",
+            "--draw",
+            "0",
+            "--trial",
+            "0",
+        ])
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .expect("deploy runs");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let card = dir.path().join("patient-0.json");
+    let out = Command::new(bin("agent"))
+        .arg("--card")
+        .arg(&card)
+        .args(["--insecure", "--connect", "tcp/127.0.0.1:1"])
+        .env("AUCMDP_MEMORY_LIMIT", "1K")
+        .output()
+        .expect("runs");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("field `ward.horizon` = 40") && err.contains("needs about"),
+        "{err}"
+    );
+    let out = Command::new(bin("auctioneer"))
+        .arg("--ward")
+        .arg(dir.path().join("ward.json"))
+        .args(["--insecure", "--listen", "tcp/127.0.0.1:1"])
+        .env("AUCMDP_MEMORY_LIMIT", "1")
+        .output()
+        .expect("runs");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("fields `horizon` = 40") && err.contains("AUCMDP_MEMORY_LIMIT"),
+        "{err}"
+    );
+    // A launch counts one agent process per patient.
+    let out = Command::new(bin("scenario"))
+        .arg("launch")
+        .arg(root().join("scenarios/demo.toml"))
+        .args([
+            "--patients",
+            "10",
+            "--mechanism",
+            "fcfs",
+            "--draw",
+            "0",
+            "--trial",
+            "0",
+        ])
+        .env("AUCMDP_MEMORY_LIMIT", "100M")
+        .output()
+        .expect("runs");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("10 agent processes"), "{err}");
+}
