@@ -8,7 +8,7 @@ use crate::card::PatientCard;
 use crate::model::PatientModel;
 use crate::patient::Patient;
 use crate::solver::Policy;
-use protocol::wire::{Allocation, Announce, Answer, Report};
+use protocol::wire::{Allocation, Announce, Answer, History, Report};
 use protocol::PatientId;
 
 /// What a message asks the process to do.
@@ -121,28 +121,56 @@ impl AgentMachine {
         if !self.current(al.step)? {
             return Ok(Reply::Stale { step: al.step });
         }
-        let Some(&u) = self.uniforms.get(al.step as usize) else {
+        let id = self.patient.id;
+        let granted = al.grants.iter().any(|g| g.patient == id);
+        Ok(match self.apply(granted)? {
+            Some(report) => Reply::Send(report),
+            None => Reply::Quiet,
+        })
+    }
+
+    /// Moves the patient through step `next_step`; its report, unless it
+    /// was already discharged.
+    fn apply(&mut self, granted: bool) -> Result<Option<Report>, MachineError> {
+        let step = self.next_step;
+        let Some(&u) = self.uniforms.get(step as usize) else {
             return Err(MachineError::PastHorizon {
-                step: al.step,
+                step,
                 horizon: self.uniforms.len() as u32,
             });
         };
-        let id = self.patient.id;
-        let granted = al.grants.iter().any(|g| g.patient == id);
         let was_discharged = self.patient.discharged;
         let outcome = self.patient.step(&self.model, granted, u);
         self.total_reward += outcome.reward;
         self.next_step += 1;
-        if was_discharged {
-            return Ok(Reply::Quiet);
-        }
-        Ok(Reply::Send(Report {
-            patient: id,
-            step: al.step,
+        Ok((!was_discharged).then_some(Report {
+            patient: self.patient.id,
+            step,
             reward: outcome.reward,
             health: outcome.health,
             discharged: outcome.discharged,
         }))
+    }
+
+    /// Brings the patient to where the auctioneer's log stands: the steps
+    /// it did not hear (it was away, or restarted, or the auctioneer was)
+    /// are applied with the grants the log holds, exactly as the simulator
+    /// applies them (the health stream is the card's, step by step). A
+    /// patient ahead of the log (which a write-ahead log never lets happen)
+    /// is rebuilt from its card first. Returns the reports of the steps
+    /// applied here, for the statistics.
+    pub fn sync(&mut self, history: &History) -> Result<Vec<Report>, MachineError> {
+        if history.logged < self.next_step {
+            self.patient = Patient::admit(self.patient.id);
+            self.next_step = 0;
+            self.total_reward = 0.0;
+        }
+        let mut reports = Vec::new();
+        while self.next_step < history.logged {
+            let granted = history.granted(self.next_step);
+            reports.extend(self.apply(granted)?);
+        }
+        Ok(reports)
     }
 }
 
@@ -276,5 +304,53 @@ mod tests {
                 horizon: 3
             })
         );
+    }
+
+    #[test]
+    fn a_patient_that_missed_steps_catches_up_from_the_log_as_if_it_had_heard_them() {
+        let grants = |granted: bool| {
+            if granted {
+                vec![Grant {
+                    patient: 1,
+                    resource: 0,
+                }]
+            } else {
+                vec![]
+            }
+        };
+        // Heard every step: granted in step 0 only.
+        let mut heard = machine();
+        let mut reports = Vec::new();
+        for (t, g) in [(0, true), (1, false), (2, false)] {
+            if let Ok(Reply::Send(r)) = heard.allocation(&Allocation {
+                step: t,
+                grants: grants(g),
+            }) {
+                reports.push(r);
+            }
+        }
+        // Heard step 0, then was away: the log gives steps 1 and 2.
+        let history = History::new(3, [0]);
+        let mut away = machine();
+        let _ = away.allocation(&Allocation {
+            step: 0,
+            grants: grants(true),
+        });
+        let caught_up = away.sync(&history).expect("within the horizon");
+        assert_eq!(caught_up, reports[1..].to_vec());
+        assert_eq!(away.steps(), 3);
+        assert_eq!(away.total_reward(), heard.total_reward());
+        // A restarted process (from its card) replays all three steps.
+        let mut restarted = machine();
+        assert_eq!(restarted.sync(&history), Ok(reports.clone()));
+        assert_eq!(restarted.total_reward(), heard.total_reward());
+        // Ahead of the log: rebuilt from the card, then caught up.
+        let mut ahead = machine();
+        let _ = ahead.sync(&History::new(3, []));
+        assert_eq!(ahead.sync(&History::new(1, [0])), Ok(reports[..1].to_vec()));
+        assert_eq!(ahead.steps(), 1);
+        // A history is a bitmap of exactly its steps.
+        assert!(history.granted(0) && !history.granted(1) && !history.granted(7));
+        assert!(history.is_well_formed());
     }
 }

@@ -24,6 +24,11 @@ struct Cli {
     /// Seconds to wait for the auctioneer's next message before giving up.
     #[arg(long, value_name = "SECONDS", default_value_t = 300)]
     idle_timeout: u64,
+    /// Milliseconds the auctioneer may be away (its liveliness token gone:
+    /// a restart, a router restart) before this agent gives up; when it
+    /// comes back, the agent catches up from its log.
+    #[arg(long, value_name = "MS", default_value_t = 30_000)]
+    grace_ms: u64,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -81,6 +86,7 @@ fn main() -> ExitCode {
         card,
         join_timeout: Duration::from_secs(cli.join_timeout),
         idle_timeout: Duration::from_secs(cli.idle_timeout),
+        grace: Duration::from_millis(cli.grace_ms),
     };
     let runtime = match net::runtime(1) {
         Ok(r) => r,

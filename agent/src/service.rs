@@ -1,7 +1,16 @@
 //! One patient's process on the wire: it registers with the auctioneer on
-//! its own registration key, declares its liveliness token, and then feeds
-//! every announcement and allocation it hears to its [`AgentMachine`],
-//! publishing the answers and reports the machine returns.
+//! its own registration key, brings its state up to the run's log (the
+//! registration's answer carries it: a process restarted mid-run rejoins),
+//! declares its liveliness token, and then feeds every announcement and
+//! allocation it hears to its [`AgentMachine`], publishing the answers and
+//! reports the machine returns.
+//!
+//! When it finds it missed a step (a message of a later step than its own:
+//! the link dropped, the router restarted), or the auctioneer's token comes
+//! back after going away (a restarted auctioneer, a router restart), it
+//! registers again and catches up from the log; messages that come in the
+//! meantime wait in a bounded buffer. An auctioneer away for longer than
+//! the grace period ends the agent with an error.
 //!
 //! What leaves the process: its answers (bids or resignations; for `fcfs`
 //! and `sickest-first` also its public attributes) and its reports. Its
@@ -11,7 +20,9 @@ use crate::card::PatientCard;
 use crate::machine::{AgentMachine, MachineError, Reply};
 use net::{batched_publisher, decode_sample, put_now, Drops};
 use protocol::keys::{Keys, RunId};
-use protocol::wire::{Allocation, Announce, Finish, Message, Register, Registration};
+use protocol::wire::{
+    Allocation, Announce, Finish, History, Message, Register, Registration, Report,
+};
 use protocol::PatientId;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -28,6 +39,9 @@ pub struct AgentConfig {
     pub join_timeout: Duration,
     /// How long to wait for the auctioneer's next message once registered.
     pub idle_timeout: Duration,
+    /// How long the auctioneer may be away (its token gone) before the
+    /// agent gives up.
+    pub grace: Duration,
 }
 
 impl AgentConfig {
@@ -60,8 +74,8 @@ pub enum AgentError {
         claimed: PatientId,
         given: PatientId,
     },
-    #[error("the auctioneer's liveliness token went away before the run finished")]
-    AuctioneerLeft,
+    #[error("the auctioneer's liveliness token went away before the run finished, and did not come back within the grace period ({0:?})")]
+    AuctioneerLeft(Duration),
     #[error("no message from the auctioneer for {0:?}")]
     Idle(Duration),
     #[error(transparent)]
@@ -80,10 +94,18 @@ impl From<anyhow::Error> for AgentError {
 enum Event {
     Finished(Finish),
     Failed(AgentError),
+    /// A message showed that this patient missed a step: catch up.
+    Missed,
     AuctioneerGone,
+    AuctioneerBack,
 }
 
+/// The most messages kept while the agent catches up; past it they are
+/// dropped (and counted), and the agent catches up again.
+const BUFFERED: usize = 4096;
+
 /// A message from the auctioneer's keys that the agent acts on.
+#[derive(Clone)]
 enum Heard {
     Announce(Announce),
     Allocation(Allocation),
@@ -118,11 +140,25 @@ struct Bedside {
     keys: Keys,
     bid_pub: zenoh::pubsub::Publisher<'static>,
     report_pub: zenoh::pubsub::Publisher<'static>,
-    /// Until set, nothing of the run has started for this agent; once
-    /// `done`, it is over and nothing more is done.
-    joined: bool,
+    /// While set, the agent is catching up with the log (at the start, too):
+    /// messages wait in `buffer`. Once `done`, it is over and nothing more
+    /// is done.
+    syncing: bool,
+    buffer: std::collections::VecDeque<Heard>,
+    /// Every report of the run, in step order: after an outage the recent
+    /// ones are published again, for whoever missed them (a report
+    /// published while the router was down reached nobody).
+    sent: Vec<Report>,
     done: bool,
     last_heard: Instant,
+}
+
+/// How catching up went.
+enum Caught {
+    Up,
+    /// Another gap showed while the buffered messages were applied.
+    Again,
+    Finished(Finish),
 }
 
 impl Bedside {
@@ -140,7 +176,10 @@ impl Bedside {
                 ),
             },
             Heard::Allocation(al) => match self.machine.allocation(&al)? {
-                Reply::Send(report) => put_now(&self.report_pub, &Message::Report(report))?,
+                Reply::Send(report) => {
+                    put_now(&self.report_pub, &Message::Report(report.clone()))?;
+                    self.sent.push(report);
+                }
                 Reply::Quiet => {}
                 Reply::Stale { step } => drops.ignore(
                     &self.keys.alloc(),
@@ -182,12 +221,26 @@ async fn listen(
                 Err(e) => return d.reject(&k, e),
             };
             let mut bedside = lock(&b);
-            if !bedside.joined || bedside.done {
-                return d.ignore(&k, "a message before joining or after the end");
+            if bedside.done {
+                return d.ignore(&k, "a message after the end");
             }
+            if bedside.syncing {
+                if bedside.buffer.len() >= BUFFERED {
+                    return d.ignore(&k, "a message while catching up, past the buffer");
+                }
+                bedside.buffer.push_back(message);
+                return;
+            }
+            let replay = message.clone();
             let event = match bedside.hear(message, &d) {
                 Ok(None) => return,
                 Ok(Some(f)) => Event::Finished(f),
+                Err(AgentError::Run(MachineError::Missed { .. })) => {
+                    bedside.syncing = true;
+                    bedside.buffer.push_back(replay);
+                    let _ = t.send(Event::Missed);
+                    return;
+                }
                 Err(e) => Event::Failed(e),
             };
             bedside.done = true;
@@ -207,7 +260,9 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         keys: keys.clone(),
         bid_pub: batched_publisher(session, keys.bid(id)).await?,
         report_pub: batched_publisher(session, keys.report(id)).await?,
-        joined: false,
+        syncing: true,
+        buffer: Default::default(),
+        sent: Vec::new(),
         done: false,
         last_heard: Instant::now(),
     }));
@@ -230,20 +285,34 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         .liveliness()
         .declare_subscriber(keys.auctioneer_token())
         .callback(move |sample| {
-            if sample.kind() == SampleKind::Delete {
-                let _ = t.send(Event::AuctioneerGone);
-            }
+            let _ = t.send(match sample.kind() {
+                SampleKind::Delete => Event::AuctioneerGone,
+                SampleKind::Put => Event::AuctioneerBack,
+            });
         })
         .await
         .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.auctioneer_token()))?;
     drop(tx);
 
-    register(session, &keys, config, &drops).await?;
+    let nonce: u64 = rand::random();
+    let mut finished = None;
+    match catch_up(
+        session,
+        &keys,
+        config,
+        &drops,
+        nonce,
+        &shared,
+        config.join_timeout,
+        None,
+    )
+    .await?
     {
-        let mut bedside = lock(&shared);
-        bedside.joined = true;
-        bedside.last_heard = Instant::now();
+        Caught::Up => {}
+        Caught::Again => lock(&shared).syncing = true,
+        Caught::Finished(f) => finished = Some(f),
     }
+    let mut pending_gap = lock(&shared).syncing;
     let _token = session
         .liveliness()
         .declare_token(keys.agent_token(id))
@@ -251,15 +320,71 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.agent_token(id)))?;
     tracing::info!("patient {id} joined run {}", config.run());
 
+    let mut auctioneer_gone: Option<Instant> = None;
+    // After an outage: publish the reports again from this step.
+    let mut republish: Option<u32> = None;
     let outcome = loop {
-        match tokio::time::timeout(Duration::from_millis(500), rx.recv()).await {
-            Ok(Some(Event::Finished(f))) => {
-                tracing::info!("patient {id}: run finished after {} steps", f.steps);
-                break Ok(());
+        if let Some(f) = finished.take() {
+            tracing::info!("patient {id}: run finished after {} steps", f.steps);
+            break Ok(());
+        }
+        if pending_gap && auctioneer_gone.is_none() {
+            pending_gap = false;
+            let again = republish.take();
+            match catch_up(
+                session,
+                &keys,
+                config,
+                &drops,
+                nonce,
+                &shared,
+                config.grace,
+                again,
+            )
+            .await
+            {
+                Ok(Caught::Up) => {}
+                Ok(Caught::Again) => {
+                    pending_gap = true;
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+                Ok(Caught::Finished(f)) => {
+                    finished = Some(f);
+                    continue;
+                }
+                Err(e) => break Err(e),
             }
+        }
+        match tokio::time::timeout(Duration::from_millis(500), rx.recv()).await {
+            Ok(Some(Event::Finished(f))) => finished = Some(f),
             Ok(Some(Event::Failed(e))) => break Err(e),
-            Ok(Some(Event::AuctioneerGone)) | Ok(None) => break Err(AgentError::AuctioneerLeft),
+            Ok(Some(Event::Missed)) => {
+                tracing::warn!("patient {id} missed a step: catching up from the log");
+                pending_gap = true;
+            }
+            Ok(Some(Event::AuctioneerGone)) => {
+                tracing::warn!(
+                    "patient {id}: the auctioneer went away; waiting for it for at most {:?}",
+                    config.grace
+                );
+                auctioneer_gone.get_or_insert_with(Instant::now);
+                // Reports in flight when the link went may be lost too.
+                let steps = lock(&shared).machine.steps();
+                republish = Some(republish.map_or(steps, |r| r.min(steps)).saturating_sub(2));
+            }
+            Ok(Some(Event::AuctioneerBack)) => {
+                if auctioneer_gone.take().is_some() {
+                    tracing::info!("patient {id}: the auctioneer is back: catching up");
+                    lock(&shared).syncing = true;
+                    pending_gap = true;
+                }
+            }
+            Ok(None) => break Err(AgentError::AuctioneerLeft(config.grace)),
             Err(_) => {
+                if auctioneer_gone.is_some_and(|at| at.elapsed() > config.grace) {
+                    break Err(AgentError::AuctioneerLeft(config.grace));
+                }
                 // Until the auctioneer's first message, the run may still
                 // be waiting for other agents to join: allow for that too.
                 let (elapsed, heard) = {
@@ -271,7 +396,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                 } else {
                     config.idle_timeout + config.join_timeout
                 };
-                if elapsed > limit {
+                if auctioneer_gone.is_none() && elapsed > limit {
                     break Err(AgentError::Idle(limit));
                 }
             }
@@ -290,16 +415,76 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     })
 }
 
+/// Registers (again) and brings the patient up to the log: the steps the
+/// registration's history holds that the machine has not applied, with
+/// their reports republished for the statistics; then the messages that
+/// came meanwhile, in order.
+async fn catch_up(
+    session: &Session,
+    keys: &Keys,
+    config: &AgentConfig,
+    drops: &Drops,
+    nonce: u64,
+    shared: &Shared,
+    patience: Duration,
+    republish: Option<u32>,
+) -> Result<Caught, AgentError> {
+    lock(shared).syncing = true;
+    let history = register(session, keys, config, drops, nonce, patience).await?;
+    let mut bedside = lock(shared);
+    let from = bedside.machine.steps();
+    let reports = bedside.machine.sync(&history)?;
+    if history.logged != from {
+        tracing::info!(
+            "patient {}: caught up from step {from} to step {} of the log",
+            config.card.patient,
+            history.logged
+        );
+    }
+    bedside.sent.extend(reports);
+    // Again every report since `republish` (the steps around an outage),
+    // which includes those of the steps just caught up.
+    let again = republish.unwrap_or(from);
+    let start = bedside.sent.partition_point(|r| r.step < again);
+    for i in start..bedside.sent.len() {
+        put_now(
+            &bedside.report_pub,
+            &Message::Report(bedside.sent[i].clone()),
+        )?;
+    }
+    bedside.last_heard = Instant::now();
+    while let Some(message) = bedside.buffer.pop_front() {
+        match bedside.hear(message, drops) {
+            Ok(None) => {}
+            Ok(Some(f)) => {
+                bedside.buffer.clear();
+                bedside.syncing = false;
+                bedside.done = true;
+                return Ok(Caught::Finished(f));
+            }
+            Err(AgentError::Run(MachineError::Missed { .. })) => {
+                bedside.buffer.clear();
+                return Ok(Caught::Again);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    bedside.syncing = false;
+    Ok(Caught::Up)
+}
+
 /// Asks the auctioneer, on this patient's own registration key, to admit
-/// it, until it answers or the join timeout passes.
+/// it, until it answers or `patience` passes; the answer carries what the
+/// log holds of this patient.
 async fn register(
     session: &Session,
     keys: &Keys,
     config: &AgentConfig,
     drops: &Drops,
-) -> Result<(), AgentError> {
+    nonce: u64,
+    patience: Duration,
+) -> Result<History, AgentError> {
     let claimed = config.card.patient;
-    let nonce: u64 = rand::random();
     let request = Message::Register(Register {
         claim: claimed,
         nonce,
@@ -307,7 +492,7 @@ async fn register(
     });
     let bytes = net::encode(&request)?;
     let key = keys.register(claimed);
-    let deadline = tokio::time::Instant::now() + config.join_timeout;
+    let deadline = tokio::time::Instant::now() + patience;
     loop {
         let replies = session
             .get(&key)
@@ -324,14 +509,14 @@ async fn register(
                 continue;
             };
             match decode_sample(sample) {
-                Ok(Message::Registration(Registration::Accepted { patient })) => {
+                Ok(Message::Registration(Registration::Accepted { patient, history })) => {
                     if patient != claimed {
                         return Err(AgentError::WrongPatient {
                             claimed,
                             given: patient,
                         });
                     }
-                    return Ok(());
+                    return Ok(history);
                 }
                 Ok(Message::Registration(Registration::Refused { reason })) => {
                     return Err(AgentError::Refused(reason));
@@ -346,7 +531,7 @@ async fn register(
         if tokio::time::Instant::now() >= deadline {
             return Err(AgentError::NoAuctioneer {
                 key,
-                seconds: config.join_timeout.as_secs(),
+                seconds: patience.as_secs(),
             });
         }
         tokio::time::sleep(Duration::from_millis(200)).await;

@@ -13,7 +13,11 @@
 //! - [`rounds`]: one networked step's rounds as a state machine
 //!   ([`rounds::StepMachine`]): answers in, the next announcement or the
 //!   allocation out, tested against [`Allocator`].
-//! - [`registry`]: which agent holds which patient index.
+//! - [`registry`]: which agent holds which patient index, and who may
+//!   come back.
+//! - [`journal`]: the write-ahead log's records, and the parser that reads
+//!   a log back for a restarted auctioneer, `scenario launch` and
+//!   `scenario replay`.
 //!
 //! The process (zenoh, tokio, the log file):
 //!
@@ -27,6 +31,7 @@
 //! arrival (the smaller patient id).
 
 pub mod iterative;
+pub mod journal;
 pub mod mechanism;
 pub mod registry;
 pub mod rounds;

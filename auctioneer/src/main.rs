@@ -42,6 +42,11 @@ struct Cli {
     /// Do not start before the statistics collector's token is seen.
     #[arg(long)]
     wait_collector: bool,
+    /// Milliseconds a patient whose liveliness token went away stays in the
+    /// run (absent, resigned) before it is out for good; on a resume, how
+    /// long to wait for the agents to register again.
+    #[arg(long, value_name = "MS", default_value_t = 30_000)]
+    grace_ms: u64,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -128,7 +133,11 @@ fn main() -> ExitCode {
         pace: Duration::from_millis(cli.pace_ms),
         wait_collector: cli.wait_collector,
         log: cli.log,
+        grace: Duration::from_millis(cli.grace_ms),
     };
+    if let Err(e) = service::check_log(&config) {
+        return input(e.to_string());
+    }
     let runtime = match net::runtime(2) {
         Ok(r) => r,
         Err(e) => {
@@ -148,17 +157,35 @@ fn main() -> ExitCode {
                 "{}",
                 serde_json::json!({
                     "steps": summary.steps,
+                    "resumed_at": summary.resumed_at,
                     "grants": summary.allocations.len(),
                     "departed": summary.departed,
                     "dropped": summary.dropped,
                     "ignored": summary.ignored,
+                    "complete": summary.complete,
+                    "reason": summary.reason,
                 })
             );
-            ExitCode::SUCCESS
+            if summary.complete {
+                ExitCode::SUCCESS
+            } else {
+                eprintln!(
+                    "error: the run could not complete: {}",
+                    summary.reason.as_deref().unwrap_or("unknown")
+                );
+                ExitCode::FAILURE
+            }
         }
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            // A log that is not this run's is bad input.
+            let refused = e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref(),
+                    Some(service::AuctioneerError::LogRefused { .. })
+                )
+            });
+            ExitCode::from(if refused { 2 } else { 1 })
         }
     }
 }

@@ -2,56 +2,77 @@
 //! registration. Pure bookkeeping, tested without zenoh; the service's
 //! registration queryable (`aucmdp/<run>/register/<patient>`) asks it.
 
-use protocol::wire::{Register, Registration, RunCheck};
+use protocol::wire::{Register, RunCheck};
 use protocol::PatientId;
 
-/// Which patient indices are taken, and by which agent (its nonce).
-/// Pure: the service's registration queryable asks it, and the tests do.
+/// Which patient indices are taken, and by which agent (its nonce), and
+/// who may come back. Pure: the service's registration queryable asks it,
+/// and the tests do.
+///
+/// A patient's index is held by the agent that registered it while that
+/// agent's liveliness token is there ([`set_present`](Registry::set_present)).
+/// Once the token is gone (the process was killed, or its link dropped), an
+/// agent with the same card may register again, with a new nonce, and
+/// rejoin; a patient out for good ([`depart`](Registry::depart)) may not.
+/// Only the holder of patient `p`'s credentials can ask on `p`'s key: the
+/// router's access control decides that, not this table.
 #[derive(Clone, Debug)]
 pub struct Registry {
     check: RunCheck,
     owners: Vec<Option<u64>>,
-    /// Once the run starts nobody else can join.
-    closed: bool,
+    present: Vec<bool>,
+    departed: Vec<Option<u32>>,
 }
 
 impl Registry {
     pub fn new(check: RunCheck) -> Registry {
+        let n = check.patients as usize;
         Registry {
             check,
-            owners: vec![None; check.patients as usize],
-            closed: false,
+            owners: vec![None; n],
+            present: vec![false; n],
+            departed: vec![None; n],
         }
     }
 
     /// The answer to one registration, which came on `key_patient`'s
-    /// registration key. The same nonce gets the same answer.
-    pub fn register(&mut self, key_patient: PatientId, request: &Register) -> Registration {
-        let refuse = |reason: String| Registration::Refused { reason };
+    /// registration key: the patient admitted, or why not. The same nonce
+    /// gets the same answer.
+    pub fn register(
+        &mut self,
+        key_patient: PatientId,
+        request: &Register,
+    ) -> Result<PatientId, String> {
         let n = self.owners.len();
         let c = request.claim;
         if c != key_patient {
-            return refuse(format!(
+            return Err(format!(
                 "a claim of patient {c} on patient {key_patient}'s registration key"
             ));
         }
         if c as usize >= n {
-            return refuse(format!(
+            return Err(format!(
                 "patient {c} is out of range: the run has {n} patients (0..{n})"
             ));
         }
         if let Some((field, mine, theirs)) = self.check.mismatch(&request.run) {
-            return refuse(format!(
+            return Err(format!(
                 "the run has {field} {mine}, the agent's card has {field} {theirs}"
             ));
         }
-        match self.owners[c as usize] {
-            Some(nonce) if nonce == request.nonce => Registration::Accepted { patient: c },
-            Some(_) => refuse(format!("patient {c} is taken by another agent")),
-            None if self.closed => refuse(format!("patient {c}: the run has started")),
-            None => {
-                self.owners[c as usize] = Some(request.nonce);
-                Registration::Accepted { patient: c }
+        let i = c as usize;
+        if let Some(step) = self.departed[i] {
+            return Err(format!(
+                "patient {c} left the run for good at step {step} (gone for longer than the grace period)"
+            ));
+        }
+        match self.owners[i] {
+            Some(nonce) if nonce == request.nonce => Ok(c),
+            Some(_) if self.present[i] => Err(format!("patient {c} is taken by another agent")),
+            // Free, or its holder's token is gone: a restart rejoins.
+            _ => {
+                self.owners[i] = Some(request.nonce);
+                Ok(c)
             }
         }
     }
@@ -62,8 +83,18 @@ impl Registry {
             .is_some_and(|o| o.is_some())
     }
 
-    pub fn close(&mut self) {
-        self.closed = true;
+    /// Whether `patient`'s liveliness token is there.
+    pub fn set_present(&mut self, patient: PatientId, present: bool) {
+        if let Some(p) = self.present.get_mut(patient as usize) {
+            *p = present;
+        }
+    }
+
+    /// `patient` is out for good since `step`: it may not register again.
+    pub fn depart(&mut self, patient: PatientId, step: u32) {
+        if let Some(d) = self.departed.get_mut(patient as usize) {
+            d.get_or_insert(step);
+        }
     }
 }
 
@@ -87,21 +118,18 @@ mod tests {
         }
     }
 
-    fn accepted(patient: PatientId) -> Registration {
-        Registration::Accepted { patient }
-    }
-
-    fn refused_with(r: &Registration, word: &str) -> bool {
-        matches!(r, Registration::Refused { reason } if reason.contains(word))
+    fn refused_with(r: &Result<PatientId, String>, word: &str) -> bool {
+        matches!(r, Err(reason) if reason.contains(word))
     }
 
     #[test]
     fn registration_refuses_a_taken_index_and_repeats_its_answer() {
         let mut reg = Registry::new(CHECK);
-        assert_eq!(reg.register(1, &request(1, 10)), accepted(1));
+        assert_eq!(reg.register(1, &request(1, 10)), Ok(1));
         // The same agent asking again (a lost reply) gets the same answer.
-        assert_eq!(reg.register(1, &request(1, 10)), accepted(1));
+        assert_eq!(reg.register(1, &request(1, 10)), Ok(1));
         assert!(reg.is_registered(1) && !reg.is_registered(0));
+        reg.set_present(1, true);
         let cases: &[(PatientId, Register, &str)] = &[
             (1, request(1, 11), "patient 1 is taken"),
             (3, request(3, 12), "out of range"),
@@ -127,12 +155,21 @@ mod tests {
             &reg.register(0, &other),
             "ward digest sha256:0101"
         ));
-        assert_eq!(reg.register(0, &request(0, 17)), accepted(0));
-        let mut reg = Registry::new(CHECK);
-        assert_eq!(reg.register(2, &request(2, 1)), accepted(2));
-        reg.close();
-        assert!(refused_with(&reg.register(0, &request(0, 1)), "started"));
-        // A registered agent asking again after the start is answered.
-        assert_eq!(reg.register(2, &request(2, 1)), accepted(2));
+        assert_eq!(reg.register(0, &request(0, 17)), Ok(0));
+        // A holder whose token is there keeps its index; once its token is
+        // gone, an agent with the same card (a new nonce) rejoins.
+        reg.set_present(0, true);
+        assert!(refused_with(&reg.register(0, &request(0, 18)), "taken"));
+        reg.set_present(0, false);
+        assert_eq!(reg.register(0, &request(0, 18)), Ok(0));
+        // The old holder, back with its nonce, has lost the index.
+        reg.set_present(0, true);
+        assert!(refused_with(&reg.register(0, &request(0, 17)), "taken"));
+        // Out for good: nobody comes back as patient 2, not even its agent.
+        reg.depart(2, 7);
+        assert!(refused_with(
+            &reg.register(2, &request(2, 1)),
+            "patient 2 left the run for good at step 7"
+        ));
     }
 }

@@ -234,6 +234,8 @@ impl StepMachine {
         self.step = step;
         self.round = 0;
         self.free = (0..self.m as ResourceId).collect();
+        // Withdrawals last one step: the service's roster keeps who is out.
+        self.departed.iter_mut().for_each(|d| *d = false);
         let waiting = active
             .into_iter()
             .filter(|&p| !self.is_departed(p))
@@ -300,9 +302,16 @@ impl StepMachine {
         self.book.give_up(patient);
     }
 
-    /// `patient` is out for good (its liveliness token went away): no
-    /// round waits for it again, and it is granted nothing, not even what
-    /// it won earlier in this step.
+    /// Whether `patient`'s answer to the open round has been accepted.
+    pub fn has_answered(&self, patient: PatientId) -> bool {
+        !self.done && self.book.answered.contains(&patient)
+    }
+
+    /// `patient` leaves the step (its liveliness token went away): no round
+    /// of this step waits for it again, and the step grants it nothing, not
+    /// even what it won in an earlier round. An answer it already gave to
+    /// the open round still counts in that round's resolution. The next
+    /// [`start`](Self::start) forgets it: the caller decides who takes part.
     pub fn depart(&mut self, patient: PatientId) {
         if let Some(d) = self.departed.get_mut(patient as usize) {
             *d = true;
@@ -644,8 +653,11 @@ mod tests {
                 grants: vec![]
             })
         );
-        // Nor is it waited for in later steps.
+        // A withdrawal lasts the step: who takes part in the next one is
+        // the caller's (the service's roster) to say.
         machine.start(4, [0, 1].into_iter().collect());
+        assert_eq!(machine.waiting(), vec![0, 1]);
+        machine.start(5, [0].into_iter().collect());
         assert_eq!(machine.waiting(), vec![0]);
     }
 

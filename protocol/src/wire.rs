@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 /// The version every encoded message starts with. A process drops a message
 /// of any other version. Bump it whenever a message below changes shape.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// What the auctioneer asks of the agents in a round.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -135,8 +135,57 @@ pub struct Register {
 /// The auctioneer's reply to a [`Register`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Registration {
-    Accepted { patient: PatientId },
-    Refused { reason: String },
+    /// Admitted, with what the run has logged so far, so that an agent that
+    /// joins late (a restart, a rejoin after a lost link, a restarted
+    /// auctioneer) can bring its state up to the run's.
+    Accepted {
+        patient: PatientId,
+        history: History,
+    },
+    Refused {
+        reason: String,
+    },
+}
+
+/// What the auctioneer's log holds of one patient: how many steps are
+/// logged (and so published or about to be: a step is logged before it is
+/// published), and in which of them the patient was granted a resource,
+/// as a bitmap (bit `t % 8` of byte `t / 8`), so that a ward of 100,000
+/// steps fits in 12.5 kB. An agent replays its card's dynamics over these
+/// steps to recover its state: its health stream is a function of its card
+/// and the step.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct History {
+    /// Steps `0..logged` are in the log.
+    pub logged: u32,
+    pub granted: Vec<u8>,
+}
+
+impl History {
+    /// A history of `logged` steps with grants in `steps`.
+    pub fn new(logged: u32, steps: impl IntoIterator<Item = u32>) -> History {
+        let mut granted = vec![0u8; (logged as usize).div_ceil(8)];
+        for t in steps {
+            if t < logged {
+                granted[(t / 8) as usize] |= 1 << (t % 8);
+            }
+        }
+        History { logged, granted }
+    }
+
+    /// Whether the patient was granted a resource in step `t`.
+    pub fn granted(&self, t: u32) -> bool {
+        t < self.logged
+            && self
+                .granted
+                .get((t / 8) as usize)
+                .is_some_and(|b| b & (1 << (t % 8)) != 0)
+    }
+
+    /// The bitmap is exactly as long as `logged` needs.
+    pub fn is_well_formed(&self) -> bool {
+        self.granted.len() == (self.logged as usize).div_ceil(8)
+    }
 }
 
 /// Every message of the protocol.
@@ -192,6 +241,15 @@ impl Message {
                 Ok(())
             }
             Message::Report(r) => finite("reward", r.reward),
+            Message::Registration(Registration::Accepted { history, .. })
+                if !history.is_well_formed() =>
+            {
+                Err(format!(
+                    "a history of {} steps with a bitmap of {} bytes",
+                    history.logged,
+                    history.granted.len()
+                ))
+            }
             _ => Ok(()),
         }
     }

@@ -17,6 +17,7 @@ use crate::simulate::{PatientStep, TrialOutcome};
 use crate::trial::{FlagError, Trial};
 use crate::trust::Role;
 use agent::StepOutcome;
+use auctioneer::journal::Journal;
 use auctioneer::Mechanism;
 use net::{Mode, ZenohArgs};
 use protocol::keys::{Keys, RunId};
@@ -50,6 +51,9 @@ pub struct LaunchConfig {
     pub pace_ms: u64,
     pub round_timeout_ms: u64,
     pub join_timeout_s: u64,
+    /// How long a process may be away before the others give up on it
+    /// (`--grace-ms` of the auctioneer and the agents).
+    pub grace_ms: u64,
     /// The longest the whole run may take before every process is killed.
     pub timeout: Duration,
     /// Sample each process's resident memory while it runs.
@@ -283,6 +287,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         .args(["--pace-ms", &config.pace_ms.to_string()])
         .args(["--round-timeout-ms", &config.round_timeout_ms.to_string()])
         .args(["--join-timeout", &config.join_timeout_s.to_string()])
+        .args(["--grace-ms", &config.grace_ms.to_string()])
         .args(&auctioneer_zenoh);
     procs
         .0
@@ -312,6 +317,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
             .arg(card)
             .args(credentials(&Role::Patient(i as u32)))
             .args(["--join-timeout", &config.join_timeout_s.to_string()])
+            .args(["--grace-ms", &config.grace_ms.to_string()])
             .args(["--connect", &endpoint]);
         procs.0.push(Proc::spawn(format!("agent {i}"), &mut agent)?);
     }
@@ -326,11 +332,18 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         if all_done {
             break;
         }
-        // Agents of a failed auctioneer would wait for their join timeout:
-        // give them a moment to notice, then stop them.
+        // Agents of a failed auctioneer wait for it for their grace period
+        // (through a router apart, it may be restarted, and resume from its
+        // log); as the router itself, it cannot come back to them: give them
+        // a moment to notice, then stop them.
         if procs.0[0].status.is_some_and(|s| !s.success()) {
             let at = *auctioneer_failed_at.get_or_insert_with(Instant::now);
-            if at.elapsed() > Duration::from_secs(3) {
+            let patience = if config.connect.is_some() {
+                Duration::from_millis(config.grace_ms) + Duration::from_secs(5)
+            } else {
+                Duration::from_secs(3)
+            };
+            if at.elapsed() > patience {
                 break;
             }
         }
@@ -357,6 +370,12 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
 
     let text = std::fs::read_to_string(&log).unwrap_or_default();
     let parsed = parse_log(&text);
+    if let Some(e) = &parsed.error {
+        failures.push(format!("the log {}: {e}", log.display()));
+    }
+    if let Some(reason) = &parsed.cut_short {
+        failures.push(format!("the run was cut short: {reason}"));
+    }
     let totals = collector.totals(n, parsed.steps);
     for (p, t) in &totals.gaps {
         if !parsed.departed.iter().any(|(d, _)| d == p) {
@@ -423,54 +442,41 @@ fn summarize(mut failures: Vec<String>) -> Vec<String> {
 pub struct ParsedLog {
     pub allocations: Vec<(u32, Grant)>,
     pub step_micros: Vec<u64>,
+    /// Patients out for good, with the step.
     pub departed: Vec<(PatientId, u32)>,
     pub steps: u32,
     pub finished: bool,
+    /// The finish record says the run could not complete, and why.
+    pub cut_short: Option<String>,
+    /// How many times the auctioneer resumed the run.
+    pub resumes: u32,
+    /// A log that cannot be read back ([`Journal::parse`]'s error).
+    pub error: Option<String>,
 }
 
-/// Reads the auctioneer's JSON-lines log; lines it does not know are skipped.
+/// Reads the auctioneer's write-ahead log with the parser a restarted
+/// auctioneer and `scenario replay` use.
 pub fn parse_log(text: &str) -> ParsedLog {
-    let mut out = ParsedLog::default();
-    for line in text.lines() {
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
-            continue;
-        };
-        let num = |key: &str| v.get(key).and_then(serde_json::Value::as_u64);
-        match v.get("event").and_then(serde_json::Value::as_str) {
-            Some("allocation") => {
-                let step = num("step").unwrap_or(0) as u32;
-                if let Some(grants) = v.get("grants").and_then(serde_json::Value::as_array) {
-                    for g in grants {
-                        let pair = (
-                            g.get(0).and_then(serde_json::Value::as_u64),
-                            g.get(1).and_then(serde_json::Value::as_u64),
-                        );
-                        if let (Some(patient), Some(resource)) = pair {
-                            out.allocations.push((
-                                step,
-                                Grant {
-                                    patient: patient as u32,
-                                    resource: resource as u32,
-                                },
-                            ));
-                        }
-                    }
-                }
-                out.step_micros.push(num("micros").unwrap_or(0));
-            }
-            Some("left") => {
-                if let (Some(p), Some(t)) = (num("patient"), num("step")) {
-                    out.departed.push((p as u32, t as u32));
-                }
-            }
-            Some("finish") => {
-                out.steps = num("steps").unwrap_or(0) as u32;
-                out.finished = true;
-            }
-            _ => {}
-        }
+    match Journal::parse(text) {
+        Err(e) => ParsedLog {
+            error: Some(e.to_string()),
+            ..ParsedLog::default()
+        },
+        Ok(j) => ParsedLog {
+            allocations: j.allocations(),
+            step_micros: j.step_micros(),
+            departed: j.departed(),
+            steps: j.finish.as_ref().map_or(j.logged(), |f| f.steps),
+            finished: j.finish.is_some(),
+            cut_short: j
+                .finish
+                .as_ref()
+                .filter(|f| !f.complete)
+                .map(|f| f.reason.clone().unwrap_or_default()),
+            resumes: j.resumes,
+            error: None,
+        },
     }
-    out
 }
 
 #[cfg(test)]
@@ -479,19 +485,55 @@ mod tests {
 
     #[test]
     fn the_log_gives_allocations_departures_and_steps() {
-        let text = r#"{"event":"start","run":"r"}
-{"event":"allocation","step":0,"grants":[[0,3],[2,1]],"micros":120}
-not json
-{"event":"left","patient":2,"step":1,"round":0}
-{"event":"allocation","step":1,"grants":[],"micros":80}
-{"event":"finish","steps":2}
-"#;
-        let parsed = parse_log(text);
+        use auctioneer::journal::{FinishRecord, Record, StartRecord, StepRecord};
+        let start = StartRecord {
+            format: auctioneer::journal::JOURNAL_FORMAT,
+            run: "r".to_string(),
+            mechanism: "fcfs".to_string(),
+            patients: 3,
+            resources: 4,
+            horizon: 10,
+            pathway_length: 4,
+            ward: "sha256:00".to_string(),
+        };
+        let step = |t: u32, grants: Vec<[u32; 2]>, micros| {
+            Record::Allocation(StepRecord {
+                step: t,
+                grants,
+                micros,
+                ..StepRecord::default()
+            })
+        };
+        let records = [
+            Record::Start(start),
+            step(0, vec![[0, 3], [2, 1]], 120),
+            Record::Absent {
+                patient: 2,
+                step: 1,
+                round: 0,
+            },
+            Record::Departed {
+                patient: 2,
+                step: 1,
+            },
+            step(1, vec![], 80),
+            Record::Finish(FinishRecord {
+                steps: 2,
+                complete: false,
+                reason: Some("why".to_string()),
+                ..FinishRecord::default()
+            }),
+        ];
+        let text: String = records.iter().map(|r| r.to_line() + "\n").collect();
+        let parsed = parse_log(&text);
         let g = |patient, resource| Grant { patient, resource };
         assert_eq!(parsed.allocations, vec![(0, g(0, 3)), (0, g(2, 1))]);
         assert_eq!(parsed.step_micros, vec![120, 80]);
         assert_eq!(parsed.departed, vec![(2, 1)]);
         assert_eq!(parsed.steps, 2);
         assert!(parsed.finished);
+        assert_eq!(parsed.cut_short.as_deref(), Some("why"));
+        let bad = parse_log("not json\n");
+        assert!(bad.error.is_some_and(|e| e.contains("line 1")));
     }
 }

@@ -31,6 +31,9 @@
 //! - [`launch`]: `scenario launch`, one trial as real processes started
 //!   from a deployment.
 //! - [`router`]: `scenario router`, a plain zenoh router.
+//! - [`replay`]: `scenario replay`, a run recomputed from the auctioneer's
+//!   log and the deployment's cards: every step's grants checked against
+//!   the mechanism, and the outcome `simulate` prints.
 
 pub mod bids;
 pub mod budget;
@@ -44,6 +47,7 @@ pub mod mmdp;
 pub mod optimum;
 pub mod plot;
 pub mod population;
+pub mod replay;
 pub mod report;
 pub mod router;
 pub mod simulate;

@@ -74,6 +74,23 @@ enum Command {
     /// DIR/compose.yml (a compose override with one agent service per
     /// patient).
     Deploy(DeployArgs),
+    /// Recompute a run from the auctioneer's log and its deployment's
+    /// cards alone: play every logged step's rounds again with the
+    /// mechanism on the answers the cards give (exit 1 if the log's grants
+    /// differ), and print the document `simulate` prints (for a run without
+    /// faults, exactly `simulate`'s).
+    Replay {
+        /// The auctioneer's JSON-lines log (`launch --log FILE`, or the
+        /// auctioneer's own).
+        log: PathBuf,
+        /// The deployment the run was started from (`scenario deploy --out
+        /// DIR`): DIR/ward.json and DIR/patient-<p>.json.
+        #[arg(long = "deploy", value_name = "DIR")]
+        deployment: PathBuf,
+        /// Print exactly one JSON document (`simulate`'s).
+        #[arg(long)]
+        json: bool,
+    },
     /// Run a plain zenoh router (multicast scouting off) until SIGINT or
     /// SIGTERM, for runs whose processes are its clients.
     Router {
@@ -180,6 +197,11 @@ fn run(cli: Cli) -> Result<()> {
         } => inspect(&file, &size, draw, patient, json),
         Command::Launch(args) => launch(args),
         Command::Deploy(args) => deploy(&args),
+        Command::Replay {
+            log,
+            deployment,
+            json,
+        } => replay(&log, &deployment, json),
         Command::Router { zenoh } => router(&zenoh),
         Command::Optimum { file, json } => optimum(&file, json),
         Command::Allocate {
@@ -505,6 +527,10 @@ struct LaunchArgs {
     /// Seconds the auctioneer waits for every agent to join.
     #[arg(long, value_name = "SECONDS", default_value_t = 120)]
     join_timeout: u64,
+    /// Milliseconds a process may be away (a patient's or the auctioneer's
+    /// liveliness token gone) before the others give up on it.
+    #[arg(long, value_name = "MS", default_value_t = 30_000)]
+    grace_ms: u64,
     /// Seconds the whole run may take before every process is stopped.
     #[arg(long, value_name = "SECONDS", default_value_t = 1800)]
     timeout: u64,
@@ -727,6 +753,7 @@ fn launch(args: LaunchArgs) -> Result<()> {
         pace_ms: args.pace_ms,
         round_timeout_ms: args.round_timeout_ms,
         join_timeout_s: args.join_timeout,
+        grace_ms: args.grace_ms,
         timeout: std::time::Duration::from_secs(args.timeout),
         sample_rss: false,
     };
@@ -792,4 +819,89 @@ fn router(zenoh: &net::ZenohArgs) -> Result<()> {
         .map_err(|e| input(e.to_string()))?;
     let runtime = net::runtime(2).context("starting the runtime")?;
     runtime.block_on(scenario::router::run(zenoh))
+}
+
+fn replay(log: &Path, dir: &Path, json: bool) -> Result<()> {
+    use auctioneer::journal::Journal;
+    use scenario::replay::{ReplayError, Subject};
+    let text = net::read_input(log)?;
+    let journal = Journal::parse(&text)
+        .map_err(|e| InputError::file(log, format!("not an auctioneer's log: {e}")))?;
+    let ward_file = dir.join("ward.json");
+    let ward =
+        net::read_input(&ward_file).and_then(|t| protocol::ward::Ward::parse(&t, &ward_file))?;
+    let card_file = |p: u32| dir.join(scenario::deploy::card_name(p));
+    let cards = (0..ward.patients)
+        .map(|p| {
+            let file = card_file(p);
+            net::read_input(&file).and_then(|t| agent::card::PatientCard::parse(&t, &file))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some((line, bytes)) = journal.torn {
+        eprintln!(
+            "warning: {}: line {line} is torn ({bytes} bytes, no newline; a crash mid-write): dropped, replaying the {} steps before it",
+            log.display(),
+            journal.logged()
+        );
+    }
+    match &journal.finish {
+        None => eprintln!(
+            "note: {}: no finish record (the run was cut off, or is still under way): replaying its {} logged steps",
+            log.display(),
+            journal.logged()
+        ),
+        Some(f) if !f.complete => eprintln!(
+            "note: {}: the run was cut short ({}): replaying its {} logged steps",
+            log.display(),
+            f.reason.as_deref().unwrap_or("no reason given"),
+            journal.logged()
+        ),
+        Some(_) => {}
+    }
+    let replayed = scenario::replay::replay(&journal, &ward, &cards).map_err(|e| match e {
+        ReplayError::Input {
+            subject,
+            field,
+            message,
+        } => {
+            let file = match subject {
+                Subject::Log => log.to_path_buf(),
+                Subject::Ward => ward_file.clone(),
+                Subject::Card(p) => card_file(p),
+            };
+            anyhow::Error::from(InputError::field(&file, field, message))
+        }
+        mismatch @ ReplayError::Mismatch { .. } => anyhow::anyhow!(
+            "{}: the log disagrees with the mechanism: {mismatch}",
+            log.display()
+        ),
+    })?;
+    let outcome = &replayed.outcome;
+    if json {
+        return print_json(&report::simulate_json(
+            replayed.patients,
+            replayed.method,
+            replayed.draw,
+            replayed.trial,
+            outcome,
+        ));
+    }
+    println!(
+        "{}: N = {}, draw {}, trial {}: average reward per patient {:.3}",
+        replayed.method,
+        replayed.patients,
+        replayed.draw,
+        replayed.trial,
+        outcome.average_reward()
+    );
+    for (i, r) in outcome.rewards.iter().enumerate() {
+        println!("  patient {i}: total reward {r}");
+    }
+    for (t, g) in &outcome.allocations {
+        println!(
+            "  step {t}: resource {} to patient {}",
+            g.resource, g.patient
+        );
+    }
+    Ok(())
 }

@@ -159,6 +159,22 @@ impl Router {
         Router { endpoint, process }
     }
 
+    /// A router on `endpoint` (a restart on the same port).
+    fn start_at(endpoint: &str, config: &Path) -> Router {
+        let process = Spawned::new(
+            "scenario router",
+            Command::new(bin("scenario"))
+                .arg("router")
+                .arg("--zenoh-config")
+                .arg(config)
+                .args(["--listen", endpoint]),
+        );
+        Router {
+            endpoint: endpoint.to_string(),
+            process,
+        }
+    }
+
     /// Stops the router and returns what it logged.
     fn stop(self) -> String {
         text(&self.process.kill().stderr)
@@ -789,7 +805,8 @@ fn agent_pid(run: &str, patient: u32) -> Option<u32> {
     None
 }
 
-/// Issue 3, item 8: an agent killed with SIGKILL mid-run. The run finishes,
+/// Issue 3, item 8: an agent killed with SIGKILL mid-run and not restarted:
+/// once away for longer than the grace period it is out for good. The run finishes,
 /// that patient takes no more resources, the log records when it left, and
 /// the launch reports the failed process with a non-zero exit.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -815,7 +832,9 @@ async fn an_agent_killed_mid_run_is_out_for_good() {
             "--log",
             &log_arg,
             "--pace-ms",
-            "40",
+            "100",
+            "--grace-ms",
+            "250",
         ],
     );
     status_until(&session, &keys, Duration::from_secs(120), |s| {
@@ -1529,19 +1548,17 @@ async fn a_frozen_agent_is_resigned_at_the_round_deadline() {
     for a in agents {
         wait_ok(a).await;
     }
-    let log = std::fs::read_to_string(&log).expect("log");
-    let events: Vec<serde_json::Value> = log
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
+    let j = journal(&log);
+    let text = std::fs::read_to_string(&log).expect("log");
     assert!(
-        events
-            .iter()
-            .any(|e| e["event"] == "silent" && e["patient"] == 1),
-        "{log}"
+        j.steps.iter().any(|s| s.silent.iter().any(|x| x[0] == 1)),
+        "{text}"
     );
-    assert!(!events.iter().any(|e| e["event"] == "left"), "{log}");
-    assert!(parse_log(&log).finished);
+    // Not long enough for its token to go: never absent.
+    assert!(records(&log, "absent").is_empty(), "{text}");
+    assert!(j.finish.is_some_and(|f| f.complete));
+    // The checker re-runs every step with the silences the log records.
+    replay(&log, &dep);
 }
 
 /// Counts the samples a subscriber of `key` gets, in the background.
@@ -1864,4 +1881,348 @@ async fn tls_links_carry_the_run_and_refuse_plain_tcp() {
             .is_ok(),
         "the observer connects over TLS"
     );
+}
+
+// Issue 11: nothing lost when a process or the router fails. Each test
+// asserts that what the launch printed is what `scenario replay` recomputes
+// from the log and the cards alone (the checker: it also re-runs every
+// logged step's rounds with the logged participation), that the log holds
+// every step once (`Journal::parse` refuses a step logged twice or a gap),
+// and the exit status.
+
+/// `scenario replay LOG --deploy DIR --json`: the document.
+fn replay(log: &Path, dep: &Deployed) -> serde_json::Value {
+    let out = Command::new(bin("scenario"))
+        .arg("replay")
+        .arg(log)
+        .args(["--deploy", &dep.path(), "--json"])
+        .output()
+        .expect("replay runs");
+    assert!(out.status.success(), "replay: {}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("replay prints one JSON document")
+}
+
+fn assert_launch_is_replay(launched: &Output, log: &Path, dep: &Deployed) -> serde_json::Value {
+    let doc: serde_json::Value = serde_json::from_slice(&launched.stdout).unwrap_or_else(|e| {
+        panic!(
+            "launch printed no document ({e}): {}",
+            text(&launched.stderr)
+        )
+    });
+    let replayed = replay(log, dep);
+    assert_eq!(doc, replayed, "launch against replay");
+    doc
+}
+
+/// The pid of the auctioneer process of the deployment `dep`.
+fn auctioneer_pid(dep: &Deployed) -> Option<u32> {
+    let ward = dep.ward().display().to_string();
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmdline
+            .split(|&b| b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        let is_auctioneer = args.first().is_some_and(|a| a.ends_with("/auctioneer"));
+        let ward_arg = args.windows(2).find(|w| w[0] == "--ward").map(|w| &w[1]);
+        if is_auctioneer
+            && ward_arg
+                .is_some_and(|w| std::fs::canonicalize(w).ok() == std::fs::canonicalize(&ward).ok())
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill")
+        .args([&format!("-{sig}"), &pid.to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(ok.success(), "kill -{sig} {pid}");
+}
+
+fn journal(log: &Path) -> auctioneer::journal::Journal {
+    let text = std::fs::read_to_string(log).expect("the log");
+    auctioneer::journal::Journal::parse(&text).unwrap_or_else(|e| panic!("the log: {e}"))
+}
+
+fn records(log: &Path, event: &str) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(log)
+        .expect("the log")
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["event"] == event)
+        .collect()
+}
+
+/// An agent killed with SIGKILL mid-run and started again from its card:
+/// it registers again (its old token is gone), catches up from the log, and
+/// takes part again; the steps it missed are resignations, as the log says.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_killed_and_restarted_rejoins_the_run() {
+    let dep = deploy("rejoin", 6, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let session = client(&router.endpoint, &dep, "observer").await;
+    let launched = launch(
+        6,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--connect",
+            &router.endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 3
+    })
+    .await;
+    signal(agent_pid(&dep.run, 2).expect("agent 2 runs"), "KILL");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let restarted = agent(&dep, 2, &router.endpoint);
+    let restarted = wait(restarted).await;
+    assert!(restarted.status.success(), "{}", text(&restarted.stderr));
+    let out = wait(launched).await;
+    let err = text(&out.stderr);
+    // The launch's own agent 2 was killed: it says so, and exits 1.
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("agent 2 failed"), "{err}");
+    assert_launch_is_replay(&out, &log, &dep);
+    let j = journal(&log);
+    let finish = j.finish.as_ref().expect("finished");
+    assert!(finish.complete && finish.departed.is_empty(), "{finish:?}");
+    assert_eq!(j.logged(), finish.steps);
+    let away = records(&log, "absent");
+    let back = records(&log, "back");
+    assert!(away.iter().any(|r| r["patient"] == 2), "{away:?}");
+    assert!(back.iter().any(|r| r["patient"] == 2), "{back:?}");
+    // Absent steps are resignations: patient 2 is in no step's `active`
+    // between its absence and its return, and in the steps after it.
+    let (gone, returned) = (
+        away[0]["step"].as_u64().expect("step") as u32,
+        back[0]["step"].as_u64().expect("step") as u32,
+    );
+    assert!(gone < returned, "away at {gone}, back at {returned}");
+    for s in &j.steps {
+        if s.step > gone && s.step < returned {
+            assert!(
+                !s.active.contains(&2) && s.grants.iter().all(|g| g[0] != 2),
+                "step {} took the absent patient",
+                s.step
+            );
+        }
+    }
+    assert!(
+        j.steps
+            .iter()
+            .any(|s| s.step > returned && s.active.contains(&2)),
+        "patient 2 took part again"
+    );
+}
+
+/// The auctioneer killed with SIGKILL mid-run, a torn line left at the end
+/// of its log (a crash in the middle of a write), and the auctioneer
+/// started again with the same ward and log: it drops the torn line and
+/// says so, resumes from the first step the log does not hold, the agents
+/// wait for it and catch up, and the run completes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_auctioneer_killed_and_restarted_resumes_the_run() {
+    let dep = deploy("resume", 6, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let session = client(&router.endpoint, &dep, "observer").await;
+    let launched = launch(
+        6,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--connect",
+            &router.endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 5
+    })
+    .await;
+    signal(auctioneer_pid(&dep).expect("the auctioneer runs"), "KILL");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let before = journal(&log);
+    assert!(before.finish.is_none() && before.logged() >= 5);
+    // A torn last line.
+    {
+        use std::io::Write;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&log)
+            .expect("open the log");
+        f.write_all(b"{\"event\":\"allocation\",\"step\":")
+            .expect("tear");
+    }
+    // Another run's log is refused, and the log is left as it was.
+    let other = deploy("resume-other", 6, "regret-iterative", 0, 0);
+    let refused = wait(auctioneer(
+        &other,
+        &log,
+        &["--connect", &router.endpoint],
+        &[],
+    ))
+    .await;
+    assert_eq!(refused.status.code(), Some(2), "{}", text(&refused.stderr));
+    assert!(
+        text(&refused.stderr).contains("the log is of another run"),
+        "{}",
+        text(&refused.stderr)
+    );
+    let resumed = auctioneer(
+        &dep,
+        &log,
+        &["--connect", &router.endpoint],
+        &[
+            "--wait-collector",
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    let resumed = wait(resumed).await;
+    let err = text(&resumed.stderr);
+    assert!(resumed.status.success(), "{err}");
+    assert!(err.contains("dropping a torn last line"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&resumed.stdout).expect("the auctioneer's summary");
+    assert_eq!(summary["resumed_at"], before.logged());
+    assert_eq!(summary["complete"], true);
+    let out = wait(launched).await;
+    // The launch's own auctioneer was killed: it says so, and exits 1; its
+    // agents finished the run with the resumed one.
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the auctioneer failed"), "{err}");
+    assert!(!err.contains("agent 0 failed"), "{err}");
+    let doc = assert_launch_is_replay(&out, &log, &dep);
+    let j = journal(&log);
+    assert_eq!(j.resumes, 1);
+    assert!(j.finish.as_ref().is_some_and(|f| f.complete));
+    // Nobody missed a step: the run is the one `simulate` makes, except
+    // for the steps during which the auctioneer was down, which nobody
+    // made (a step is decided once, by whoever holds the log).
+    let expected: serde_json::Value =
+        serde_json::from_str(&simulate(6, "regret-iterative", 0, 0)).expect("json");
+    assert_eq!(doc["allocations"], expected["allocations"]);
+    assert_eq!(doc["rewards"], expected["rewards"]);
+}
+
+/// A router that restarts within the grace period costs no patient: every
+/// token goes away and comes back, nobody is out, and the run completes
+/// (the steps during the outage are resignations, as the log says). One
+/// that stays down past the grace period ends the run, and everybody says
+/// why with a non-zero exit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_router_restart_within_the_grace_period_loses_no_patient() {
+    for (down, grace, completes) in [(1000u64, 20_000u64, true), (5000, 1500, false)] {
+        let dep = deploy("router-restart", 5, "regret-iterative", 0, 0);
+        let router = Router::start(&dep.router_config());
+        let endpoint = router.endpoint.clone();
+        let dir = tempfile::tempdir().expect("temp dir");
+        let log = dir.path().join("alloc.jsonl");
+        let log_arg = log.display().to_string();
+        let grace_arg = grace.to_string();
+        let launched = launch(
+            5,
+            "regret-iterative",
+            0,
+            0,
+            &[
+                "--connect",
+                &endpoint,
+                "--deploy",
+                &dep.path(),
+                "--log",
+                &log_arg,
+                "--pace-ms",
+                "100",
+                "--grace-ms",
+                &grace_arg,
+            ],
+        );
+        // Until a few steps are logged.
+        let deadline = Instant::now() + Duration::from_secs(120);
+        while std::fs::read_to_string(&log)
+            .map(|t| t.matches("\"allocation\"").count())
+            .unwrap_or(0)
+            < 3
+        {
+            assert!(Instant::now() < deadline, "the run did not start");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let _ = router.stop();
+        tokio::time::sleep(Duration::from_millis(down)).await;
+        let scheme_port = endpoint.clone();
+        let router = Router::start_at(&scheme_port, &dep.router_config());
+        let out = wait(launched).await;
+        let err = text(&out.stderr);
+        let j = journal(&log);
+        let finish = j.finish.clone().expect("the log says how the run ended");
+        if completes {
+            assert!(out.status.success(), "{err}");
+            assert!(finish.complete && finish.departed.is_empty(), "{finish:?}");
+            assert_eq!(j.logged(), finish.steps);
+            assert!(
+                !records(&log, "absent").is_empty(),
+                "the outage is in the log"
+            );
+        } else {
+            assert_eq!(out.status.code(), Some(1), "{err}");
+            assert!(!finish.complete, "{finish:?}");
+            assert!(
+                finish
+                    .reason
+                    .as_deref()
+                    .is_some_and(|r| r.contains("longer than the grace period")),
+                "{finish:?}"
+            );
+            assert!(err.contains("cut short"), "{err}");
+        }
+        if completes {
+            assert_launch_is_replay(&out, &log, &dep);
+        } else {
+            // Reports published while the router was down reached nobody,
+            // and nobody was left to publish them again: the launch's
+            // rewards stop at its gaps. The log, and so replay, still holds
+            // every step that was decided.
+            let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a document");
+            assert_eq!(doc["allocations"], replay(&log, &dep)["allocations"]);
+        }
+        drop(router);
+    }
 }

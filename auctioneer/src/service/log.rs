@@ -1,60 +1,144 @@
-//! The auctioneer's JSON-lines log: one line per event (`start`,
-//! `allocation`, `silent`, `no-report`, `left`, `finish`), flushed after
-//! every step. `scenario launch` reads the allocations back from it.
+//! The auctioneer's write-ahead log on disk: one [`Record`] per line
+//! (`crate::journal`). A step's allocation is written and synced
+//! (`File::sync_data`) before it is published, so that whatever an agent
+//! has heard is in the log; the other records are flushed as they come and
+//! reach the disk with the next sync.
+//!
+//! One log holds one run. Opening a log that already holds records reads it
+//! back ([`Journal::parse`]): a log of another run, or of a finished run,
+//! is refused; a torn last line (a crash mid-write) is cut off and
+//! reported; the run then resumes from the first step the log does not
+//! hold.
 
 use super::AuctioneerError;
+use crate::journal::{Journal, Record, StartRecord};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-/// The JSON-lines log: one line per event, flushed after every step.
+/// The write-ahead log (or nothing, without `--log`).
 pub(super) struct Log {
     path: PathBuf,
     out: Option<BufWriter<File>>,
 }
 
 impl Log {
-    pub(super) fn open(path: Option<PathBuf>) -> Result<Log, AuctioneerError> {
+    /// Opens (or creates) the log of the run `start` describes. Returns the
+    /// journal of an earlier life of this run, to resume from.
+    pub(super) fn open(
+        path: Option<PathBuf>,
+        start: &StartRecord,
+    ) -> Result<(Log, Option<Journal>), AuctioneerError> {
         let Some(path) = path else {
-            return Ok(Log {
-                path: PathBuf::new(),
-                out: None,
-            });
+            return Ok((
+                Log {
+                    path: PathBuf::new(),
+                    out: None,
+                },
+                None,
+            ));
         };
-        let file = std::fs::OpenOptions::new()
+        let fail = |message: String| AuctioneerError::Log {
+            path: path.clone(),
+            message,
+        };
+        let refuse = |message: String| AuctioneerError::LogRefused {
+            path: path.clone(),
+            message,
+        };
+        let mut file = std::fs::OpenOptions::new()
             .create(true)
+            .read(true)
             .append(true)
             .open(&path)
-            .map_err(|e| AuctioneerError::Log {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
-        Ok(Log {
-            path,
-            out: Some(BufWriter::new(file)),
-        })
-    }
-
-    pub(super) fn line(&mut self, value: serde_json::Value) -> Result<(), AuctioneerError> {
-        if let Some(out) = &mut self.out {
-            serde_json::to_writer(&mut *out, &value)
-                .map_err(std::io::Error::from)
-                .and_then(|()| out.write_all(b"\n"))
-                .map_err(|e| AuctioneerError::Log {
-                    path: self.path.clone(),
-                    message: e.to_string(),
-                })?;
+            .map_err(|e| fail(e.to_string()))?;
+        let text = {
+            use std::io::Read;
+            let mut bytes = Vec::new();
+            file.read_to_end(&mut bytes)
+                .map_err(|e| fail(e.to_string()))?;
+            String::from_utf8(bytes).map_err(|e| {
+                refuse(format!(
+                    "byte {} is not UTF-8: not a log of this system",
+                    e.utf8_error().valid_up_to()
+                ))
+            })?
+        };
+        let mut log = Log {
+            path: path.clone(),
+            out: None,
+        };
+        if text.is_empty() {
+            log.out = Some(BufWriter::new(file));
+            log.write(&Record::Start(start.clone()), true)?;
+            return Ok((log, None));
         }
-        Ok(())
+        let journal = check(&text, start).map_err(refuse)?;
+        if let Some((line, bytes)) = journal.torn {
+            tracing::warn!(
+                "{}: dropping a torn last line (line {line}, {bytes} bytes): a crash in the middle of a write",
+                path.display()
+            );
+            file.set_len(journal.good_len)
+                .map_err(|e| fail(format!("cutting off the torn last line: {e}")))?;
+        }
+        log.out = Some(BufWriter::new(file));
+        if journal.needs_newline {
+            log.raw(b"\n")?;
+        }
+        log.write(
+            &Record::Resume {
+                step: journal.logged(),
+                torn: journal.torn.map(|(_, bytes)| bytes),
+            },
+            true,
+        )?;
+        Ok((log, Some(journal)))
     }
 
-    pub(super) fn flush(&mut self) -> Result<(), AuctioneerError> {
+    fn raw(&mut self, bytes: &[u8]) -> Result<(), AuctioneerError> {
         if let Some(out) = &mut self.out {
-            out.flush().map_err(|e| AuctioneerError::Log {
+            out.write_all(bytes).map_err(|e| AuctioneerError::Log {
                 path: self.path.clone(),
                 message: e.to_string(),
             })?;
         }
         Ok(())
     }
+
+    /// Appends `record`; with `sync`, flushes it and syncs the file's data
+    /// to disk before returning.
+    pub(super) fn write(&mut self, record: &Record, sync: bool) -> Result<(), AuctioneerError> {
+        let mut line = record.to_line();
+        line.push('\n');
+        self.raw(line.as_bytes())?;
+        if let Some(out) = &mut self.out {
+            let synced = out.flush().and_then(|()| {
+                if sync {
+                    out.get_ref().sync_data()
+                } else {
+                    Ok(())
+                }
+            });
+            synced.map_err(|e| AuctioneerError::Log {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// Whether `text`, a log's whole content, can be resumed by the run
+/// `start` describes: a log of this run, not finished.
+pub(super) fn check(text: &str, start: &StartRecord) -> Result<Journal, String> {
+    let journal = Journal::parse(text).map_err(|e| e.to_string())?;
+    journal.check_run(start)?;
+    if let Some(f) = &journal.finish {
+        return Err(format!(
+            "the run {} finished after {} steps; one log holds one run: give a new file for a new run",
+            start.run, f.steps
+        ));
+    }
+    Ok(journal)
 }

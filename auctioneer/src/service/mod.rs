@@ -6,7 +6,13 @@
 //!
 //! A round waits for an answer from every agent it expects, until the
 //! round's deadline: an agent still silent then is taken as resigned for the
-//! round, and an agent whose liveliness token goes away is out for good.
+//! round. An agent whose liveliness token goes away is absent: withdrawn
+//! from the step under way and resigned for the steps until it comes back,
+//! and out for good only once it has been away for the grace period. While
+//! every patient is absent (the router restarting, this process's own link
+//! down) no step starts. With `--log`, each step's allocation is synced to
+//! the log before it is published, and a restarted auctioneer resumes from
+//! the log.
 //!
 //! The bookkeeping is pure and tested without zenoh: [`Registry`] and the
 //! rounds ([`StepMachine`], `RoundBook`, `validate_answer`) live in the
@@ -17,7 +23,7 @@
 //! - [`registration`]: the registration queryable;
 //! - [`open_step`]: the step under way, shared with the bid callback;
 //! - [`steps`]: the main task's loop: join, rounds, reports, linger;
-//! - [`log`]: the JSON-lines log;
+//! - [`log`]: the write-ahead log on disk (its records: `crate::journal`);
 //! - [`status`]: the status document and its queryable.
 
 mod log;
@@ -26,17 +32,17 @@ mod registration;
 mod status;
 mod steps;
 
+use crate::journal::{Journal, Record, Standing, StartRecord, JOURNAL_FORMAT};
 use crate::registry::Registry;
 use crate::rounds::StepMachine;
 use crate::Mechanism;
 use log::Log;
 use net::{decode_sample, publisher, put, Drops};
-use open_step::OpenStep;
+use open_step::{Ledger, OpenStep};
 use protocol::keys::{Family, Keys};
 use protocol::ward::Ward;
 use protocol::wire::{Finish, Message, Report, Status};
 use protocol::{Grant, PatientId};
-use serde_json::json;
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicU32;
@@ -66,8 +72,12 @@ pub struct AuctioneerConfig {
     pub pace: Duration,
     /// Wait for the statistics collector's token before starting.
     pub wait_collector: bool,
-    /// The JSON-lines log to append every allocation to.
+    /// The write-ahead log: every allocation is synced to it before it is
+    /// published; an existing log of this run is resumed.
     pub log: Option<PathBuf>,
+    /// How long a patient (and, on a resume, every patient) may be away
+    /// before it is out for good.
+    pub grace: Duration,
 }
 
 /// How the run went.
@@ -76,10 +86,16 @@ pub struct RunSummary {
     pub steps: u32,
     /// Every grant, as `(step, grant)`, in step then patient order.
     pub allocations: Vec<(u32, Grant)>,
-    /// Patients whose token went away during the run, with the step.
+    /// Patients out for good (away for longer than the grace period), with
+    /// the step.
     pub departed: Vec<(PatientId, u32)>,
     pub dropped: u64,
     pub ignored: u64,
+    /// Whether the run made every step it could; if not, why.
+    pub complete: bool,
+    pub reason: Option<String>,
+    /// The step this process started from (0, or where a resume began).
+    pub resumed_at: u32,
 }
 
 /// Why the auctioneer could not run.
@@ -95,6 +111,8 @@ pub enum AuctioneerError {
     },
     #[error("writing the log {path}: {message}")]
     Log { path: PathBuf, message: String },
+    #[error("--log: {path}: {message}")]
+    LogRefused { path: PathBuf, message: String },
     #[error("step {step}: {message}")]
     Mechanism { step: u32, message: String },
     #[error("{0:#}")]
@@ -116,6 +134,8 @@ pub(super) enum Inbound {
     Failed(AuctioneerError),
     Report(PatientId, Report),
     Joined(PatientId),
+    /// A registration was accepted.
+    Registered(PatientId),
     Left(PatientId),
     CollectorJoined,
 }
@@ -123,8 +143,16 @@ pub(super) enum Inbound {
 /// Where each patient stands.
 #[derive(Debug)]
 pub(super) struct Roster {
+    /// Registered and its token seen, by this process.
     joined: Vec<bool>,
-    departed: Vec<bool>,
+    /// Its liveliness token is there, registered or not.
+    token: Vec<bool>,
+    /// Its token is there now.
+    present: Vec<bool>,
+    /// Its token went away at this instant, and has not come back.
+    absent_since: Vec<Option<Instant>>,
+    /// Out for good since this step.
+    departed: Vec<Option<u32>>,
     discharged: Vec<bool>,
     collector: bool,
 }
@@ -133,14 +161,22 @@ impl Roster {
     fn new(n: usize) -> Roster {
         Roster {
             joined: vec![false; n],
-            departed: vec![false; n],
+            token: vec![false; n],
+            present: vec![false; n],
+            absent_since: vec![None; n],
+            departed: vec![None; n],
             discharged: vec![false; n],
             collector: false,
         }
     }
 
+    /// Whether `p` is still in the run: not out for good, not discharged.
+    fn is_in(&self, p: usize) -> bool {
+        self.departed[p].is_none() && !self.discharged[p]
+    }
+
     fn is_active(&self, p: usize) -> bool {
-        self.joined[p] && !self.departed[p] && !self.discharged[p]
+        self.present[p] && self.is_in(p)
     }
 
     fn active(&self) -> BTreeSet<PatientId> {
@@ -150,10 +186,16 @@ impl Roster {
             .collect()
     }
 
-    fn present(&self) -> usize {
+    /// Patients in the run whose token is away.
+    fn absent(&self) -> Vec<PatientId> {
         (0..self.joined.len())
-            .filter(|&p| self.joined[p] && !self.departed[p])
-            .count()
+            .filter(|&p| self.is_in(p) && !self.present[p])
+            .map(|p| p as PatientId)
+            .collect()
+    }
+
+    fn present(&self) -> usize {
+        self.present.iter().filter(|&&p| p).count()
     }
 }
 
@@ -169,16 +211,64 @@ pub(super) struct RunState<'a> {
     rx: mpsc::UnboundedReceiver<Inbound>,
     open: Arc<Mutex<OpenStep>>,
     roster: Roster,
+    registry: Arc<Mutex<Registry>>,
     drops: Arc<Drops>,
     status: Arc<Mutex<Status>>,
-    log: Log,
     departed: Vec<(PatientId, u32)>,
     step: u32,
+    /// The first step this process runs (after the steps of the log it
+    /// resumed).
+    first_step: u32,
+    /// Every grant logged so far, as `(step, grant)`.
+    allocations: Vec<(u32, Grant)>,
     /// Reports of the step being allocated that came before the main task
     /// learnt that its allocation was out (at most one per patient).
     early_reports: Vec<(PatientId, Report)>,
     /// The round under way (shared with the open and the status queryable).
     round: Arc<AtomicU32>,
+}
+
+/// The start record of `config`'s run.
+fn start_record(config: &AuctioneerConfig) -> StartRecord {
+    StartRecord {
+        format: JOURNAL_FORMAT,
+        run: config.ward.run.to_string(),
+        mechanism: config.mechanism.name().to_string(),
+        patients: config.ward.patients,
+        resources: config.ward.resources,
+        horizon: config.ward.horizon,
+        pathway_length: config.ward.pathway_length,
+        ward: config.ward.digest.clone(),
+    }
+}
+
+/// Checks, before anything connects, that `config`'s log can be written
+/// for this run: absent or empty (a new run), or a log of this very run
+/// that has not finished (a resume). The service checks it again when it
+/// opens the log.
+pub fn check_log(config: &AuctioneerConfig) -> Result<(), AuctioneerError> {
+    let Some(path) = &config.log else {
+        return Ok(());
+    };
+    let text = match std::fs::read(path) {
+        Ok(bytes) => String::from_utf8_lossy(&bytes).into_owned(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => {
+            return Err(AuctioneerError::Log {
+                path: path.clone(),
+                message: e.to_string(),
+            })
+        }
+    };
+    if text.is_empty() {
+        return Ok(());
+    }
+    log::check(&text, &start_record(config))
+        .map(|_| ())
+        .map_err(|message| AuctioneerError::LogRefused {
+            path: path.clone(),
+            message,
+        })
 }
 
 /// Runs the auctioneer until the run ends.
@@ -191,8 +281,22 @@ pub async fn run(
     let m = config.ward.resources as usize;
     let drops = Arc::new(Drops::default());
     // The log first: an auctioneer that cannot write it must fail before
-    // any agent registers with it.
-    let mut log = Log::open(config.log.clone())?;
+    // any agent registers with it; a log of this run is resumed.
+    let start = start_record(config);
+    let (log, journal) = Log::open(config.log.clone(), &start)?;
+    let mut ledger = Ledger::new(n);
+    if let Some(j) = &journal {
+        for s in &j.steps {
+            ledger.log_step(s.step, s.grants());
+        }
+        tracing::info!(
+            "resuming run {} from step {} (life {} of this run)",
+            config.ward.run,
+            j.logged(),
+            j.resumes + 1
+        );
+    }
+    let ledger = Arc::new(Mutex::new(ledger));
     let registry = Arc::new(Mutex::new(Registry::new(config.ward.check())));
     let status = Arc::new(Mutex::new(Status {
         run: config.ward.run.to_string(),
@@ -217,6 +321,9 @@ pub async fn run(
         last_answer: None,
         outcome: None,
         round: round.clone(),
+        log,
+        ledger: ledger.clone(),
+        participation: Default::default(),
     }));
     let (d, k, g) = (drops.clone(), keys.clone(), open.clone());
     let _bids = session
@@ -284,27 +391,16 @@ pub async fn run(
         })
         .await
         .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.collector_token()))?;
-    drop(tx);
 
     let _status = status::declare(session, &keys, &status, &drops, &round).await?;
-    let _register = registration::declare(session, &keys, &registry, &drops).await?;
+    let _register = registration::declare(session, &keys, &registry, &ledger, &drops, &tx).await?;
+    drop(tx);
     let _token = session
         .liveliness()
         .declare_token(keys.auctioneer_token())
         .await
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.auctioneer_token()))?;
 
-    log.line(json!({
-        "event": "start",
-        "run": config.ward.run.as_str(),
-        "mechanism": config.mechanism.name(),
-        "patients": n,
-        "resources": m,
-        "horizon": config.ward.horizon,
-        "pathway_length": config.ward.pathway_length,
-        "ward": config.ward.digest,
-    }))?;
-    log.flush()?;
     let mut auction = RunState {
         config,
         keys,
@@ -312,24 +408,65 @@ pub async fn run(
         rx,
         open,
         roster: Roster::new(n),
+        registry: registry.clone(),
         drops,
         status,
-        log,
         departed: Vec::new(),
         step: 0,
+        first_step: 0,
+        allocations: Vec::new(),
         early_reports: Vec::new(),
         round,
     };
-    auction.join(&registry).await?;
-    lock(&registry).close();
+    match &journal {
+        None => auction.join().await?,
+        Some(j) => {
+            auction.restore(j);
+            auction.rejoin().await?;
+        }
+    }
     let summary = auction.run_steps().await?;
-    put(
-        &announce_pub,
-        &Message::Finish(Finish {
-            steps: summary.steps,
-        }),
-    )
-    .await?;
-    auction.linger().await;
+    if summary.complete {
+        put(
+            &announce_pub,
+            &Message::Finish(Finish {
+                steps: summary.steps,
+            }),
+        )
+        .await?;
+        auction.linger().await;
+    }
     Ok(summary)
+}
+
+impl RunState<'_> {
+    /// Takes up where a log of this run left off: its steps, who is out
+    /// for good or discharged.
+    fn restore(&mut self, journal: &Journal) {
+        self.step = journal.logged();
+        self.first_step = journal.logged();
+        self.allocations = journal.allocations();
+        for (p, standing) in journal.standing.iter().enumerate() {
+            match *standing {
+                Standing::Departed { step } => {
+                    self.roster.departed[p] = Some(step);
+                    lock(&self.registry).depart(p as PatientId, step);
+                    self.departed.push((p as PatientId, step));
+                }
+                Standing::Discharged { .. } => self.roster.discharged[p] = true,
+                Standing::In | Standing::Absent { .. } => {}
+            }
+        }
+        let mut s = lock(&self.status);
+        s.allocations = self
+            .allocations
+            .iter()
+            .map(|(t, g)| [*t, g.patient, g.resource])
+            .collect();
+    }
+
+    /// Appends a record to the log (flushed; synced with the next step).
+    fn record(&mut self, record: Record) -> Result<(), AuctioneerError> {
+        lock(&self.open).log.write(&record, false)
+    }
 }

@@ -1,16 +1,69 @@
 //! The step under way, shared by the main task and the bid subscriber's
-//! callback: the round machine, the publishers it answers through, and the
-//! step's timings.
+//! callback: the round machine, the publishers it answers through, the
+//! write-ahead log every allocation is synced to before it goes out, the
+//! ledger registrations are answered from, and the step's timings.
 
-use super::{AuctioneerError, Inbound};
+use super::log::Log;
+use super::{lock, AuctioneerError, Inbound};
+use crate::journal::{Record, StepRecord};
 use crate::rounds::{Next, Offer, StepMachine};
 use net::{put_now, Drops};
-use protocol::wire::{Answer, Message};
+use protocol::wire::{Answer, History, Message};
 use protocol::{Grant, PatientId};
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicU32, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::mpsc;
+
+/// What the log holds, for the registration queryable: how many steps,
+/// and each patient's granted steps. Updated after a step is synced to the
+/// log and before it is published.
+#[derive(Debug, Default)]
+pub(super) struct Ledger {
+    logged: u32,
+    granted: Vec<Vec<u32>>,
+}
+
+impl Ledger {
+    pub(super) fn new(n: usize) -> Ledger {
+        Ledger {
+            logged: 0,
+            granted: vec![Vec::new(); n],
+        }
+    }
+
+    pub(super) fn log_step(&mut self, step: u32, grants: impl Iterator<Item = Grant>) {
+        for g in grants {
+            if let Some(steps) = self.granted.get_mut(g.patient as usize) {
+                steps.push(step);
+            }
+        }
+        self.logged = self.logged.max(step + 1);
+    }
+
+    /// Steps `0..logged()` are in the log.
+    pub(super) fn logged(&self) -> u32 {
+        self.logged
+    }
+
+    pub(super) fn history(&self, patient: PatientId) -> History {
+        let steps = self
+            .granted
+            .get(patient as usize)
+            .cloned()
+            .unwrap_or_default();
+        History::new(self.logged, steps)
+    }
+}
+
+/// Who took part in the step under way, as its log record says it.
+#[derive(Debug, Default)]
+pub(super) struct Participation {
+    pub(super) active: Vec<PatientId>,
+    pub(super) silent: Vec<[u32; 2]>,
+    pub(super) withdrawn: Vec<[u32; 3]>,
+}
 
 /// The step under way, shared by the main task and the bid subscriber's
 /// callback. Answers are offered to the [`StepMachine`] as they arrive, on
@@ -39,20 +92,54 @@ pub(super) struct OpenStep {
     /// The round under way, for the status queryable, which must not take
     /// the open's lock (a put under that lock can wait on a congested link).
     pub(super) round: Arc<AtomicU32>,
+    /// The write-ahead log: every record of the run goes through here.
+    pub(super) log: Log,
+    pub(super) ledger: Arc<Mutex<Ledger>>,
+    pub(super) participation: Participation,
 }
 
-/// A step whose allocation has been published.
+/// A step whose allocation has been logged and published.
 #[derive(Debug)]
 pub(super) struct StepOutcome {
     pub(super) grants: Vec<Grant>,
-    pub(super) rounds: u32,
-    /// From the step's opening to its allocation's publication.
-    pub(super) micros: u64,
-    pub(super) first_answer_micros: u64,
-    pub(super) last_answer_micros: u64,
 }
 
 impl OpenStep {
+    /// `patient` is withdrawn from the step under way (its token went
+    /// away); returns the round, and completes the round if it waited only
+    /// for it.
+    pub(super) fn withdraw(&mut self, patient: PatientId) -> Result<u32, AuctioneerError> {
+        let round = self.machine.round();
+        if self.machine.is_open() {
+            let answered = self.machine.has_answered(patient);
+            self.machine.depart(patient);
+            self.participation
+                .withdrawn
+                .push([patient, round, u32::from(answered)]);
+            if self.machine.is_complete() {
+                self.advance()?;
+            }
+        }
+        Ok(round)
+    }
+
+    /// Opens step `t` for `active`: returns its first announcement.
+    pub(super) fn open(&mut self, t: u32, active: BTreeSet<PatientId>) -> protocol::wire::Announce {
+        self.participation = Participation {
+            active: active.iter().copied().collect(),
+            ..Participation::default()
+        };
+        let announce = self.machine.start(t, active);
+        let now = Instant::now();
+        self.started = now;
+        self.round_opened = now;
+        self.first_answer = None;
+        self.last_answer = None;
+        self.outcome = None;
+        self.round.store(0, Ordering::Relaxed);
+        announce
+    }
+
     /// Offers one answer that came on `key`, counting what is left out;
     /// publishes what comes next if it completes the round.
     pub(super) fn offer(
@@ -108,18 +195,34 @@ impl OpenStep {
                 put_now(&self.announce_pub, &Message::Announce(announce))?;
             }
             Next::Allocate(allocation) => {
-                let grants = allocation.grants.clone();
-                put_now(&self.alloc_pub, &Message::Allocation(allocation))?;
                 let micros = |at: Option<Instant>| {
                     at.map_or(0, |at| at.duration_since(self.started).as_micros() as u64)
                 };
-                self.outcome = Some(StepOutcome {
-                    grants,
+                let participation = std::mem::take(&mut self.participation);
+                // Written ahead: synced to disk before anyone hears of it,
+                // so that a restarted auctioneer never decides a step twice
+                // and never forgets one an agent acted on.
+                let mut record = StepRecord {
+                    step,
                     rounds: self.machine.round() + 1,
-                    micros: self.started.elapsed().as_micros() as u64,
+                    grants: allocation
+                        .grants
+                        .iter()
+                        .map(|g| [g.patient, g.resource])
+                        .collect(),
+                    active: participation.active,
+                    silent: participation.silent,
+                    withdrawn: participation.withdrawn,
+                    micros: 0,
                     first_answer_micros: micros(self.first_answer),
                     last_answer_micros: micros(self.last_answer),
-                });
+                };
+                record.micros = self.started.elapsed().as_micros() as u64;
+                self.log.write(&Record::Allocation(record), true)?;
+                lock(&self.ledger).log_step(step, allocation.grants.iter().copied());
+                let grants = allocation.grants.clone();
+                put_now(&self.alloc_pub, &Message::Allocation(allocation))?;
+                self.outcome = Some(StepOutcome { grants });
                 let _ = self.tx.send(Inbound::StepDone);
             }
         }

@@ -1,14 +1,19 @@
 //! The registration queryable, `aucmdp/<run>/register/<patient>`: each
-//! agent asks on its own patient's key, and the [`Registry`] answers. A
-//! refusal is logged (a few in full, then one in a thousand).
+//! agent asks on its own patient's key, and the [`Registry`] answers; an
+//! admission carries the patient's [`History`](protocol::wire::History)
+//! from the [`Ledger`], so that an agent that (re)joins mid-run brings its
+//! state up to the log's. A refusal is logged (a few in full, then one in a
+//! thousand).
 
-use super::{lock, AuctioneerError};
+use super::open_step::Ledger;
+use super::{lock, AuctioneerError, Inbound};
 use crate::registry::Registry;
 use net::{decode_payload, Drops};
 use protocol::keys::{Family, Keys};
 use protocol::wire::{Message, Registration};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+use tokio::sync::mpsc;
 use zenoh::query::Queryable;
 use zenoh::{Session, Wait};
 
@@ -17,9 +22,17 @@ pub(super) async fn declare(
     session: &Session,
     keys: &Keys,
     registry: &Arc<Mutex<Registry>>,
+    ledger: &Arc<Mutex<Ledger>>,
     drops: &Arc<Drops>,
+    tx: &mpsc::UnboundedSender<Inbound>,
 ) -> Result<Queryable<()>, AuctioneerError> {
-    let (r, d, k) = (registry.clone(), drops.clone(), keys.clone());
+    let t = tx.clone();
+    let (r, d, k, l) = (
+        registry.clone(),
+        drops.clone(),
+        keys.clone(),
+        ledger.clone(),
+    );
     let refusals = AtomicU64::new(0);
     session
         .declare_queryable(keys.registrations())
@@ -44,10 +57,21 @@ pub(super) async fn declare(
                     return;
                 }
             };
-            let answer = lock(&r).register(key_patient, &request);
+            let admitted = lock(&r).register(key_patient, &request);
+            let answer = match admitted {
+                Ok(patient) => Registration::Accepted {
+                    patient,
+                    history: lock(&l).history(patient),
+                },
+                Err(reason) => Registration::Refused { reason },
+            };
             match &answer {
-                Registration::Accepted { patient } => {
-                    tracing::info!("registered patient {patient}")
+                Registration::Accepted { patient, history } => {
+                    let _ = t.send(Inbound::Registered(*patient));
+                    tracing::info!(
+                        "registered patient {patient} ({} steps logged)",
+                        history.logged
+                    )
                 }
                 Registration::Refused { reason } => {
                     // A flood of bad registrations cannot flood the log.

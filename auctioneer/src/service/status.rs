@@ -55,7 +55,7 @@ impl RunState<'_> {
         s.round = self.round.load(Ordering::Relaxed);
         s.active = self.roster.active().into_iter().collect();
         s.departed = (0..self.n)
-            .filter(|&p| self.roster.departed[p])
+            .filter(|&p| self.roster.departed[p].is_some())
             .map(|p| p as PatientId)
             .collect();
     }

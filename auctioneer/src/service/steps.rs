@@ -1,66 +1,69 @@
-//! The main task's loop: the join phase, each step's rounds (driven by the
-//! bid callback through [`OpenStep`], and here at deadlines and
-//! departures), the reports, and the linger after the finish.
+//! The main task's loop: the join phase (or, resuming, the rejoin), each
+//! step's rounds (driven by the bid callback through [`OpenStep`], and here
+//! at deadlines and departures), the reports, the grace period of absent
+//! patients, and the linger after the finish.
+//!
+//! [`OpenStep`]: super::open_step::OpenStep
 
 use super::open_step::StepOutcome;
 use super::{lock, AuctioneerError, Inbound, RunState, RunSummary};
-use crate::registry::Registry;
+use crate::journal::{FinishRecord, Record};
 use net::put;
 use protocol::wire::{Message, Report};
 use protocol::PatientId;
-use serde_json::json;
 use std::collections::BTreeSet;
-use std::sync::atomic::Ordering;
-use std::sync::Mutex;
 use std::time::Instant;
 
 impl RunState<'_> {
-    /// Applies a join or a departure; answers and reports go to the caller.
-    pub(super) fn note(
-        &mut self,
-        inbound: &Inbound,
-        registry: Option<&Mutex<Registry>>,
-    ) -> Result<(), AuctioneerError> {
+    /// Applies a token's coming or going; answers and reports go to the
+    /// caller.
+    pub(super) fn note(&mut self, inbound: &Inbound) -> Result<(), AuctioneerError> {
         match *inbound {
             Inbound::Joined(p) => {
                 let pi = p as usize;
                 if pi >= self.n {
                     self.drops
                         .reject(&self.keys.agent_token(p), "a token for an unknown patient");
-                } else if registry.is_some_and(|r| !lock(r).is_registered(p)) {
-                    self.drops.reject(
-                        &self.keys.agent_token(p),
-                        "a token of an unregistered patient",
-                    );
-                } else if !self.roster.joined[pi] && registry.is_some() {
-                    self.roster.joined[pi] = true;
-                    tracing::info!("patient {p} joined");
+                } else {
+                    self.roster.token[pi] = true;
+                    // A token before its registration (an agent that
+                    // outlived this process registers again once it sees
+                    // the new auctioneer): admitted when it registers.
+                    if lock(&self.registry).is_registered(p) {
+                        self.admit(p)?;
+                    }
+                }
+            }
+            Inbound::Registered(p) => {
+                if self.roster.token.get(p as usize).copied().unwrap_or(false) {
+                    self.admit(p)?;
                 }
             }
             Inbound::Left(p) => {
                 let pi = p as usize;
-                if pi < self.n && self.roster.joined[pi] && !self.roster.departed[pi] {
-                    self.roster.departed[pi] = true;
-                    self.departed.push((p, self.step));
-                    // Out for good: the open round stops waiting for it, and
-                    // the step grants it nothing.
-                    let round = {
-                        let mut open = lock(&self.open);
-                        let round = open.machine.round();
-                        open.machine.depart(p);
-                        if open.machine.is_complete() {
-                            open.advance()?;
-                        }
-                        round
-                    };
-                    tracing::warn!("patient {p} left at step {} round {round}", self.step);
-                    self.log.line(json!({
-                        "event": "left",
-                        "patient": p,
-                        "step": self.step,
-                        "round": round,
-                    }))?;
-                    self.log.flush()?;
+                if let Some(t) = self.roster.token.get_mut(pi) {
+                    *t = false;
+                }
+                if pi < self.n && self.roster.present[pi] {
+                    self.roster.present[pi] = false;
+                    lock(&self.registry).set_present(p, false);
+                    if self.roster.is_in(pi) {
+                        self.roster.absent_since[pi] = Some(Instant::now());
+                        // Withdrawn from the step under way: the open round
+                        // stops waiting for it, and the step grants it
+                        // nothing.
+                        let round = lock(&self.open).withdraw(p)?;
+                        tracing::warn!(
+                            "patient {p} went away at step {} round {round}: absent for at most {:?}",
+                            self.step,
+                            self.config.grace
+                        );
+                        self.record(Record::Absent {
+                            patient: p,
+                            step: self.step,
+                            round,
+                        })?;
+                    }
                 }
             }
             Inbound::CollectorJoined => self.roster.collector = true,
@@ -70,7 +73,59 @@ impl RunState<'_> {
         Ok(())
     }
 
-    pub(super) async fn join(&mut self, registry: &Mutex<Registry>) -> Result<(), AuctioneerError> {
+    /// A registered patient whose token is there takes part (again).
+    fn admit(&mut self, p: PatientId) -> Result<(), AuctioneerError> {
+        let pi = p as usize;
+        self.roster.present[pi] = true;
+        lock(&self.registry).set_present(p, true);
+        if !self.roster.joined[pi] {
+            self.roster.joined[pi] = true;
+            tracing::info!("patient {p} joined");
+        }
+        if self.roster.absent_since[pi].take().is_some() && self.roster.is_in(pi) {
+            tracing::info!("patient {p} is back at step {}", self.step);
+            self.record(Record::Back {
+                patient: p,
+                step: self.step,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Patients away for longer than the grace period are out for good.
+    fn expire(&mut self) -> Result<(), AuctioneerError> {
+        for p in 0..self.n {
+            let expired = self.roster.absent_since[p]
+                .is_some_and(|since| since.elapsed() >= self.config.grace);
+            if expired && self.roster.is_in(p) {
+                self.depart(p as PatientId)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn depart(&mut self, p: PatientId) -> Result<(), AuctioneerError> {
+        let pi = p as usize;
+        self.roster.absent_since[pi] = None;
+        self.roster.departed[pi] = Some(self.step);
+        lock(&self.registry).depart(p, self.step);
+        self.departed.push((p, self.step));
+        tracing::warn!(
+            "patient {p} away for longer than the grace period ({:?}): out for good at step {}",
+            self.config.grace,
+            self.step
+        );
+        self.record(Record::Departed {
+            patient: p,
+            step: self.step,
+        })?;
+        self.publish_status();
+        Ok(())
+    }
+
+    /// The first join: every patient registers and declares its token
+    /// before step 0.
+    pub(super) async fn join(&mut self) -> Result<(), AuctioneerError> {
         let deadline = tokio::time::Instant::now() + self.config.join_timeout;
         loop {
             let all = self.roster.joined.iter().all(|&j| j);
@@ -100,7 +155,7 @@ impl RunState<'_> {
                     Inbound::Report(p, _) => self
                         .drops
                         .ignore(&self.keys.report(p), "a report before the run"),
-                    other => self.note(&other, Some(registry))?,
+                    other => self.note(&other)?,
                 },
             }
         }
@@ -109,24 +164,85 @@ impl RunState<'_> {
         Ok(())
     }
 
+    /// A resumed run: waits, for at most the grace period, for every
+    /// patient still in the run to register again; those that do not are
+    /// out for good.
+    pub(super) async fn rejoin(&mut self) -> Result<(), AuctioneerError> {
+        let deadline = tokio::time::Instant::now() + self.config.grace;
+        loop {
+            let waiting: Vec<usize> = (0..self.n)
+                .filter(|&p| self.roster.is_in(p) && !self.roster.present[p])
+                .collect();
+            if waiting.is_empty() && (self.roster.collector || !self.config.wait_collector) {
+                break;
+            }
+            match tokio::time::timeout_at(deadline, self.rx.recv()).await {
+                Err(_) | Ok(None) => {
+                    for p in waiting {
+                        self.depart(p as PatientId)?;
+                    }
+                    break;
+                }
+                Ok(Some(Inbound::Report(p, report))) => self.late_report(p, report)?,
+                Ok(Some(other)) => self.note(&other)?,
+            }
+        }
+        tracing::info!(
+            "run {} resumed at step {} with {} patients",
+            self.config.ward.run,
+            self.step,
+            self.roster.active().len()
+        );
+        lock(&self.status).phase = "running".to_string();
+        Ok(())
+    }
+
+    /// Before a step: patients away past the grace period go; while
+    /// nobody can take part but some are only away (a router restarting,
+    /// this process's own link down), waits for them. `false`: nobody is
+    /// left to take part.
+    async fn wait_for_someone(&mut self) -> Result<bool, AuctioneerError> {
+        loop {
+            self.expire()?;
+            if !self.roster.active().is_empty() {
+                return Ok(true);
+            }
+            let absent = self.roster.absent();
+            let Some(earliest) = absent
+                .iter()
+                .filter_map(|&p| self.roster.absent_since[p as usize])
+                .min()
+            else {
+                return Ok(false);
+            };
+            tracing::warn!(
+                "step {}: every patient still in the run is away ({absent:?}): waiting",
+                self.step
+            );
+            let deadline = tokio::time::Instant::from_std(earliest + self.config.grace);
+            match tokio::time::timeout_at(deadline, self.rx.recv()).await {
+                Err(_) => {}
+                Ok(None) => {
+                    return Err(AuctioneerError::Zenoh(anyhow::anyhow!(
+                        "the subscribers closed at step {}",
+                        self.step
+                    )))
+                }
+                Ok(Some(Inbound::Report(p, report))) => self.late_report(p, report)?,
+                Ok(Some(Inbound::Failed(e))) => return Err(e),
+                Ok(Some(other)) => self.note(&other)?,
+            }
+        }
+    }
+
     /// Runs step `t`'s rounds for the active patients until its allocation
     /// is published: announces the first round, then waits while the bid
     /// callback drives the rounds. At a round's deadline the patients it
     /// still waits for are taken as resigned for the round (`silent`), and
     /// the main task drives the round on.
     async fn run_step(&mut self, t: u32) -> Result<StepOutcome, AuctioneerError> {
-        let announce = {
-            let mut open = lock(&self.open);
-            let announce = open.machine.start(t, self.roster.active());
-            let now = Instant::now();
-            open.started = now;
-            open.round_opened = now;
-            open.first_answer = None;
-            open.last_answer = None;
-            open.outcome = None;
-            open.round.store(0, Ordering::Relaxed);
-            announce
-        };
+        let active = self.roster.active();
+        let announce = lock(&self.open).open(t, active);
         self.publish_status();
         let announce_pub = lock(&self.open).announce_pub.clone();
         put(&announce_pub, &Message::Announce(announce)).await?;
@@ -156,6 +272,7 @@ impl RunState<'_> {
                         let silent = open.machine.waiting();
                         for &p in &silent {
                             open.machine.give_up(p);
+                            open.participation.silent.push([p, round]);
                         }
                         open.advance()?;
                         silent
@@ -164,12 +281,6 @@ impl RunState<'_> {
                         tracing::warn!(
                             "patient {p} silent past the deadline of step {t} round {round}: resigned for the round"
                         );
-                        self.log.line(json!({
-                            "event": "silent",
-                            "patient": p,
-                            "step": t,
-                            "round": round,
-                        }))?;
                     }
                     continue;
                 }
@@ -191,24 +302,44 @@ impl RunState<'_> {
                 {
                     self.early_reports.push((p, report))
                 }
-                Inbound::Report(p, report) => self.late_report(p, report),
-                other => self.note(&other, None)?,
+                Inbound::Report(p, report) => self.late_report(p, report)?,
+                other => self.note(&other)?,
             }
         }
     }
 
-    /// A report that arrived after its step's deadline still counts for
-    /// discharge.
-    fn late_report(&mut self, p: PatientId, report: Report) {
+    /// A report that arrived outside its step's collection still counts
+    /// for discharge (a rejoined agent republishes the reports of the steps
+    /// it replayed).
+    fn late_report(&mut self, p: PatientId, report: Report) -> Result<(), AuctioneerError> {
         let key = self.keys.report(p);
         if report.patient != p || p as usize >= self.n {
             self.drops.reject(&key, "a report of another patient");
-            return;
+            return Ok(());
+        }
+        let logged = lock(&lock(&self.open).ledger).logged();
+        if report.step >= logged {
+            self.drops.reject(
+                &key,
+                format!("a report of step {}, not yet made", report.step),
+            );
+            return Ok(());
         }
         if report.discharged {
-            self.roster.discharged[p as usize] = true;
+            self.discharge(p, report.step)?;
         }
         self.drops.ignore(&key, "a report after its step");
+        Ok(())
+    }
+
+    fn discharge(&mut self, p: PatientId, step: u32) -> Result<(), AuctioneerError> {
+        let pi = p as usize;
+        if !self.roster.discharged[pi] {
+            self.roster.discharged[pi] = true;
+            self.roster.absent_since[pi] = None;
+            self.record(Record::Discharged { patient: p, step })?;
+        }
+        Ok(())
     }
 
     /// Waits for the reports of step `t` from `expected`.
@@ -218,29 +349,31 @@ impl RunState<'_> {
         mut expected: BTreeSet<PatientId>,
     ) -> Result<(), AuctioneerError> {
         for (p, report) in std::mem::take(&mut self.early_reports) {
-            self.take_report(t, &mut expected, p, report);
+            self.take_report(t, &mut expected, p, report)?;
         }
         let deadline = tokio::time::Instant::now() + self.config.report_timeout;
         while !expected.is_empty() {
             let inbound = match tokio::time::timeout_at(deadline, self.rx.recv()).await {
                 Ok(Some(inbound)) => inbound,
                 Err(_) | Ok(None) => {
-                    for p in &expected {
+                    for &p in &expected {
                         tracing::warn!("no report of patient {p} for step {t}");
-                        self.log
-                            .line(json!({"event": "no-report", "patient": p, "step": t}))?;
+                        self.record(Record::NoReport {
+                            patient: p,
+                            step: t,
+                        })?;
                     }
                     break;
                 }
             };
             match inbound {
-                Inbound::Report(p, report) => self.take_report(t, &mut expected, p, report),
+                Inbound::Report(p, report) => self.take_report(t, &mut expected, p, report)?,
                 Inbound::Left(p) => {
-                    self.note(&Inbound::Left(p), None)?;
+                    self.note(&Inbound::Left(p))?;
                     expected.remove(&p);
                 }
                 Inbound::Failed(e) => return Err(e),
-                other => self.note(&other, None)?,
+                other => self.note(&other)?,
             }
         }
         Ok(())
@@ -253,76 +386,86 @@ impl RunState<'_> {
         expected: &mut BTreeSet<PatientId>,
         p: PatientId,
         report: Report,
-    ) {
+    ) -> Result<(), AuctioneerError> {
         let key = self.keys.report(p);
         if report.patient != p || p as usize >= self.n {
             self.drops.reject(&key, "a report of another patient");
         } else if report.step != t {
-            self.drops
-                .ignore(&key, format!("a report of step {}", report.step));
+            return self.late_report(p, report);
         } else if expected.remove(&p) {
             if report.discharged {
-                self.roster.discharged[p as usize] = true;
+                self.discharge(p, t)?;
             }
         } else {
             self.drops.ignore(&key, "a duplicate report");
         }
+        Ok(())
     }
 
     pub(super) async fn run_steps(&mut self) -> Result<RunSummary, AuctioneerError> {
-        let mut allocations = Vec::new();
-        let mut steps = 0;
-        for t in 0..self.config.ward.horizon {
+        let mut steps = self.first_step;
+        let mut cut_short = None;
+        for t in self.first_step..self.config.ward.horizon {
+            self.step = t;
             // As the simulator does: stop once nobody takes part any more.
-            if self.roster.active().is_empty() {
+            if !self.wait_for_someone().await? {
+                // Cut short: it lost every agent still connected to it (the
+                // router never came back, its own link is down). A run whose
+                // last patients are discharged (still connected) is done,
+                // whoever left it before.
+                if !self.departed.is_empty() && self.roster.present() == 0 {
+                    cut_short = Some(format!(
+                        "no patient left to take part after step {t}: every agent still in the run went away, and patients {:?} stayed away for longer than the grace period ({:?})",
+                        self.departed.iter().map(|(p, _)| *p).collect::<Vec<_>>(),
+                        self.config.grace
+                    ));
+                }
                 break;
             }
-            self.step = t;
             let outcome = self.run_step(t).await?;
             // Who reports: every patient still active once the step is out.
             let stepping = self.roster.active();
             let grants = outcome.grants;
-            let pairs: Vec<[u32; 2]> = grants.iter().map(|g| [g.patient, g.resource]).collect();
-            self.log.line(json!({
-                "event": "allocation",
-                "step": t,
-                "rounds": outcome.rounds,
-                "grants": pairs,
-                "micros": outcome.micros,
-                "first_answer_micros": outcome.first_answer_micros,
-                "last_answer_micros": outcome.last_answer_micros,
-            }))?;
-            self.log.flush()?;
             {
                 let mut s = lock(&self.status);
                 s.allocations
                     .extend(grants.iter().map(|g| [t, g.patient, g.resource]));
             }
-            allocations.extend(grants.iter().map(|g| (t, *g)));
+            self.allocations.extend(grants.iter().map(|g| (t, *g)));
             steps = t + 1;
+            self.step = steps;
             self.collect_reports(t, stepping).await?;
             if !self.config.pace.is_zero() {
                 tokio::time::sleep(self.config.pace).await;
             }
         }
         self.step = steps;
-        self.round.store(0, Ordering::Relaxed);
+        self.round.store(0, std::sync::atomic::Ordering::Relaxed);
         self.publish_status();
-        lock(&self.status).phase = "finished".to_string();
-        self.log.line(json!({
-            "event": "finish",
-            "steps": steps,
-            "departed": self.departed,
-            "dropped": self.drops.dropped(),
-            "ignored": self.drops.ignored(),
-        }))?;
-        self.log.flush()?;
+        let complete = cut_short.is_none();
+        lock(&self.status).phase = if complete { "finished" } else { "failed" }.to_string();
+        let departed: Vec<[u32; 2]> = self.departed.iter().map(|&(p, t)| [p, t]).collect();
+        let finish = FinishRecord {
+            steps,
+            complete,
+            reason: cut_short.clone(),
+            departed,
+            dropped: self.drops.dropped(),
+            ignored: self.drops.ignored(),
+        };
+        lock(&self.open).log.write(&Record::Finish(finish), true)?;
+        if let Some(reason) = &cut_short {
+            tracing::error!("run {} cut short: {reason}", self.config.ward.run);
+        }
         Ok(RunSummary {
             steps,
-            allocations,
+            allocations: self.allocations.clone(),
             departed: self.departed.clone(),
             dropped: self.drops.dropped(),
             ignored: self.drops.ignored(),
+            complete,
+            reason: cut_short,
+            resumed_at: self.first_step,
         })
     }
 
@@ -333,9 +476,8 @@ impl RunState<'_> {
         while self.roster.present() > 0 {
             match tokio::time::timeout_at(deadline, self.rx.recv()).await {
                 Ok(Some(Inbound::Left(p))) => {
-                    let pi = p as usize;
-                    if pi < self.n {
-                        self.roster.departed[pi] = true;
+                    if let Some(present) = self.roster.present.get_mut(p as usize) {
+                        *present = false;
                     }
                 }
                 Ok(Some(_)) => {}

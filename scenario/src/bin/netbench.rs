@@ -266,6 +266,7 @@ fn run_launch(
         pace_ms: 0,
         round_timeout_ms: 30_000,
         join_timeout_s: 300,
+        grace_ms: 30_000,
         timeout: Duration::from_secs(1200),
         sample_rss: true,
     };
