@@ -13,12 +13,22 @@
 #   docker compose -f docker-compose.yml -f deploy/compose.yml up
 #
 # Every file is mounted read-only. The allocations land in
-# ./out/allocations.jsonl, one JSON line per step. The router's port is
-# published on this host's loopback only: publish it on another interface
-# (and deploy with --tls) for agents on other hosts.
+# ./out/allocations.jsonl, one JSON line per step: the auctioneer's
+# write-ahead log, on a volume, from which a restarted auctioneer resumes
+# the run. Agents keep nothing: a restarted agent rejoins from its card and
+# the auctioneer's log. Every service restarts on failure, so a crash costs
+# the steps it lasts, not the run:
+#
+#   docker compose -f docker-compose.yml -f deploy/compose.yml restart auctioneer
+#   docker compose -f docker-compose.yml -f deploy/compose.yml restart patient-3
+#   docker compose -f docker-compose.yml -f deploy/compose.yml restart router   # within the grace period (30 s)
+#
+# The router's port is published on this host's loopback only: publish it
+# on another interface (and deploy with --tls) for agents on other hosts.
 services:
   router:
     image: eclipse/zenoh:1.10.2
+    restart: unless-stopped
     command:
       - -c
       - /etc/zenoh/router.json5
@@ -28,6 +38,9 @@ services:
   auctioneer:
     build: .
     image: aucmdp:latest
+    # A bounded number of tries: an auctioneer refused its log (another
+    # run's, or a finished run's) exits 2 every time.
+    restart: on-failure:5
     depends_on:
       - router
     volumes:

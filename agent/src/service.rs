@@ -98,6 +98,9 @@ enum Event {
     Missed,
     AuctioneerGone,
     AuctioneerBack,
+    /// The collector's token went (nothing to do until it is back).
+    CollectorGone,
+    CollectorBack,
 }
 
 /// The most messages kept while the agent catches up; past it they are
@@ -292,22 +295,34 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         })
         .await
         .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.auctioneer_token()))?;
+    // The experimenter's statistics collector, where there is one: when its
+    // token comes back after going (its own link dropped), the reports it
+    // may have missed are published again.
+    let t = tx.clone();
+    let _collector_watch = session
+        .liveliness()
+        .declare_subscriber(keys.collector_token())
+        .callback(move |sample| {
+            let _ = t.send(match sample.kind() {
+                SampleKind::Delete => Event::CollectorGone,
+                SampleKind::Put => Event::CollectorBack,
+            });
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.collector_token()))?;
     drop(tx);
 
     let nonce: u64 = rand::random();
-    let mut finished = None;
-    match catch_up(
+    let ctx = Ctx {
         session,
-        &keys,
+        keys: &keys,
         config,
-        &drops,
+        drops: &drops,
         nonce,
-        &shared,
-        config.join_timeout,
-        None,
-    )
-    .await?
-    {
+        shared: &shared,
+    };
+    let mut finished = None;
+    match catch_up(&ctx, config.join_timeout, None).await? {
         Caught::Up => {}
         Caught::Again => lock(&shared).syncing = true,
         Caught::Finished(f) => finished = Some(f),
@@ -331,18 +346,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         if pending_gap && auctioneer_gone.is_none() {
             pending_gap = false;
             let again = republish.take();
-            match catch_up(
-                session,
-                &keys,
-                config,
-                &drops,
-                nonce,
-                &shared,
-                config.grace,
-                again,
-            )
-            .await
-            {
+            match catch_up(&ctx, config.grace, again).await {
                 Ok(Caught::Up) => {}
                 Ok(Caught::Again) => {
                     pending_gap = true;
@@ -380,6 +384,32 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                     pending_gap = true;
                 }
             }
+            Ok(Some(Event::CollectorGone)) => {}
+            Ok(Some(Event::CollectorBack)) => {
+                // Every report again, whenever the collector's token shows
+                // up after the run started (it came back, or this agent's
+                // own link did): its token goes only when the router gives
+                // up on its link (the lease, 10 s), and whatever was routed
+                // to it in between is lost with it; and a report published
+                // while this agent's link was down reached nobody.
+                {
+                    let bedside = lock(&shared);
+                    let again = bedside.sent.len();
+                    for i in 0..bedside.sent.len() {
+                        if let Err(e) = put_now(
+                            &bedside.report_pub,
+                            &Message::Report(bedside.sent[i].clone()),
+                        ) {
+                            tracing::warn!("publishing a report again: {e:#}");
+                        }
+                    }
+                    if again > 0 {
+                        tracing::info!(
+                            "patient {id}: the collector is back: its {again} reports again"
+                        );
+                    }
+                }
+            }
             Ok(None) => break Err(AgentError::AuctioneerLeft(config.grace)),
             Err(_) => {
                 if auctioneer_gone.is_some_and(|at| at.elapsed() > config.grace) {
@@ -415,20 +445,34 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     })
 }
 
+/// What catching up needs of the running agent.
+#[derive(Clone, Copy)]
+struct Ctx<'a> {
+    session: &'a Session,
+    keys: &'a Keys,
+    config: &'a AgentConfig,
+    drops: &'a Drops,
+    nonce: u64,
+    shared: &'a Shared,
+}
+
 /// Registers (again) and brings the patient up to the log: the steps the
 /// registration's history holds that the machine has not applied, with
 /// their reports republished for the statistics; then the messages that
 /// came meanwhile, in order.
 async fn catch_up(
-    session: &Session,
-    keys: &Keys,
-    config: &AgentConfig,
-    drops: &Drops,
-    nonce: u64,
-    shared: &Shared,
+    ctx: &Ctx<'_>,
     patience: Duration,
     republish: Option<u32>,
 ) -> Result<Caught, AgentError> {
+    let Ctx {
+        session,
+        keys,
+        config,
+        drops,
+        nonce,
+        shared,
+    } = *ctx;
     lock(shared).syncing = true;
     let history = register(session, keys, config, drops, nonce, patience).await?;
     let mut bedside = lock(shared);

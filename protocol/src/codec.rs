@@ -174,6 +174,10 @@ mod tests {
             Message::Registration(Registration::Refused {
                 reason: "patient 3 is taken".to_string(),
             }),
+            Message::Registration(Registration::Accepted {
+                patient: 3,
+                history: History::new(11, [0, 4, 10]),
+            }),
         ]
     }
 
@@ -227,6 +231,15 @@ mod tests {
             attributes: None,
         }))
         .expect("encode");
+        // A history whose bitmap does not cover its steps.
+        let short_history = encode(&Message::Registration(Registration::Accepted {
+            patient: 0,
+            history: History {
+                logged: 100,
+                granted: vec![0xFF],
+            },
+        }))
+        .expect("encode");
         // A vector whose length prefix claims 2^60 elements.
         let mut huge = good[..HEADER_BYTES].to_vec();
         // `Message::Allocation` (variant 2), step 3, then the grants' length.
@@ -258,6 +271,7 @@ mod tests {
             (nan, 100, |e| matches!(e, DecodeError::Invalid(_))),
             (foreign, 100, |e| matches!(e, DecodeError::Invalid(_))),
             (huge, 100, |e| matches!(e, DecodeError::Malformed(_))),
+            (short_history, 100, |e| matches!(e, DecodeError::Invalid(_))),
         ];
         for (bytes, limit, expected) in cases {
             let err = decode(&bytes, limit).expect_err("must fail");

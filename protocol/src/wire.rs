@@ -262,14 +262,15 @@ impl Message {
 pub struct Status {
     pub run: String,
     pub mechanism: String,
-    /// `joining`, `running` or `finished`.
+    /// `joining`, `running`, `finished`, or `failed` (cut short: see the
+    /// log's finish record).
     pub phase: String,
     /// The step under way (or the number of steps made, once finished).
     pub step: u32,
     pub round: u32,
     /// Patients taking part: joined, not gone, not discharged.
     pub active: Vec<PatientId>,
-    /// Patients whose liveliness token went away: out for good.
+    /// Patients away for longer than the grace period: out for good.
     pub departed: Vec<PatientId>,
     /// Every grant so far, as `[step, patient, resource]`.
     pub allocations: Vec<[u32; 3]>,

@@ -512,7 +512,7 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
     for card in &deployment.cards {
         let p = card.patient;
         out.push_str(&format!(
-            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: \"no\"\n    depends_on:\n      - router\n      - auctioneer\n    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
+            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: on-failure:5\n    depends_on:\n      - router\n      - auctioneer\n    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
             card = ro(dir.join(card_name(p)), "/card/patient.json"),
             creds = ro(zenoh_config_path(dir, &Role::Patient(p)), "/zenoh/patient.json5"),
             tls = tls_files(false),

@@ -178,7 +178,9 @@ impl Drop for Procs {
     }
 }
 
-fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
+/// The path of the workspace binary `name` in `dir`, or an error saying how
+/// to build it.
+pub fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
     let path = dir.join(name);
     if path.is_file() {
         Ok(path)

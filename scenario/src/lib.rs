@@ -34,6 +34,9 @@
 //! - [`replay`]: `scenario replay`, a run recomputed from the auctioneer's
 //!   log and the deployment's cards: every step's grants checked against
 //!   the mechanism, and the outcome `simulate` prints.
+//! - [`soak`]: `scenario soak`, runs back to back through a router under a
+//!   seeded nemesis that kills and restarts processes, each run checked
+//!   against its replay, every process's memory watched.
 
 pub mod bids;
 pub mod budget;
@@ -51,6 +54,7 @@ pub mod replay;
 pub mod report;
 pub mod router;
 pub mod simulate;
+pub mod soak;
 pub mod trial;
 pub mod trust;
 pub mod uct;

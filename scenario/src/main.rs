@@ -91,6 +91,23 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Soak the networked system under a nemesis: run wards of the
+    /// scenario back to back (trial 0, 1, ... of draw 0, each its own run
+    /// through its own `scenario router`) for MINUTES, finishing the run
+    /// under way. Runs are back to back because a run ends as soon as every
+    /// patient is discharged (each patient's pathway completes), usually far
+    /// sooner than the horizon (soak.toml at N = 10: about 20 of 1000 steps;
+    /// a patient whose regret stays zero may wait until near the horizon,
+    /// which bounds the run). A seeded nemesis SIGKILLs the router, the
+    /// auctioneer or an agent about every --fault-every-ms and restarts it
+    /// with the same arguments after 200-1000 ms; recovery is the time from
+    /// the kill to the log's next allocation in which some patient took
+    /// part. Each run's log, collected
+    /// rewards and allocations are checked against `scenario replay`'s
+    /// outcome and every exit status against 0, and each role's peak RSS in
+    /// the last minute against the first (at most 10% growth, for a soak of
+    /// 3 minutes or more). Exit 1 if any check fails.
+    Soak(SoakArgs),
     /// Run a plain zenoh router (multicast scouting off) until SIGINT or
     /// SIGTERM, for runs whose processes are its clients.
     Router {
@@ -203,6 +220,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
         } => replay(&log, &deployment, json),
         Command::Router { zenoh } => router(&zenoh),
+        Command::Soak(args) => soak(&args),
         Command::Optimum { file, json } => optimum(&file, json),
         Command::Allocate {
             mechanism,
@@ -545,6 +563,35 @@ struct LaunchArgs {
     deployment: Option<PathBuf>,
 }
 
+/// `scenario soak`'s flags.
+#[derive(clap::Args, Debug)]
+struct SoakArgs {
+    /// The scenario file (TOML), such as scenarios/soak.toml.
+    file: PathBuf,
+    #[command(flatten)]
+    size: SizeArgs,
+    /// How long to start new runs for, in minutes (fractions allowed); the
+    /// run under way at the end is finished.
+    #[arg(long)]
+    minutes: f64,
+    /// The bid mechanism (default: the scenario's first bid mechanism).
+    #[arg(long)]
+    mechanism: Option<String>,
+    /// The nemesis's seed (default: the scenario's seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// The mean time between faults, in milliseconds, jittered by ±50%;
+    /// 0: no nemesis.
+    #[arg(long, value_name = "MS", default_value_t = 3000)]
+    fault_every_ms: u64,
+    /// Seconds one run may take before it is abandoned (a failed check).
+    #[arg(long, value_name = "SECONDS", default_value_t = 900)]
+    run_timeout: u64,
+    /// Print exactly one JSON document on stdout instead of a summary.
+    #[arg(long)]
+    json: bool,
+}
+
 /// `scenario deploy`'s flags: the trial, the run id and where to write.
 #[derive(clap::Args, Debug)]
 struct DeployArgs {
@@ -803,6 +850,87 @@ fn launch(args: LaunchArgs) -> Result<()> {
             "{} of the run's processes or reports failed: {}",
             out.failures.len(),
             out.failures.join("; ")
+        );
+    }
+    Ok(())
+}
+
+fn soak(args: &SoakArgs) -> Result<()> {
+    use scenario::soak::{self, SoakConfig};
+    if !(args.minutes.is_finite() && args.minutes > 0.0) {
+        bail!(input(format!(
+            "--minutes: expected a positive number, found {}",
+            args.minutes
+        )));
+    }
+    let scenario = Scenario::load(&args.file)?;
+    let mechanism = match &args.mechanism {
+        Some(name) => bid_mechanism(name)?.1,
+        None => scenario
+            .mechanisms
+            .iter()
+            .find_map(|m| match m {
+                Method::Auction(m) => Some(*m),
+                Method::Uct => None,
+            })
+            .ok_or_else(|| {
+                input(format!(
+                    "{}: no bid mechanism among its mechanisms: give --mechanism",
+                    args.file.display()
+                ))
+            })?,
+    };
+    // The largest run is every run's size: check it fits before starting.
+    let point = trial::point(&args.file, &scenario, args.size.sizes())?;
+    scenario::budget::check_deploy(&args.file, &scenario, point)?;
+    scenario::budget::check_launch(&args.file, &scenario, point)?;
+    let config = SoakConfig {
+        file: args.file.clone(),
+        seed: args.seed.unwrap_or(scenario.seed),
+        scenario,
+        sizes: args.size.sizes(),
+        duration: std::time::Duration::from_secs_f64(args.minutes * 60.0),
+        mechanism,
+        fault_every: (args.fault_every_ms > 0)
+            .then(|| std::time::Duration::from_millis(args.fault_every_ms)),
+        run_timeout: std::time::Duration::from_secs(args.run_timeout),
+        bin_dir: scenario::launch::default_bin_dir()?,
+    };
+    let report = soak::run(&config, &mut |r| {
+        let faults = soak::Kind::ALL
+            .map(|k| format!("{} {}", k.name(), r.faults.get(&k).unwrap_or(&0)))
+            .join(", ");
+        eprintln!(
+            "soak: run {} ({}, trial {}): {} steps in {:.1} s, faults: {faults}: {}",
+            r.index,
+            r.run,
+            r.trial,
+            r.steps,
+            r.seconds,
+            if r.failures.is_empty() {
+                "ok".to_string()
+            } else {
+                format!(
+                    "{} checks failed (kept in {}): {}",
+                    r.failures.len(),
+                    r.kept
+                        .as_ref()
+                        .map_or("-".to_string(), |p| p.display().to_string()),
+                    r.failures.join("; ")
+                )
+            }
+        );
+    })?;
+    if args.json {
+        print_json(&report.to_json())?;
+    } else {
+        print!("{}", report.summary());
+    }
+    if !report.failures.is_empty() {
+        bail!(
+            "the soak failed {} checks: {}",
+            report.failures.len(),
+            report.failures.join("; ")
         );
     }
     Ok(())

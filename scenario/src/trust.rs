@@ -224,7 +224,10 @@ fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
         Role::Patient(p) => {
             let own = [keys.bid(*p), keys.report(*p)];
             let register = [keys.register(*p)];
-            let auctioneer = [keys.auctioneer_token()];
+            // The auctioneer's token, and the statistics collector's: after
+            // the collector's link comes back, the agent publishes its
+            // recent reports again.
+            let auctioneer = [keys.auctioneer_token(), keys.collector_token()];
             vec![
                 grant("ingress", "put", &own),
                 grant("ingress", "declare_subscriber", &to_agents),
@@ -380,6 +383,10 @@ mod tests {
         );
         assert_eq!(of("patient-1", "ingress", "query"), ["aucmdp/r/register/1"]);
         assert!(of("patient-1", "ingress", "declare_queryable").is_empty());
+        assert_eq!(
+            of("patient-1", "egress", "liveliness_token"),
+            ["aucmdp/r/live/auctioneer", "aucmdp/r/live/collector"]
+        );
         assert_eq!(
             of("auctioneer", "ingress", "put"),
             ["aucmdp/r/announce", "aucmdp/r/alloc"]

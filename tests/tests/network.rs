@@ -2226,3 +2226,71 @@ async fn a_router_restart_within_the_grace_period_loses_no_patient() {
         drop(router);
     }
 }
+
+/// An agent frozen (SIGSTOP) for longer than zenoh's link lease (10 s): the
+/// router drops its link, its token goes, and it is absent (resigned) until
+/// it is thawed (SIGCONT), reconnects, catches up from the log and takes
+/// part again; nobody is out and the run completes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_frozen_past_the_lease_comes_back() {
+    let dep = deploy("thaw", 5, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let session = client(&router.endpoint, &dep, "observer").await;
+    let launched = launch(
+        5,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--connect",
+            &router.endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "200",
+            "--round-timeout-ms",
+            "500",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 2
+    })
+    .await;
+    let pid = agent_pid(&dep.run, 1).expect("agent 1 runs");
+    signal(pid, "STOP");
+    // Past the lease: the router closes the frozen agent's link.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !records(&log, "absent").iter().any(|r| r["patient"] == 1) {
+        assert!(
+            Instant::now() < deadline,
+            "the frozen agent's token never went"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    signal(pid, "CONT");
+    let out = wait(launched).await;
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_launch_is_replay(&out, &log, &dep);
+    let j = journal(&log);
+    let finish = j.finish.as_ref().expect("finished");
+    assert!(finish.complete && finish.departed.is_empty(), "{finish:?}");
+    assert!(
+        records(&log, "back").iter().any(|r| r["patient"] == 1),
+        "the thawed agent came back"
+    );
+    // Frozen with its token still there, it was silent at round deadlines
+    // first.
+    assert!(
+        j.steps.iter().any(|s| s.silent.iter().any(|x| x[0] == 1)),
+        "silent before the lease ended"
+    );
+}

@@ -22,3 +22,12 @@ mod network;
 /// Every shipped scenario, reduced (one draw, two trials, a small UCT
 /// budget), run end to end with its figures.
 mod experiments;
+
+/// Hosts, latency and partitions on one machine: network namespaces joined
+/// by veth pairs, a delaying and stalling TCP proxy, links set down mid-run
+/// (skipped, saying so, where namespaces cannot be made).
+mod netns;
+
+/// `scenario soak`: runs back to back under a nemesis that kills and
+/// restarts processes, each run checked against its replay.
+mod soak;

@@ -202,6 +202,7 @@ impl RunState<'_> {
     /// this process's own link down), waits for them. `false`: nobody is
     /// left to take part.
     async fn wait_for_someone(&mut self) -> Result<bool, AuctioneerError> {
+        let mut said = false;
         loop {
             self.expire()?;
             if !self.roster.active().is_empty() {
@@ -215,10 +216,12 @@ impl RunState<'_> {
             else {
                 return Ok(false);
             };
-            tracing::warn!(
-                "step {}: every patient still in the run is away ({absent:?}): waiting",
-                self.step
-            );
+            if !std::mem::replace(&mut said, true) {
+                tracing::warn!(
+                    "step {}: every patient still in the run is away ({absent:?}): waiting",
+                    self.step
+                );
+            }
             let deadline = tokio::time::Instant::from_std(earliest + self.config.grace);
             match tokio::time::timeout_at(deadline, self.rx.recv()).await {
                 Err(_) => {}

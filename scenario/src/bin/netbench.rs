@@ -3,7 +3,8 @@
 //! In one run it measures zenoh's raw round trip between two processes on
 //! this machine (a client pinging a router process that echoes), then the
 //! time of one step (all rounds, from the first announcement to the
-//! allocation, as the auctioneer logs it) with N agent processes, each
+//! allocation, as the auctioneer logs it, its write-ahead log's sync
+//! included, which it measures apart too) with N agent processes, each
 //! agent's peak resident memory, and whether runs with larger N complete.
 //! It prints a Markdown report on stdout.
 //!
@@ -143,9 +144,24 @@ fn main() -> Result<()> {
     }
     println!();
 
+    let syncs = sync_floor(&dir, 500)?;
+    let sync_p50 = percentile(&syncs, 50.0);
+    println!("## The write-ahead log's sync\n");
+    println!(
+        "What the auctioneer adds to every step before it publishes the allocation: appending a step record (about 200 bytes) to a log in the same temporary directory and `File::sync_data`, {} times. The step times below include it.\n",
+        syncs.len()
+    );
+    println!("| p50 | p99 | mean |\n|---|---|---|");
+    println!(
+        "| {} µs | {} µs | {:.0} µs |\n",
+        sync_p50,
+        percentile(&syncs, 99.0),
+        mean(&syncs)
+    );
+
     println!("## One step (all rounds, announcement to allocation)\n");
-    println!("| N agents | launches | steps | step p50 | step p99 | p50 / raw RTT p50 | p50 / fan-out p50 | agent RSS median | agent RSS max | auctioneer RSS |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| N agents | launches | steps | step p50 | step p99 | p50 / raw RTT p50 | p50 / fan-out p50 | sync p50 / step p50 | agent RSS median | agent RSS max | auctioneer RSS |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for (&n, &floor) in cli.sizes.iter().zip(&floors) {
         let mut steps = Vec::new();
         let mut rss = Vec::new();
@@ -158,13 +174,14 @@ fn main() -> Result<()> {
         }
         let p50 = percentile(&steps, 50.0);
         println!(
-            "| {n} | {} | {} | {} µs | {} µs | {:.2}x | {:.2}x | {:.1} MiB | {:.1} MiB | {:.1} MiB |",
+            "| {n} | {} | {} | {} µs | {} µs | {:.2}x | {:.2}x | {:.0}% | {:.1} MiB | {:.1} MiB | {:.1} MiB |",
             cli.repeats,
             steps.len(),
             p50,
             percentile(&steps, 99.0),
             p50 as f64 / rtt_p50 as f64,
             p50 as f64 / floor as f64,
+            100.0 * sync_p50 as f64 / p50.max(1) as f64,
             percentile(&rss, 50.0) as f64 / 1024.0,
             rss.iter().max().copied().unwrap_or(0) as f64 / 1024.0,
             auctioneer_rss as f64 / 1024.0,
@@ -275,6 +292,26 @@ fn run_launch(
         bail!("{}", out.failures.join("; "));
     }
     Ok(out)
+}
+
+/// Appends a step-sized record and syncs, `count` times: the log's cost.
+fn sync_floor(dir: &std::path::Path, count: u32) -> Result<Vec<u64>> {
+    use std::io::Write;
+    let path = dir.join("sync-floor.jsonl");
+    let mut file = std::fs::File::create(&path)?;
+    let line = format!(
+        "{{\"event\":\"allocation\",\"pad\":\"{}\"}}\n",
+        "x".repeat(160)
+    );
+    let mut times = Vec::with_capacity(count as usize);
+    for _ in 0..count {
+        let started = Instant::now();
+        file.write_all(line.as_bytes())?;
+        file.sync_data()?;
+        times.push(started.elapsed().as_micros() as u64);
+    }
+    let _ = std::fs::remove_file(&path);
+    Ok(times)
 }
 
 fn percentile(values: &[u64], p: f64) -> u64 {

@@ -1,0 +1,260 @@
+//! A fault-injecting TCP proxy, on std threads: every accepted connection
+//! gets one of its own to the upstream, and each direction's chunks are
+//! delayed (a base delay plus a seeded jitter, order kept: a chunk never
+//! leaves before the one read before it) and stalled now and then (the
+//! writer of one direction stops for a while, its peer's socket buffers
+//! fill, then it goes on with everything it held). Nothing is dropped or
+//! altered: what a process sends arrives, late.
+
+use std::io::{ErrorKind, Read, Write};
+use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// What the proxy does to the traffic.
+#[derive(Clone, Copy, Debug)]
+pub struct Faults {
+    /// Every chunk's delay is `delay ± jitter`, uniformly.
+    pub delay: Duration,
+    pub jitter: Duration,
+    /// Every `stall_every`, one direction of each connection (alternately)
+    /// stops for `stall_for`.
+    pub stall_every: Duration,
+    pub stall_for: Duration,
+    pub seed: u64,
+}
+
+/// What went through, for the test to see that it did.
+#[derive(Default, Debug)]
+pub struct Counters {
+    pub connections: AtomicU64,
+    pub chunks: AtomicU64,
+    pub bytes: AtomicU64,
+    pub stalls: AtomicU64,
+}
+
+/// xorshift64*: small, seeded, good enough for jitter.
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Rng {
+        // splitmix64 of the seed, so that neighbouring seeds differ, and
+        // never the all-zero state.
+        let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        Rng((z ^ (z >> 31)) | 1)
+    }
+
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// Uniform in `[0, bound]` microseconds.
+    fn micros(&mut self, bound: Duration) -> Duration {
+        let b = bound.as_micros() as u64;
+        Duration::from_micros(self.next() % (b + 1))
+    }
+}
+
+enum Chunk {
+    Data(Instant, Vec<u8>),
+    Eof,
+}
+
+pub struct Proxy {
+    pub addr: SocketAddr,
+    pub counters: Arc<Counters>,
+    stop: Arc<AtomicBool>,
+    streams: Arc<Mutex<Vec<TcpStream>>>,
+    accept: Option<JoinHandle<()>>,
+}
+
+impl Proxy {
+    /// Listens on `listen` (port 0: one from the OS) and forwards every
+    /// connection to `upstream` with `faults`.
+    pub fn start(listen: SocketAddr, upstream: SocketAddr, faults: Faults) -> Proxy {
+        let listener =
+            TcpListener::bind(listen).unwrap_or_else(|e| panic!("proxy: binding {listen}: {e}"));
+        listener
+            .set_nonblocking(true)
+            .expect("nonblocking listener");
+        let addr = listener.local_addr().expect("proxy address");
+        let counters = Arc::new(Counters::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let streams: Arc<Mutex<Vec<TcpStream>>> = Arc::default();
+        let accept = {
+            let (counters, stop, streams) = (counters.clone(), stop.clone(), streams.clone());
+            std::thread::spawn(move || {
+                let mut n = 0u64;
+                while !stop.load(Ordering::SeqCst) {
+                    match listener.accept() {
+                        Ok((client, _)) => {
+                            n += 1;
+                            let _ = client.set_nonblocking(false);
+                            connect(client, upstream, faults, n, &counters, &stop, &streams);
+                        }
+                        Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                            std::thread::sleep(Duration::from_millis(5))
+                        }
+                        Err(e) => {
+                            eprintln!("proxy: accept: {e}");
+                            std::thread::sleep(Duration::from_millis(50))
+                        }
+                    }
+                }
+            })
+        };
+        Proxy {
+            addr,
+            counters,
+            stop,
+            streams,
+            accept: Some(accept),
+        }
+    }
+
+    /// Stops accepting and closes every connection (both halves).
+    pub fn stop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for s in self.streams.lock().expect("streams").drain(..) {
+            let _ = s.shutdown(Shutdown::Both);
+        }
+        if let Some(h) = self.accept.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+impl Drop for Proxy {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// One proxied connection: its upstream, and a reader and a writer thread
+/// per direction.
+fn connect(
+    client: TcpStream,
+    upstream: SocketAddr,
+    faults: Faults,
+    n: u64,
+    counters: &Arc<Counters>,
+    stop: &Arc<AtomicBool>,
+    streams: &Arc<Mutex<Vec<TcpStream>>>,
+) {
+    let server = match TcpStream::connect_timeout(&upstream, Duration::from_secs(5)) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("proxy: connecting to {upstream}: {e}");
+            let _ = client.shutdown(Shutdown::Both);
+            return;
+        }
+    };
+    counters.connections.fetch_add(1, Ordering::SeqCst);
+    for s in [&client, &server] {
+        let _ = s.set_nodelay(true);
+        if let Ok(c) = s.try_clone() {
+            streams.lock().expect("streams").push(c);
+        }
+    }
+    let clone = |s: &TcpStream| s.try_clone().expect("clone a socket");
+    // Upstream stalls first, after one period; downstream half a period
+    // later, then each every two periods: one direction every period.
+    let directions = [
+        (clone(&client), clone(&server), 0u64, faults.stall_every),
+        (clone(&server), clone(&client), 1, faults.stall_every * 2),
+    ];
+    for (from, to, dir, first_stall) in directions {
+        let (tx, rx) = channel();
+        let mut rng = Rng::new(faults.seed ^ (n << 1) ^ dir);
+        let (c, s) = (counters.clone(), stop.clone());
+        std::thread::spawn(move || read_side(from, tx, faults, &mut rng, &c, &s));
+        let (c, s) = (counters.clone(), stop.clone());
+        std::thread::spawn(move || write_side(to, rx, faults, first_stall, &c, &s));
+    }
+}
+
+fn read_side(
+    mut from: TcpStream,
+    tx: Sender<Chunk>,
+    faults: Faults,
+    rng: &mut Rng,
+    counters: &Counters,
+    stop: &AtomicBool,
+) {
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut last = Instant::now();
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            return;
+        }
+        match from.read(&mut buf) {
+            Ok(0) | Err(_) => {
+                let _ = tx.send(Chunk::Eof);
+                return;
+            }
+            Ok(k) => {
+                let delay =
+                    faults.delay.saturating_sub(faults.jitter) + rng.micros(faults.jitter * 2);
+                // Order kept: never before the previous chunk.
+                let due = (Instant::now() + delay).max(last);
+                last = due;
+                counters.chunks.fetch_add(1, Ordering::Relaxed);
+                counters.bytes.fetch_add(k as u64, Ordering::Relaxed);
+                if tx.send(Chunk::Data(due, buf[..k].to_vec())).is_err() {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+fn write_side(
+    mut to: TcpStream,
+    rx: Receiver<Chunk>,
+    faults: Faults,
+    first_stall: Duration,
+    counters: &Counters,
+    stop: &AtomicBool,
+) {
+    let mut next_stall = Instant::now() + first_stall;
+    loop {
+        let chunk = match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(c) => c,
+            Err(RecvTimeoutError::Timeout) => {
+                if stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => return,
+        };
+        match chunk {
+            Chunk::Eof => {
+                let _ = to.shutdown(Shutdown::Write);
+                return;
+            }
+            Chunk::Data(due, bytes) => {
+                let now = Instant::now();
+                if now >= next_stall {
+                    counters.stalls.fetch_add(1, Ordering::Relaxed);
+                    std::thread::sleep(faults.stall_for);
+                    next_stall = Instant::now() + faults.stall_every * 2;
+                } else if due > now {
+                    std::thread::sleep(due - now);
+                }
+                if stop.load(Ordering::SeqCst) || to.write_all(&bytes).is_err() {
+                    let _ = to.shutdown(Shutdown::Both);
+                    return;
+                }
+            }
+        }
+    }
+}
