@@ -31,6 +31,8 @@ pub enum MachineError {
     Missed { expected: u32, found: u32 },
     #[error("an allocation for step {step}, past the ward's horizon of {horizon} steps")]
     PastHorizon { step: u32, horizon: u32 },
+    #[error("the auctioneer's log holds {logged} steps, but this patient has applied {applied}: the auctioneer lost its log (restarted without it, or with another file); refusing to go on with a run whose record is gone")]
+    LogBehind { logged: u32, applied: u32 },
 }
 
 /// A patient taking part in a run.
@@ -155,15 +157,17 @@ impl AgentMachine {
     /// Brings the patient to where the auctioneer's log stands: the steps
     /// it did not hear (it was away, or restarted, or the auctioneer was)
     /// are applied with the grants the log holds, exactly as the simulator
-    /// applies them (the health stream is the card's, step by step). A
-    /// patient ahead of the log (which a write-ahead log never lets happen)
-    /// is rebuilt from its card first. Returns the reports of the steps
-    /// applied here, for the statistics.
+    /// applies them (the health stream is the card's, step by step).
+    /// Returns the reports of the steps applied here, for the statistics.
+    /// A log behind the patient is an error: the write-ahead order means
+    /// that every step an agent heard is in the log, so the log it is
+    /// shown is not the run's (its auctioneer lost it).
     pub fn sync(&mut self, history: &History) -> Result<Vec<Report>, MachineError> {
         if history.logged < self.next_step {
-            self.patient = Patient::admit(self.patient.id);
-            self.next_step = 0;
-            self.total_reward = 0.0;
+            return Err(MachineError::LogBehind {
+                logged: history.logged,
+                applied: self.next_step,
+            });
         }
         let mut reports = Vec::new();
         while self.next_step < history.logged {
@@ -344,11 +348,16 @@ mod tests {
         let mut restarted = machine();
         assert_eq!(restarted.sync(&history), Ok(reports.clone()));
         assert_eq!(restarted.total_reward(), heard.total_reward());
-        // Ahead of the log: rebuilt from the card, then caught up.
+        // A log behind the patient is not the run's: refused.
         let mut ahead = machine();
         let _ = ahead.sync(&History::new(3, []));
-        assert_eq!(ahead.sync(&History::new(1, [0])), Ok(reports[..1].to_vec()));
-        assert_eq!(ahead.steps(), 1);
+        assert_eq!(
+            ahead.sync(&History::new(1, [0])),
+            Err(MachineError::LogBehind {
+                logged: 1,
+                applied: 3
+            })
+        );
         // A history is a bitmap of exactly its steps.
         assert!(history.granted(0) && !history.granted(1) && !history.granted(7));
         assert!(history.is_well_formed());

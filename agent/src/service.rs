@@ -189,6 +189,14 @@ impl Bedside {
                     format!("allocation of past step {step}"),
                 ),
             },
+            // A finish after steps this patient has not heard: catch up
+            // first (the caller buffers it and asks the log).
+            Heard::Finish(f) if f.steps > self.machine.steps() => {
+                return Err(AgentError::Run(MachineError::Missed {
+                    expected: self.machine.steps(),
+                    found: f.steps,
+                }))
+            }
             Heard::Finish(f) => return Ok(Some(f)),
         }
         Ok(None)
@@ -537,6 +545,7 @@ async fn register(
     let bytes = net::encode(&request)?;
     let key = keys.register(claimed);
     let deadline = tokio::time::Instant::now() + patience;
+    let mut said_taken = false;
     loop {
         let replies = session
             .get(&key)
@@ -562,8 +571,20 @@ async fn register(
                     }
                     return Ok(history);
                 }
-                Ok(Message::Registration(Registration::Refused { reason })) => {
-                    return Err(AgentError::Refused(reason));
+                Ok(Message::Registration(Registration::Refused { reason, retry })) => {
+                    if !retry {
+                        return Err(AgentError::Refused(reason));
+                    }
+                    // Held by an agent whose token is still seen (this
+                    // patient's previous process, just killed or cut off):
+                    // ask again until patience runs out.
+                    if tokio::time::Instant::now() >= deadline {
+                        return Err(AgentError::Refused(reason));
+                    }
+                    if !said_taken {
+                        said_taken = true;
+                        tracing::warn!("registration: {reason}; asking again");
+                    }
                 }
                 Ok(other) => drops.reject(
                     &key,

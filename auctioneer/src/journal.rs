@@ -205,6 +205,21 @@ impl Journal {
                 let Record::Start(start) = record else {
                     return Err(bad(number, "the first record is not a start".to_string()));
                 };
+                let max = protocol::ward::MAX_WARD_SIZE;
+                if let Some((field, v)) = [
+                    ("patients", start.patients),
+                    ("resources", start.resources),
+                    ("horizon", start.horizon),
+                    ("pathway_length", start.pathway_length),
+                ]
+                .into_iter()
+                .find(|(_, v)| *v > max)
+                {
+                    return Err(bad(
+                        number,
+                        format!("the start has {field} {v}, more than this build's limit of {max}"),
+                    ));
+                }
                 if start.format != JOURNAL_FORMAT {
                     return Err(bad(
                         number,
@@ -501,6 +516,14 @@ mod tests {
         // Anything else that is not a record is an error naming its line.
         let cases: Vec<(String, &str)> = vec![
             (String::new(), "the log is empty"),
+            (
+                {
+                    let mut big = start();
+                    big.patients = 4_000_000_000;
+                    text(&[Record::Start(big)])
+                },
+                "line 1: the start has patients 4000000000, more than this build's limit",
+            ),
             (format!("{good}garbage\n"), "line 3: not a log record"),
             (format!("garbage\n{good}"), "line 1: not a log record"),
             (

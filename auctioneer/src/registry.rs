@@ -5,6 +5,13 @@
 use protocol::wire::{Register, RunCheck};
 use protocol::PatientId;
 
+/// Why a registration was refused, and whether asking again may help.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Refusal {
+    pub reason: String,
+    pub retry: bool,
+}
+
 /// Which patient indices are taken, and by which agent (its nonce), and
 /// who may come back. Pure: the service's registration queryable asks it,
 /// and the tests do.
@@ -42,33 +49,40 @@ impl Registry {
         &mut self,
         key_patient: PatientId,
         request: &Register,
-    ) -> Result<PatientId, String> {
+    ) -> Result<PatientId, Refusal> {
+        let refuse = |reason: String| Refusal {
+            reason,
+            retry: false,
+        };
         let n = self.owners.len();
         let c = request.claim;
         if c != key_patient {
-            return Err(format!(
+            return Err(refuse(format!(
                 "a claim of patient {c} on patient {key_patient}'s registration key"
-            ));
+            )));
         }
         if c as usize >= n {
-            return Err(format!(
+            return Err(refuse(format!(
                 "patient {c} is out of range: the run has {n} patients (0..{n})"
-            ));
+            )));
         }
         if let Some((field, mine, theirs)) = self.check.mismatch(&request.run) {
-            return Err(format!(
+            return Err(refuse(format!(
                 "the run has {field} {mine}, the agent's card has {field} {theirs}"
-            ));
+            )));
         }
         let i = c as usize;
         if let Some(step) = self.departed[i] {
-            return Err(format!(
+            return Err(refuse(format!(
                 "patient {c} left the run for good at step {step} (gone for longer than the grace period)"
-            ));
+            )));
         }
         match self.owners[i] {
             Some(nonce) if nonce == request.nonce => Ok(c),
-            Some(_) if self.present[i] => Err(format!("patient {c} is taken by another agent")),
+            Some(_) if self.present[i] => Err(Refusal {
+                reason: format!("patient {c} is taken by another agent"),
+                retry: true,
+            }),
             // Free, or its holder's token is gone: a restart rejoins.
             _ => {
                 self.owners[i] = Some(request.nonce);
@@ -118,8 +132,8 @@ mod tests {
         }
     }
 
-    fn refused_with(r: &Result<PatientId, String>, word: &str) -> bool {
-        matches!(r, Err(reason) if reason.contains(word))
+    fn refused_with(r: &Result<PatientId, Refusal>, word: &str) -> bool {
+        matches!(r, Err(refusal) if refusal.reason.contains(word))
     }
 
     #[test]
@@ -159,7 +173,8 @@ mod tests {
         // A holder whose token is there keeps its index; once its token is
         // gone, an agent with the same card (a new nonce) rejoins.
         reg.set_present(0, true);
-        assert!(refused_with(&reg.register(0, &request(0, 18)), "taken"));
+        let taken = reg.register(0, &request(0, 18));
+        assert!(refused_with(&taken, "taken") && taken.is_err_and(|r| r.retry));
         reg.set_present(0, false);
         assert_eq!(reg.register(0, &request(0, 18)), Ok(0));
         // The old holder, back with its nonce, has lost the index.

@@ -173,6 +173,7 @@ mod tests {
             }),
             Message::Registration(Registration::Refused {
                 reason: "patient 3 is taken".to_string(),
+                retry: true,
             }),
             Message::Registration(Registration::Accepted {
                 patient: 3,

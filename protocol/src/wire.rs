@@ -144,6 +144,11 @@ pub enum Registration {
     },
     Refused {
         reason: String,
+        /// The refusal may not last: the index is held by an agent whose
+        /// token the auctioneer still sees (a killed process's token goes
+        /// within milliseconds, a cut-off one's at the link lease), so the
+        /// agent may keep asking.
+        retry: bool,
     },
 }
 

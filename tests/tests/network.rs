@@ -552,7 +552,18 @@ async fn registration_takes_each_card_once_and_refuses_another_ward() {
     assert_eq!(joining.phase, "joining");
     assert_eq!(joining.mechanism, "regret-iterative");
 
-    let duplicate = wait(start(0, &card(0))).await;
+    // Refused while the first agent's token is there: it asks again for
+    // its join timeout, then gives up.
+    let duplicate = wait(Spawned::new(
+        "agent 0 again",
+        Command::new(bin("agent"))
+            .arg("--card")
+            .arg(card(0))
+            .arg("--zenoh-config")
+            .arg(creds("patient-0"))
+            .args(["--connect", ep, "--join-timeout", "2"]),
+    ))
+    .await;
     assert_eq!(
         duplicate.status.code(),
         Some(1),

@@ -52,6 +52,9 @@ impl Log {
             .append(true)
             .open(&path)
             .map_err(|e| fail(e.to_string()))?;
+        // One writer: a second auctioneer on the same log (the first one
+        // frozen, not dead) would decide steps the first one decides too.
+        lock(&file).map_err(&refuse)?;
         let text = {
             use std::io::Read;
             let mut bytes = Vec::new();
@@ -68,7 +71,16 @@ impl Log {
             path: path.clone(),
             out: None,
         };
-        if text.is_empty() {
+        if text.is_empty() || is_torn_start(&text) {
+            if !text.is_empty() {
+                tracing::warn!(
+                    "{}: dropping a torn start line ({} bytes): a crash in the middle of the first write",
+                    path.display(),
+                    text.len()
+                );
+                file.set_len(0)
+                    .map_err(|e| fail(format!("cutting off the torn start line: {e}")))?;
+            }
             log.out = Some(BufWriter::new(file));
             log.write(&Record::Start(start.clone()), true)?;
             return Ok((log, None));
@@ -141,4 +153,21 @@ pub(super) fn check(text: &str, start: &StartRecord) -> Result<Journal, String> 
         ));
     }
     Ok(journal)
+}
+
+/// A log that is one unterminated line that is not a record: the start
+/// record torn by a crash in the middle of the very first write.
+pub(super) fn is_torn_start(text: &str) -> bool {
+    !text.contains('\n') && serde_json::from_str::<Record>(text).is_err()
+}
+
+/// Takes the log's exclusive lock, or says who holds it.
+pub(super) fn lock(file: &File) -> Result<(), String> {
+    match file.try_lock() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => Err(
+            "another process holds this log (an auctioneer of this run still running, perhaps frozen or cut off): stop it first; one log has one writer".to_string(),
+        ),
+        Err(std::fs::TryLockError::Error(e)) => Err(format!("locking the log: {e}")),
+    }
 }

@@ -250,8 +250,12 @@ pub fn check_log(config: &AuctioneerConfig) -> Result<(), AuctioneerError> {
     let Some(path) = &config.log else {
         return Ok(());
     };
-    let text = match std::fs::read(path) {
-        Ok(bytes) => String::from_utf8_lossy(&bytes).into_owned(),
+    let refused = |message: String| AuctioneerError::LogRefused {
+        path: path.clone(),
+        message,
+    };
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => {
             return Err(AuctioneerError::Log {
@@ -260,7 +264,22 @@ pub fn check_log(config: &AuctioneerConfig) -> Result<(), AuctioneerError> {
             })
         }
     };
-    if text.is_empty() {
+    log::lock(&file).map_err(refused)?;
+    let text = std::fs::read(path)
+        .map_err(|e| AuctioneerError::Log {
+            path: path.clone(),
+            message: e.to_string(),
+        })
+        .and_then(|bytes| {
+            String::from_utf8(bytes).map_err(|e| {
+                refused(format!(
+                    "byte {} is not UTF-8: not a log of this system",
+                    e.utf8_error().valid_up_to()
+                ))
+            })
+        })?;
+    drop(file);
+    if text.is_empty() || log::is_torn_start(&text) {
         return Ok(());
     }
     log::check(&text, &start_record(config))
@@ -361,7 +380,7 @@ pub async fn run(
         })
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.reports()))?;
-    let (t, d, k) = (tx.clone(), drops.clone(), keys.clone());
+    let (t, d, k, r) = (tx.clone(), drops.clone(), keys.clone(), registry.clone());
     let _tokens = session
         .liveliness()
         .declare_subscriber(keys.agent_tokens())
@@ -372,9 +391,15 @@ pub async fn run(
                 d.reject(key, "not a patient's token key");
                 return;
             };
-            let _ = t.send(match sample.kind() {
-                SampleKind::Put => Inbound::Joined(patient),
-                SampleKind::Delete => Inbound::Left(patient),
+            // The registry learns of the token at once (a restarted agent
+            // may register before the main task has read this event); the
+            // main task applies it to the run.
+            let put = sample.kind() == SampleKind::Put;
+            lock(&r).set_present(patient, put);
+            let _ = t.send(if put {
+                Inbound::Joined(patient)
+            } else {
+                Inbound::Left(patient)
             });
         })
         .await

@@ -63,7 +63,10 @@ pub(super) async fn declare(
                     patient,
                     history: lock(&l).history(patient),
                 },
-                Err(reason) => Registration::Refused { reason },
+                Err(refusal) => Registration::Refused {
+                    reason: refusal.reason,
+                    retry: refusal.retry,
+                },
             };
             match &answer {
                 Registration::Accepted { patient, history } => {
@@ -73,7 +76,7 @@ pub(super) async fn declare(
                         history.logged
                     )
                 }
-                Registration::Refused { reason } => {
+                Registration::Refused { reason, .. } => {
                     // A flood of bad registrations cannot flood the log.
                     let n = refusals.fetch_add(1, Ordering::Relaxed) + 1;
                     if n <= 5 || n % 1000 == 0 {

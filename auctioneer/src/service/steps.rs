@@ -97,7 +97,9 @@ impl RunState<'_> {
         for p in 0..self.n {
             let expired = self.roster.absent_since[p]
                 .is_some_and(|since| since.elapsed() >= self.config.grace);
-            if expired && self.roster.is_in(p) {
+            // A token already back (its registration on the way) is not
+            // a patient gone.
+            if expired && self.roster.is_in(p) && !self.roster.token[p] {
                 self.depart(p as PatientId)?;
             }
         }
