@@ -433,7 +433,7 @@ fn honest_answer(patient: PatientId, bids: &[Bid], announce: &Announce) -> Answe
 fn test_attributes(patient: PatientId) -> PublicAttributes {
     PublicAttributes {
         arrival: patient,
-        health: if patient % 3 == 0 {
+        health: if patient.is_multiple_of(3) {
             Health::Critical
         } else {
             Health::Sick

@@ -409,7 +409,7 @@ impl Drops {
         };
         let n = map.entry(family.to_string()).or_insert(0);
         *n += 1;
-        *n <= 5 || *n % 1000 == 0
+        *n <= 5 || (*n).is_multiple_of(1000)
     }
 
     /// The number of key families counted, at most [`MAX_FAMILIES`] + 1.

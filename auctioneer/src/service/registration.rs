@@ -79,7 +79,7 @@ pub(super) async fn declare(
                 Registration::Refused { reason, .. } => {
                     // A flood of bad registrations cannot flood the log.
                     let n = refusals.fetch_add(1, Ordering::Relaxed) + 1;
-                    if n <= 5 || n % 1000 == 0 {
+                    if n <= 5 || n.is_multiple_of(1000) {
                         tracing::warn!("refused registration {n} on {key}: {reason}");
                     }
                 }
