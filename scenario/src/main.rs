@@ -356,20 +356,10 @@ fn simulate(args: &TrialArgs) -> Result<()> {
             &outcome,
         ));
     }
-    println!(
-        "{method}: N = {}, draw {draw}, trial {trial}: average reward per patient {:.3}",
-        size.patients,
-        outcome.average_reward()
+    print!(
+        "{}",
+        report::trial_text(size.patients, method, draw, trial, &outcome)
     );
-    for (i, r) in outcome.rewards.iter().enumerate() {
-        println!("  patient {i}: total reward {r}");
-    }
-    for (t, g) in &outcome.allocations {
-        println!(
-            "  step {t}: resource {} to patient {}",
-            g.resource, g.patient
-        );
-    }
     Ok(())
 }
 
@@ -1014,22 +1004,15 @@ fn replay(log: &Path, dir: &Path, json: bool) -> Result<()> {
             outcome,
         ));
     }
-    println!(
-        "{}: N = {}, draw {}, trial {}: average reward per patient {:.3}",
-        replayed.method,
-        replayed.patients,
-        replayed.draw,
-        replayed.trial,
-        outcome.average_reward()
+    print!(
+        "{}",
+        report::trial_text(
+            replayed.patients,
+            replayed.method,
+            replayed.draw,
+            replayed.trial,
+            outcome
+        )
     );
-    for (i, r) in outcome.rewards.iter().enumerate() {
-        println!("  patient {i}: total reward {r}");
-    }
-    for (t, g) in &outcome.allocations {
-        println!(
-            "  step {t}: resource {} to patient {}",
-            g.resource, g.patient
-        );
-    }
     Ok(())
 }

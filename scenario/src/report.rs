@@ -98,6 +98,31 @@ pub fn simulate_json(
     })
 }
 
+/// `scenario simulate` and `scenario replay` without `--json`: the
+/// average, each patient's total and each grant, one per line.
+pub fn trial_text(
+    patients: u32,
+    method: Method,
+    draw: u32,
+    trial: u32,
+    outcome: &TrialOutcome,
+) -> String {
+    let mut out = format!(
+        "{method}: N = {patients}, draw {draw}, trial {trial}: average reward per patient {:.3}\n",
+        outcome.average_reward()
+    );
+    for (i, r) in outcome.rewards.iter().enumerate() {
+        out.push_str(&format!("  patient {i}: total reward {r}\n"));
+    }
+    for (t, g) in &outcome.allocations {
+        out.push_str(&format!(
+            "  step {t}: resource {} to patient {}\n",
+            g.resource, g.patient
+        ));
+    }
+    out
+}
+
 /// `scenario inspect --json`: one patient's drawn model and solved MDP.
 ///
 /// `states` lists, for every `t` in `0..tau`, every health level and every
