@@ -292,9 +292,13 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     .await?;
     let _allocations = listen(session, keys.alloc(), &shared, &tx, &drops, on_alloc_key).await?;
     let t = tx.clone();
+    // With its history: an agent started while the auctioneer's token is
+    // there must hear of it going (a liveliness subscriber is told of the
+    // end only of the tokens it was told of).
     let _auctioneer_watch = session
         .liveliness()
         .declare_subscriber(keys.auctioneer_token())
+        .history(true)
         .callback(move |sample| {
             let _ = t.send(match sample.kind() {
                 SampleKind::Delete => Event::AuctioneerGone,
@@ -310,6 +314,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     let _collector_watch = session
         .liveliness()
         .declare_subscriber(keys.collector_token())
+        .history(true)
         .callback(move |sample| {
             let _ = t.send(match sample.kind() {
                 SampleKind::Delete => Event::CollectorGone,
@@ -386,11 +391,15 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                 republish = Some(republish.map_or(steps, |r| r.min(steps)).saturating_sub(2));
             }
             Ok(Some(Event::AuctioneerBack)) => {
+                // Back after going, or an auctioneer token this agent had
+                // not heard of (a restarted auctioneer whose predecessor's
+                // end it missed): register again and catch up. (The first
+                // one, the token's history, costs one registration more.)
                 if auctioneer_gone.take().is_some() {
                     tracing::info!("patient {id}: the auctioneer is back: catching up");
-                    lock(&shared).syncing = true;
-                    pending_gap = true;
                 }
+                lock(&shared).syncing = true;
+                pending_gap = true;
             }
             Ok(Some(Event::CollectorGone)) => {}
             Ok(Some(Event::CollectorBack)) => {

@@ -6,21 +6,23 @@ use net::{Mode, ZenohArgs};
 
 /// Runs a router until the process is asked to stop.
 pub async fn run(args: &ZenohArgs) -> anyhow::Result<()> {
-    let session = net::open(args, Mode::Router).await?;
+    // The handlers first: a stop asked for while the router is still
+    // opening is a clean stop (exit 0), not a death by the signal.
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
+    let session = tokio::select! {
+        s = net::open(args, Mode::Router) => s?,
+        _ = term.recv() => return Ok(()),
+        _ = int.recv() => return Ok(()),
+    };
     tracing::info!("router {} listening on {:?}", session.zid(), args.listen);
-    wait_for_stop().await?;
+    tokio::select! {
+        _ = term.recv() => {}
+        _ = int.recv() => {}
+    }
     session
         .close()
         .await
         .map_err(|e| anyhow::anyhow!("closing the router: {e}"))
-}
-
-async fn wait_for_stop() -> anyhow::Result<()> {
-    use tokio::signal::unix::{signal, SignalKind};
-    let mut term = signal(SignalKind::terminate())?;
-    tokio::select! {
-        r = tokio::signal::ctrl_c() => r?,
-        _ = term.recv() => {}
-    }
-    Ok(())
 }

@@ -234,8 +234,11 @@ fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
                 grant("ingress", "query", &register),
                 grant("ingress", "liveliness_token", &[keys.agent_token(*p)]),
                 grant("ingress", "declare_liveliness_subscriber", &auctioneer),
+                // The watch's history: the tokens there when it starts.
+                grant("ingress", "liveliness_query", &auctioneer),
                 grant("egress", "put", &to_agents),
                 grant("egress", "reply", &register),
+                grant("egress", "reply", &auctioneer),
                 grant("egress", "liveliness_token", &auctioneer),
                 // So that its publishers and queries know that the
                 // auctioneer listens: zenoh's clients do not send what no
