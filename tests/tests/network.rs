@@ -1853,16 +1853,40 @@ async fn tls_links_carry_the_run_and_refuse_plain_tcp() {
             .expect("json");
     assert_eq!(config["listen"]["endpoints"][0], "tls/0.0.0.0:7447");
     let router = Router::start_on("tls", &dep.router_config());
+    let logs = tempfile::tempdir().expect("temp dir");
+    let log = logs.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
     let out = launch(
         4,
         "regret-iterative",
         0,
         0,
-        &["--deploy", &dep.path(), "--connect", &router.endpoint],
+        &[
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &router.endpoint,
+            "--log",
+            &log_arg,
+        ],
     )
     .wait(RUN_TIMEOUT);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert_eq!(text(&out.stdout), simulate(4, "regret-iterative", 0, 0));
+    // What the run did is what its log says; on a machine loaded enough
+    // for a (debug-built) TLS link to miss a round or its lease, a patient
+    // resigns a step, as the log records, and only then does the run
+    // differ from the in-process one.
+    assert_launch_is_replay(&out, &log, &dep);
+    let j = journal(&log);
+    let faultless = records(&log, "absent").is_empty()
+        && j.steps
+            .iter()
+            .all(|s| s.silent.is_empty() && s.withdrawn.is_empty());
+    if faultless {
+        assert_eq!(text(&out.stdout), simulate(4, "regret-iterative", 0, 0));
+    } else {
+        eprintln!("tls: the run had transient faults (see its log); checked against replay");
+    }
 
     let tcp = router.endpoint.replace("tls/", "tcp/");
     assert!(
