@@ -82,6 +82,52 @@ pub fn check_run(file: &Path, scenario: &Scenario, threads: usize) -> Result<u64
     Ok(need)
 }
 
+/// Nanoseconds per cell of a policy's tables when solving (BENCHMARKS.md:
+/// a K = 4, tau = 40 patient, 3267 cells, in 10 µs), and per patient and
+/// step of a trial (one N = 10, tau = 100 trial in 28 µs).
+const SOLVE_NS_PER_CELL: f64 = 3.0;
+const TRIAL_NS_PER_PATIENT_STEP: f64 = 30.0;
+
+/// The work of `scenario run`, in seconds on `threads` cores of a machine
+/// like the benchmarks': every draw's population solved, and every trial
+/// of every method simulated. (UCT is budgeted by its own rollouts, not
+/// counted here.)
+pub fn run_seconds(scenario: &Scenario, threads: usize) -> f64 {
+    let per_draw: f64 = scenario
+        .points()
+        .iter()
+        .map(|point| {
+            let p = point.point;
+            let cells = Policy::bytes(p.pathway_length, point.horizon) as f64 / 8.0;
+            let solve = f64::from(p.patients) * cells * SOLVE_NS_PER_CELL;
+            let trials = f64::from(scenario.trials) * scenario.mechanisms.len() as f64;
+            let simulate = trials
+                * f64::from(p.patients)
+                * f64::from(point.horizon)
+                * TRIAL_NS_PER_PATIENT_STEP;
+            solve + simulate
+        })
+        .sum();
+    per_draw * f64::from(scenario.draws) / 1e9 / threads.max(1) as f64
+}
+
+/// A one-line note for a run whose work is huge (over ten minutes by
+/// [`run_seconds`]), naming the fields; none otherwise.
+pub fn work_note(file: &Path, scenario: &Scenario, threads: usize) -> Option<String> {
+    let seconds = run_seconds(scenario, threads);
+    (seconds > 600.0).then(|| {
+        format!(
+            "note: {}: fields `patients`, `horizon` = {}, `draws` = {}, `trials` = {}, `mechanisms` ({}): about {:.1} hours of work on {threads} threads of a machine like this one (solving every draw's policies and simulating every trial); --threads, fewer draws or trials, or a bigger machine shorten it",
+            file.display(),
+            scenario.horizon,
+            scenario.draws,
+            scenario.trials,
+            scenario.mechanisms.len(),
+            seconds / 3600.0
+        )
+    })
+}
+
 /// One trial in this process (`simulate`, `inspect`): its population and,
 /// when `trace`, its recorded trace.
 pub fn check_trial(
@@ -154,5 +200,31 @@ mod tests {
         // The example: about 58 GB of policy tables.
         let gb = population_bytes(point) as f64 / 1e9;
         assert!((58.0..59.0).contains(&gb), "{gb}");
+    }
+
+    #[test]
+    fn the_work_of_a_run_is_estimated_from_its_fields() {
+        let load = |text: &str| {
+            let dir = tempfile::tempdir().expect("temp dir");
+            let file = dir.path().join("s.toml");
+            std::fs::write(&file, text).expect("write");
+            Scenario::load(&file).expect("a scenario")
+        };
+        let small = load("name = \"s\"\npatients = 10\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = 100\ndraws = 1\ntrials = 1\nmechanisms = [\"fcfs\"]\nseed = 1\n");
+        // One trial of ten patients over 100 steps (30 µs) and their
+        // policies (10 x 8,127 cells x 3 ns = 244 µs).
+        let s = run_seconds(&small, 1);
+        assert!((2.0e-4..4.0e-4).contains(&s), "{s}");
+        assert!(work_note(Path::new("s.toml"), &small, 1).is_none());
+        let huge = load("name = \"h\"\npatients = 1000\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = \"10N\"\ndraws = 10\ntrials = 1000\nmechanisms = [\"fcfs\", \"regret-iterative\"]\nseed = 1\n");
+        // 10 draws x 2000 trials x 1000 patients x 10000 steps x 30 ns =
+        // 6000 s, plus the policies (23 s): about 1.7 hours on one thread.
+        let hours = run_seconds(&huge, 1) / 3600.0;
+        assert!((1.6..1.8).contains(&hours), "{hours}");
+        let note = work_note(Path::new("h.toml"), &huge, 2).expect("a note");
+        assert!(
+            note.contains("`draws` = 10") && note.contains("hours of work on 2 threads"),
+            "{note}"
+        );
     }
 }

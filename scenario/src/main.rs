@@ -272,6 +272,9 @@ fn run_experiment(
     }
     let threads_now = rayon::current_num_threads();
     scenario::budget::check_run(file, &scenario, threads_now)?;
+    if let Some(note) = scenario::budget::work_note(file, &scenario, threads_now) {
+        eprintln!("{note}");
+    }
     let total = experiment::total_trials(&scenario);
     let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
     if !std::io::stderr().is_terminal() {
