@@ -11,7 +11,11 @@
 //! - `rewards`: the reward table `Phi` it plans with, which must be SPEC's
 //!   (this build implements no other);
 //! - `health_uniforms`: one uniform in `[0, 1)` per step of the horizon, the
-//!   numbers the simulator's health stream gives this patient in this trial.
+//!   numbers the simulator's health stream gives this patient in this trial;
+//! - `beliefs`: how the patient forms its obtention belief
+//!   (`agent::belief`: `paper` when absent; with `calibrated`, the model's
+//!   obtention table is the calibrated one; with `learned`, the agent
+//!   learns from the public market statistics during the run).
 //!
 //! There is no seed in a card, and nothing that depends on another patient:
 //! the uniforms are the stream's outputs, not the stream's seed (a stream
@@ -22,6 +26,7 @@
 //! Parsing is pure (text in, validated [`PatientCard`] out); the process
 //! reads the file. Every error names the file, the field and the value.
 
+use crate::belief::BeliefMode;
 use crate::model::{PatientModel, REWARD};
 use protocol::input::{from_json, InputError};
 use protocol::ward::{Ward, WardFile};
@@ -43,6 +48,8 @@ pub struct PatientCard {
     /// `health_uniforms[t]` is step `t`'s health uniform; one per step of
     /// the ward's horizon.
     pub health_uniforms: Vec<f64>,
+    /// How the patient forms its obtention belief.
+    pub beliefs: BeliefMode,
 }
 
 /// The card as it is written, before validation.
@@ -56,6 +63,14 @@ struct CardFile {
     model: PatientModel,
     rewards: [[f64; 3]; 3],
     health_uniforms: Vec<f64>,
+    /// Absent (and not written) for the paper's beliefs, so that a card of
+    /// the paper's model reads as before.
+    #[serde(default, skip_serializing_if = "is_paper")]
+    beliefs: BeliefMode,
+}
+
+fn is_paper(b: &BeliefMode) -> bool {
+    *b == BeliefMode::Paper
 }
 
 impl PatientCard {
@@ -73,9 +88,15 @@ impl PatientCard {
             patient,
             model,
             health_uniforms,
+            beliefs: BeliefMode::Paper,
         };
         card.validate(file)?;
         Ok(card)
+    }
+
+    /// The same card with another belief mode.
+    pub fn with_beliefs(self, beliefs: BeliefMode) -> PatientCard {
+        PatientCard { beliefs, ..self }
     }
 
     /// Pretty JSON, with a final newline. Every number is written so that
@@ -89,6 +110,7 @@ impl PatientCard {
             model: self.model.clone(),
             rewards: REWARD,
             health_uniforms: self.health_uniforms.clone(),
+            beliefs: self.beliefs,
         };
         let mut s = serde_json::to_string_pretty(&file).unwrap_or_default();
         s.push('\n');
@@ -126,7 +148,10 @@ impl PatientCard {
             ));
         }
         let ward = Ward::from_file(raw.ward, file).map_err(|e| e.under("ward"))?;
-        PatientCard::new(ward, raw.patient, raw.model, raw.health_uniforms, file)
+        Ok(
+            PatientCard::new(ward, raw.patient, raw.model, raw.health_uniforms, file)?
+                .with_beliefs(raw.beliefs),
+        )
     }
 
     fn validate(&self, file: &Path) -> Result<(), InputError> {

@@ -14,6 +14,9 @@
 //!   process never does).
 //! - [`seed`]: how every random stream is derived from the scenario seed.
 //! - [`solver`]: backward induction, `V`, regret and `Q`, and the bid rule.
+//! - [`belief`]: how a patient's belief that a bid wins is formed (the
+//!   paper's, calibrated, or learned from the market statistics), and
+//!   [`belief::Learner`], which solves the MDP again when it moves.
 //! - [`patient`]: one patient moving through a run: what it bids, and how it
 //!   advances given its allocation and its health uniform.
 //! - [`card`]: the patient card, the one file a patient's process is
@@ -29,6 +32,7 @@
 //!   the machine; `src/main.rs` is the `agent` binary.
 
 pub mod answer;
+pub mod belief;
 pub mod card;
 pub mod machine;
 pub mod model;

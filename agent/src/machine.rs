@@ -4,11 +4,13 @@
 //! publishes what it returns, and the tests drive it directly.
 
 use crate::answer::answer;
+use crate::belief::{BeliefMode, Learner};
 use crate::card::PatientCard;
 use crate::model::PatientModel;
 use crate::patient::Patient;
 use crate::solver::Policy;
-use protocol::wire::{Allocation, Announce, Answer, History, Report};
+use protocol::market::MarketTotals;
+use protocol::wire::{Allocation, Announce, Answer, History, Market, Report};
 use protocol::PatientId;
 
 /// What a message asks the process to do.
@@ -22,6 +24,14 @@ pub enum Reply<T> {
     /// A message of a step already done (a repeat, or a late copy): to be
     /// counted and ignored.
     Stale { step: u32 },
+    /// A learning patient holds the announcement until the market
+    /// statistics of the step before it come (they are published before
+    /// that step's allocation, so this is a reordering, or a loss that the
+    /// next step's statistics mend).
+    Wait,
+    /// A message that cannot be of this run (market statistics of another
+    /// ward's size): to be counted and dropped.
+    Invalid(String),
 }
 
 /// Why the patient cannot go on with the run.
@@ -47,6 +57,13 @@ pub struct AgentMachine {
     total_reward: f64,
     /// Whether any announcement of the run has come yet.
     heard: bool,
+    /// `beliefs = "learned"`: the patient's learner, the newest market
+    /// totals heard, and an announcement held until they cover the steps
+    /// before it.
+    learner: Option<Learner>,
+    totals: MarketTotals,
+    held: Option<Announce>,
+    horizon: u32,
 }
 
 impl AgentMachine {
@@ -61,7 +78,17 @@ impl AgentMachine {
             next_step: 0,
             total_reward: 0.0,
             heard: false,
+            learner: (card.beliefs == BeliefMode::Learned).then(|| Learner::new(&card.model)),
+            totals: MarketTotals::new(card.ward.resources),
+            held: None,
+            horizon: card.ward.horizon,
         }
+    }
+
+    /// How many times a learning patient solved its MDP again (0 for the
+    /// other modes).
+    pub fn solves(&self) -> u32 {
+        self.learner.as_ref().map_or(0, Learner::solves)
     }
 
     /// Whether the run has started for this patient: an announcement came.
@@ -108,12 +135,48 @@ impl AgentMachine {
         if self.patient.discharged || a.granted.iter().any(|g| g.patient == id) {
             return Ok(Reply::Quiet);
         }
-        Ok(Reply::Send(answer(
-            &self.patient,
-            &self.model,
-            &self.policy,
-            a,
-        )))
+        let policy = match &mut self.learner {
+            None => &self.policy,
+            Some(learner) => {
+                if self.totals.steps < a.step {
+                    self.held = Some(a.clone());
+                    return Ok(Reply::Wait);
+                }
+                // The belief for step `t` is the totals of steps
+                // `0..t`, exactly as the simulator forms it. (Totals
+                // further on mean the step is already allocated: the
+                // answer is late whatever it says.)
+                if self.totals.steps == a.step {
+                    learner.observe(&self.model, self.horizon, &self.totals);
+                }
+                learner.policy(&self.policy)
+            }
+        };
+        Ok(Reply::Send(answer(&self.patient, &self.model, policy, a)))
+    }
+
+    /// Takes in a step's market statistics. A learning patient keeps the
+    /// newest totals and answers the announcement it held for them; the
+    /// other modes ignore them.
+    pub fn market(&mut self, m: &Market) -> Result<Reply<Answer>, MachineError> {
+        if self.learner.is_none() {
+            return Ok(Reply::Quiet);
+        }
+        if m.totals.check(self.totals.bids.len() as u32).is_err() {
+            return Ok(Reply::Invalid(format!(
+                "market statistics of {} resources, but the ward has {}",
+                m.totals.bids.len(),
+                self.totals.bids.len()
+            )));
+        }
+        if m.totals.steps <= self.totals.steps {
+            return Ok(Reply::Stale { step: m.step });
+        }
+        self.totals = m.totals.clone();
+        match self.held.take() {
+            Some(a) if a.step == self.next_step => self.announce(&a),
+            _ => Ok(Reply::Quiet),
+        }
     }
 
     /// Applies a step's allocation: the patient's health moves by the
@@ -142,6 +205,7 @@ impl AgentMachine {
             });
         };
         let was_discharged = self.patient.discharged;
+        self.held = None;
         let outcome = self.patient.step(&self.model, granted, u);
         self.total_reward += outcome.reward;
         self.next_step += 1;
@@ -168,6 +232,14 @@ impl AgentMachine {
                 logged: history.logged,
                 applied: self.next_step,
             });
+        }
+        let market = &history.market;
+        if self.learner.is_some()
+            && market.steps == history.logged
+            && market.steps > self.totals.steps
+            && market.check(self.totals.bids.len() as u32).is_ok()
+        {
+            self.totals = market.clone();
         }
         let mut reports = Vec::new();
         while self.next_step < history.logged {

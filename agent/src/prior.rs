@@ -35,6 +35,11 @@ pub enum PriorError {
     Zero { what: &'static str },
     #[error("Dirichlet parameters {alpha:?} are not valid")]
     Dirichlet { alpha: [f64; 3] },
+    /// The experimenter's calibration of the beliefs (`beliefs =
+    /// "calibrated"`) failed: a mechanism refused the calibration trials'
+    /// bids.
+    #[error("calibrating the obtention beliefs: {0}")]
+    Calibration(String),
 }
 
 /// Draws the `D` condition profiles of a population.

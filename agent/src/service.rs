@@ -21,7 +21,7 @@ use crate::machine::{AgentMachine, MachineError, Reply};
 use net::{batched_publisher, decode_sample, put_now, Drops};
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
-    Allocation, Announce, Finish, History, Message, Register, Registration, Report,
+    Allocation, Announce, Finish, History, Market, Message, Register, Registration, Report,
 };
 use protocol::PatientId;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -113,6 +113,7 @@ enum Heard {
     Announce(Announce),
     Allocation(Allocation),
     Finish(Finish),
+    Market(Market),
 }
 
 /// What `aucmdp/<run>/announce` carries.
@@ -120,6 +121,14 @@ fn on_announce_key(m: Message) -> Result<Heard, Message> {
     match m {
         Message::Announce(a) => Ok(Heard::Announce(a)),
         Message::Finish(f) => Ok(Heard::Finish(f)),
+        other => Err(other),
+    }
+}
+
+/// What `aucmdp/<run>/market` carries.
+fn on_market_key(m: Message) -> Result<Heard, Message> {
+    match m {
+        Message::Market(market) => Ok(Heard::Market(market)),
         other => Err(other),
     }
 }
@@ -172,22 +181,33 @@ impl Bedside {
         match message {
             Heard::Announce(a) => match self.machine.announce(&a)? {
                 Reply::Send(answer) => put_now(&self.bid_pub, &Message::Answer(answer))?,
-                Reply::Quiet => {}
+                Reply::Quiet | Reply::Wait => {}
                 Reply::Stale { step } => drops.ignore(
                     &self.keys.announce(),
                     format!("announcement of past step {step}"),
                 ),
+                Reply::Invalid(why) => drops.reject(&self.keys.announce(), why),
+            },
+            Heard::Market(m) => match self.machine.market(&m)? {
+                Reply::Send(answer) => put_now(&self.bid_pub, &Message::Answer(answer))?,
+                Reply::Quiet | Reply::Wait => {}
+                Reply::Stale { step } => drops.ignore(
+                    &self.keys.market(),
+                    format!("market statistics of past step {step}"),
+                ),
+                Reply::Invalid(why) => drops.reject(&self.keys.market(), why),
             },
             Heard::Allocation(al) => match self.machine.allocation(&al)? {
                 Reply::Send(report) => {
                     put_now(&self.report_pub, &Message::Report(report.clone()))?;
                     self.sent.push(report);
                 }
-                Reply::Quiet => {}
+                Reply::Quiet | Reply::Wait => {}
                 Reply::Stale { step } => drops.ignore(
                     &self.keys.alloc(),
                     format!("allocation of past step {step}"),
                 ),
+                Reply::Invalid(why) => drops.reject(&self.keys.alloc(), why),
             },
             // A finish after steps this patient has not heard: catch up
             // first (the caller buffers it and asks the log).
@@ -291,6 +311,9 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     )
     .await?;
     let _allocations = listen(session, keys.alloc(), &shared, &tx, &drops, on_alloc_key).await?;
+    // The public market statistics: a learning patient's beliefs move with
+    // them (the others count and ignore them).
+    let _market = listen(session, keys.market(), &shared, &tx, &drops, on_market_key).await?;
     let t = tx.clone();
     // With its history: an agent started while the auctioneer's token is
     // there must hear of it going (a liveliness subscriber is told of the

@@ -1,6 +1,7 @@
 //! Backward induction over a patient's `(t, h, had, have)` states (SPEC
 //! section 4), and the regret and value bids read off the solution.
 
+use crate::belief::ObtentionTable;
 use crate::model::{is_discharge, PatientModel, ResourceState, REWARD};
 use protocol::{BidKind, Health};
 
@@ -35,6 +36,14 @@ impl Policy {
     /// Solves the patient's finite-horizon, undiscounted MDP by backward
     /// induction over every `(t, h, had, have)`.
     pub fn solve(model: &PatientModel, horizon: u32) -> Policy {
+        Policy::solve_with(model, horizon, &ObtentionTable::of_model(model))
+    }
+
+    /// Solves the MDP with the obtention belief `beliefs` in place of the
+    /// model's own (`agent::belief`): `beliefs.p[s][h]` for resource state
+    /// `s`. With [`ObtentionTable::of_model`] it is [`Policy::solve`], bit
+    /// for bit.
+    pub fn solve_with(model: &PatientModel, horizon: u32, beliefs: &ObtentionTable) -> Policy {
         let k = model.k();
         let n_states = ResourceState::count(k);
         let layer = 3 * n_states;
@@ -60,7 +69,7 @@ impl Policy {
                     rows,
                     granted: case.map(|_| s.advance(true).index(k)),
                     not_granted: s.advance(false).index(k),
-                    p: Health::ALL.map(|h| case.map_or(0.0, |c| model.obtention.p(h, c))),
+                    p: case.map_or([0.0; 3], |_| beliefs.p[s.index(k)]),
                 }
             })
             .collect();

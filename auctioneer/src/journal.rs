@@ -12,6 +12,7 @@
 //! leave a torn last line (no newline, not a record): it is dropped and
 //! reported; any other line that is not a record is an error naming it.
 
+use protocol::market::MarketStep;
 use protocol::{Grant, PatientId};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
@@ -56,6 +57,11 @@ pub struct StepRecord {
     pub micros: u64,
     pub first_answer_micros: u64,
     pub last_answer_micros: u64,
+    /// The step's public market statistics (`protocol::market`), as
+    /// published: a resumed auctioneer rebuilds the run's totals from them.
+    /// Absent from logs written before they existed.
+    #[serde(default)]
+    pub market: MarketStep,
 }
 
 impl StepRecord {
@@ -285,6 +291,21 @@ impl Journal {
                     return Err(format!(
                         "step {}, past the horizon of {} steps",
                         s.step, self.start.horizon
+                    ));
+                }
+                let market = &s.market.resources;
+                if !market.is_empty() && market.len() != self.start.resources as usize {
+                    return Err(format!(
+                        "step {}: market statistics of {} resources, but the run has {}",
+                        s.step,
+                        market.len(),
+                        self.start.resources
+                    ));
+                }
+                if let Some(r) = market.iter().position(|m| m.grants > m.bids) {
+                    return Err(format!(
+                        "step {}: the market statistics grant resource {r} more often than it was bid on",
+                        s.step
                     ));
                 }
                 let (mut patients, mut resources) = (BTreeSet::new(), BTreeSet::new());

@@ -8,6 +8,7 @@
 //! here without zenoh, including against `Allocator::allocate` itself.
 
 use crate::{Allocator, IterativeAuction, Mechanism, MechanismError};
+use protocol::market::MarketStep;
 use protocol::wire::{Allocation, Announce, Answer, Ask};
 use protocol::{Bid, Grant, Health, PatientId, PublicAttributes, ResourceId};
 use std::collections::BTreeSet;
@@ -193,6 +194,10 @@ pub struct StepMachine {
     departed: Vec<bool>,
     /// The step's allocation has been computed; nothing more is taken.
     done: bool,
+    /// Every bid of the step's rounds so far, for its market statistics.
+    step_bids: Vec<Bid>,
+    /// The last allocated step's market statistics.
+    market: MarketStep,
 }
 
 impl StepMachine {
@@ -219,6 +224,8 @@ impl StepMachine {
             book: RoundBook::default(),
             departed: vec![false; n],
             done: true,
+            step_bids: Vec::new(),
+            market: MarketStep::default(),
         }
     }
 
@@ -242,6 +249,7 @@ impl StepMachine {
             .collect();
         self.book = RoundBook::open(step, 0, waiting);
         self.done = false;
+        self.step_bids.clear();
         Announce {
             step,
             round: 0,
@@ -253,6 +261,12 @@ impl StepMachine {
 
     pub fn step(&self) -> u32 {
         self.step
+    }
+
+    /// The market statistics of the last allocated step
+    /// (`protocol::market`): every bid its rounds received, and its grants.
+    pub fn market(&self) -> &MarketStep {
+        &self.market
     }
 
     /// The round being collected (or the step's last one, once done).
@@ -329,6 +343,8 @@ impl StepMachine {
     pub fn advance(&mut self) -> Result<Next, MechanismError> {
         debug_assert!(self.is_complete());
         let answers = std::mem::take(&mut self.book).into_answers();
+        self.step_bids
+            .extend(answers.iter().flat_map(|a| a.bids.iter().copied()));
         let mut grants: Vec<Grant> = if is_iterative(self.mechanism) {
             let bids: Vec<Bid> = answers
                 .iter()
@@ -395,6 +411,12 @@ impl StepMachine {
         self.done = true;
         grants.sort_unstable();
         grants.retain(|g| !self.is_departed(g.patient));
+        self.market = MarketStep::of_step(
+            self.m as u32,
+            &self.step_bids,
+            &grants,
+            !self.mechanism.uses_attributes(),
+        );
         Ok(Next::Allocate(Allocation {
             step: self.step,
             grants,
@@ -533,6 +555,17 @@ mod tests {
         held: &[Vec<Bid>],
         depart_after_round0: Option<PatientId>,
     ) -> (Vec<Grant>, u32) {
+        let (grants, rounds, _) = run_honest_market(mechanism, m, held, depart_after_round0);
+        (grants, rounds)
+    }
+
+    /// [`run_honest`], and the step's market statistics.
+    fn run_honest_market(
+        mechanism: Mechanism,
+        m: usize,
+        held: &[Vec<Bid>],
+        depart_after_round0: Option<PatientId>,
+    ) -> (Vec<Grant>, u32, MarketStep) {
         let n = held.len();
         let mut machine = StepMachine::new(mechanism, n, m);
         let mut announce = machine.start(7, (0..n as PatientId).collect());
@@ -555,7 +588,7 @@ mod tests {
                 Next::Allocate(al) => {
                     assert_eq!(al.step, 7);
                     assert!(!machine.is_open());
-                    return (al.grants, machine.round() + 1);
+                    return (al.grants, machine.round() + 1, machine.market().clone());
                 }
             }
         }
@@ -730,6 +763,22 @@ mod tests {
         fn one_bid_each_is_one_round(held in held_bids(8, 3, true)) {
             let (_, rounds) = run_honest(Mechanism::RegretIterative, 3, &held, None);
             prop_assert_eq!(rounds, 1);
+        }
+
+        /// With one bid per patient (linear pathways), the step's market
+        /// statistics over the wire are the simulator's: those of every
+        /// bid the agents hold and the grants, for every mechanism.
+        #[test]
+        fn the_rounds_market_is_the_simulators(
+            (m, held) in (1usize..5).prop_flat_map(|m| (Just(m), held_bids(7, m, true)))
+        ) {
+            for mechanism in Mechanism::ALL {
+                let (grants, _, market) = run_honest_market(mechanism, m, &held, None);
+                let all: Vec<Bid> = held.iter().flatten().copied().collect();
+                let expected =
+                    MarketStep::of_step(m as u32, &all, &grants, !mechanism.uses_attributes());
+                prop_assert_eq!(market, expected);
+            }
         }
     }
 }

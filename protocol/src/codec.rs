@@ -114,6 +114,7 @@ pub fn decode(bytes: &[u8], limit: usize) -> Result<Message, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::market::{MarketStep, MarketTotals, ResourceMarket};
     use crate::wire::*;
     use crate::{Bid, BidKind, Grant, Health, PublicAttributes};
 
@@ -179,7 +180,37 @@ mod tests {
                 patient: 3,
                 history: History::new(11, [0, 4, 10]),
             }),
+            Message::Registration(Registration::Accepted {
+                patient: 3,
+                history: History::new(2, [1]).with_market(MarketTotals {
+                    steps: 2,
+                    bids: vec![3, 0],
+                    grants: vec![2, 0],
+                }),
+            }),
+            Message::Market(market_sample()),
         ]
+    }
+
+    fn market_sample() -> Market {
+        Market {
+            step: 1,
+            resources: MarketStep {
+                resources: vec![
+                    ResourceMarket {
+                        bids: 2,
+                        grants: 1,
+                        winning: Some(-3),
+                    },
+                    ResourceMarket::default(),
+                ],
+            },
+            totals: MarketTotals {
+                steps: 2,
+                bids: vec![3, 0],
+                grants: vec![2, 0],
+            },
+        }
     }
 
     #[test]
@@ -238,9 +269,18 @@ mod tests {
             history: History {
                 logged: 100,
                 granted: vec![0xFF],
+                market: MarketTotals::default(),
             },
         }))
         .expect("encode");
+        // Market statistics that grant more than was bid, or whose totals
+        // are not of the steps so far.
+        let mut m = market_sample();
+        m.totals.grants[1] = 1;
+        let overgranted = encode(&Message::Market(m)).expect("encode");
+        let mut m = market_sample();
+        m.totals.steps = 7;
+        let wrong_steps = encode(&Message::Market(m)).expect("encode");
         // A vector whose length prefix claims 2^60 elements.
         let mut huge = good[..HEADER_BYTES].to_vec();
         // `Message::Allocation` (variant 2), step 3, then the grants' length.
@@ -273,6 +313,8 @@ mod tests {
             (foreign, 100, |e| matches!(e, DecodeError::Invalid(_))),
             (huge, 100, |e| matches!(e, DecodeError::Malformed(_))),
             (short_history, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (overgranted, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (wrong_steps, 100, |e| matches!(e, DecodeError::Invalid(_))),
         ];
         for (bytes, limit, expected) in cases {
             let err = decode(&bytes, limit).expect_err("must fail");

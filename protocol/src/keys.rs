@@ -142,6 +142,11 @@ impl Keys {
         format!("{}/alloc", self.prefix)
     }
 
+    /// The public market statistics, after each step.
+    pub fn market(&self) -> String {
+        format!("{}/market", self.prefix)
+    }
+
     /// Patient `patient`'s registration key: only its agent queries it.
     pub fn register(&self, patient: PatientId) -> String {
         self.patient_key(Family::Register, patient)

@@ -31,6 +31,7 @@
 pub mod codec;
 pub mod input;
 pub mod keys;
+pub mod market;
 pub mod round;
 pub mod ward;
 pub mod wire;

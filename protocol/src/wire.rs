@@ -7,12 +7,13 @@
 //! and the step bookkeeping of a [`Report`]. Nothing here can carry a
 //! patient's model.
 
+use crate::market::{MarketStep, MarketTotals};
 use crate::{Bid, BidKind, Grant, Health, PatientId, PublicAttributes, ResourceId};
 use serde::{Deserialize, Serialize};
 
 /// The version every encoded message starts with. A process drops a message
 /// of any other version. Bump it whenever a message below changes shape.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// What the auctioneer asks of the agents in a round.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -66,6 +67,17 @@ pub struct Allocation {
     pub step: u32,
     /// Sorted by patient.
     pub grants: Vec<Grant>,
+}
+
+/// A step's public market statistics (`protocol::market`):
+/// `aucmdp/<run>/market`, published by the auctioneer after the step is
+/// logged and before its allocation. No patient identity is in it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Market {
+    pub step: u32,
+    pub resources: MarketStep,
+    /// Steps `0..=step`, summed: `totals.steps == step + 1`.
+    pub totals: MarketTotals,
 }
 
 /// The end of the run: `aucmdp/<run>/announce`. Agents exit on it.
@@ -164,6 +176,10 @@ pub struct History {
     /// Steps `0..logged` are in the log.
     pub logged: u32,
     pub granted: Vec<u8>,
+    /// The market totals of steps `0..logged` (public: every patient
+    /// could have heard them), for a patient whose beliefs learn from
+    /// them.
+    pub market: MarketTotals,
 }
 
 impl History {
@@ -175,7 +191,16 @@ impl History {
                 granted[(t / 8) as usize] |= 1 << (t % 8);
             }
         }
-        History { logged, granted }
+        History {
+            logged,
+            granted,
+            market: MarketTotals::default(),
+        }
+    }
+
+    /// The same history with the market totals of its steps.
+    pub fn with_market(self, market: MarketTotals) -> History {
+        History { market, ..self }
     }
 
     /// Whether the patient was granted a resource in step `t`.
@@ -187,9 +212,12 @@ impl History {
                 .is_some_and(|b| b & (1 << (t % 8)) != 0)
     }
 
-    /// The bitmap is exactly as long as `logged` needs.
+    /// The bitmap is exactly as long as `logged` needs, and the market
+    /// totals are of those steps (or absent: no step, or none kept).
     pub fn is_well_formed(&self) -> bool {
         self.granted.len() == (self.logged as usize).div_ceil(8)
+            && (self.market.steps == self.logged || self.market == MarketTotals::default())
+            && self.market.bids.len() == self.market.grants.len()
     }
 }
 
@@ -203,6 +231,7 @@ pub enum Message {
     Report(Report),
     Register(Register),
     Registration(Registration),
+    Market(Market),
 }
 
 impl Message {
@@ -216,6 +245,7 @@ impl Message {
             Message::Report(_) => "report",
             Message::Register(_) => "register",
             Message::Registration(_) => "registration",
+            Message::Market(_) => "market",
         }
     }
 
@@ -246,6 +276,17 @@ impl Message {
                 Ok(())
             }
             Message::Report(r) => finite("reward", r.reward),
+            Message::Market(m) => {
+                let n = m.resources.resources.len() as u32;
+                m.totals.check(n)?;
+                if m.totals.steps != m.step.saturating_add(1) {
+                    return Err(format!(
+                        "market statistics of step {} with totals of {} steps",
+                        m.step, m.totals.steps
+                    ));
+                }
+                Ok(())
+            }
             Message::Registration(Registration::Accepted { history, .. })
                 if !history.is_well_formed() =>
             {

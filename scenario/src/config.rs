@@ -12,6 +12,7 @@
 //! trials = 100
 //! mechanisms = ["regret-iterative", "fcfs"]
 //! seed = 2013
+//! beliefs = "paper"           # "paper", "learned", "calibrated", or a list
 //!
 //! [uct]                       # only read when `mechanisms` lists "uct"
 //! rollouts = 2000             # per decision (deterministic), or
@@ -21,6 +22,7 @@
 //! ```
 
 use crate::method::Method;
+use agent::belief::BeliefMode;
 use agent::seed::Point;
 use protocol::input::{one_line, InputError};
 use std::fmt;
@@ -66,13 +68,20 @@ pub struct Scenario {
     pub seed: u64,
     /// UCT's settings; the defaults when the file has no `[uct]` table.
     pub uct: UctConfig,
+    /// The patients' obtention belief modes swept (`beliefs`; `["paper"]`
+    /// when absent).
+    pub beliefs: Vec<BeliefMode>,
 }
 
 /// One point of a scenario's sweep, with its horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct SweepPoint {
+    /// The sizes: every random stream's coordinates (`agent::seed`). The
+    /// belief mode is not among them, so every mode of a point sees the
+    /// same draws and the same health randomness.
     pub point: Point,
     pub horizon: u32,
+    pub beliefs: BeliefMode,
 }
 
 impl SweepPoint {
@@ -93,26 +102,35 @@ impl SweepPoint {
                 pathway_length,
             },
             horizon,
+            beliefs: BeliefMode::Paper,
         }
+    }
+
+    /// The same point with another belief mode.
+    pub fn with_beliefs(self, beliefs: BeliefMode) -> SweepPoint {
+        SweepPoint { beliefs, ..self }
     }
 }
 
 impl Scenario {
     /// Every point of the sweep: patients, then resources, then pathway
-    /// length, each in file order.
+    /// length, then belief mode, each in file order.
     pub fn points(&self) -> Vec<SweepPoint> {
         let mut out = Vec::new();
         for &n in &self.patients {
             for &m in &self.resources {
                 for &k in &self.pathway_length {
-                    out.push(self.point(n, m, k));
+                    for &b in &self.beliefs {
+                        out.push(self.point(n, m, k).with_beliefs(b));
+                    }
                 }
             }
         }
         out
     }
 
-    /// The point for explicit sizes (which need not be in the sweep).
+    /// The point for explicit sizes (which need not be in the sweep), with
+    /// the scenario's first belief mode.
     pub fn point(&self, patients: u32, resources: u32, pathway_length: u32) -> SweepPoint {
         SweepPoint {
             point: Point {
@@ -122,6 +140,7 @@ impl Scenario {
                 pathway_length,
             },
             horizon: self.horizon.steps(patients),
+            beliefs: self.beliefs.first().copied().unwrap_or_default(),
         }
     }
 
@@ -157,7 +176,7 @@ impl Scenario {
             field: Some(field.to_string()),
             message,
         };
-        const KNOWN: [&str; 11] = [
+        const KNOWN: [&str; 12] = [
             "name",
             "patients",
             "resources",
@@ -169,6 +188,7 @@ impl Scenario {
             "mechanisms",
             "seed",
             "uct",
+            "beliefs",
         ];
         for key in table.keys() {
             if !KNOWN.contains(&key.as_str()) {
@@ -230,6 +250,10 @@ impl Scenario {
             Some(toml::Value::Table(t)) => uct(t).map_err(|(f, m)| err(&format!("uct.{f}"), m))?,
             Some(v) => return Err(err("uct", format!("expected a table, found {}", show(v)))),
         };
+        let beliefs = match table.get("beliefs") {
+            None => vec![BeliefMode::Paper],
+            Some(v) => belief_list(v).map_err(|m| err("beliefs", m))?,
+        };
         if mechanisms.contains(&Method::Uct) {
             for &n in &patients {
                 check_patients(n).map_err(|m| err("patients", m))?;
@@ -255,8 +279,35 @@ impl Scenario {
             mechanisms,
             seed,
             uct,
+            beliefs,
         })
     }
+}
+
+/// `beliefs`: one mode's name, or a non-empty list of distinct names.
+fn belief_list(v: &toml::Value) -> Result<Vec<BeliefMode>, String> {
+    let one = |v: &toml::Value| match v {
+        toml::Value::String(s) => s.parse::<BeliefMode>(),
+        v => Err(format!(
+            "expected a belief mode's name (paper, learned, calibrated), found {}",
+            show(v)
+        )),
+    };
+    let list = match v {
+        toml::Value::Array(items) if items.is_empty() => {
+            return Err("expected at least one belief mode, found []".into())
+        }
+        toml::Value::Array(items) => items.iter().map(one).collect::<Result<Vec<_>, _>>()?,
+        v => vec![one(v)?],
+    };
+    if let Some(dup) = list
+        .iter()
+        .enumerate()
+        .find_map(|(i, m)| list[..i].contains(m).then_some(m))
+    {
+        return Err(format!("\"{dup}\" is listed twice"));
+    }
+    Ok(list)
 }
 
 /// How much search one decision gets.
@@ -524,6 +575,35 @@ seed = 7
                 trials: None,
             }
         );
+    }
+
+    #[test]
+    fn belief_modes_sweep_innermost_and_default_to_the_papers() {
+        assert_eq!(parse(GOOD).expect("valid").beliefs, vec![BeliefMode::Paper]);
+        let s = parse(&format!("beliefs = [\"paper\", \"calibrated\"]\n{GOOD}")).expect("valid");
+        let points = s.points();
+        assert_eq!(points.len(), 4);
+        assert_eq!(points[0].beliefs, BeliefMode::Paper);
+        assert_eq!(points[1].beliefs, BeliefMode::Calibrated);
+        // Modes share their sizes: the same streams.
+        assert_eq!(points[0].point, points[1].point);
+        let s = parse(&format!("beliefs = \"learned\"\n{GOOD}")).expect("valid");
+        assert_eq!(s.beliefs, vec![BeliefMode::Learned]);
+        let cases: &[(&str, &[&str])] = &[
+            (
+                "beliefs = \"guessed\"",
+                &["`beliefs`", "\"guessed\"", "paper, learned, calibrated"],
+            ),
+            ("beliefs = []", &["`beliefs`", "at least one"]),
+            ("beliefs = [\"paper\", \"paper\"]", &["`beliefs`", "twice"]),
+            ("beliefs = 3", &["`beliefs`", "integer 3"]),
+        ];
+        for (line, words) in cases {
+            let msg = parse(&format!("{line}\n{GOOD}")).expect_err(line);
+            for w in *words {
+                assert!(msg.contains(w), "{line}: {msg} lacks {w}");
+            }
+        }
     }
 
     #[test]

@@ -28,9 +28,10 @@
 //! `scenario launch` deploys into a private temporary directory through the
 //! same code.
 
-use crate::population;
+use crate::population::{self, Population};
 use crate::trial::Trial;
 use crate::trust::{self, Credentials, Role, Tls};
+use agent::belief::BeliefMode;
 use agent::card::{check_model, PatientCard};
 use agent::seed::health_uniforms;
 use agent::PatientModel;
@@ -140,21 +141,25 @@ pub fn build(
     let conditions = population::conditions(seed, trial.point, trial.draw)?;
     let by_patient: BTreeMap<PatientId, &ModelOverride> =
         overrides.iter().map(|o| (o.patient, o)).collect();
+    // Calibrated beliefs are a fixed point over the whole draw: the
+    // experimenter computes them before writing any card.
+    let calibrated = match trial.point.beliefs {
+        BeliefMode::Calibrated => Some(Population::draw(seed, trial.point, trial.draw)?.patients),
+        BeliefMode::Paper | BeliefMode::Learned => None,
+    };
     let mut cards = Vec::with_capacity(p.patients as usize);
     for i in 0..p.patients {
-        let model = match by_patient.get(&i) {
-            Some(o) => o.model.clone(),
-            None => population::patient(seed, trial.point, trial.draw, &conditions, i)?,
+        let model = match (by_patient.get(&i), &calibrated) {
+            (Some(o), _) => o.model.clone(),
+            (None, Some(models)) => models[i as usize].clone(),
+            (None, None) => population::patient(seed, trial.point, trial.draw, &conditions, i)?,
         };
         let uniforms = health_uniforms(seed, p, trial.draw, trial.trial, i, trial.point.horizon);
         let name = card_name(i);
-        cards.push(PatientCard::new(
-            ward.clone(),
-            i,
-            model,
-            uniforms,
-            Path::new(&name),
-        )?);
+        cards.push(
+            PatientCard::new(ward.clone(), i, model, uniforms, Path::new(&name))?
+                .with_beliefs(trial.point.beliefs),
+        );
     }
     let credentials = Credentials::generate(p.patients, trust_options.collector)?;
     let tls = match &trust_options.tls_hosts {

@@ -20,6 +20,8 @@ pub struct ResultRow {
     pub resources: u32,
     pub pathway_length: u32,
     pub horizon: u32,
+    /// The patients' belief mode (`paper`, `learned`, `calibrated`).
+    pub beliefs: String,
     pub mechanism: String,
     /// Mean over draws of the draw's mean (over trials) average reward per
     /// patient.
@@ -143,6 +145,54 @@ fn run_draw(
     })
 }
 
+/// A Monte Carlo estimate of a policy's value on one draw.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    pub mean: f64,
+    /// The standard error of `mean`: the sample standard deviation over
+    /// trials divided by the square root of their number.
+    pub error: f64,
+    pub trials: u32,
+}
+
+/// Trials per batch of [`monte_carlo`].
+pub const MONTE_CARLO_BATCH: u32 = 1000;
+
+/// The mean average reward per patient of `method` on `population`, over
+/// trials `0, 1, ...` in batches of [`MONTE_CARLO_BATCH`], until the
+/// standard error is below `target` or `max_trials` have run. For policies
+/// with no exact value (`beliefs = "learned"`, whose policy depends on the
+/// run's history). The same for any thread count.
+pub fn monte_carlo(
+    population: &Population,
+    method: Method,
+    target: f64,
+    max_trials: u32,
+) -> Result<Estimate, MechanismError> {
+    let mut values: Vec<f64> = Vec::new();
+    loop {
+        let start = values.len() as u32;
+        let end = (start + MONTE_CARLO_BATCH).min(max_trials.max(2));
+        let batch: Vec<f64> = (start..end)
+            .into_par_iter()
+            .map_init(Simulator::new, |sim, trial| {
+                sim.run(population, method, trial, false)
+                    .map(|o| o.average_reward())
+            })
+            .collect::<Result<_, _>>()?;
+        values.extend(batch);
+        let (mean, std) = mean_std(&values);
+        let error = std / (values.len() as f64).sqrt();
+        if error < target || values.len() as u32 >= max_trials {
+            return Ok(Estimate {
+                mean,
+                error,
+                trials: values.len() as u32,
+            });
+        }
+    }
+}
+
 /// Mean and sample standard deviation.
 pub fn mean_std(values: &[f64]) -> (f64, f64) {
     let n = values.len() as f64;
@@ -182,6 +232,7 @@ pub fn run(
                 resources: point.point.resources,
                 pathway_length: point.point.pathway_length,
                 horizon: point.horizon,
+                beliefs: point.beliefs.name().to_string(),
                 mechanism: method.name().to_string(),
                 mean,
                 std,

@@ -10,7 +10,10 @@
 //! - [`method`]: the methods a scenario compares.
 //! - [`population`]: one draw's condition profiles, patient models and
 //!   solved MDPs, each from its own seeded stream.
-//! - [`simulate`]: one trial with common random numbers.
+//! - [`simulate`]: one trial with common random numbers (and, with
+//!   `beliefs = "learned"`, the market statistics each patient learns from).
+//! - [`calibrate`]: `beliefs = "calibrated"`: the offline fixed point of
+//!   the obtention beliefs.
 //! - [`mmdp`]: the full multiagent MDP as a generative model: feasible joint
 //!   actions, enumerated lazily, and the joint step.
 //! - [`uct`]: UCT over the full multiagent MDP.
@@ -40,6 +43,7 @@
 
 pub mod bids;
 pub mod budget;
+pub mod calibrate;
 pub mod collect;
 pub mod config;
 pub mod deploy;

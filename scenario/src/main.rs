@@ -2,6 +2,7 @@
 //! one-step allocations. It parses arguments, sets up tracing and calls the
 //! library; every error is one line naming what was wrong.
 
+use agent::belief::BeliefMode;
 use anyhow::{bail, Context, Result};
 use auctioneer::{Allocator, Mechanism};
 use clap::{Parser, Subcommand};
@@ -148,6 +149,10 @@ struct SizeArgs {
     /// The pathway length K; needed only when the scenario sweeps it.
     #[arg(long)]
     pathway_length: Option<u32>,
+    /// The belief mode (paper, learned, calibrated); needed only when the
+    /// scenario sweeps `beliefs`.
+    #[arg(long)]
+    beliefs: Option<BeliefMode>,
 }
 
 impl SizeArgs {
@@ -156,6 +161,7 @@ impl SizeArgs {
             patients: self.patients,
             resources: self.resources,
             pathway_length: self.pathway_length,
+            beliefs: self.beliefs,
         }
     }
 }
@@ -384,6 +390,14 @@ fn inspect(file: &Path, size: &SizeArgs, draw: u32, patient: u32, json: bool) ->
     }
 }
 
+/// The standard error `scenario optimum` aims for, for the mean over a
+/// size's draws, where a mode has no exact value (`beliefs = "learned"`):
+/// each draw's Monte Carlo estimate runs until its standard error is below
+/// this times the square root of the number of draws (or the most trials
+/// allowed).
+const OPTIMUM_MC_ERROR: f64 = 0.02;
+const OPTIMUM_MC_TRIALS: u32 = 200_000;
+
 fn optimum(file: &Path, json: bool) -> Result<()> {
     use scenario::optimum::{expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
@@ -395,38 +409,72 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
             Method::Uct => None,
         })
         .collect();
-    let points = scenario.points();
-    let total = points.len() as u64 * u64::from(scenario.draws);
+    // The optimum does not depend on the belief mode: solve it once per
+    // size and draw, and evaluate every mode's policies beside it.
+    let sizes: Vec<_> = scenario
+        .points()
+        .into_iter()
+        .filter(|p| p.beliefs == scenario.beliefs[0])
+        .collect();
+    let total = sizes.len() as u64 * u64::from(scenario.draws);
     let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
     if !std::io::stderr().is_terminal() {
         bar.set_draw_target(ProgressDrawTarget::hidden());
     }
     let mut rows = Vec::new();
-    for point in &points {
+    for size in &sizes {
+        let mut by_mode: Vec<Vec<report::OptimumRow>> = vec![Vec::new(); scenario.beliefs.len()];
         for draw in 0..scenario.draws {
-            let population = Population::draw(scenario.seed, *point, draw)
-                .map_err(|e| input(format!("{}: {e}", file.display())))?;
-            let optimal = expected_average_reward(&population, Objective::Optimal)
-                .map_err(|e| input(format!("{}: {e}", file.display())))?;
-            let mut values = serde_json::Map::new();
-            for &m in &mechanisms {
-                let v = expected_average_reward(&population, Objective::Policy(m))?;
-                values.insert(m.name().to_string(), serde_json::json!(v));
+            let mut optimal = None;
+            for (mi, &mode) in scenario.beliefs.iter().enumerate() {
+                let population = Population::draw(scenario.seed, size.with_beliefs(mode), draw)
+                    .map_err(|e| input(format!("{}: {e}", file.display())))?;
+                let optimal = match optimal {
+                    Some(v) => v,
+                    None => {
+                        let v = expected_average_reward(&population, Objective::Optimal)
+                            .map_err(|e| input(format!("{}: {e}", file.display())))?;
+                        optimal = Some(v);
+                        v
+                    }
+                };
+                let mut values = serde_json::Map::new();
+                let mut errors = serde_json::Map::new();
+                let per_draw_error = OPTIMUM_MC_ERROR * f64::from(scenario.draws).sqrt();
+                for &m in &mechanisms {
+                    // The heuristics never read a policy: every mode is
+                    // theirs exactly.
+                    if mode.stationary() || m.uses_attributes() {
+                        let v = expected_average_reward(&population, Objective::Policy(m))?;
+                        values.insert(m.name().to_string(), serde_json::json!(v));
+                    } else {
+                        let e = experiment::monte_carlo(
+                            &population,
+                            Method::Auction(m),
+                            per_draw_error,
+                            OPTIMUM_MC_TRIALS,
+                        )?;
+                        values.insert(m.name().to_string(), serde_json::json!(e.mean));
+                        errors.insert(
+                            m.name().to_string(),
+                            serde_json::json!({"error": e.error, "trials": e.trials}),
+                        );
+                    }
+                }
+                by_mode[mi].push(report::OptimumRow {
+                    patients: size.point.patients,
+                    beliefs: mode.name().to_string(),
+                    draw,
+                    optimal,
+                    values,
+                    errors,
+                });
             }
             bar.inc(1);
-            rows.push((point.point.patients, draw, optimal, values));
         }
+        rows.extend(by_mode.into_iter().flatten());
     }
     bar.finish_and_clear();
-    let rows: Vec<report::OptimumRow> = rows
-        .into_iter()
-        .map(|(patients, draw, optimal, values)| report::OptimumRow {
-            patients,
-            draw,
-            optimal,
-            values,
-        })
-        .collect();
     if json {
         return print_json(&report::optimum_json(&rows));
     }

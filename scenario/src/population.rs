@@ -2,7 +2,9 @@
 //! model for one draw of one sweep point, each from its own seeded stream
 //! (see `agent::seed`), and their solved MDPs.
 
+use crate::calibrate::{calibrate, Calibration};
 use crate::config::SweepPoint;
+use agent::belief::BeliefMode;
 use agent::prior::{draw_conditions, draw_patient, ConditionProfile, PriorError};
 use agent::seed::{conditions_rng, patient_rng};
 use agent::{PatientModel, Policy};
@@ -17,6 +19,9 @@ pub struct Population {
     pub patients: Vec<PatientModel>,
     /// `policies[i]` is patient `i`'s solved MDP.
     pub policies: Vec<Policy>,
+    /// `beliefs = "calibrated"`: how the calibration ended (the models'
+    /// obtention beliefs are then the calibrated ones).
+    pub calibration: Option<Calibration>,
 }
 
 /// The condition profiles of a draw.
@@ -51,7 +56,9 @@ pub fn patient(
 }
 
 impl Population {
-    /// Draws the population and solves every patient's MDP.
+    /// Draws the population and solves every patient's MDP; with
+    /// `beliefs = "calibrated"`, calibrates the beliefs first
+    /// (`scenario::calibrate`).
     pub fn draw(seed: u64, point: SweepPoint, draw: u32) -> Result<Population, PriorError> {
         let conditions = conditions(seed, point, draw)?;
         let patients = (0..point.point.patients)
@@ -61,14 +68,21 @@ impl Population {
             .iter()
             .map(|m| Policy::solve(m, point.horizon))
             .collect();
-        Ok(Population {
+        let mut population = Population {
             point,
             seed,
             draw,
             conditions,
             patients,
             policies,
-        })
+            calibration: None,
+        };
+        if point.beliefs == BeliefMode::Calibrated {
+            let c =
+                calibrate(&mut population).map_err(|e| PriorError::Calibration(e.to_string()))?;
+            population.calibration = Some(c);
+        }
+        Ok(population)
     }
 
     pub fn n_patients(&self) -> usize {

@@ -19,12 +19,14 @@
 
 use crate::method::Method;
 use crate::simulate::{PatientStep, TrialOutcome};
+use agent::belief::{BeliefMode, Learner};
 use agent::card::PatientCard;
 use agent::machine::Reply;
 use agent::{Patient, Policy};
 use auctioneer::journal::{Journal, StepRecord};
 use auctioneer::rounds::{Next, Offer, StepMachine};
 use auctioneer::Mechanism;
+use protocol::market::MarketTotals;
 use protocol::ward::Ward;
 use protocol::wire::{Announce, Answer};
 use protocol::{Grant, PatientId};
@@ -182,6 +184,9 @@ struct Replica<'a> {
     card: &'a PatientCard,
     policy: Policy,
     patient: Patient,
+    /// `beliefs = "learned"`: the patient's learner, fed the market totals
+    /// the replayed steps give.
+    learner: Option<Learner>,
 }
 
 impl Replica<'_> {
@@ -193,10 +198,14 @@ impl Replica<'_> {
         if self.patient.discharged || announce.granted.iter().any(|g| g.patient == id) {
             return Reply::Quiet;
         }
+        let policy = match &self.learner {
+            Some(l) => l.policy(&self.policy),
+            None => &self.policy,
+        };
         Reply::Send(agent::answer::answer(
             &self.patient,
             &self.card.model,
-            &self.policy,
+            policy,
             announce,
         ))
     }
@@ -261,7 +270,9 @@ fn replay_step(
                 },
                 // A patient that stays quiet is given up at the round's
                 // deadline (a withdrawal below takes it out as well).
-                Reply::Quiet | Reply::Stale { .. } => machine.give_up(p),
+                Reply::Quiet | Reply::Stale { .. } | Reply::Wait | Reply::Invalid(_) => {
+                    machine.give_up(p)
+                }
             }
         }
         // Withdrawals, of waited patients and of any other (one granted in
@@ -333,15 +344,34 @@ pub fn replay(
             card,
             policy: Policy::solve(&card.model, ward.horizon),
             patient: Patient::admit(card.patient),
+            learner: (card.beliefs == BeliefMode::Learned).then(|| Learner::new(&card.model)),
         })
         .collect();
     let mut machine = StepMachine::new(mechanism, n, ward.resources as usize);
     let mut rewards = vec![0.0; n];
     let mut trace = Vec::new();
     let mut granted = vec![false; n];
+    let mut totals = MarketTotals::new(ward.resources);
     for record in &journal.steps {
         let t = record.step;
+        // A learning patient's belief for step t: the totals of steps 0..t.
+        for r in replicas.iter_mut() {
+            if let (Some(l), false) = (&mut r.learner, r.patient.discharged) {
+                l.observe(&r.card.model, ward.horizon, &totals);
+            }
+        }
         let grants = replay_step(&mut machine, mechanism, &replicas, record)?;
+        let market = machine.market();
+        if !record.market.resources.is_empty() && record.market != *market {
+            return Err(ReplayError::Mismatch {
+                step: t,
+                message: format!(
+                    "the log's market statistics {:?} are not the replayed step's {:?}",
+                    record.market.resources, market.resources
+                ),
+            });
+        }
+        totals.add(market);
         granted.iter_mut().for_each(|g| *g = false);
         for g in &grants {
             granted[g.patient as usize] = true;
@@ -412,6 +442,7 @@ mod tests {
             patients: 6,
             resources: None,
             pathway_length: None,
+            beliefs: None,
         };
         Trial::resolve(f, s, sizes, 0, 0).expect("a valid trial")
     }

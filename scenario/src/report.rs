@@ -18,12 +18,12 @@ pub fn results_json(name: &str, rows: &[ResultRow]) -> Value {
 /// `scenario run --out DIR`: the same rows as CSV.
 pub fn results_csv(rows: &[ResultRow]) -> String {
     let mut out = String::from(
-        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds\n",
+        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds,beliefs\n",
     );
     for r in rows {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.patients,
             r.resources,
             r.pathway_length,
@@ -35,7 +35,8 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
             r.trials,
             r.seconds,
             r.decisions,
-            r.step_seconds
+            r.step_seconds,
+            r.beliefs
         );
     }
     out
@@ -54,7 +55,11 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
         first.draws, first.trials
     );
     let width = 26;
-    let _ = write!(out, "{:>4} {:>3} {:>3} {:>5}", "N", "M", "K", "tau");
+    let _ = write!(
+        out,
+        "{:>4} {:>3} {:>3} {:>5} {:>10}",
+        "N", "M", "K", "tau", "beliefs"
+    );
     for m in methods {
         let _ = write!(out, " {:>width$}", m.name());
     }
@@ -63,8 +68,8 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
         let r0 = &chunk[0];
         let _ = write!(
             out,
-            "{:>4} {:>3} {:>3} {:>5}",
-            r0.patients, r0.resources, r0.pathway_length, r0.horizon
+            "{:>4} {:>3} {:>3} {:>5} {:>10}",
+            r0.patients, r0.resources, r0.pathway_length, r0.horizon, r0.beliefs
         );
         for r in chunk {
             let cell = format!("{:.3} ± {:.3} ({:.2}s)", r.mean, r.std, r.seconds);
@@ -184,17 +189,29 @@ pub fn inspect_json(population: &Population, index: usize) -> Value {
 #[derive(Clone, Debug, PartialEq)]
 pub struct OptimumRow {
     pub patients: u32,
+    /// The belief mode the mechanisms' agents planned with.
+    pub beliefs: String,
     pub draw: u32,
     pub optimal: f64,
+    /// Each mechanism's value: exact, unless `errors` names it.
     pub values: Map<String, Value>,
+    /// Mechanisms whose value is a Monte Carlo mean (a mode with no exact
+    /// value): `{"error": standard error, "trials": n}`.
+    pub errors: Map<String, Value>,
 }
 
-/// `scenario optimum --json`: `{"results": [{"patients", "draw",
-/// "optimal", "mechanisms": {name: value}}, ...]}`.
+/// `scenario optimum --json`: `{"results": [{"patients", "beliefs",
+/// "draw", "optimal", "method", "mechanisms": {name: value},
+/// "standard_errors": {name: {"error", "trials"}}}, ...]}`; `method` is
+/// `exact` or `monte-carlo`.
 pub fn optimum_json(rows: &[OptimumRow]) -> Value {
     let results: Vec<Value> = rows
         .iter()
-        .map(|r| json!({"patients": r.patients, "draw": r.draw, "optimal": r.optimal, "mechanisms": r.values}))
+        .map(|r| {
+            let method = if r.errors.is_empty() { "exact" } else { "monte-carlo" };
+            json!({"patients": r.patients, "beliefs": r.beliefs, "draw": r.draw, "optimal": r.optimal,
+                "method": method, "mechanisms": r.values, "standard_errors": r.errors})
+        })
         .collect();
     json!({ "results": results })
 }
@@ -218,9 +235,19 @@ pub fn optimum_table(
             out,
             "(uct is not listed: its policy is randomised, so it has no exact value; `scenario run` measures it)");
     }
-    let _ = write!(out, "{:>4} {:>5} {:>9}", "N", "draw", "optimal");
+    if rows.iter().any(|r| !r.errors.is_empty()) {
+        let _ = writeln!(
+            out,
+            "(learned beliefs: the policy depends on the run's history, so its values are Monte Carlo means ± their standard error)"
+        );
+    }
+    let _ = write!(
+        out,
+        "{:>4} {:>10} {:>5} {:>9}",
+        "N", "beliefs", "draw", "optimal"
+    );
     for m in mechanisms {
-        let _ = write!(out, " {:>24}", m.name());
+        let _ = write!(out, " {:>28}", m.name());
     }
     out.push('\n');
     let pct = |v: f64, opt: f64| {
@@ -230,41 +257,53 @@ pub fn optimum_table(
             f64::NAN
         }
     };
+    let error = |r: &OptimumRow, m: &str| r.errors.get(m).and_then(|e| e["error"].as_f64());
+    let cell = |v: f64, e: Option<f64>, pct: f64| match e {
+        Some(e) => format!("{v:.3}±{e:.3} ({pct:.1}%)"),
+        None => format!("{v:.3} ({pct:.1}%)"),
+    };
     for chunk in rows.chunks(scenario.draws as usize) {
+        let b = &chunk[0].beliefs;
         for row in chunk {
             let (n, d, opt, values) = (row.patients, row.draw, &row.optimal, &row.values);
-            let _ = write!(out, "{n:>4} {d:>5} {opt:>9.3}");
+            let _ = write!(out, "{n:>4} {b:>10} {d:>5} {opt:>9.3}");
             for m in mechanisms {
                 let v = values[m.name()].as_f64().unwrap_or(f64::NAN);
-                let _ = write!(out, " {:>24}", format!("{v:.3} ({:.1}%)", pct(v, *opt)));
+                let _ = write!(out, " {:>28}", cell(v, error(row, m.name()), pct(v, *opt)));
             }
             out.push('\n');
         }
         let n = chunk[0].patients;
         let mean_opt = chunk.iter().map(|r| r.optimal).sum::<f64>() / chunk.len() as f64;
-        let _ = write!(out, "{n:>4} {:>5} {mean_opt:>9.3}", "mean");
+        let _ = write!(out, "{n:>4} {b:>10} {:>5} {mean_opt:>9.3}", "mean");
         for m in mechanisms {
             let mean = chunk
                 .iter()
                 .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
                 .sum::<f64>()
                 / chunk.len() as f64;
+            // The standard error of a mean of independent estimates.
+            let e = chunk
+                .iter()
+                .map(|r| error(r, m.name()).map(|e| e * e))
+                .sum::<Option<f64>>()
+                .map(|v| v.sqrt() / chunk.len() as f64);
             // The ratio of the means: per-draw ratios blow up where a
             // draw's optimum is near zero.
             let mean_pct = pct(mean, mean_opt);
-            let _ = write!(out, " {:>24}", format!("{mean:.3} ({mean_pct:.1}%)"));
+            let _ = write!(out, " {:>28}", cell(mean, e, mean_pct));
         }
         out.push('\n');
         // The ratio means little when the optimum is near zero or negative;
         // the gap to the optimum always does.
-        let _ = write!(out, "{n:>4} {:>5} {:>9}", "gap", "");
+        let _ = write!(out, "{n:>4} {b:>10} {:>5} {:>9}", "gap", "");
         for m in mechanisms {
             let gap = chunk
                 .iter()
                 .map(|r| r.optimal - r.values[m.name()].as_f64().unwrap_or(f64::NAN))
                 .sum::<f64>()
                 / chunk.len() as f64;
-            let _ = write!(out, " {:>24}", format!("{gap:.3}"));
+            let _ = write!(out, " {:>28}", format!("{gap:.3}"));
         }
         out.push('\n');
     }

@@ -10,9 +10,11 @@
 use crate::method::Method;
 use crate::population::Population;
 use crate::uct::UctConfig;
+use agent::belief::{BeliefMode, Learner};
 use agent::seed::{health_rng, planner_seed};
-use agent::{Patient, Request, StepOutcome};
+use agent::{Patient, Policy, Request, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
+use protocol::market::{MarketStep, MarketTotals};
 use protocol::{Bid, Grant, PublicAttributes};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -59,7 +61,16 @@ pub struct Simulator {
     planned: Vec<Grant>,
     decisions: u64,
     decision_seconds: f64,
+    /// `beliefs = "learned"`: each patient's learner, and the run's market
+    /// totals so far.
+    learners: Vec<Learner>,
+    totals: MarketTotals,
 }
+
+/// Per patient, health level and obtention case: the bids a patient made
+/// in that situation and how many of them won (`scenario::calibrate`
+/// counts with it).
+pub type ObtentionCounts = Vec<[[(u64, u64); 2]; 3]>;
 
 impl Simulator {
     pub fn new() -> Simulator {
@@ -91,6 +102,35 @@ impl Simulator {
         trial: u32,
         record: bool,
     ) -> Result<TrialOutcome, MechanismError> {
+        self.run_inner(population, method, trial, record, None)
+    }
+
+    /// One trial, adding to `counts` every bid each patient made, by its
+    /// health and obtention case, and whether it won.
+    pub fn run_counting(
+        &mut self,
+        population: &Population,
+        method: Method,
+        trial: u32,
+        counts: &mut ObtentionCounts,
+    ) -> Result<TrialOutcome, MechanismError> {
+        self.run_inner(population, method, trial, false, Some(counts))
+    }
+
+    /// The market totals the last trial ended with (`beliefs = "learned"`
+    /// only; empty otherwise).
+    pub fn market_totals(&self) -> &MarketTotals {
+        &self.totals
+    }
+
+    fn run_inner(
+        &mut self,
+        population: &Population,
+        method: Method,
+        trial: u32,
+        record: bool,
+        mut counts: Option<&mut ObtentionCounts>,
+    ) -> Result<TrialOutcome, MechanismError> {
         let n = population.n_patients();
         let m = population.n_resources();
         let point = population.point.point;
@@ -105,23 +145,64 @@ impl Simulator {
         let mut trace = Vec::new();
         self.decisions = 0;
         self.decision_seconds = 0.0;
+        let learning = population.point.beliefs == BeliefMode::Learned;
+        self.learners.clear();
+        self.totals = MarketTotals::default();
+        if learning {
+            self.learners
+                .extend(population.patients.iter().map(Learner::new));
+            self.totals = MarketTotals::new(m as u32);
+        }
+        let k = point.pathway_length;
         for t in 0..population.horizon() {
             if self.patients.iter().all(|p| p.discharged) {
                 break;
             }
             let started = std::time::Instant::now();
+            if learning && t > 0 {
+                // Each patient's belief from the totals through step t - 1.
+                for (i, p) in self.patients.iter().enumerate() {
+                    if !p.discharged {
+                        self.learners[i].observe(
+                            &population.patients[i],
+                            population.horizon(),
+                            &self.totals,
+                        );
+                    }
+                }
+            }
             let grants: &[Grant] = match method {
                 Method::Auction(mechanism) => {
-                    collect_bids(
+                    let learners = &self.learners;
+                    let policy = |i: usize| -> &Policy {
+                        let base = &population.policies[i];
+                        if learning {
+                            learners[i].policy(base)
+                        } else {
+                            base
+                        }
+                    };
+                    collect_bids_with(
                         mechanism,
                         t,
                         &self.patients,
                         population,
+                        &policy,
                         &mut self.bids,
                         &mut self.attributes,
                     );
-                    self.allocator
-                        .allocate(mechanism, n, m, &self.bids, &self.attributes)?
+                    let grants =
+                        self.allocator
+                            .allocate(mechanism, n, m, &self.bids, &self.attributes)?;
+                    if learning {
+                        self.totals.add(&MarketStep::of_step(
+                            m as u32,
+                            &self.bids,
+                            grants,
+                            !mechanism.uses_attributes(),
+                        ));
+                    }
+                    grants
                 }
                 Method::Uct => {
                     // The planner's own randomness for this decision: a
@@ -148,6 +229,17 @@ impl Simulator {
                 self.granted[g.patient as usize] = true;
                 if record {
                     allocations.push((t, *g));
+                }
+            }
+            if let (Some(counts), Method::Auction(_)) = (counts.as_deref_mut(), method) {
+                for b in &self.bids {
+                    let i = b.patient as usize;
+                    let p = &self.patients[i];
+                    if let Some(case) = p.resources.obtention_case(k) {
+                        let slot = &mut counts[i][p.health.index()][case.index()];
+                        slot.0 += 1;
+                        slot.1 += u64::from(self.granted[i]);
+                    }
                 }
             }
             for (i, (p, model)) in self
@@ -191,6 +283,28 @@ pub fn collect_bids(
     bids: &mut Vec<Bid>,
     attributes: &mut Vec<PublicAttributes>,
 ) {
+    collect_bids_with(
+        mechanism,
+        t,
+        patients,
+        population,
+        &|i| &population.policies[i],
+        bids,
+        attributes,
+    );
+}
+
+/// [`collect_bids`] with each patient's policy from `policy(i)` (a
+/// learning patient's own, `beliefs = "learned"`).
+pub fn collect_bids_with<'a>(
+    mechanism: auctioneer::Mechanism,
+    t: u32,
+    patients: &[Patient],
+    population: &Population,
+    policy: &dyn Fn(usize) -> &'a Policy,
+    bids: &mut Vec<Bid>,
+    attributes: &mut Vec<PublicAttributes>,
+) {
     bids.clear();
     attributes.clear();
     let request = if mechanism.uses_attributes() {
@@ -200,7 +314,7 @@ pub fn collect_bids(
     };
     for (p, model) in patients.iter().zip(&population.patients) {
         attributes.push(p.attributes(model));
-        bids.extend(p.request(model, &population.policies[p.id as usize], request, t));
+        bids.extend(p.request(model, policy(p.id as usize), request, t));
     }
 }
 
@@ -224,6 +338,7 @@ mod tests {
             mechanisms: Method::all(),
             seed: 99,
             uct: crate::uct::UctConfig::default(),
+            beliefs: vec![agent::belief::BeliefMode::Paper],
         }
     }
 

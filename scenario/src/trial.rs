@@ -3,6 +3,7 @@
 //! `deploy` and `launch` share. Every error names the flag and the value.
 
 use crate::config::{Scenario, SweepPoint};
+use agent::belief::BeliefMode;
 use std::path::Path;
 
 /// The size flags, as given: `--patients`, and `--resources` and
@@ -12,6 +13,8 @@ pub struct Sizes {
     pub patients: u32,
     pub resources: Option<u32>,
     pub pathway_length: Option<u32>,
+    /// `--beliefs`, needed where the scenario sweeps belief modes.
+    pub beliefs: Option<BeliefMode>,
 }
 
 /// A bad flag: `--flag: message`, exit status 2.
@@ -39,7 +42,18 @@ pub fn point(file: &Path, scenario: &Scenario, sizes: Sizes) -> Result<SweepPoin
             "--pathway-length: {k} is larger than the number of resources {m}"
         )));
     }
-    Ok(scenario.point(sizes.patients, m, k))
+    let beliefs = match (sizes.beliefs, scenario.beliefs.as_slice()) {
+        (Some(b), _) => b,
+        (None, [only]) => *only,
+        (None, modes) => {
+            let names: Vec<&str> = modes.iter().map(|m| m.name()).collect();
+            return Err(FlagError(format!(
+                "--beliefs is needed: {} sweeps it over {names:?}",
+                file.display()
+            )));
+        }
+    };
+    Ok(scenario.point(sizes.patients, m, k).with_beliefs(beliefs))
 }
 
 /// The one size resolver: the flag's value, or the scenario's only one.
@@ -128,6 +142,7 @@ mod tests {
             patients,
             resources,
             pathway_length,
+            beliefs: None,
         };
         let ok = Trial::resolve(f, s.clone(), sizes(3, Some(4), None), 1, 2).expect("valid");
         assert_eq!(ok.point.point.resources, 4);
@@ -165,6 +180,20 @@ mod tests {
             ),
             (sizes(3, Some(2), None), 0, 3, "--trial: 3 is out of range"),
         ];
+        let swept = Scenario::parse(&format!("beliefs = [\"paper\", \"learned\"]\n{text}"), f)
+            .expect("valid");
+        let e = Trial::resolve(f, swept.clone(), sizes(3, Some(2), None), 0, 0)
+            .expect_err("--beliefs needed");
+        assert!(
+            e.0.contains("--beliefs is needed: s.toml sweeps it over [\"paper\", \"learned\"]"),
+            "{e}"
+        );
+        let picked = Sizes {
+            beliefs: Some(BeliefMode::Learned),
+            ..sizes(3, Some(2), None)
+        };
+        let ok = Trial::resolve(f, swept, picked, 0, 0).expect("valid");
+        assert_eq!(ok.point.beliefs, BeliefMode::Learned);
         for (sz, draw, trial, word) in cases {
             let e = Trial::resolve(f, s.clone(), *sz, *draw, *trial).expect_err(word);
             assert!(e.0.contains(word), "{e}");

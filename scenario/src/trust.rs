@@ -219,7 +219,10 @@ fn grant(flow: &'static str, message: &'static str, keys: &[String]) -> Grant {
 /// process sends, `egress` what the router passes on to it.
 fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
     let (announce, alloc, status) = (keys.announce(), keys.alloc(), keys.status());
-    let to_agents = [announce.clone(), alloc.clone()];
+    // The market statistics are public: every patient hears them, and so
+    // may an observer.
+    let market = keys.market();
+    let to_agents = [announce.clone(), alloc.clone(), market.clone()];
     match role {
         Role::Patient(p) => {
             let own = [keys.bid(*p), keys.report(*p)];
@@ -274,6 +277,12 @@ fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
             grant("ingress", "query", std::slice::from_ref(&status)),
             grant("egress", "reply", std::slice::from_ref(&status)),
             grant("egress", "declare_queryable", std::slice::from_ref(&status)),
+            grant(
+                "ingress",
+                "declare_subscriber",
+                std::slice::from_ref(&market),
+            ),
+            grant("egress", "put", std::slice::from_ref(&market)),
         ],
         Role::Collector => vec![
             grant("ingress", "declare_subscriber", &[keys.reports()]),
@@ -382,7 +391,7 @@ mod tests {
         );
         assert_eq!(
             of("patient-1", "egress", "put"),
-            ["aucmdp/r/announce", "aucmdp/r/alloc"]
+            ["aucmdp/r/announce", "aucmdp/r/alloc", "aucmdp/r/market"]
         );
         assert_eq!(of("patient-1", "ingress", "query"), ["aucmdp/r/register/1"]);
         assert!(of("patient-1", "ingress", "declare_queryable").is_empty());
@@ -392,8 +401,14 @@ mod tests {
         );
         assert_eq!(
             of("auctioneer", "ingress", "put"),
-            ["aucmdp/r/announce", "aucmdp/r/alloc"]
+            ["aucmdp/r/announce", "aucmdp/r/alloc", "aucmdp/r/market"]
         );
+        // The market statistics are public; nobody but the auctioneer
+        // publishes them.
+        assert_eq!(of("observer", "egress", "put"), ["aucmdp/r/market"]);
+        for user in ["patient-0", "observer"] {
+            assert!(!of(user, "ingress", "put").contains(&"aucmdp/r/market".to_string()));
+        }
         assert_eq!(
             of("auctioneer", "egress", "put"),
             ["aucmdp/r/bid/*", "aucmdp/r/report/*"]

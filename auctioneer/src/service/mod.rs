@@ -303,10 +303,10 @@ pub async fn run(
     // any agent registers with it; a log of this run is resumed.
     let start = start_record(config);
     let (log, journal) = Log::open(config.log.clone(), &start)?;
-    let mut ledger = Ledger::new(n);
+    let mut ledger = Ledger::new(n, m);
     if let Some(j) = &journal {
         for s in &j.steps {
-            ledger.log_step(s.step, s.grants());
+            ledger.log_step(s.step, s.grants(), &s.market);
         }
         tracing::info!(
             "resuming run {} from step {} (life {} of this run)",
@@ -329,10 +329,12 @@ pub async fn run(
     // Publishers first: the open publishes from the bid callback.
     let announce_pub = Arc::new(publisher(session, keys.announce()).await?);
     let alloc_pub = Arc::new(publisher(session, keys.alloc()).await?);
+    let market_pub = Arc::new(publisher(session, keys.market()).await?);
     let open = Arc::new(Mutex::new(OpenStep {
         machine: StepMachine::new(config.mechanism, n, m),
         announce_pub: announce_pub.clone(),
         alloc_pub,
+        market_pub,
         tx: tx.clone(),
         started: Instant::now(),
         round_opened: Instant::now(),

@@ -8,7 +8,8 @@ use super::{lock, AuctioneerError, Inbound};
 use crate::journal::{Record, StepRecord};
 use crate::rounds::{Next, Offer, StepMachine};
 use net::{put_now, Drops};
-use protocol::wire::{Answer, History, Message};
+use protocol::market::{MarketStep, MarketTotals};
+use protocol::wire::{Answer, History, Market, Message};
 use protocol::{Grant, PatientId};
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -23,23 +24,38 @@ use tokio::sync::mpsc;
 pub(super) struct Ledger {
     logged: u32,
     granted: Vec<Vec<u32>>,
+    /// The market totals of the logged steps.
+    market: MarketTotals,
 }
 
 impl Ledger {
-    pub(super) fn new(n: usize) -> Ledger {
+    pub(super) fn new(n: usize, m: usize) -> Ledger {
         Ledger {
             logged: 0,
             granted: vec![Vec::new(); n],
+            market: MarketTotals::new(m as u32),
         }
     }
 
-    pub(super) fn log_step(&mut self, step: u32, grants: impl Iterator<Item = Grant>) {
+    /// Step `step` is logged: its grants and its market statistics.
+    pub(super) fn log_step(
+        &mut self,
+        step: u32,
+        grants: impl Iterator<Item = Grant>,
+        market: &MarketStep,
+    ) {
         for g in grants {
             if let Some(steps) = self.granted.get_mut(g.patient as usize) {
                 steps.push(step);
             }
         }
         self.logged = self.logged.max(step + 1);
+        self.market.add(market);
+    }
+
+    /// The market totals of the logged steps.
+    pub(super) fn market(&self) -> &MarketTotals {
+        &self.market
     }
 
     /// Steps `0..logged()` are in the log.
@@ -53,7 +69,7 @@ impl Ledger {
             .get(patient as usize)
             .cloned()
             .unwrap_or_default();
-        History::new(self.logged, steps)
+        History::new(self.logged, steps).with_market(self.market.clone())
     }
 }
 
@@ -77,6 +93,9 @@ pub(super) struct OpenStep {
     pub(super) machine: StepMachine,
     pub(super) announce_pub: Arc<zenoh::pubsub::Publisher<'static>>,
     pub(super) alloc_pub: Arc<zenoh::pubsub::Publisher<'static>>,
+    /// The public market statistics, published after each step's record
+    /// is synced and before its allocation.
+    pub(super) market_pub: Arc<zenoh::pubsub::Publisher<'static>>,
     /// Tells the main task the step's allocation is out (or failed).
     pub(super) tx: mpsc::UnboundedSender<Inbound>,
     /// When the step opened (just before its first announcement).
@@ -216,11 +235,30 @@ impl OpenStep {
                     micros: 0,
                     first_answer_micros: micros(self.first_answer),
                     last_answer_micros: micros(self.last_answer),
+                    market: self.machine.market().clone(),
                 };
                 record.micros = self.started.elapsed().as_micros() as u64;
                 self.log.write(&Record::Allocation(record), true)?;
-                lock(&self.ledger).log_step(step, allocation.grants.iter().copied());
+                let totals = {
+                    let mut ledger = lock(&self.ledger);
+                    ledger.log_step(
+                        step,
+                        allocation.grants.iter().copied(),
+                        self.machine.market(),
+                    );
+                    ledger.market().clone()
+                };
                 let grants = allocation.grants.clone();
+                // The market first: a learning patient needs it before the
+                // next step's announcement, which follows the allocation.
+                put_now(
+                    &self.market_pub,
+                    &Message::Market(Market {
+                        step,
+                        resources: self.machine.market().clone(),
+                        totals,
+                    }),
+                )?;
                 put_now(&self.alloc_pub, &Message::Allocation(allocation))?;
                 self.outcome = Some(StepOutcome { grants });
                 let _ = self.tx.send(Inbound::StepDone);

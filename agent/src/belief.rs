@@ -1,0 +1,304 @@
+//! The patient's belief that a bid wins, and how it is formed
+//! (docs/model.md, "Obtention beliefs").
+//!
+//! - `paper`: SPEC section 3's `p(h, case)`, drawn once from the prior and
+//!   fixed for the run (the default, the paper's model bit for bit).
+//! - `calibrated`: the same table, replaced before the run by the fixed
+//!   point of the experimenter's calibration (`scenario::calibrate`); fixed
+//!   during the run, so a patient plans with it exactly as with `paper`.
+//! - `learned`: learned during the run from the public market statistics
+//!   (`protocol::market`): for a state whose eligible resource is `r`, a
+//!   Beta posterior whose prior is the paper's `p(h, case)` with the weight
+//!   of [`PRIOR_WEIGHT`] bids, updated by the run's bids `B_r` and grants
+//!   `G_r` on `r` so far, quantised to [`QUANTUM`]:
+//!   `p(h, s) = round((w p0(h, case) + G_r) / (w + B_r) / q) q`, and `p0`
+//!   itself while `B_r = 0`. The patient solves its MDP again whenever the
+//!   quantised table changes ([`Learner`]), so its policy at step `t` is a
+//!   function of the totals through step `t - 1` alone: the same in
+//!   process, across processes and after a restart.
+
+use crate::model::{PatientModel, ResourceState};
+use crate::solver::Policy;
+use protocol::market::MarketTotals;
+use protocol::Health;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// The weight, in bids, of the paper's prior in the learned posterior.
+pub const PRIOR_WEIGHT: f64 = 10.0;
+
+/// The learned belief's grid: `1/64`.
+pub const QUANTUM: f64 = 1.0 / 64.0;
+
+/// How a patient forms its obtention belief.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum BeliefMode {
+    #[default]
+    Paper,
+    Learned,
+    Calibrated,
+}
+
+impl BeliefMode {
+    pub const ALL: [BeliefMode; 3] = [
+        BeliefMode::Paper,
+        BeliefMode::Learned,
+        BeliefMode::Calibrated,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            BeliefMode::Paper => "paper",
+            BeliefMode::Learned => "learned",
+            BeliefMode::Calibrated => "calibrated",
+        }
+    }
+
+    /// Whether the belief is fixed for the run, so that the policy is a
+    /// function of the joint state and the step (exact evaluation applies).
+    pub fn stationary(self) -> bool {
+        self != BeliefMode::Learned
+    }
+}
+
+impl fmt::Display for BeliefMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for BeliefMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<BeliefMode, String> {
+        BeliefMode::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                format!("unknown belief mode \"{s}\" (known: paper, learned, calibrated)")
+            })
+    }
+}
+
+/// A belief table: `p[s][h]`, the probability a bid wins in resource state
+/// `s` (in [`ResourceState::index`] order) at health `h`; 0 where nothing
+/// is eligible.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObtentionTable {
+    pub p: Vec<[f64; 3]>,
+}
+
+impl ObtentionTable {
+    /// The model's own table (SPEC section 3: by health and case).
+    pub fn of_model(model: &PatientModel) -> ObtentionTable {
+        let k = model.k();
+        ObtentionTable {
+            p: ResourceState::all(k)
+                .map(|s| {
+                    Health::ALL
+                        .map(|h| s.obtention_case(k).map_or(0.0, |c| model.obtention.p(h, c)))
+                })
+                .collect(),
+        }
+    }
+
+    /// The learned table given the run's market totals (module docs).
+    pub fn learned(model: &PatientModel, totals: &MarketTotals) -> ObtentionTable {
+        let k = model.k();
+        ObtentionTable {
+            p: ResourceState::all(k)
+                .map(|s| {
+                    let Some(case) = s.obtention_case(k) else {
+                        return [0.0; 3];
+                    };
+                    let resource = model
+                        .eligible_resource(s)
+                        .map_or(usize::MAX, |r| r as usize);
+                    let bids = totals.bids.get(resource).copied().unwrap_or(0);
+                    let grants = totals.grants.get(resource).copied().unwrap_or(0);
+                    Health::ALL.map(|h| {
+                        let p0 = model.obtention.p(h, case);
+                        if bids == 0 {
+                            return p0;
+                        }
+                        let post =
+                            (PRIOR_WEIGHT * p0 + grants as f64) / (PRIOR_WEIGHT + bids as f64);
+                        ((post / QUANTUM).round() * QUANTUM).clamp(0.0, 1.0)
+                    })
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A learning patient's belief and the policy solved for it. It starts
+/// from the model's own belief, whose policy the caller holds (the
+/// simulator shares one per draw), and keeps a policy of its own once the
+/// belief has moved.
+#[derive(Clone, Debug)]
+pub struct Learner {
+    table: ObtentionTable,
+    solved: Option<Policy>,
+    solves: u32,
+}
+
+impl Learner {
+    /// The run's start: the model's own belief.
+    pub fn new(model: &PatientModel) -> Learner {
+        Learner {
+            table: ObtentionTable::of_model(model),
+            solved: None,
+            solves: 0,
+        }
+    }
+
+    /// The policy for the current belief: `base` (the model's own policy)
+    /// until the belief first moves.
+    pub fn policy<'a>(&'a self, base: &'a Policy) -> &'a Policy {
+        self.solved.as_ref().unwrap_or(base)
+    }
+
+    pub fn table(&self) -> &ObtentionTable {
+        &self.table
+    }
+
+    /// How many times the belief moved enough to solve the MDP again.
+    pub fn solves(&self) -> u32 {
+        self.solves
+    }
+
+    /// Takes in the run's totals; solves again (for `horizon` steps) if the
+    /// quantised table moved. Returns whether it did.
+    pub fn observe(&mut self, model: &PatientModel, horizon: u32, totals: &MarketTotals) -> bool {
+        let table = ObtentionTable::learned(model, totals);
+        if table == self.table {
+            return false;
+        }
+        self.solved = Some(Policy::solve_with(model, horizon, &table));
+        self.table = table;
+        self.solves += 1;
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{HealthModel, ObtentionModel};
+    use protocol::BidKind;
+
+    fn model() -> PatientModel {
+        PatientModel {
+            condition: 0,
+            criticality: 1.5,
+            pathway: vec![2, 0],
+            health: HealthModel {
+                weights: [
+                    [0.6, 0.3, 0.1],
+                    [0.5, 0.3, 0.2],
+                    [0.2, 0.3, 0.5],
+                    [0.3, 0.3, 0.4],
+                ],
+            },
+            obtention: ObtentionModel {
+                p: [[0.2, 0.7], [0.3, 0.8], [0.4, 0.9]],
+            },
+        }
+    }
+
+    #[test]
+    fn the_models_table_gives_the_models_policy_bit_for_bit() {
+        let m = model();
+        let a = Policy::solve(&m, 12);
+        let b = Policy::solve_with(&m, 12, &ObtentionTable::of_model(&m));
+        for t in 0..12 {
+            for h in Health::ALL {
+                for s in ResourceState::all(2) {
+                    assert_eq!(a.value(t, h, s).to_bits(), b.value(t, h, s).to_bits());
+                    assert_eq!(
+                        a.bid(BidKind::Regret, t, h, s).map(f64::to_bits),
+                        b.bid(BidKind::Regret, t, h, s).map(f64::to_bits)
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn learned_beliefs_follow_the_posterior_on_the_grid() {
+        let m = model();
+        // Resource 2 is position 0 (case First), resource 0 position 1.
+        let mut totals = MarketTotals::new(3);
+        assert_eq!(
+            ObtentionTable::learned(&m, &totals),
+            ObtentionTable::of_model(&m)
+        );
+        totals.bids = vec![30, 0, 10];
+        totals.grants = vec![3, 0, 10];
+        let t = ObtentionTable::learned(&m, &totals);
+        let start = ResourceState::START.index(2);
+        // (10 * 0.3 + 10) / 20 = 0.65 -> 42/64 = 0.65625 for Sick, First.
+        assert_eq!(t.p[start][Health::Sick.index()], 42.0 / 64.0);
+        // Position 1 (resource 0): (10 * 0.9 + 3) / 40 = 0.3 -> 19/64.
+        let next = ResourceState {
+            had: 1,
+            have: false,
+        }
+        .index(2);
+        assert_eq!(t.p[next][Health::Critical.index()], 19.0 / 64.0);
+        // Holding position 0, position 1 is eligible: the same belief.
+        let holding = ResourceState { had: 0, have: true }.index(2);
+        assert_eq!(t.p[holding], t.p[next]);
+        // Nothing eligible once every position is had.
+        let done = ResourceState {
+            had: 2,
+            have: false,
+        }
+        .index(2);
+        assert_eq!(t.p[done], [0.0; 3]);
+    }
+
+    #[test]
+    fn a_learner_solves_again_only_when_the_grid_value_moves() {
+        let m = model();
+        let paper = Policy::solve(&m, 8);
+        let mut l = Learner::new(&m);
+        let mut totals = MarketTotals::new(3);
+        assert!(!l.observe(&m, 8, &totals));
+        assert!(std::ptr::eq(l.policy(&paper), &paper));
+        totals.bids[2] = 1000;
+        totals.grants[2] = 100;
+        assert!(l.observe(&m, 8, &totals));
+        // One more bid moves the posterior by far less than the grid.
+        totals.bids[2] = 1001;
+        assert!(!l.observe(&m, 8, &totals));
+        assert_eq!(l.solves(), 1);
+        // The policy is the one solved for the current table.
+        let fresh = Policy::solve_with(&m, 8, l.table());
+        let s = ResourceState::START;
+        assert_eq!(
+            l.policy(&paper).bid(BidKind::Regret, 0, Health::Sick, s),
+            fresh.bid(BidKind::Regret, 0, Health::Sick, s)
+        );
+        // A lower belief of obtaining later makes waiting worse: a larger
+        // regret now.
+        assert!(
+            l.policy(&paper).regret(0, Health::Sick, s).unwrap()
+                > paper.regret(0, Health::Sick, s).unwrap()
+        );
+    }
+
+    #[test]
+    fn modes_parse_by_name() {
+        for m in BeliefMode::ALL {
+            assert_eq!(m.name().parse::<BeliefMode>(), Ok(m));
+        }
+        assert!("lerned"
+            .parse::<BeliefMode>()
+            .unwrap_err()
+            .contains("lerned"));
+    }
+}
