@@ -29,6 +29,8 @@ pub enum Domain {
     /// A centralised planner's own randomness (UCT rollouts): key `(point,
     /// draw, trial, step)`.
     Planner = 4,
+    /// The resamples of `scenario run`'s paired bootstrap: key `(point)`.
+    Bootstrap = 5,
 }
 
 /// The parameters that identify one point of a scenario's sweep.
@@ -142,6 +144,15 @@ pub fn planner_seed(seed: u64, point: Point, draw: u32, trial: u32, step: u32) -
             u64::from(step),
         ],
     )
+}
+
+/// The stream of one sweep point's bootstrap resamples (`scenario run`'s
+/// paired differences): every method at the point is resampled from the same
+/// stream, so the resamples do not depend on which method is compared or on
+/// how the work is split across threads.
+pub fn bootstrap_rng(seed: u64, point: Point) -> ChaCha8Rng {
+    let [a, b, c, d] = point.words();
+    rng(seed, Domain::Bootstrap, &[a, b, c, d])
 }
 
 #[cfg(test)]

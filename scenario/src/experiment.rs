@@ -5,6 +5,7 @@
 
 use crate::config::{Scenario, SweepPoint};
 use crate::method::Method;
+use crate::paired::{self, PairedDifference};
 use crate::population::Population;
 use crate::simulate::Simulator;
 use agent::prior::PriorError;
@@ -39,6 +40,22 @@ pub struct ResultRow {
     /// Mean seconds per allocation decision: forming the bids (or UCT's
     /// search) and running the mechanism, without the health moves.
     pub step_seconds: f64,
+    /// The reference method of the paired difference (`scenario run
+    /// --against`, `regret-iterative` by default).
+    pub against: String,
+    /// The paired difference from `against`: the mean over draws of the
+    /// draw's mean over the trials both ran of (this method's trial reward -
+    /// the reference's reward in the same trial). 0 in the reference's own
+    /// row. See [`crate::paired`].
+    pub diff: f64,
+    /// The low end of `diff`'s 95% two-stage bootstrap interval (draws, then
+    /// trials within them).
+    pub diff_low: f64,
+    /// The high end of the same interval.
+    pub diff_high: f64,
+    /// Trials per draw that `diff` pairs: the fewer of this method's and the
+    /// reference's.
+    pub diff_trials: u32,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -84,6 +101,9 @@ struct DrawResult {
     means: Vec<f64>,
     seconds: Vec<f64>,
     decisions: Vec<(u64, f64)>,
+    /// Each trial's average reward, trial `t` at index `t`, for the paired
+    /// differences.
+    rewards: Vec<Vec<f64>>,
 }
 
 fn run_draw(
@@ -101,6 +121,7 @@ fn run_draw(
     let mut means = Vec::with_capacity(scenario.mechanisms.len());
     let mut seconds = Vec::with_capacity(scenario.mechanisms.len());
     let mut decisions = Vec::with_capacity(scenario.mechanisms.len());
+    let mut rewards = Vec::with_capacity(scenario.mechanisms.len());
     for &method in &scenario.mechanisms {
         let n_trials = method_trials(scenario, method);
         let trials: Vec<(f64, f64, (u64, f64))> = (0..n_trials)
@@ -135,11 +156,13 @@ fn run_draw(
                 .iter()
                 .fold((0, 0.0), |(n, s), t| (n + t.2 .0, s + t.2 .1)),
         );
+        rewards.push(trials.iter().map(|t| t.0).collect());
     }
     Ok(DrawResult {
         means,
         seconds,
         decisions,
+        rewards,
     })
 }
 
@@ -154,12 +177,33 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-/// Runs the whole scenario. `progress(k)` is called as `k` more trials
+/// Runs the whole scenario, with paired differences from
+/// [`paired::default_reference`]. `progress(k)` is called as `k` more trials
 /// finish, from any thread.
 pub fn run(
     scenario: &Scenario,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Vec<ResultRow>, RunError> {
+    let (against, _) = paired::default_reference(&scenario.mechanisms);
+    run_against(scenario, against, progress)
+}
+
+/// Runs the whole scenario, with every row's paired difference from
+/// `against`, which must be one of the scenario's methods.
+///
+/// # Panics
+///
+/// If the scenario does not list `against`.
+pub fn run_against(
+    scenario: &Scenario,
+    against: Method,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Vec<ResultRow>, RunError> {
+    let reference = scenario
+        .mechanisms
+        .iter()
+        .position(|&m| m == against)
+        .unwrap_or_else(|| panic!("the scenario does not list {against}"));
     let points = scenario.points();
     let jobs: Vec<(usize, u32)> = (0..points.len())
         .flat_map(|p| (0..scenario.draws).map(move |d| (p, d)))
@@ -168,10 +212,31 @@ pub fn run(
         .par_iter()
         .map(|&(p, d)| run_draw(scenario, points[p], d, progress))
         .collect::<Result<_, _>>()?;
+    // Every (point, method)'s bootstrap is sequential from the point's own
+    // stream, so the intervals do not depend on the thread count either.
+    let n_methods = scenario.mechanisms.len();
+    let paired_jobs: Vec<(usize, usize)> = (0..points.len())
+        .flat_map(|p| (0..n_methods).map(move |mi| (p, mi)))
+        .collect();
+    let differences: Vec<PairedDifference> = paired_jobs
+        .par_iter()
+        .map(|&(p, mi)| {
+            let draws = &results[p * scenario.draws as usize..(p + 1) * scenario.draws as usize];
+            let trials_of = |m: usize| -> Vec<&[f64]> {
+                draws.iter().map(|d| d.rewards[m].as_slice()).collect()
+            };
+            paired::paired_difference(
+                &trials_of(mi),
+                &trials_of(reference),
+                agent::seed::bootstrap_rng(scenario.seed, points[p].point),
+            )
+        })
+        .collect();
     let mut rows = Vec::new();
     for (p, point) in points.iter().enumerate() {
         let draws = &results[p * scenario.draws as usize..(p + 1) * scenario.draws as usize];
         for (mi, method) in scenario.mechanisms.iter().enumerate() {
+            let difference = differences[p * n_methods + mi];
             let means: Vec<f64> = draws.iter().map(|d| d.means[mi]).collect();
             let (mean, std) = mean_std(&means);
             let (n_decisions, decision_seconds) = draws.iter().fold((0, 0.0), |(n, s), d| {
@@ -194,6 +259,11 @@ pub fn run(
                 } else {
                     0.0
                 },
+                against: against.name().to_string(),
+                diff: difference.diff,
+                diff_low: difference.low,
+                diff_high: difference.high,
+                diff_trials: difference.trials,
             });
         }
     }

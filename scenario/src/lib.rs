@@ -17,6 +17,8 @@
 //! - [`optimum`]: exact dynamic programming over the joint state: the
 //!   optimal policy's value and every mechanism's exact value.
 //! - [`experiment`]: the sweep x draws x trials x methods runner.
+//! - [`paired`]: each method's paired difference from a reference method,
+//!   with a two-stage bootstrap interval over draws and trials.
 //! - [`bids`]: explicit bid matrices for `scenario allocate`.
 //! - [`report`]: JSON, CSV and table output.
 //! - [`plot`]: paper-style figures (SVG or PNG) of a run's results and of the
@@ -48,6 +50,7 @@ pub mod launch;
 pub mod method;
 pub mod mmdp;
 pub mod optimum;
+pub mod paired;
 pub mod plot;
 pub mod population;
 pub mod replay;

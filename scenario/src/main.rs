@@ -46,6 +46,16 @@ enum Command {
         /// (.svg or .png).
         #[arg(long, value_name = "FILE")]
         plot_time: Option<PathBuf>,
+        /// The reference of the paired differences: each method's trials
+        /// against this method's same trials (default: regret-iterative, or
+        /// the first method listed if the scenario does not list it).
+        #[arg(long, value_name = "NAME")]
+        against: Option<String>,
+        /// Draw each method's paired difference from the reference, with its
+        /// 95% bootstrap interval, against the swept parameter to FILE (.svg
+        /// or .png).
+        #[arg(long, value_name = "FILE")]
+        plot_paired: Option<PathBuf>,
     },
     /// Run one trial of one mechanism and print every reward and allocation.
     Simulate(TrialArgs),
@@ -196,13 +206,19 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             plot,
             plot_time,
+            against,
+            plot_paired,
         } => run_experiment(
             &file,
             json,
             out.as_deref(),
             threads,
-            plot.as_deref(),
-            plot_time.as_deref(),
+            Figures {
+                rewards: plot.as_deref(),
+                step_times: plot_time.as_deref(),
+                paired: plot_paired.as_deref(),
+            },
+            against.as_deref(),
         ),
         Command::Simulate(args) => simulate(&args),
         Command::Inspect {
@@ -237,17 +253,66 @@ fn print_json(value: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// The figures `scenario run` draws after its run.
+struct Figures<'a> {
+    rewards: Option<&'a Path>,
+    step_times: Option<&'a Path>,
+    paired: Option<&'a Path>,
+}
+
+/// The reference of the paired differences: `--against NAME`, which the
+/// scenario must list, or the default (with a note on stderr when the
+/// scenario does not list `regret-iterative`).
+fn reference(file: &Path, scenario: &Scenario, against: Option<&str>) -> Result<Method> {
+    let Some(name) = against else {
+        let (method, is_default) = scenario::paired::default_reference(&scenario.mechanisms);
+        if !is_default {
+            eprintln!(
+                "note: {} does not list {}: paired differences are from {method}, the first method listed (--against NAME to choose)",
+                file.display(),
+                scenario::paired::DEFAULT_REFERENCE
+            );
+        }
+        return Ok(method);
+    };
+    let method = Method::from_name(name).ok_or_else(|| {
+        input(format!(
+            "--against: unknown mechanism \"{name}\" (known: {})",
+            Method::names().join(", ")
+        ))
+    })?;
+    if !scenario.mechanisms.contains(&method) {
+        let listed: Vec<&str> = scenario.mechanisms.iter().map(|m| m.name()).collect();
+        bail!(input(format!(
+            "--against: \"{name}\" is not among the mechanisms of {} ({})",
+            file.display(),
+            listed.join(", ")
+        )));
+    }
+    Ok(method)
+}
+
 fn run_experiment(
     file: &Path,
     json: bool,
     out: Option<&Path>,
     threads: Option<usize>,
-    plot: Option<&Path>,
-    plot_time: Option<&Path>,
+    figures: Figures<'_>,
+    against: Option<&str>,
 ) -> Result<()> {
     let scenario = Scenario::load(file)?;
+    let against = reference(file, &scenario, against)?;
+    let Figures {
+        rewards: plot,
+        step_times: plot_time,
+        paired: plot_paired,
+    } = figures;
     // Check the figures' names before spending the run's time.
-    for (flag, path) in [("--plot", plot), ("--plot-time", plot_time)] {
+    for (flag, path) in [
+        ("--plot", plot),
+        ("--plot-time", plot_time),
+        ("--plot-paired", plot_paired),
+    ] {
         if let Some(p) = path {
             if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) {
                 bail!(input(format!(
@@ -257,7 +322,13 @@ fn run_experiment(
             }
         }
     }
-    if plot.is_some() || plot_time.is_some() {
+    if plot_paired.is_some() && scenario.mechanisms.len() < 2 {
+        bail!(input(format!(
+            "--plot-paired: {} lists one mechanism, so there is no difference to draw",
+            file.display()
+        )));
+    }
+    if plot.is_some() || plot_time.is_some() || plot_paired.is_some() {
         scenario::plot::check_axis(&scenario)
             .map_err(|e| input(format!("{}: {e}", file.display())))?;
     }
@@ -286,7 +357,7 @@ fn run_experiment(
             .progress_chars("=> "),
     );
     bar.set_message(scenario.name.clone());
-    let rows = experiment::run(&scenario, &|k| bar.inc(k))?;
+    let rows = experiment::run_against(&scenario, against, &|k| bar.inc(k))?;
     bar.finish_and_clear();
     if let Some(dir) = out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -309,6 +380,9 @@ fn run_experiment(
     }
     if let Some(p) = plot_time {
         scenario::plot::plot_step_times(&scenario, &rows, p)?;
+    }
+    if let Some(p) = plot_paired {
+        scenario::plot::plot_paired(&scenario, &rows, p)?;
     }
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! Paper-style figures of a scenario's results, drawn with `plotters` to SVG
 //! or PNG (by the file's extension): the mean average reward per patient with
-//! ± std error bars per mechanism against the swept parameter, and the
-//! compute time per allocation step.
+//! ± std error bars per mechanism against the swept parameter, the compute
+//! time per allocation step, and each method's paired difference from the
+//! reference with its bootstrap interval.
 
 use crate::config::Scenario;
 use crate::experiment::ResultRow;
@@ -131,30 +132,55 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(23, 190, 207),
 ];
 
-/// One series per method: `(x, y, error)` points in sweep order.
-type Series = Vec<(String, Vec<(f64, f64, f64)>)>;
+/// One series per method: `(x, y, bar's low end, bar's high end)` points in
+/// sweep order.
+type Series = Vec<(String, Vec<(f64, f64, f64, f64)>)>;
 
-fn series(
-    scenario: &Scenario,
+/// The methods' series, `y` giving a row's value and its bar's ends.
+fn series_with_bars(
+    methods: &[Method],
     rows: &[ResultRow],
     axis: Axis,
-    y: impl Fn(&ResultRow) -> (f64, f64),
+    y: impl Fn(&ResultRow) -> (f64, f64, f64),
 ) -> Series {
-    scenario
-        .mechanisms
+    methods
         .iter()
         .map(|m| {
             let points = rows
                 .iter()
                 .filter(|r| r.mechanism == m.name())
                 .map(|r| {
-                    let (v, e) = y(r);
-                    (axis.value(r), v, e)
+                    let (v, low, high) = y(r);
+                    (axis.value(r), v, low, high)
                 })
                 .collect();
             (m.name().to_string(), points)
         })
         .collect()
+}
+
+/// The methods' series, `y` giving a row's value and its symmetric error.
+fn series(
+    scenario: &Scenario,
+    rows: &[ResultRow],
+    axis: Axis,
+    y: impl Fn(&ResultRow) -> (f64, f64),
+) -> Series {
+    series_with_bars(&scenario.mechanisms, rows, axis, |r| {
+        let (v, e) = y(r);
+        (v, v - e, v + e)
+    })
+}
+
+/// The y axis of a figure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Scale {
+    /// Linear, with error bars.
+    Linear,
+    /// Logarithmic, points only.
+    Log,
+    /// Linear, with error bars, always showing 0 and a line there.
+    Difference,
 }
 
 fn render(
@@ -190,8 +216,49 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
     let title = title(scenario);
     render(
         path,
-        |root| draw_lines(root, &title, axis.label(), REWARD_LABEL, &data, false),
-        |root| draw_lines(root, &title, axis.label(), REWARD_LABEL, &data, false),
+        |root| {
+            draw_lines(
+                root,
+                &title,
+                axis.label(),
+                REWARD_LABEL,
+                &data,
+                Scale::Linear,
+            )
+        },
+        |root| {
+            draw_lines(
+                root,
+                &title,
+                axis.label(),
+                REWARD_LABEL,
+                &data,
+                Scale::Linear,
+            )
+        },
+    )
+}
+
+/// Draws each method's paired difference from the rows' reference
+/// (`ResultRow::against`), with its 95% bootstrap interval, against the
+/// swept parameter; the reference itself is the line at 0.
+pub fn plot_paired(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Result<(), PlotError> {
+    let axis = Axis::of(scenario)?;
+    let against = rows.first().map(|r| r.against.clone()).unwrap_or_default();
+    let methods: Vec<Method> = scenario
+        .mechanisms
+        .iter()
+        .copied()
+        .filter(|m| m.name() != against)
+        .collect();
+    let data = series_with_bars(&methods, rows, axis, |r| (r.diff, r.diff_low, r.diff_high));
+    let title = title(scenario);
+    let label =
+        format!("paired difference from {against} (95% bootstrap interval over draws and trials)");
+    render(
+        path,
+        |root| draw_lines(root, &title, axis.label(), &label, &data, Scale::Difference),
+        |root| draw_lines(root, &title, axis.label(), &label, &data, Scale::Difference),
     )
 }
 
@@ -214,7 +281,7 @@ pub fn plot_step_times(
                 axis.label(),
                 "microseconds per allocation step",
                 &data,
-                true,
+                Scale::Log,
             )
         },
         |root| {
@@ -224,7 +291,7 @@ pub fn plot_step_times(
                 axis.label(),
                 "microseconds per allocation step",
                 &data,
-                true,
+                Scale::Log,
             )
         },
     )
@@ -253,7 +320,7 @@ fn draw_lines<DB: DrawingBackend>(
     x_label: &str,
     y_label: &str,
     data: &Series,
-    log_y: bool,
+    scale: Scale,
 ) -> Result<(), String> {
     let e = |err: DrawingAreaErrorKind<DB::ErrorType>| err.to_string();
     root.fill(&WHITE).map_err(e)?;
@@ -264,14 +331,18 @@ fn draw_lines<DB: DrawingBackend>(
         f64::INFINITY,
         f64::NEG_INFINITY,
     );
-    for &(x, y, err) in points {
+    for &(x, _, low, high) in points {
         x_min = x_min.min(x);
         x_max = x_max.max(x);
-        y_min = y_min.min(y - err);
-        y_max = y_max.max(y + err);
+        y_min = y_min.min(low);
+        y_max = y_max.max(high);
     }
     if !x_min.is_finite() {
         return Err("no results to draw".to_string());
+    }
+    if scale == Scale::Difference {
+        y_min = y_min.min(0.0);
+        y_max = y_max.max(0.0);
     }
     let x_pad = ((x_max - x_min) * 0.05).max(0.5);
     let (x_lo, x_hi) = (x_min - x_pad, x_max + x_pad);
@@ -285,7 +356,7 @@ fn draw_lines<DB: DrawingBackend>(
     // A small horizontal offset per series keeps error bars apart.
     let n_series = data.len() as f64;
     let offset = |i: usize| (i as f64 - (n_series - 1.0) / 2.0) * (x_max - x_min).max(1.0) * 0.006;
-    if log_y {
+    if scale == Scale::Log {
         let lo = (y_min.max(1e-3)) / 1.5;
         let hi = y_max.max(lo * 10.0) * 1.5;
         let mut chart = builder
@@ -303,7 +374,7 @@ fn draw_lines<DB: DrawingBackend>(
             .map_err(e)?;
         for (i, (name, pts)) in data.iter().enumerate() {
             let colour = COLOURS[i % COLOURS.len()];
-            let pts: Vec<(f64, f64)> = pts.iter().map(|&(x, y, _)| (x, y.max(lo))).collect();
+            let pts: Vec<(f64, f64)> = pts.iter().map(|&(x, y, _, _)| (x, y.max(lo))).collect();
             chart
                 .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
                 .map_err(e)?
@@ -340,14 +411,24 @@ fn draw_lines<DB: DrawingBackend>(
             .axis_desc_style(("sans-serif", 16))
             .draw()
             .map_err(e)?;
+        if scale == Scale::Difference {
+            chart
+                .draw_series(LineSeries::new(
+                    [(x_lo, 0.0), (x_hi, 0.0)],
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(e)?;
+        }
         for (i, (name, pts)) in data.iter().enumerate() {
             let colour = COLOURS[i % COLOURS.len()];
             let dx = offset(i);
-            let shifted: Vec<(f64, f64, f64)> =
-                pts.iter().map(|&(x, y, s)| (x + dx, y, s)).collect();
+            let shifted: Vec<(f64, f64, f64, f64)> = pts
+                .iter()
+                .map(|&(x, y, low, high)| (x + dx, y, low, high))
+                .collect();
             chart
                 .draw_series(LineSeries::new(
-                    shifted.iter().map(|&(x, y, _)| (x, y)),
+                    shifted.iter().map(|&(x, y, _, _)| (x, y)),
                     colour.stroke_width(2),
                 ))
                 .map_err(e)?
@@ -356,15 +437,15 @@ fn draw_lines<DB: DrawingBackend>(
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                 });
             chart
-                .draw_series(shifted.iter().map(|&(x, y, s)| {
-                    ErrorBar::new_vertical(x, y - s, y, y + s, colour.stroke_width(1), 8)
+                .draw_series(shifted.iter().map(|&(x, y, low, high)| {
+                    ErrorBar::new_vertical(x, low, y, high, colour.stroke_width(1), 8)
                 }))
                 .map_err(e)?;
             chart
                 .draw_series(
                     shifted
                         .iter()
-                        .map(|&(x, y, _)| Circle::new((x, y), 3, colour.filled())),
+                        .map(|&(x, y, _, _)| Circle::new((x, y), 3, colour.filled())),
                 )
                 .map_err(e)?;
         }

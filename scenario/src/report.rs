@@ -15,15 +15,17 @@ pub fn results_json(name: &str, rows: &[ResultRow]) -> Value {
     json!({ "scenario": name, "results": rows })
 }
 
-/// `scenario run --out DIR`: the same rows as CSV.
+/// `scenario run --out DIR`: the same rows as CSV. The paired columns
+/// (`against` to `diff_trials`) come last, so that readers of the older
+/// columns keep working.
 pub fn results_csv(rows: &[ResultRow]) -> String {
     let mut out = String::from(
-        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds\n",
+        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds,against,diff,diff_low,diff_high,diff_trials\n",
     );
     for r in rows {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.patients,
             r.resources,
             r.pathway_length,
@@ -35,14 +37,21 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
             r.trials,
             r.seconds,
             r.decisions,
-            r.step_seconds
+            r.step_seconds,
+            r.against,
+            r.diff,
+            r.diff_low,
+            r.diff_high,
+            r.diff_trials
         );
     }
     out
 }
 
 /// `scenario run`: one line per sweep point, one column per method, each
-/// cell `mean ± std (seconds)`.
+/// cell `mean ± std (seconds)`; then the same lines with each method's
+/// paired difference from the reference and its 95% interval, marked `*`
+/// where the interval excludes 0.
 pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> String {
     let mut out = String::new();
     let Some(first) = rows.first() else {
@@ -72,7 +81,49 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
         }
         out.push('\n');
     }
+    out.push('\n');
+    let _ = writeln!(
+        out,
+        "paired difference from {}, per draw over the trials both ran, with its 95% bootstrap interval over draws and their trials ({} resamples); * where the interval excludes 0",
+        first.against,
+        crate::paired::RESAMPLES
+    );
+    let width = 32;
+    let _ = write!(out, "{:>4} {:>3} {:>3} {:>5}", "N", "M", "K", "tau");
+    for m in methods {
+        let _ = write!(out, " {:>width$}", m.name());
+    }
+    out.push('\n');
+    for chunk in rows.chunks(methods.len()) {
+        let r0 = &chunk[0];
+        let _ = write!(
+            out,
+            "{:>4} {:>3} {:>3} {:>5}",
+            r0.patients, r0.resources, r0.pathway_length, r0.horizon
+        );
+        for r in chunk {
+            let _ = write!(out, " {:>width$}", paired_cell(r));
+        }
+        out.push('\n');
+    }
     out
+}
+
+/// A cell of the paired block: `reference` in the reference's own column,
+/// else `diff [low, high]`, with ` *` when the interval excludes 0 and
+/// ` ` otherwise, so that the columns stay aligned.
+fn paired_cell(r: &ResultRow) -> String {
+    if r.mechanism == r.against {
+        return "reference  ".to_string();
+    }
+    let excludes_zero = r.diff_low > 0.0 || r.diff_high < 0.0;
+    format!(
+        "{:+.3} [{:+.3}, {:+.3}] {}",
+        r.diff,
+        r.diff_low,
+        r.diff_high,
+        if excludes_zero { '*' } else { ' ' }
+    )
 }
 
 /// `scenario simulate --json`.
@@ -269,4 +320,79 @@ pub fn optimum_table(
         out.push('\n');
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(mechanism: &str, diff: f64, low: f64, high: f64) -> ResultRow {
+        ResultRow {
+            patients: 3,
+            resources: 4,
+            pathway_length: 4,
+            horizon: 30,
+            mechanism: mechanism.to_string(),
+            mean: 1.5,
+            std: 0.25,
+            draws: 10,
+            trials: 100,
+            seconds: 0.5,
+            decisions: 7,
+            step_seconds: 1e-6,
+            against: "regret-iterative".to_string(),
+            diff,
+            diff_low: low,
+            diff_high: high,
+            diff_trials: 100,
+        }
+    }
+
+    /// A star exactly where the interval leaves out 0.
+    #[test]
+    fn paired_cells_mark_intervals_that_exclude_zero() {
+        let cases: &[(ResultRow, &str)] = &[
+            (row("regret-iterative", 0.0, 0.0, 0.0), "reference  "),
+            (row("fcfs", -1.25, -2.0, -0.5), "-1.250 [-2.000, -0.500] *"),
+            (row("fcfs", 0.75, 0.5, 1.0), "+0.750 [+0.500, +1.000] *"),
+            (row("fcfs", -0.25, -0.5, 0.25), "-0.250 [-0.500, +0.250]  "),
+            (row("fcfs", 0.25, 0.0, 0.5), "+0.250 [+0.000, +0.500]  "),
+        ];
+        for (r, expected) in cases {
+            assert_eq!(paired_cell(r), *expected, "{r:?}");
+        }
+    }
+
+    #[test]
+    fn the_csv_appends_the_paired_columns() {
+        let csv = results_csv(&[row("fcfs", -1.25, -2.0, -0.5)]);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines[0],
+            "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds,against,diff,diff_low,diff_high,diff_trials"
+        );
+        assert_eq!(
+            lines[1],
+            "3,4,4,30,fcfs,1.5,0.25,10,100,0.5,7,0.000001,regret-iterative,-1.25,-2,-0.5,100"
+        );
+    }
+
+    #[test]
+    fn the_table_has_a_paired_block_naming_the_reference() {
+        let methods = [
+            Method::Auction(auctioneer::Mechanism::RegretIterative),
+            Method::Auction(auctioneer::Mechanism::Fcfs),
+        ];
+        let rows = [
+            row("regret-iterative", 0.0, 0.0, 0.0),
+            row("fcfs", -1.25, -2.0, -0.5),
+        ];
+        let table = results_table("t", &methods, &rows);
+        assert!(
+            table.contains("paired difference from regret-iterative"),
+            "{table}"
+        );
+        assert!(table.contains("-1.250 [-2.000, -0.500] *"), "{table}");
+        assert!(table.contains("1.500 ± 0.250"), "{table}");
+    }
 }

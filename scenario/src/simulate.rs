@@ -254,6 +254,15 @@ mod tests {
                 a.patients
             );
             assert_eq!(a.std.to_bits(), b.std.to_bits());
+            // The paired bootstrap too: its picks come from the point's
+            // stream, not from whichever thread ran the row.
+            for (x, y) in [
+                (a.diff, b.diff),
+                (a.diff_low, b.diff_low),
+                (a.diff_high, b.diff_high),
+            ] {
+                assert_eq!(x.to_bits(), y.to_bits(), "{} N={}", a.mechanism, a.patients);
+            }
         }
     }
 

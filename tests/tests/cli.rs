@@ -55,12 +55,15 @@ fn run_is_bit_identical_across_thread_counts() {
     let dir = temp();
     let file = scenario_file(&dir, "small.toml", SMALL);
     let f = file.to_str().expect("utf-8");
-    let strip = |v: Value| -> Vec<(String, String)> {
+    let strip = |v: Value| -> Vec<String> {
         v["results"]
             .as_array()
             .expect("results")
             .iter()
-            .map(|r| (r["mean"].to_string(), r["std"].to_string()))
+            .map(|r| {
+                let fields = ["mean", "std", "diff", "diff_low", "diff_high"];
+                fields.map(|k| r[k].to_string()).join(" ")
+            })
             .collect()
     };
     let one = strip(json(&scenario(&["run", f, "--json", "--threads", "1"])));
@@ -79,6 +82,128 @@ fn run_prints_a_table() {
         assert!(text.contains(m), "{text}");
     }
     assert!(text.contains('±'));
+}
+
+/// `--against` picks the reference of the paired columns and changes
+/// nothing else; swapping method and reference negates the interval.
+#[test]
+fn run_against_picks_the_reference_of_the_paired_differences() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let f = file.to_str().expect("utf-8");
+    let rows = |args: &[&str]| -> Vec<Value> {
+        let mut all = vec!["run", f, "--json"];
+        all.extend_from_slice(args);
+        json(&scenario(&all))["results"]
+            .as_array()
+            .expect("results")
+            .clone()
+    };
+    let by_default = rows(&[]);
+    let against_fcfs = rows(&["--against", "fcfs"]);
+    let num = |r: &Value, k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+    for (d, a) in by_default.iter().zip(&against_fcfs) {
+        assert_eq!(d["against"], "regret-iterative");
+        assert_eq!(a["against"], "fcfs");
+        assert_eq!((&d["mean"], &d["std"]), (&a["mean"], &a["std"]));
+        for (row, reference) in [(d, "regret-iterative"), (a, "fcfs")] {
+            assert_eq!(row["diff_trials"], 5, "{row}");
+            let (diff, low, high) = (
+                num(row, "diff"),
+                num(row, "diff_low"),
+                num(row, "diff_high"),
+            );
+            if row["mechanism"] == reference {
+                assert_eq!((diff, low, high), (0.0, 0.0, 0.0), "{row}");
+            } else {
+                assert!(low <= high, "{row}");
+            }
+        }
+    }
+    // Each point's fcfs row against regret-iterative, and its
+    // regret-iterative row against fcfs.
+    let fcfs_vs_ri: Vec<_> = by_default
+        .iter()
+        .filter(|r| r["mechanism"] == "fcfs")
+        .collect();
+    let ri_vs_fcfs: Vec<_> = against_fcfs
+        .iter()
+        .filter(|r| r["mechanism"] == "regret-iterative")
+        .collect();
+    assert_eq!(fcfs_vs_ri.len(), 2);
+    for (x, y) in fcfs_vs_ri.iter().zip(&ri_vs_fcfs) {
+        assert_eq!(num(x, "diff"), -num(y, "diff"));
+        assert_eq!(num(x, "diff_low"), -num(y, "diff_high"));
+        assert_eq!(num(x, "diff_high"), -num(y, "diff_low"));
+    }
+    let out_dir = dir.path().join("out");
+    let out = scenario(&[
+        "run",
+        f,
+        "--against",
+        "fcfs",
+        "--out",
+        out_dir.to_str().expect("utf-8"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("paired difference from fcfs"),
+        "{}",
+        stdout(&out)
+    );
+    let csv = std::fs::read_to_string(out_dir.join("small.csv")).expect("csv written");
+    let mut lines = csv.lines();
+    assert!(lines
+        .next()
+        .expect("header")
+        .ends_with(",step_seconds,against,diff,diff_low,diff_high,diff_trials"));
+    assert!(lines.all(|l| l.split(',').nth(12) == Some("fcfs")), "{csv}");
+}
+
+/// Without `regret-iterative` and without `--against`, the first method
+/// listed is the reference, and stderr says so.
+#[test]
+fn run_without_the_default_reference_falls_back_to_the_first_method() {
+    let dir = temp();
+    let text = SMALL.replace(
+        r#"["regret-iterative", "regret-single", "value-iterative", "fcfs", "sickest-first"]"#,
+        r#"["fcfs", "sickest-first"]"#,
+    );
+    let file = scenario_file(&dir, "heuristics.toml", &text);
+    let out = scenario(&["run", file.to_str().expect("utf-8"), "--json"]);
+    let doc = json(&out);
+    for row in doc["results"].as_array().expect("results") {
+        assert_eq!(row["against"], "fcfs", "{row}");
+    }
+    let err = stderr(&out);
+    assert!(
+        err.contains("regret-iterative") && err.contains("fcfs") && err.contains("--against"),
+        "{err}"
+    );
+}
+
+#[test]
+fn run_draws_the_paired_figure() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let svg = dir.path().join("paired.svg");
+    let out = scenario(&[
+        "run",
+        file.to_str().expect("utf-8"),
+        "--plot-paired",
+        svg.to_str().expect("utf-8"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = std::fs::read_to_string(&svg).expect("svg written");
+    assert!(text.contains("<svg") && text.contains("fcfs"), "{text}");
+    assert!(text.contains("paired difference from regret-iterative"));
+    let bad = scenario(&[
+        "run",
+        file.to_str().expect("utf-8"),
+        "--plot-paired",
+        "paired.gif",
+    ]);
+    check_error(&bad, &["--plot-paired", "paired.gif"]);
 }
 
 #[test]
@@ -361,6 +486,14 @@ fn bad_input_gets_one_line_naming_the_file_field_and_value_and_exit_2() {
             &["--patient", "2"],
         ),
         (&["run", "no-such-file.toml"], &["no-such-file.toml"]),
+        (
+            &["run", f, "--against", "lottery"],
+            &["--against", "\"lottery\""],
+        ),
+        (
+            &["run", f, "--against", "regret-matching"],
+            &["--against", "\"regret-matching\"", "small.toml"],
+        ),
     ];
     for (args, words) in bad_flags {
         check_error(&scenario(args), words);
