@@ -287,6 +287,92 @@ mod tests {
         AgentMachine::new(&card)
     }
 
+    /// The machine of [`machine`], learning from the market.
+    fn learning() -> AgentMachine {
+        let mut m = machine();
+        m.learner = Some(Learner::new(&m.model));
+        m
+    }
+
+    fn market(step: u32, bids: u64, grants: u64) -> Market {
+        Market {
+            step,
+            resources: protocol::market::MarketStep::default(),
+            totals: MarketTotals {
+                steps: step + 1,
+                bids: vec![bids],
+                grants: vec![grants],
+            },
+        }
+    }
+
+    #[test]
+    fn a_learning_patient_holds_an_announcement_until_the_market_covers_the_step_before() {
+        let mut m = learning();
+        // Step 0 needs no statistics.
+        assert!(matches!(
+            m.announce(&announce(0, vec![])),
+            Ok(Reply::Send(_))
+        ));
+        let al = Allocation {
+            step: 0,
+            grants: vec![],
+        };
+        assert!(matches!(m.allocation(&al), Ok(Reply::Send(_))));
+        // Step 1's announcement before step 0's statistics: held.
+        assert_eq!(m.announce(&announce(1, vec![])), Ok(Reply::Wait));
+        // They come: the held announcement is answered, with the belief
+        // they give ((10 * 0.5 + 0) / (10 + 40) = 0.1, on the grid 6/64).
+        let Reply::Send(answer) = m.market(&market(0, 40, 0)).expect("market") else {
+            panic!("the held announcement's answer")
+        };
+        assert_eq!((answer.step, answer.round), (1, 0));
+        assert_eq!(m.solves(), 1);
+        let learned = m.learner.as_ref().expect("learner").table().clone();
+        assert_eq!(learned.p[0], [6.0 / 64.0; 3]);
+        // The same statistics again are stale; another ward's size is
+        // invalid; nothing is held any more.
+        assert_eq!(m.market(&market(0, 40, 0)), Ok(Reply::Stale { step: 0 }));
+        let mut wide = market(1, 40, 0);
+        wide.totals.bids.push(0);
+        wide.totals.grants.push(0);
+        assert!(matches!(m.market(&wide), Ok(Reply::Invalid(_))));
+        assert_eq!(m.market(&market(1, 41, 0)), Ok(Reply::Quiet));
+    }
+
+    #[test]
+    fn a_patient_of_the_papers_beliefs_ignores_the_market() {
+        let mut m = machine();
+        assert_eq!(m.market(&market(0, 40, 0)), Ok(Reply::Quiet));
+        let al = Allocation {
+            step: 0,
+            grants: vec![],
+        };
+        assert!(matches!(m.allocation(&al), Ok(Reply::Send(_))));
+        assert!(matches!(
+            m.announce(&announce(1, vec![])),
+            Ok(Reply::Send(_))
+        ));
+        assert_eq!(m.solves(), 0);
+    }
+
+    #[test]
+    fn a_learning_patient_takes_the_market_totals_of_its_history() {
+        let mut m = learning();
+        let history = History::new(2, []).with_market(MarketTotals {
+            steps: 2,
+            bids: vec![40],
+            grants: vec![0],
+        });
+        m.sync(&history).expect("sync");
+        // Step 2 is answered at once, with the history's belief.
+        assert!(matches!(
+            m.announce(&announce(2, vec![])),
+            Ok(Reply::Send(_))
+        ));
+        assert_eq!(m.solves(), 1);
+    }
+
     fn announce(step: u32, granted: Vec<Grant>) -> Announce {
         Announce {
             step,

@@ -133,6 +133,10 @@ enum Command {
         file: PathBuf,
         #[arg(long)]
         json: bool,
+        /// Also draw each mechanism's percentage of the optimum against N
+        /// (per belief mode when the scenario has several), SVG or PNG.
+        #[arg(long, value_name = "FIG")]
+        plot: Option<PathBuf>,
     },
     /// Allocate one step from an explicit bid matrix (JSON).
     Allocate {
@@ -162,17 +166,24 @@ struct SizeArgs {
     /// The belief mode (paper, learned, calibrated); needed only when the
     /// scenario sweeps `beliefs`.
     #[arg(long)]
-    beliefs: Option<BeliefMode>,
+    beliefs: Option<String>,
 }
 
 impl SizeArgs {
-    fn sizes(&self) -> Sizes {
-        Sizes {
+    fn sizes(&self) -> Result<Sizes, FlagError> {
+        let beliefs = match &self.beliefs {
+            None => None,
+            Some(name) => Some(
+                name.parse::<BeliefMode>()
+                    .map_err(|e| FlagError(format!("--beliefs: {e}")))?,
+            ),
+        };
+        Ok(Sizes {
             patients: self.patients,
             resources: self.resources,
             pathway_length: self.pathway_length,
-            beliefs: self.beliefs,
-        }
+            beliefs,
+        })
     }
 }
 
@@ -243,7 +254,7 @@ fn run(cli: Cli) -> Result<()> {
         } => replay(&log, &deployment, json),
         Command::Router { zenoh } => router(&zenoh),
         Command::Soak(args) => soak(&args),
-        Command::Optimum { file, json } => optimum(&file, json),
+        Command::Optimum { file, json, plot } => optimum(&file, json, plot.as_deref()),
         Command::Allocate {
             mechanism,
             file,
@@ -404,7 +415,7 @@ fn method(name: &str) -> Result<Method> {
 
 /// The population for the size flags, checked against the scenario.
 fn population(file: &Path, scenario: &Scenario, size: &SizeArgs, draw: u32) -> Result<Population> {
-    let point = trial::point(file, scenario, size.sizes())?;
+    let point = trial::point(file, scenario, size.sizes()?)?;
     trial::check_draw(file, scenario, draw)?;
     scenario::budget::check_trial(file, scenario, point, true)?;
     Population::draw(scenario.seed, point, draw)
@@ -472,9 +483,20 @@ fn inspect(file: &Path, size: &SizeArgs, draw: u32, patient: u32, json: bool) ->
 const OPTIMUM_MC_ERROR: f64 = 0.02;
 const OPTIMUM_MC_TRIALS: u32 = 200_000;
 
-fn optimum(file: &Path, json: bool) -> Result<()> {
+fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     use scenario::optimum::{expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
+    if let Some(fig) = plot {
+        if !matches!(
+            fig.extension().and_then(|e| e.to_str()),
+            Some("svg" | "png")
+        ) {
+            bail!(input(format!(
+                "--plot: {} must end in .svg or .png",
+                fig.display()
+            )));
+        }
+    }
     let mechanisms: Vec<Mechanism> = scenario
         .mechanisms
         .iter()
@@ -549,6 +571,10 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
         rows.extend(by_mode.into_iter().flatten());
     }
     bar.finish_and_clear();
+    if let Some(fig) = plot {
+        let points = report::optimum_percentages(&scenario, &mechanisms, &rows);
+        scenario::plot::plot_optimum_percent(&scenario, &points, fig)?;
+    }
     if json {
         return print_json(&report::optimum_json(&rows));
     }
@@ -796,7 +822,7 @@ fn deploy(args: &DeployArgs) -> Result<()> {
     let trial = Trial::resolve(
         &args.file,
         scenario,
-        args.size.sizes(),
+        args.size.sizes()?,
         args.draw,
         args.trial,
     )?;
@@ -872,7 +898,7 @@ fn launch(args: LaunchArgs) -> Result<()> {
     let trial = Trial::resolve(
         &args.trial.file,
         scenario,
-        args.trial.size.sizes(),
+        args.trial.size.sizes()?,
         args.trial.draw,
         args.trial.trial,
     )?;
@@ -996,14 +1022,14 @@ fn soak(args: &SoakArgs) -> Result<()> {
             })?,
     };
     // The largest run is every run's size: check it fits before starting.
-    let point = trial::point(&args.file, &scenario, args.size.sizes())?;
+    let point = trial::point(&args.file, &scenario, args.size.sizes()?)?;
     scenario::budget::check_deploy(&args.file, &scenario, point)?;
     scenario::budget::check_launch(&args.file, &scenario, point)?;
     let config = SoakConfig {
         file: args.file.clone(),
         seed: args.seed.unwrap_or(scenario.seed),
         scenario,
-        sizes: args.size.sizes(),
+        sizes: args.size.sizes()?,
         duration: std::time::Duration::from_secs_f64(args.minutes * 60.0),
         mechanism,
         fault_every: (args.fault_every_ms > 0)

@@ -136,27 +136,76 @@ const COLOURS: [RGBColor; 8] = [
 /// sweep order.
 type Series = Vec<(String, Vec<(f64, f64, f64, f64)>)>;
 
-/// The methods' series, `y` giving a row's value and its bar's ends.
+/// The methods' series, `y` giving a row's value and its bar's ends: one
+/// per method, or per method and belief mode when the rows hold several
+/// modes (named `method (mode)`).
 fn series_with_bars(
     methods: &[Method],
     rows: &[ResultRow],
     axis: Axis,
     y: impl Fn(&ResultRow) -> (f64, f64, f64),
 ) -> Series {
-    methods
-        .iter()
-        .map(|m| {
+    let mut modes: Vec<&str> = Vec::new();
+    for r in rows {
+        if !modes.contains(&r.beliefs.as_str()) {
+            modes.push(&r.beliefs);
+        }
+    }
+    let mut out = Vec::new();
+    for m in methods {
+        for &mode in &modes {
             let points = rows
                 .iter()
-                .filter(|r| r.mechanism == m.name())
+                .filter(|r| r.mechanism == m.name() && r.beliefs == mode)
                 .map(|r| {
                     let (v, low, high) = y(r);
                     (axis.value(r), v, low, high)
                 })
                 .collect();
-            (m.name().to_string(), points)
+            let name = if modes.len() > 1 {
+                format!("{} ({mode})", m.name())
+            } else {
+                m.name().to_string()
+            };
+            out.push((name, points));
+        }
+    }
+    out
+}
+
+/// Draws `scenario optimum`'s figure: per mechanism (and belief mode, when
+/// the scenario has several), its value as a percentage of the optimum
+/// (mean value over draws / mean optimum) against N. `rows` are
+/// `(N, series name, percentage)`.
+pub fn plot_optimum_percent(
+    scenario: &Scenario,
+    rows: &[(u32, String, f64)],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let mut names: Vec<&str> = Vec::new();
+    for (_, name, _) in rows {
+        if !names.contains(&name.as_str()) {
+            names.push(name);
+        }
+    }
+    let data: Series = names
+        .iter()
+        .map(|&name| {
+            let points = rows
+                .iter()
+                .filter(|(_, n, _)| n == name)
+                .map(|&(patients, _, v)| (f64::from(patients), v, v, v))
+                .collect();
+            (name.to_string(), points)
         })
-        .collect()
+        .collect();
+    let title = title(scenario);
+    let label = "% of the exact optimum (mean value / mean optimum over draws)";
+    render(
+        path,
+        |root| draw_lines(root, &title, "patients N", label, &data, Scale::Linear),
+        |root| draw_lines(root, &title, "patients N", label, &data, Scale::Linear),
+    )
 }
 
 /// The methods' series, `y` giving a row's value and its symmetric error.

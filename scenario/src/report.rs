@@ -271,6 +271,36 @@ pub fn optimum_json(rows: &[OptimumRow]) -> Value {
     json!({ "results": results })
 }
 
+/// Per size, belief mode and mechanism: the mean value over draws as a
+/// percentage of the mean optimum, as `(N, series, percentage)`; the
+/// series is the mechanism's name, with its mode when the scenario has
+/// several (`regret-iterative (learned)`). `rows` come in chunks of the
+/// scenario's draws, as `scenario optimum` makes them.
+pub fn optimum_percentages(
+    scenario: &crate::Scenario,
+    mechanisms: &[auctioneer::Mechanism],
+    rows: &[OptimumRow],
+) -> Vec<(u32, String, f64)> {
+    let mut out = Vec::new();
+    for chunk in rows.chunks(scenario.draws as usize) {
+        let mean_opt = chunk.iter().map(|r| r.optimal).sum::<f64>() / chunk.len() as f64;
+        for m in mechanisms {
+            let mean = chunk
+                .iter()
+                .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            let name = if scenario.beliefs.len() > 1 {
+                format!("{} ({})", m.name(), chunk[0].beliefs)
+            } else {
+                m.name().to_string()
+            };
+            out.push((chunk[0].patients, name, 100.0 * mean / mean_opt));
+        }
+    }
+    out
+}
+
 /// `scenario optimum`'s table: per size, a row per draw, then the mean
 /// row (mean value / mean optimum) and the gap row (mean of optimum -
 /// value).

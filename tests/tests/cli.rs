@@ -156,7 +156,7 @@ fn run_against_picks_the_reference_of_the_paired_differences() {
     assert!(lines
         .next()
         .expect("header")
-        .ends_with(",step_seconds,against,diff,diff_low,diff_high,diff_trials"));
+        .ends_with(",step_seconds,against,diff,diff_low,diff_high,diff_trials,beliefs"));
     assert!(lines.all(|l| l.split(',').nth(12) == Some("fcfs")), "{csv}");
 }
 
@@ -494,6 +494,27 @@ fn bad_input_gets_one_line_naming_the_file_field_and_value_and_exit_2() {
             &["run", f, "--against", "regret-matching"],
             &["--against", "\"regret-matching\"", "small.toml"],
         ),
+        (
+            &[
+                "simulate",
+                f,
+                "--patients",
+                "2",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--beliefs",
+                "guessed",
+            ],
+            &["--beliefs", "guessed", "paper, learned, calibrated"],
+        ),
+        (
+            &["optimum", f, "--plot", "figure.gif"],
+            &["--plot", "figure.gif", ".svg or .png"],
+        ),
     ];
     for (args, words) in bad_flags {
         check_error(&scenario(args), words);
@@ -576,6 +597,109 @@ fn optimum_json_bounds_every_mechanism() {
     }
     let table = scenario(&["optimum", file.to_str().expect("utf-8")]);
     assert!(stdout(&table).contains("gap"), "{}", stdout(&table));
+}
+
+/// Issue 13: every belief mode beside the optimum. The modes share the
+/// draws (one optimum per draw), the stationary ones are exact, the learned
+/// one a Monte Carlo mean with its standard error, and the heuristics read
+/// no belief (the same exact value in every mode).
+#[test]
+fn optimum_reports_every_belief_mode_beside_the_optimum() {
+    let dir = temp();
+    let text = TINY_UCT.replace(
+        "seed = 9",
+        "seed = 9\nbeliefs = [\"paper\", \"calibrated\", \"learned\"]",
+    );
+    let file = scenario_file(&dir, "modes.toml", &text);
+    let f = file.to_str().expect("utf-8");
+    let fig = dir.path().join("optimum.svg");
+    let doc = json(&scenario(&[
+        "optimum",
+        f,
+        "--json",
+        "--plot",
+        fig.to_str().expect("utf-8"),
+    ]));
+    let results = doc["results"].as_array().expect("results");
+    assert_eq!(results.len(), 6);
+    let modes: Vec<&str> = results
+        .iter()
+        .map(|r| r["beliefs"].as_str().expect("mode"))
+        .collect();
+    assert_eq!(
+        modes,
+        [
+            "paper",
+            "paper",
+            "calibrated",
+            "calibrated",
+            "learned",
+            "learned"
+        ]
+    );
+    for r in results {
+        let same_draw = &results[r["draw"].as_u64().expect("draw") as usize];
+        assert_eq!(r["optimal"], same_draw["optimal"], "one optimum per draw");
+        assert_eq!(r["mechanisms"]["fcfs"], same_draw["mechanisms"]["fcfs"]);
+        let learned = r["beliefs"] == "learned";
+        assert_eq!(r["method"], if learned { "monte-carlo" } else { "exact" });
+        let errors = r["standard_errors"].as_object().expect("errors");
+        if learned {
+            let e = &errors["regret-iterative"];
+            assert!(
+                e["error"].as_f64().expect("error") < 0.02 * 2f64.sqrt(),
+                "{e}"
+            );
+            assert!(e["trials"].as_u64().expect("trials") >= 1000);
+            assert!(!errors.contains_key("fcfs"), "fcfs is exact in every mode");
+        } else {
+            assert!(errors.is_empty());
+            for (m, v) in r["mechanisms"].as_object().expect("mechanisms") {
+                assert!(
+                    v.as_f64().expect("value") <= r["optimal"].as_f64().unwrap() + 1e-9,
+                    "{m}"
+                );
+            }
+        }
+    }
+    let svg = std::fs::read_to_string(&fig).expect("figure written");
+    assert!(
+        svg.contains("regret-iterative (calibrated)"),
+        "the figure names each mode"
+    );
+    let table = stdout(&scenario(&["optimum", f]));
+    assert!(
+        table.contains("calibrated") && table.contains("±"),
+        "{table}"
+    );
+}
+
+/// Issue 13: `scenario run` sweeps the belief modes on the same draws and
+/// trials, and every row (JSON and CSV) names its mode.
+#[test]
+fn run_sweeps_belief_modes_and_names_them_in_every_row() {
+    let dir = temp();
+    let text = TINY_UCT
+        .replace("seed = 9", "seed = 9\nbeliefs = [\"paper\", \"learned\"]")
+        .replace(", \"uct\"]", "]");
+    let file = scenario_file(&dir, "run-modes.toml", &text);
+    let out = dir.path().join("out");
+    let doc = json(&scenario(&[
+        "run",
+        file.to_str().expect("utf-8"),
+        "--json",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]));
+    let rows = doc["results"].as_array().expect("results");
+    assert_eq!(rows.len(), 6);
+    assert_eq!(rows[0]["beliefs"], "paper");
+    assert_eq!(rows[3]["beliefs"], "learned");
+    // fcfs reads no belief: the same mean in both modes.
+    assert_eq!(rows[1]["mean"], rows[4]["mean"]);
+    let csv = std::fs::read_to_string(out.join("tiny.csv")).expect("csv");
+    assert!(csv.lines().next().expect("header").ends_with(",beliefs"));
+    assert_eq!(csv.lines().filter(|l| l.ends_with(",learned")).count(), 3);
 }
 
 #[test]

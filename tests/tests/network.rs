@@ -247,10 +247,15 @@ async fn status_until(
 }
 
 fn simulate(patients: u32, mechanism: &str, draw: u32, trial: u32) -> String {
+    simulate_with(patients, mechanism, draw, trial, &[])
+}
+
+fn simulate_with(patients: u32, mechanism: &str, draw: u32, trial: u32, extra: &[&str]) -> String {
     let out = Command::new(bin("scenario"))
         .args(["simulate", &demo_str(), "--json", "--mechanism", mechanism])
         .args(["--patients", &patients.to_string()])
         .args(["--draw", &draw.to_string(), "--trial", &trial.to_string()])
+        .args(extra)
         .output()
         .expect("simulate runs");
     assert!(out.status.success(), "simulate: {}", text(&out.stderr));
@@ -327,6 +332,85 @@ fn launch_prints_what_simulate_prints_for_every_mechanism() {
         assert!(out.status.success(), "{mechanism}: {}", text(&out.stderr));
         assert_eq!(text(&out.stdout), expected, "{mechanism}");
     }
+}
+
+/// Issue 13: with learned beliefs (each agent learns from the market
+/// statistics on `aucmdp/<run>/market`) and calibrated ones (the
+/// experimenter's fixed point, carried on the cards), the run on the wire
+/// is the one in process, for every mechanism.
+#[test]
+fn launch_prints_what_simulate_prints_with_learned_and_calibrated_beliefs() {
+    let mut moved = 0;
+    for mode in ["learned", "calibrated"] {
+        for (i, mechanism) in MECHANISMS.iter().enumerate() {
+            let (draw, trial) = ((i % 2) as u32, 1);
+            let flags = ["--beliefs", mode];
+            let expected = simulate_with(8, mechanism, draw, trial, &flags);
+            if expected != simulate(8, mechanism, draw, trial) {
+                moved += 1;
+            }
+            let out = launch(8, mechanism, draw, trial, &flags).wait(RUN_TIMEOUT);
+            assert!(
+                out.status.success(),
+                "{mode} {mechanism}: {}",
+                text(&out.stderr)
+            );
+            assert_eq!(text(&out.stdout), expected, "{mode} {mechanism}");
+        }
+    }
+    // The modes change what the bid mechanisms do (else this test would
+    // not tell them apart from the paper's).
+    assert!(
+        moved >= 2,
+        "only {moved} runs differ from the paper's beliefs"
+    );
+}
+
+/// Issue 13: a learning run through a real router, checked against
+/// `scenario replay`, which recomputes every step's market statistics and
+/// every learner's belief from the log and the cards alone.
+#[test]
+fn a_learned_run_through_a_router_is_its_replay() {
+    let dep = deploy_with(
+        "learned",
+        8,
+        "regret-iterative",
+        1,
+        1,
+        &["--beliefs", "learned"],
+    );
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let out = launch(
+        8,
+        "regret-iterative",
+        1,
+        1,
+        &[
+            "--beliefs",
+            "learned",
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &router.endpoint,
+            "--log",
+            log.to_str().expect("utf-8 path"),
+        ],
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        text(&out.stdout),
+        simulate_with(8, "regret-iterative", 1, 1, &["--beliefs", "learned"])
+    );
+    assert_launch_is_replay(&out, &log, &dep);
+    // Every step's record carries the statistics it published.
+    let logged = std::fs::read_to_string(&log).expect("log");
+    assert!(
+        logged.contains("\"market\":{\"resources\":[{\"bids\":"),
+        "{logged}"
+    );
 }
 
 /// Issue 3, item 6, and issue 10: a real router enforcing the deployment's
