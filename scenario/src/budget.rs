@@ -9,10 +9,13 @@
 //! population per draw under way, at most one per worker thread. A trial
 //! that records its trace (`simulate`) adds one record per patient and step.
 //! A launch runs one agent process per patient, each with its own policy.
+//! The exact solver (`scenario optimum`) holds two steps of values over the
+//! joint state of one draw.
 //! The limit is [`net::MemoryLimit`]: `AUCMDP_MEMORY_LIMIT`, or what the
 //! machine has available.
 
 use crate::config::{Scenario, SweepPoint};
+use crate::optimum;
 use crate::simulate::PatientStep;
 use agent::Policy;
 use net::{FlagError, MemoryLimit};
@@ -168,6 +171,44 @@ pub fn check_launch(file: &Path, scenario: &Scenario, point: SweepPoint) -> Resu
     Ok(need)
 }
 
+/// `scenario optimum` at `point`: the exact solver's values and successor
+/// lists ([`optimum::memory_bytes`], every resource state counted: the
+/// solver's largest case), the draw's population and the process.
+pub fn optimum_bytes(point: SweepPoint) -> u64 {
+    let p = point.point;
+    optimum::memory_bytes(p.patients as usize, p.pathway_length)
+        .saturating_add(population_bytes(point))
+        .saturating_add(PROCESS_BYTES)
+}
+
+/// `scenario optimum`: the point that needs the most, one draw at a time.
+pub fn check_optimum(file: &Path, scenario: &Scenario) -> Result<u64, FlagError> {
+    check_optimum_within(&MemoryLimit::of_this_machine()?, file, scenario)
+}
+
+fn check_optimum_within(
+    limit: &MemoryLimit,
+    file: &Path,
+    scenario: &Scenario,
+) -> Result<u64, FlagError> {
+    let Some(&worst) = scenario.points().iter().max_by_key(|p| optimum_bytes(**p)) else {
+        return Ok(PROCESS_BYTES);
+    };
+    let p = worst.point;
+    let need = optimum_bytes(worst);
+    limit.check(
+        &fields(file, scenario, worst),
+        need,
+        &format!(
+            "the exact solver at N = {}, K = {}: two steps of {} joint states x 8 bytes and the optimum's actions",
+            p.patients,
+            p.pathway_length,
+            optimum::joint_states(p.patients as usize, p.pathway_length)
+        ),
+    )?;
+    Ok(need)
+}
+
 /// `scenario deploy`: every card in memory and on disk, its uniforms as
 /// numbers and as text (about 30 bytes each in JSON).
 pub fn check_deploy(file: &Path, scenario: &Scenario, point: SweepPoint) -> Result<u64, FlagError> {
@@ -202,14 +243,43 @@ mod tests {
         assert!((58.0..59.0).contains(&gb), "{gb}");
     }
 
+    fn load(text: &str) -> Scenario {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let file = dir.path().join("s.toml");
+        std::fs::write(&file, text).expect("write");
+        Scenario::load(&file).expect("a scenario")
+    }
+
+    /// The exact solver's two steps of values at N = 5, K = 4 (219 MiB, and
+    /// 16 MiB of process) do not fit in 100 MiB: refused naming N, K, the
+    /// bytes and the limit; N = 2, 3, 4 (about 24 MiB at most) fit.
+    #[test]
+    fn the_optimum_is_refused_when_its_values_cannot_fit() {
+        let limit = MemoryLimit {
+            bytes: 100 << 20,
+            source: "the test's limit".to_string(),
+        };
+        let text = |patients: &str| {
+            format!("name = \"o\"\npatients = {patients}\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = \"10N\"\ndraws = 1\ntrials = 1\nmechanisms = [\"fcfs\"]\nseed = 1\n")
+        };
+        let small = check_optimum_within(&limit, Path::new("o.toml"), &load(&text("[2, 3, 4]")))
+            .expect("fits");
+        assert!((10 << 20..30 << 20).contains(&small), "{small}");
+        let err = check_optimum_within(&limit, Path::new("o.toml"), &load(&text("[3, 5]")))
+            .expect_err("does not fit")
+            .to_string();
+        for needed in [
+            "o.toml: fields `patients` = 5, `pathway_length` = 4",
+            "needs about 242.8 MiB of memory",
+            "N = 5, K = 4: two steps of 14348907 joint states",
+            "more than the 100.0 MiB of the test's limit",
+        ] {
+            assert!(err.contains(needed), "{needed}: {err}");
+        }
+    }
+
     #[test]
     fn the_work_of_a_run_is_estimated_from_its_fields() {
-        let load = |text: &str| {
-            let dir = tempfile::tempdir().expect("temp dir");
-            let file = dir.path().join("s.toml");
-            std::fs::write(&file, text).expect("write");
-            Scenario::load(&file).expect("a scenario")
-        };
         let small = load("name = \"s\"\npatients = 10\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = 100\ndraws = 1\ntrials = 1\nmechanisms = [\"fcfs\"]\nseed = 1\n");
         // One trial of ten patients over 100 steps (30 µs) and their
         // policies (10 x 8,127 cells x 3 ns = 244 µs).

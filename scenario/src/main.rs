@@ -385,8 +385,16 @@ fn inspect(file: &Path, size: &SizeArgs, draw: u32, patient: u32, json: bool) ->
 }
 
 fn optimum(file: &Path, json: bool) -> Result<()> {
-    use scenario::optimum::{expected_average_reward, Objective};
+    use scenario::optimum::{check_size, expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
+    let points = scenario.points();
+    // Refused before anything runs: a size the solver does not take on, or
+    // one this machine cannot hold.
+    for point in &points {
+        check_size(point.point.patients as usize, point.point.pathway_length)
+            .map_err(|e| input(format!("{}: {e}", file.display())))?;
+    }
+    scenario::budget::check_optimum(file, &scenario)?;
     let mechanisms: Vec<Mechanism> = scenario
         .mechanisms
         .iter()
@@ -395,7 +403,6 @@ fn optimum(file: &Path, json: bool) -> Result<()> {
             Method::Uct => None,
         })
         .collect();
-    let points = scenario.points();
     let total = points.len() as u64 * u64::from(scenario.draws);
     let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
     if !std::io::stderr().is_terminal() {
