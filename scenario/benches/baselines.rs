@@ -1,5 +1,5 @@
 //! The centralised baselines' cost: UCT iterations per second at N = 3, 10
-//! and 30, and the exact optimum's time at N = 2, 3 and 4 (setup (a): M = 4,
+//! and 30, and the exact optimum's time at N = 2, 3, 4 and 5 (setup (a): M = 4,
 //! D = 4, K = 4, tau = 10N). A plain timing binary: these runs take seconds
 //! each, too long for criterion's repeated sampling.
 //!
@@ -64,9 +64,13 @@ fn main() {
         "{:>4} {:>5} {:>12} {:>22}",
         "N", "tau", "optimum s", "regret-iterative s"
     );
-    for n in [2u32, 3, 4] {
+    for n in [2u32, 3, 4, 5] {
         let pop = population(n, Horizon::PerPatient(10), 0);
-        let runs = if n < 4 { 5 } else { 3 };
+        let runs = match n {
+            2 | 3 => 5,
+            4 => 3,
+            _ => 1,
+        };
         let opt: Vec<f64> = (0..runs)
             .map(|_| {
                 let start = Instant::now();
