@@ -484,7 +484,7 @@ const OPTIMUM_MC_ERROR: f64 = 0.02;
 const OPTIMUM_MC_TRIALS: u32 = 200_000;
 
 fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
-    use scenario::optimum::{expected_average_reward, Objective};
+    use scenario::optimum::{check_size, expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
     if let Some(fig) = plot {
         if !matches!(
@@ -497,6 +497,13 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
             )));
         }
     }
+    // Refused before anything runs: a size the solver does not take on, or
+    // one this machine cannot hold.
+    for point in &scenario.points() {
+        check_size(point.point.patients as usize, point.point.pathway_length)
+            .map_err(|e| input(format!("{}: {e}", file.display())))?;
+    }
+    scenario::budget::check_optimum(file, &scenario)?;
     let mechanisms: Vec<Mechanism> = scenario
         .mechanisms
         .iter()
