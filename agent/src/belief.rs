@@ -85,10 +85,13 @@ impl FromStr for BeliefMode {
 
 /// A belief table: `p[s][h]`, the probability a bid wins in resource state
 /// `s` (in [`ResourceState::index`] order) at health `h`; 0 where nothing
-/// is eligible.
+/// is eligible. When `by_step` is not empty, `by_step[t][s][h]` is the
+/// belief at step `t` instead (a time-dependent belief, as the calibration
+/// makes it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObtentionTable {
     pub p: Vec<[f64; 3]>,
+    pub by_step: Vec<Vec<[f64; 3]>>,
 }
 
 impl ObtentionTable {
@@ -102,6 +105,15 @@ impl ObtentionTable {
                         .map(|h| s.obtention_case(k).map_or(0.0, |c| model.obtention.p(h, c)))
                 })
                 .collect(),
+            by_step: Vec::new(),
+        }
+    }
+
+    /// The belief at step `t` in resource state `s` (index order).
+    pub fn at(&self, t: usize, s: usize) -> [f64; 3] {
+        match self.by_step.get(t) {
+            Some(row) => row[s],
+            None => self.p[s],
         }
     }
 
@@ -130,6 +142,7 @@ impl ObtentionTable {
                     })
                 })
                 .collect(),
+            by_step: Vec::new(),
         }
     }
 }

@@ -13,9 +13,10 @@
 //! - `health_uniforms`: one uniform in `[0, 1)` per step of the horizon, the
 //!   numbers the simulator's health stream gives this patient in this trial;
 //! - `beliefs`: how the patient forms its obtention belief
-//!   (`agent::belief`: `paper` when absent; with `calibrated`, the model's
-//!   obtention table is the calibrated one; with `learned`, the agent
-//!   learns from the public market statistics during the run).
+//!   (`agent::belief`: `paper` when absent; with `calibrated`, the card's
+//!   `calibrated` table, one belief per step, health level and resource
+//!   state, is what it plans with; with `learned`, the agent learns from
+//!   the public market statistics during the run).
 //!
 //! There is no seed in a card, and nothing that depends on another patient:
 //! the uniforms are the stream's outputs, not the stream's seed (a stream
@@ -26,8 +27,10 @@
 //! Parsing is pure (text in, validated [`PatientCard`] out); the process
 //! reads the file. Every error names the file, the field and the value.
 
-use crate::belief::BeliefMode;
+use crate::belief::{BeliefMode, ObtentionTable};
+use crate::model::ResourceState;
 use crate::model::{PatientModel, REWARD};
+use crate::solver::Policy;
 use protocol::input::{from_json, InputError};
 use protocol::ward::{Ward, WardFile};
 use protocol::PatientId;
@@ -50,6 +53,10 @@ pub struct PatientCard {
     pub health_uniforms: Vec<f64>,
     /// How the patient forms its obtention belief.
     pub beliefs: BeliefMode,
+    /// `beliefs = "calibrated"`: `calibrated[t][s][h]`, the belief at step
+    /// `t`, resource state `s` (index order) and health `h`; empty
+    /// otherwise.
+    pub calibrated: Vec<Vec<[f64; 3]>>,
 }
 
 /// The card as it is written, before validation.
@@ -67,6 +74,8 @@ struct CardFile {
     /// the paper's model reads as before.
     #[serde(default, skip_serializing_if = "is_paper")]
     beliefs: BeliefMode,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    calibrated: Vec<Vec<[f64; 3]>>,
 }
 
 fn is_paper(b: &BeliefMode) -> bool {
@@ -89,14 +98,39 @@ impl PatientCard {
             model,
             health_uniforms,
             beliefs: BeliefMode::Paper,
+            calibrated: Vec::new(),
         };
         card.validate(file)?;
         Ok(card)
     }
 
-    /// The same card with another belief mode.
-    pub fn with_beliefs(self, beliefs: BeliefMode) -> PatientCard {
-        PatientCard { beliefs, ..self }
+    /// The same card with another belief mode (and, for `calibrated`, its
+    /// table), validated as a loaded one is.
+    pub fn with_beliefs(
+        self,
+        beliefs: BeliefMode,
+        calibrated: Vec<Vec<[f64; 3]>>,
+        file: &Path,
+    ) -> Result<PatientCard, InputError> {
+        let card = PatientCard {
+            beliefs,
+            calibrated,
+            ..self
+        };
+        card.validate(file)?;
+        Ok(card)
+    }
+
+    /// The patient's MDP, solved with the belief it plans with at the start
+    /// of the run: the model's own, or the calibrated table.
+    pub fn solve(&self) -> Policy {
+        let horizon = self.ward.horizon;
+        if self.calibrated.is_empty() {
+            return Policy::solve(&self.model, horizon);
+        }
+        let mut table = ObtentionTable::of_model(&self.model);
+        table.by_step = self.calibrated.clone();
+        Policy::solve_with(&self.model, horizon, &table)
     }
 
     /// Pretty JSON, with a final newline. Every number is written so that
@@ -111,6 +145,7 @@ impl PatientCard {
             rewards: REWARD,
             health_uniforms: self.health_uniforms.clone(),
             beliefs: self.beliefs,
+            calibrated: self.calibrated.clone(),
         };
         let mut s = serde_json::to_string_pretty(&file).unwrap_or_default();
         s.push('\n');
@@ -148,9 +183,10 @@ impl PatientCard {
             ));
         }
         let ward = Ward::from_file(raw.ward, file).map_err(|e| e.under("ward"))?;
-        Ok(
-            PatientCard::new(ward, raw.patient, raw.model, raw.health_uniforms, file)?
-                .with_beliefs(raw.beliefs),
+        PatientCard::new(ward, raw.patient, raw.model, raw.health_uniforms, file)?.with_beliefs(
+            raw.beliefs,
+            raw.calibrated,
+            file,
         )
     }
 
@@ -178,6 +214,59 @@ impl PatientCard {
                     self.health_uniforms.len()
                 ),
             ));
+        }
+        let states = ResourceState::count(self.ward.pathway_length);
+        match (self.beliefs, self.calibrated.is_empty()) {
+            (BeliefMode::Calibrated, true) => {
+                return Err(InputError::field(
+                    file,
+                    "calibrated",
+                    "missing: a card with beliefs = \"calibrated\" carries its table".to_string(),
+                ))
+            }
+            (BeliefMode::Paper | BeliefMode::Learned, false) => {
+                return Err(InputError::field(
+                    file,
+                    "calibrated",
+                    format!(
+                        "a table on a card with beliefs = \"{}\": only \"calibrated\" reads one",
+                        self.beliefs
+                    ),
+                ))
+            }
+            _ => {}
+        }
+        if !self.calibrated.is_empty() && self.calibrated.len() != horizon {
+            return Err(InputError::field(
+                file,
+                "calibrated",
+                format!(
+                    "{} steps, but the ward's horizon is {horizon} steps",
+                    self.calibrated.len()
+                ),
+            ));
+        }
+        for (t, row) in self.calibrated.iter().enumerate() {
+            if row.len() != states {
+                return Err(InputError::field(
+                    file,
+                    format!("calibrated[{t}]"),
+                    format!(
+                        "{} resource states, but a pathway of {} has {states}",
+                        row.len(),
+                        self.ward.pathway_length
+                    ),
+                ));
+            }
+            for (s, p) in row.iter().enumerate() {
+                if let Some(h) = p.iter().position(|x| !(0.0..=1.0).contains(x)) {
+                    return Err(InputError::field(
+                        file,
+                        format!("calibrated[{t}][{s}][{h}]"),
+                        format!("{} is not a probability", p[h]),
+                    ));
+                }
+            }
         }
         if let Some((t, u)) = self
             .health_uniforms
@@ -301,6 +390,83 @@ mod tests {
         }
         assert_eq!(back.to_json(), text);
         assert!(!text.contains("seed"), "{text}");
+    }
+
+    /// A calibrated card carries its table, reads back to the same bits,
+    /// and plans with it; a table that does not fit is refused, naming it.
+    #[test]
+    fn calibrated_cards_carry_their_table() {
+        let table: Vec<Vec<[f64; 3]>> = (0..4)
+            .map(|t| {
+                (0..5)
+                    .map(|s| [0.1 * t as f64, 0.05 * s as f64, 0.3])
+                    .collect()
+            })
+            .collect();
+        let c = card()
+            .with_beliefs(BeliefMode::Calibrated, table.clone(), Path::new("c.json"))
+            .expect("valid");
+        let text = c.to_json();
+        assert!(text.contains("\"beliefs\": \"calibrated\""), "{text}");
+        let back = PatientCard::parse(&text, Path::new("c.json")).expect("parses");
+        assert_eq!(back, c);
+        // It plans with the table, not with the model's own belief.
+        let mut t = ObtentionTable::of_model(&c.model);
+        t.by_step = table.clone();
+        let own = Policy::solve_with(&c.model, 4, &t);
+        let s = ResourceState::START;
+        let h = protocol::Health::Sick;
+        assert_eq!(back.solve().value(0, h, s), own.value(0, h, s));
+        let paper = Policy::solve(&c.model, 4);
+        let solved = back.solve();
+        let differs = (0..4).any(|t| {
+            protocol::Health::ALL.into_iter().any(|h| {
+                ResourceState::all(2).any(|s| solved.value(t, h, s) != paper.value(t, h, s))
+            })
+        });
+        assert!(differs, "the calibrated table changes the plan");
+        // A paper card reads as before: no field for the modes.
+        assert!(!card().to_json().contains("beliefs"));
+        let bad: Vec<(PatientCard, &str)> = vec![
+            (
+                PatientCard {
+                    calibrated: Vec::new(),
+                    ..c.clone()
+                },
+                "missing",
+            ),
+            (
+                PatientCard {
+                    beliefs: BeliefMode::Learned,
+                    ..c.clone()
+                },
+                "only \"calibrated\" reads one",
+            ),
+            (
+                PatientCard {
+                    calibrated: table[..3].to_vec(),
+                    ..c.clone()
+                },
+                "3 steps, but the ward's horizon is 4",
+            ),
+            (
+                PatientCard {
+                    calibrated: {
+                        let mut t = table.clone();
+                        t[2][1][0] = 1.5;
+                        t
+                    },
+                    ..c.clone()
+                },
+                "`calibrated[2][1][0]`",
+            ),
+        ];
+        for (card, word) in bad {
+            let e = PatientCard::parse(&card.to_json(), Path::new("c.json"))
+                .expect_err(word)
+                .to_string();
+            assert!(e.contains(word) && e.contains("c.json"), "{e}");
+        }
     }
 
     #[test]

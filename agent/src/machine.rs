@@ -72,7 +72,7 @@ impl AgentMachine {
     pub fn new(card: &PatientCard) -> AgentMachine {
         AgentMachine {
             patient: Patient::admit(card.patient),
-            policy: Policy::solve(&card.model, card.ward.horizon),
+            policy: card.solve(),
             model: card.model.clone(),
             uniforms: card.health_uniforms.clone(),
             next_step: 0,

@@ -79,6 +79,7 @@ impl Policy {
         }
         .index(k);
 
+        let timed = beliefs.by_step.len() >= tau && tau > 0;
         for t in (0..tau).rev() {
             let (now, next) = value.split_at_mut((t + 1) * layer);
             let now = &mut now[t * layer..];
@@ -111,7 +112,11 @@ impl Policy {
                             }
                             regret[t * layer + idx] = reg;
                             q[t * layer + idx] = q_val;
-                            let p = info.p[h];
+                            let p = if timed {
+                                beliefs.by_step[t][s][h]
+                            } else {
+                                info.p[h]
+                            };
                             let bid = resign + p * reg;
                             bid.max(resign)
                         }

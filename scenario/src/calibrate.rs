@@ -4,29 +4,30 @@
 //! Starting from the paper's beliefs, repeat: run [`TRIALS`] trials of
 //! `regret-iterative` (the paper's mechanism) on the draw, with trial
 //! indices from [`TRIAL_BASE`] up (health streams of their own, never the
-//! experiment's trials), count for each patient, health level and
-//! obtention case the bids it made and how many won, and move each belief
-//! half-way to the measured rate shrunk to the paper's prior,
-//! `(w p0 + wins) / (w + bids)` with `w = agent::belief::PRIOR_WEIGHT`;
-//! solve every patient's MDP again; stop when no belief moved by more than
-//! [`TOLERANCE`], or after [`MAX_ITERATIONS`]. The run then plans with
-//! these beliefs, fixed: the policy is stationary, so `scenario optimum`
-//! evaluates it exactly.
+//! experiment's trials); count, for each patient and each step `t`, health
+//! `h` and resource state `s`, the bids it made in that situation and how
+//! many won; move each belief `p(t, h, s)` half-way to its measured rate,
+//! shrunk in two levels (to the patient's rate in its health level and
+//! obtention case, itself shrunk to the paper's belief, each with the
+//! weight of [`agent::belief::PRIOR_WEIGHT`] bids); solve every patient's
+//! MDP again with the time-dependent table; stop when no belief moved by
+//! more than [`TOLERANCE`], or after [`MAX_ITERATIONS`]. A situation never
+//! met keeps its belief. The run then plans with these beliefs, fixed: the
+//! policy is stationary, so `scenario optimum` evaluates it exactly.
 //!
 //! Deterministic: every count is an integer summed over trials, and the
 //! trials' outcomes do not depend on the thread count.
 
 use crate::method::Method;
 use crate::population::Population;
-use crate::simulate::{ObtentionCounts, Simulator};
-use agent::belief::PRIOR_WEIGHT;
-use agent::model::ObtentionModel;
-use agent::Policy;
+use crate::simulate::Simulator;
+use agent::belief::{ObtentionTable, PRIOR_WEIGHT};
+use agent::{Policy, ResourceState};
 use auctioneer::{Mechanism, MechanismError};
 use rayon::prelude::*;
 
 /// Calibration trials per iteration.
-pub const TRIALS: u32 = 200;
+pub const TRIALS: u32 = 400;
 /// The first calibration trial's index (the experiment's trials are below).
 pub const TRIAL_BASE: u32 = 1 << 31;
 /// The largest move of any belief at the fixed point.
@@ -45,64 +46,95 @@ pub struct Calibration {
     pub converged: bool,
 }
 
-/// Replaces every patient's obtention belief by the calibrated fixed point
-/// and solves its MDP again for it. `prior` is the paper's belief of each
-/// patient (the population's models before the call).
+/// Replaces every patient's belief by the calibrated fixed point (a table
+/// per patient, `population.tables`) and solves its MDP again for it.
 pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismError> {
-    let prior: Vec<ObtentionModel> = population
+    let n = population.n_patients();
+    let horizon = population.horizon() as usize;
+    let k = population.point.point.pathway_length;
+    let states = ResourceState::count(k);
+    let cells = horizon * 3 * states;
+    let method = Method::Auction(Mechanism::RegretIterative);
+    // Start: the paper's belief at every step.
+    let mut tables: Vec<ObtentionTable> = population
         .patients
         .iter()
-        .map(|m| m.obtention.clone())
+        .map(|m| {
+            let mut t = ObtentionTable::of_model(m);
+            t.by_step = vec![t.p.clone(); horizon];
+            t
+        })
         .collect();
-    let n = population.n_patients();
-    let method = Method::Auction(Mechanism::RegretIterative);
     let mut last_move = f64::INFINITY;
     for iteration in 1..=MAX_ITERATIONS {
+        // One accumulator per worker (integer sums: any order gives the
+        // same counts).
+        let zero = || vec![vec![(0u64, 0u64); cells]; n];
         let counts = (0..TRIALS)
             .into_par_iter()
-            .map_init(Simulator::new, |sim, trial| {
-                let mut counts: ObtentionCounts = vec![[[(0, 0); 2]; 3]; n];
-                sim.run_counting(population, method, TRIAL_BASE + trial, &mut counts)?;
-                Ok(counts)
-            })
-            .try_reduce(
-                || vec![[[(0, 0); 2]; 3]; n],
-                |mut a, b| {
-                    for (x, y) in a.iter_mut().zip(&b) {
-                        for h in 0..3 {
-                            for c in 0..2 {
-                                x[h][c].0 += y[h][c].0;
-                                x[h][c].1 += y[h][c].1;
-                            }
+            .try_fold(
+                || (Simulator::new(), zero()),
+                |(mut sim, mut acc), trial| {
+                    sim.run_counting(population, method, TRIAL_BASE + trial, &mut acc)?;
+                    Ok::<_, MechanismError>((sim, acc))
+                },
+            )
+            .map(|r| r.map(|(_, acc)| acc))
+            .try_reduce(zero, |mut a, b| {
+                for (x, y) in a.iter_mut().zip(&b) {
+                    for (u, v) in x.iter_mut().zip(y) {
+                        u.0 += v.0;
+                        u.1 += v.1;
+                    }
+                }
+                Ok(a)
+            })?;
+        last_move = 0.0;
+        for (i, model) in population.patients.iter().enumerate() {
+            // The patient's rate by health and case, over every step.
+            let mut coarse = [[(0u64, 0u64); 2]; 3];
+            for t in 0..horizon {
+                for h in 0..3 {
+                    for s in ResourceState::all(k) {
+                        if let Some(c) = s.obtention_case(k) {
+                            let (b, w) = counts[i][(t * 3 + h) * states + s.index(k)];
+                            coarse[h][c.index()].0 += b;
+                            coarse[h][c.index()].1 += w;
                         }
                     }
-                    Ok(a)
-                },
-            )?;
-        last_move = 0.0;
-        for (i, model) in population.patients.iter_mut().enumerate() {
-            for h in 0..3 {
-                for c in 0..2 {
-                    let (bids, wins) = counts[i][h][c];
-                    if bids == 0 {
-                        continue;
+                }
+            }
+            for t in 0..horizon {
+                for h in 0..3 {
+                    for s in ResourceState::all(k) {
+                        let Some(c) = s.obtention_case(k) else {
+                            continue;
+                        };
+                        let (bids, wins) = counts[i][(t * 3 + h) * states + s.index(k)];
+                        if bids == 0 {
+                            continue;
+                        }
+                        let p0 = model.obtention.p[h][c.index()];
+                        let (cb, cw) = coarse[h][c.index()];
+                        let rate = (PRIOR_WEIGHT * p0 + cw as f64) / (PRIOR_WEIGHT + cb as f64);
+                        let measured =
+                            (PRIOR_WEIGHT * rate + wins as f64) / (PRIOR_WEIGHT + bids as f64);
+                        let slot = &mut tables[i].by_step[t][s.index(k)][h];
+                        let new = *slot + STEP * (measured - *slot);
+                        last_move = last_move.max((new - *slot).abs());
+                        *slot = new;
                     }
-                    let p0 = prior[i].p[h][c];
-                    let measured = (PRIOR_WEIGHT * p0 + wins as f64) / (PRIOR_WEIGHT + bids as f64);
-                    let old = model.obtention.p[h][c];
-                    let new = old + STEP * (measured - old);
-                    last_move = last_move.max((new - old).abs());
-                    model.obtention.p[h][c] = new;
                 }
             }
         }
-        let horizon = population.horizon();
         population.policies = population
             .patients
             .iter()
-            .map(|m| Policy::solve(m, horizon))
+            .zip(&tables)
+            .map(|(m, t)| Policy::solve_with(m, horizon as u32, t))
             .collect();
         if last_move < TOLERANCE {
+            population.tables = tables;
             return Ok(Calibration {
                 iterations: iteration,
                 last_move,
@@ -110,9 +142,52 @@ pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismEr
             });
         }
     }
+    population.tables = tables;
     Ok(Calibration {
         iterations: MAX_ITERATIONS,
         last_move,
         converged: false,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::SweepPoint;
+    use crate::population::Population;
+    use agent::belief::BeliefMode;
+
+    fn calibrated(threads: usize) -> Population {
+        let point = SweepPoint::new(3, 4, 4, 4, 12).with_beliefs(BeliefMode::Calibrated);
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool")
+            .install(|| Population::draw(7, point, 1).expect("draws"))
+    }
+
+    #[test]
+    fn calibration_is_the_same_whatever_the_thread_count() {
+        let one = calibrated(1);
+        let three = calibrated(3);
+        assert_eq!(one.tables, three.tables);
+        let c = one.calibration.expect("calibrated");
+        assert!(c.iterations >= 1);
+        // A table per patient, one row per step, probabilities only, and
+        // moved from the paper's belief somewhere.
+        let paper = Population::draw(7, SweepPoint::new(3, 4, 4, 4, 12), 1).expect("draws");
+        let mut moved = false;
+        for t in &one.tables {
+            assert_eq!(t.by_step.len(), 12);
+            for row in &t.by_step {
+                for (s, p) in row.iter().enumerate() {
+                    assert!(p.iter().all(|x| (0.0..=1.0).contains(x)));
+                    moved |= *p != t.p[s];
+                }
+            }
+        }
+        assert!(moved, "the calibration moved no belief");
+        // The true models are untouched: only the beliefs differ.
+        assert_eq!(one.patients, paper.patients);
+        assert!(paper.tables.is_empty() && paper.calibration.is_none());
+    }
 }

@@ -142,23 +142,30 @@ pub fn build(
     let by_patient: BTreeMap<PatientId, &ModelOverride> =
         overrides.iter().map(|o| (o.patient, o)).collect();
     // Calibrated beliefs are a fixed point over the whole draw: the
-    // experimenter computes them before writing any card.
+    // experimenter computes them before writing any card (with the drawn
+    // models: `--model` overrides do not take part in the calibration).
     let calibrated = match trial.point.beliefs {
-        BeliefMode::Calibrated => Some(Population::draw(seed, trial.point, trial.draw)?.patients),
+        BeliefMode::Calibrated => Some(Population::draw(seed, trial.point, trial.draw)?.tables),
         BeliefMode::Paper | BeliefMode::Learned => None,
     };
     let mut cards = Vec::with_capacity(p.patients as usize);
     for i in 0..p.patients {
-        let model = match (by_patient.get(&i), &calibrated) {
-            (Some(o), _) => o.model.clone(),
-            (None, Some(models)) => models[i as usize].clone(),
-            (None, None) => population::patient(seed, trial.point, trial.draw, &conditions, i)?,
+        let model = match by_patient.get(&i) {
+            Some(o) => o.model.clone(),
+            None => population::patient(seed, trial.point, trial.draw, &conditions, i)?,
         };
+        let table = calibrated
+            .as_ref()
+            .map(|t| t[i as usize].by_step.clone())
+            .unwrap_or_default();
         let uniforms = health_uniforms(seed, p, trial.draw, trial.trial, i, trial.point.horizon);
         let name = card_name(i);
         cards.push(
-            PatientCard::new(ward.clone(), i, model, uniforms, Path::new(&name))?
-                .with_beliefs(trial.point.beliefs),
+            PatientCard::new(ward.clone(), i, model, uniforms, Path::new(&name))?.with_beliefs(
+                trial.point.beliefs,
+                table,
+                Path::new(&name),
+            )?,
         );
     }
     let credentials = Credentials::generate(p.patients, trust_options.collector)?;

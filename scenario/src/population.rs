@@ -19,9 +19,11 @@ pub struct Population {
     pub patients: Vec<PatientModel>,
     /// `policies[i]` is patient `i`'s solved MDP.
     pub policies: Vec<Policy>,
-    /// `beliefs = "calibrated"`: how the calibration ended (the models'
-    /// obtention beliefs are then the calibrated ones).
+    /// `beliefs = "calibrated"`: how the calibration ended, and each
+    /// patient's calibrated belief table (empty otherwise), which its
+    /// policy is solved with.
     pub calibration: Option<Calibration>,
+    pub tables: Vec<agent::belief::ObtentionTable>,
 }
 
 /// The condition profiles of a draw.
@@ -76,6 +78,7 @@ impl Population {
             patients,
             policies,
             calibration: None,
+            tables: Vec::new(),
         };
         if point.beliefs == BeliefMode::Calibrated {
             let c =

@@ -342,7 +342,7 @@ pub fn replay(
         .iter()
         .map(|card| Replica {
             card,
-            policy: Policy::solve(&card.model, ward.horizon),
+            policy: card.solve(),
             patient: Patient::admit(card.patient),
             learner: (card.beliefs == BeliefMode::Learned).then(|| Learner::new(&card.model)),
         })

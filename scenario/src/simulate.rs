@@ -67,10 +67,10 @@ pub struct Simulator {
     totals: MarketTotals,
 }
 
-/// Per patient, health level and obtention case: the bids a patient made
-/// in that situation and how many of them won (`scenario::calibrate`
-/// counts with it).
-pub type ObtentionCounts = Vec<[[(u64, u64); 2]; 3]>;
+/// Per patient, and per step `t`, health `h` and resource state `s` (at
+/// `(t * 3 + h) * (2K + 1) + s`): the bids a patient made in that situation
+/// and how many of them won (`scenario::calibrate` counts with it).
+pub type ObtentionCounts = Vec<Vec<(u64, u64)>>;
 
 impl Simulator {
     pub fn new() -> Simulator {
@@ -232,11 +232,12 @@ impl Simulator {
                 }
             }
             if let (Some(counts), Method::Auction(_)) = (counts.as_deref_mut(), method) {
+                let states = agent::ResourceState::count(k);
                 for b in &self.bids {
                     let i = b.patient as usize;
                     let p = &self.patients[i];
-                    if let Some(case) = p.resources.obtention_case(k) {
-                        let slot = &mut counts[i][p.health.index()][case.index()];
+                    let cell = (t as usize * 3 + p.health.index()) * states + p.resources.index(k);
+                    if let Some(slot) = counts[i].get_mut(cell) {
                         slot.0 += 1;
                         slot.1 += u64::from(self.granted[i]);
                     }
