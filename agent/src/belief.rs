@@ -299,8 +299,10 @@ mod tests {
         // A lower belief of obtaining later makes waiting worse: a larger
         // regret now.
         assert!(
-            l.policy(&paper).regret(0, Health::Sick, s).unwrap()
-                > paper.regret(0, Health::Sick, s).unwrap()
+            l.policy(&paper)
+                .regret(0, Health::Sick, s)
+                .expect("eligible")
+                > paper.regret(0, Health::Sick, s).expect("eligible")
         );
     }
 
@@ -311,7 +313,7 @@ mod tests {
         }
         assert!("lerned"
             .parse::<BeliefMode>()
-            .unwrap_err()
+            .expect_err("unknown mode")
             .contains("lerned"));
     }
 }

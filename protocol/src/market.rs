@@ -215,6 +215,9 @@ mod tests {
         assert!(t.check(4).is_err());
         let mut bad = t.clone();
         bad.grants[2] = 1;
-        assert!(bad.check(3).unwrap_err().contains("resource 2"));
+        assert!(bad
+            .check(3)
+            .expect_err("over-granted")
+            .contains("resource 2"));
     }
 }

@@ -656,7 +656,7 @@ fn optimum_reports_every_belief_mode_beside_the_optimum() {
             assert!(errors.is_empty());
             for (m, v) in r["mechanisms"].as_object().expect("mechanisms") {
                 assert!(
-                    v.as_f64().expect("value") <= r["optimal"].as_f64().unwrap() + 1e-9,
+                    v.as_f64().expect("value") <= r["optimal"].as_f64().expect("optimal") + 1e-9,
                     "{m}"
                 );
             }
