@@ -109,14 +109,6 @@ impl ObtentionTable {
         }
     }
 
-    /// The belief at step `t` in resource state `s` (index order).
-    pub fn at(&self, t: usize, s: usize) -> [f64; 3] {
-        match self.by_step.get(t) {
-            Some(row) => row[s],
-            None => self.p[s],
-        }
-    }
-
     /// The learned table given the run's market totals (module docs).
     pub fn learned(model: &PatientModel, totals: &MarketTotals) -> ObtentionTable {
         let k = model.k();

@@ -169,6 +169,20 @@ impl AgentMachine {
                 self.totals.bids.len()
             )));
         }
+        if m.step >= self.horizon {
+            return Ok(Reply::Invalid(format!(
+                "market statistics of step {}, past the ward's horizon of {} steps",
+                m.step, self.horizon
+            )));
+        }
+        // The statistics of step `t` come before its allocation: a later
+        // step's means allocations were missed (catch up from the log).
+        if m.step > self.next_step {
+            return Err(MachineError::Missed {
+                expected: self.next_step,
+                found: m.step,
+            });
+        }
         if m.totals.steps <= self.totals.steps {
             return Ok(Reply::Stale { step: m.step });
         }
@@ -338,6 +352,16 @@ mod tests {
         wide.totals.grants.push(0);
         assert!(matches!(m.market(&wide), Ok(Reply::Invalid(_))));
         assert_eq!(m.market(&market(1, 41, 0)), Ok(Reply::Quiet));
+        // A step past the horizon is invalid; one ahead of the allocations
+        // heard means some were missed: the agent catches up from the log.
+        assert!(matches!(m.market(&market(3, 50, 0)), Ok(Reply::Invalid(_))));
+        assert_eq!(
+            m.market(&market(2, 50, 0)),
+            Err(MachineError::Missed {
+                expected: 1,
+                found: 2
+            })
+        );
     }
 
     #[test]

@@ -181,7 +181,17 @@ impl Bedside {
         match message {
             Heard::Announce(a) => match self.machine.announce(&a)? {
                 Reply::Send(answer) => put_now(&self.bid_pub, &Message::Answer(answer))?,
-                Reply::Quiet | Reply::Wait => {}
+                Reply::Quiet => {}
+                // Counted: the answer waits for the step before's market
+                // statistics (a reordering, or a loss the next ones mend).
+                Reply::Wait => drops.ignore(
+                    &self.keys.announce(),
+                    format!(
+                        "announcement of step {} held until the market statistics of step {} come",
+                        a.step,
+                        a.step.saturating_sub(1)
+                    ),
+                ),
                 Reply::Stale { step } => drops.ignore(
                     &self.keys.announce(),
                     format!("announcement of past step {step}"),

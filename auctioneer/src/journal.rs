@@ -302,6 +302,19 @@ impl Journal {
                         self.start.resources
                     ));
                 }
+                // Every step of one auctioneer build has its statistics or
+                // none does (a log written before they existed): totals
+                // rebuilt from some steps only would be wrong.
+                if let Some(first) = self.steps.first() {
+                    if first.market.resources.is_empty() != market.is_empty() {
+                        return Err(format!(
+                            "step {} {} market statistics, but step 0 {}: a log written by two builds",
+                            s.step,
+                            if market.is_empty() { "has no" } else { "has" },
+                            if market.is_empty() { "has" } else { "has none" }
+                        ));
+                    }
+                }
                 if let Some(r) = market.iter().position(|m| m.grants > m.bids) {
                     return Err(format!(
                         "step {}: the market statistics grant resource {r} more often than it was bid on",
@@ -470,6 +483,17 @@ mod tests {
         })
     }
 
+    /// `record` (an allocation) with market statistics of `resources`
+    /// resources, `grants` on resource 0 and no bids.
+    fn with_market(record: Record, resources: usize, grants: u32) -> Record {
+        let Record::Allocation(mut s) = record else {
+            return record;
+        };
+        s.market.resources = vec![protocol::market::ResourceMarket::default(); resources];
+        s.market.resources[0].grants = grants;
+        Record::Allocation(s)
+    }
+
     fn text(records: &[Record]) -> String {
         records.iter().map(|r| r.to_line() + "\n").collect()
     }
@@ -578,6 +602,22 @@ mod tests {
                     step(0, vec![]),
                 ]),
                 "line 3: a record after the finish",
+            ),
+            (
+                text(&[Record::Start(start()), with_market(step(0, vec![]), 3, 0)]),
+                "line 2: step 0: market statistics of 3 resources, but the run has 2",
+            ),
+            (
+                text(&[Record::Start(start()), with_market(step(0, vec![]), 2, 1)]),
+                "line 2: step 0: the market statistics grant resource 0 more often than it was bid on",
+            ),
+            (
+                text(&[
+                    Record::Start(start()),
+                    with_market(step(0, vec![]), 2, 0),
+                    step(1, vec![]),
+                ]),
+                "line 3: step 1 has no market statistics, but step 0 has",
             ),
         ];
         for (log, expected) in cases {

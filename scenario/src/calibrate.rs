@@ -6,7 +6,9 @@
 //! indices from [`TRIAL_BASE`] up (health streams of their own, never the
 //! experiment's trials); count, for each patient and each step `t`, health
 //! `h` and resource state `s`, the bids it made in that situation and how
-//! many won; move each belief `p(t, h, s)` half-way to its measured rate,
+//! many won (pooled over the states the model cannot tell apart, the exact
+//! solver's classes, which keeps their beliefs equal); move each belief
+//! `p(t, h, s)` half-way to its measured rate,
 //! shrunk in two levels (to the patient's rate in its health level and
 //! obtention case, itself shrunk to the paper's belief, each with the
 //! weight of [`agent::belief::PRIOR_WEIGHT`] bids); solve every patient's
@@ -55,6 +57,11 @@ pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismEr
     let states = ResourceState::count(k);
     let cells = horizon * 3 * states;
     let method = Method::Auction(Mechanism::RegretIterative);
+    let classes = crate::optimum::resource_classes(k);
+    // Per class: its member of lowest index.
+    let representative: Vec<usize> = (0..states)
+        .map(|c| classes.iter().position(|&x| x == c).unwrap_or(0))
+        .collect();
     // Start: the paper's belief at every step.
     let mut tables: Vec<ObtentionTable> = population
         .patients
@@ -70,7 +77,7 @@ pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismEr
         // One accumulator per worker (integer sums: any order gives the
         // same counts).
         let zero = || vec![vec![(0u64, 0u64); cells]; n];
-        let counts = (0..TRIALS)
+        let mut counts = (0..TRIALS)
             .into_par_iter()
             .try_fold(
                 || (Simulator::new(), zero()),
@@ -89,6 +96,26 @@ pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismEr
                 }
                 Ok(a)
             })?;
+        // Pooled over the states the model cannot tell apart (the exact
+        // solver's classes): their beliefs stay equal.
+        for c in counts.iter_mut() {
+            for t in 0..horizon {
+                for h in 0..3 {
+                    let base = (t * 3 + h) * states;
+                    for s in 0..states {
+                        let rep = representative[classes[s]];
+                        if rep != s {
+                            let (b, w) = c[base + s];
+                            c[base + rep].0 += b;
+                            c[base + rep].1 += w;
+                        }
+                    }
+                    for s in 0..states {
+                        c[base + s] = c[base + representative[classes[s]]];
+                    }
+                }
+            }
+        }
         last_move = 0.0;
         for (i, model) in population.patients.iter().enumerate() {
             // The patient's rate by health and case, over every step.
@@ -96,8 +123,13 @@ pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismEr
             for t in 0..horizon {
                 for h in 0..3 {
                     for s in ResourceState::all(k) {
+                        // Each class once (its members hold its pooled counts).
+                        let si = s.index(k);
+                        if representative[classes[si]] != si {
+                            continue;
+                        }
                         if let Some(c) = s.obtention_case(k) {
-                            let (b, w) = counts[i][(t * 3 + h) * states + s.index(k)];
+                            let (b, w) = counts[i][(t * 3 + h) * states + si];
                             coarse[h][c.index()].0 += b;
                             coarse[h][c.index()].1 += w;
                         }

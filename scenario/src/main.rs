@@ -128,8 +128,8 @@ enum Command {
     /// Exact optimum and exact mechanism values by dynamic programming over
     /// the joint state, for each size and draw of a small scenario.
     Optimum {
-        /// The scenario file (TOML); its sizes must be small (N up to 4 with
-        /// K = 4).
+        /// The scenario file (TOML); its sizes must be small (N up to 5 with
+        /// K = 4: at most 20,000,000 joint states).
         file: PathBuf,
         #[arg(long)]
         json: bool,

@@ -136,6 +136,14 @@ struct Classes {
     representative: Vec<ResourceState>,
 }
 
+/// Per resource state index of a pathway of length `k`: its class (states
+/// the model cannot tell apart, [`Classes`]). The calibration pools its
+/// counts over a class, so that calibrated beliefs keep the classes alike
+/// and the exact evaluation keeps its speed.
+pub(crate) fn resource_classes(k: u32) -> Vec<usize> {
+    Classes::of_model(k).of
+}
+
 impl Classes {
     /// The classes of the model's own structure.
     fn of_model(k: u32) -> Classes {
@@ -1060,8 +1068,23 @@ mod tests {
     fn the_fast_recursion_is_the_straightforward_one_to_the_bit() {
         let objectives =
             std::iter::once(Objective::Optimal).chain(Mechanism::ALL.map(Objective::Policy));
-        for (n, tau, draw) in [(1, 7, 0), (2, 9, 1), (3, 8, 2)] {
-            let pop = population(n, tau, draw);
+        let calibrated = |n, tau, draw| {
+            let point = crate::SweepPoint::new(n, 4, 4, 4, tau)
+                .with_beliefs(agent::belief::BeliefMode::Calibrated);
+            Population::draw(17, point, draw).expect("valid")
+        };
+        let cases = [
+            population(1, 7, 0),
+            population(2, 9, 1),
+            population(3, 8, 2),
+            // Calibrated beliefs (per step and resource state) pool their
+            // counts over the classes: the classes still apply.
+            calibrated(2, 9, 1),
+            calibrated(3, 8, 2),
+        ];
+        for pop in &cases {
+            let n = pop.n_patients();
+            let pop = pop.clone();
             for objective in objectives.clone() {
                 let joint = Joint::new(&pop, objective).expect("small");
                 assert_eq!(joint.classes.count(), 6, "N={n} {objective:?}");
