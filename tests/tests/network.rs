@@ -2086,7 +2086,20 @@ fn records(log: &Path, event: &str) -> Vec<serde_json::Value> {
 /// takes part again; the steps it missed are resignations, as the log says.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_agent_killed_and_restarted_rejoins_the_run() {
-    let dep = deploy("rejoin", 6, "regret-iterative", 0, 0);
+    agent_killed_and_restarted("rejoin", "paper").await;
+}
+
+/// The same with learned beliefs (issue 13): the restarted agent takes the
+/// market totals of the steps it missed from the registration's history,
+/// and its bids after its return are the ones `scenario replay` recomputes
+/// from the log (which checks every step's market statistics too).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_learning_agent_killed_and_restarted_rejoins_with_the_markets_totals() {
+    agent_killed_and_restarted("rejoin-learned", "learned").await;
+}
+
+async fn agent_killed_and_restarted(tag: &str, beliefs: &str) {
+    let dep = deploy_with(tag, 6, "regret-iterative", 0, 0, &["--beliefs", beliefs]);
     let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
@@ -2098,6 +2111,8 @@ async fn an_agent_killed_and_restarted_rejoins_the_run() {
         0,
         0,
         &[
+            "--beliefs",
+            beliefs,
             "--connect",
             &router.endpoint,
             "--deploy",
