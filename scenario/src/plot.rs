@@ -173,39 +173,71 @@ fn series_with_bars(
     out
 }
 
-/// Draws `scenario optimum`'s figure: per mechanism (and belief mode, when
-/// the scenario has several), its value as a percentage of the optimum
-/// (mean value over draws / mean optimum) against N. `rows` are
-/// `(N, series name, percentage)`.
+/// Draws `scenario optimum`'s figure: per mechanism, its value as a
+/// percentage of the optimum (mean value over draws / mean optimum) against
+/// N, one panel per belief mode. `rows` are `(N, mechanism, mode,
+/// percentage)`.
 pub fn plot_optimum_percent(
     scenario: &Scenario,
-    rows: &[(u32, String, f64)],
+    rows: &[(u32, String, String, f64)],
     path: &Path,
 ) -> Result<(), PlotError> {
-    let mut names: Vec<&str> = Vec::new();
-    for (_, name, _) in rows {
-        if !names.contains(&name.as_str()) {
-            names.push(name);
+    let mut modes: Vec<&str> = Vec::new();
+    for (_, _, mode, _) in rows {
+        if !modes.contains(&mode.as_str()) {
+            modes.push(mode);
         }
     }
-    let data: Series = names
+    // One panel per belief mode, the mechanisms in the same colours in
+    // each.
+    let panels: Vec<(String, Series)> = modes
         .iter()
-        .map(|&name| {
-            let points = rows
+        .map(|&mode| {
+            let mut names: Vec<&str> = Vec::new();
+            for (_, name, m, _) in rows {
+                if m == mode && !names.contains(&name.as_str()) {
+                    names.push(name);
+                }
+            }
+            let data: Series = names
                 .iter()
-                .filter(|(_, n, _)| n == name)
-                .map(|&(patients, _, v)| (f64::from(patients), v, v, v))
+                .map(|&name| {
+                    let points = rows
+                        .iter()
+                        .filter(|(_, n, m, _)| n == name && m == mode)
+                        .map(|&(patients, _, _, v)| (f64::from(patients), v, v, v))
+                        .collect();
+                    (name.to_string(), points)
+                })
                 .collect();
-            (name.to_string(), points)
+            (format!("{} | beliefs = {mode}", scenario.name), data)
         })
         .collect();
-    let title = title(scenario);
-    let label = "% of the exact optimum (mean value / mean optimum over draws)";
-    render(
-        path,
-        |root| draw_lines(root, &title, "patients N", label, &data, Scale::Linear),
-        |root| draw_lines(root, &title, "patients N", label, &data, Scale::Linear),
-    )
+    let label = "% of the exact optimum (mean value / mean optimum)";
+    let size = (560 * panels.len().max(1) as u32, 650);
+    register_font();
+    macro_rules! draw_panels {
+        ($root:expr) => {
+            (|| -> Result<(), String> {
+                let root = $root;
+                root.fill(&WHITE).map_err(|e| e.to_string())?;
+                let areas = root.split_evenly((1, panels.len().max(1)));
+                for (area, (title, data)) in areas.into_iter().zip(&panels) {
+                    draw_lines(area, title, "patients N", label, data, Scale::Linear)?;
+                }
+                root.present().map_err(|e| e.to_string())
+            })()
+        };
+    }
+    let result = match path.extension().and_then(|e| e.to_str()) {
+        Some("svg") => draw_panels!(SVGBackend::new(path, size).into_drawing_area()),
+        Some("png") => draw_panels!(BitMapBackend::new(path, size).into_drawing_area()),
+        _ => return Err(PlotError::Extension(path.to_path_buf())),
+    };
+    result.map_err(|message| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    })
 }
 
 /// The methods' series, `y` giving a row's value and its symmetric error.
@@ -394,6 +426,9 @@ fn draw_lines<DB: DrawingBackend>(
         y_max = y_max.max(0.0);
     }
     let x_pad = ((x_max - x_min) * 0.05).max(0.5);
+    // About one tick per unit on a short axis (N = 2..4), so that no two
+    // ticks print the same rounded number.
+    let x_ticks = ((x_max - x_min).round() as usize + 1).clamp(2, 10);
     let (x_lo, x_hi) = (x_min - x_pad, x_max + x_pad);
     let title_style = ("sans-serif", 15).into_font();
     let mut builder = ChartBuilder::on(&root);
@@ -415,6 +450,7 @@ fn draw_lines<DB: DrawingBackend>(
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
+            .x_labels(x_ticks)
             .x_label_formatter(&|x| format!("{x:.0}"))
             .y_label_formatter(&|y| short_number(*y))
             .light_line_style(RGBColor(235, 235, 235))
@@ -455,6 +491,7 @@ fn draw_lines<DB: DrawingBackend>(
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
+            .x_labels(x_ticks)
             .x_label_formatter(&|x| format!("{x:.0}"))
             .light_line_style(RGBColor(235, 235, 235))
             .axis_desc_style(("sans-serif", 16))

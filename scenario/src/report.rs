@@ -272,15 +272,14 @@ pub fn optimum_json(rows: &[OptimumRow]) -> Value {
 }
 
 /// Per size, belief mode and mechanism: the mean value over draws as a
-/// percentage of the mean optimum, as `(N, series, percentage)`; the
-/// series is the mechanism's name, with its mode when the scenario has
-/// several (`regret-iterative (learned)`). `rows` come in chunks of the
-/// scenario's draws, as `scenario optimum` makes them.
+/// percentage of the mean optimum, as `(N, mechanism, mode, percentage)`.
+/// `rows` come in chunks of the scenario's draws, as `scenario optimum`
+/// makes them.
 pub fn optimum_percentages(
     scenario: &crate::Scenario,
     mechanisms: &[auctioneer::Mechanism],
     rows: &[OptimumRow],
-) -> Vec<(u32, String, f64)> {
+) -> Vec<(u32, String, String, f64)> {
     let mut out = Vec::new();
     for chunk in rows.chunks(scenario.draws as usize) {
         let mean_opt = chunk.iter().map(|r| r.optimal).sum::<f64>() / chunk.len() as f64;
@@ -290,12 +289,12 @@ pub fn optimum_percentages(
                 .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
                 .sum::<f64>()
                 / chunk.len() as f64;
-            let name = if scenario.beliefs.len() > 1 {
-                format!("{} ({})", m.name(), chunk[0].beliefs)
-            } else {
-                m.name().to_string()
-            };
-            out.push((chunk[0].patients, name, 100.0 * mean / mean_opt));
+            out.push((
+                chunk[0].patients,
+                m.name().to_string(),
+                chunk[0].beliefs.clone(),
+                100.0 * mean / mean_opt,
+            ));
         }
     }
     out
