@@ -145,7 +145,10 @@ impl Simulator {
         let mut trace = Vec::new();
         self.decisions = 0;
         self.decision_seconds = 0.0;
-        let learning = population.point.beliefs == BeliefMode::Learned;
+        // Only the bid mechanisms read a policy: the heuristics and UCT
+        // learn nothing (their results are the same in every mode).
+        let learning = population.point.beliefs == BeliefMode::Learned
+            && matches!(method, Method::Auction(m) if !m.uses_attributes());
         self.learners.clear();
         self.totals = MarketTotals::default();
         if learning {
