@@ -214,6 +214,18 @@ pub fn plot_optimum_percent(
         })
         .collect();
     let label = "% of the exact optimum (mean value / mean optimum)";
+    render_panels(path, &panels, "patients N", label, Scale::Linear)
+}
+
+/// Draws one panel per `(title, series)`, side by side, each with its own
+/// axes.
+fn render_panels(
+    path: &Path,
+    panels: &[(String, Series)],
+    x_label: &str,
+    y_label: &str,
+    scale: Scale,
+) -> Result<(), PlotError> {
     let size = (560 * panels.len().max(1) as u32, 650);
     register_font();
     macro_rules! draw_panels {
@@ -222,8 +234,8 @@ pub fn plot_optimum_percent(
                 let root = $root;
                 root.fill(&WHITE).map_err(|e| e.to_string())?;
                 let areas = root.split_evenly((1, panels.len().max(1)));
-                for (area, (title, data)) in areas.into_iter().zip(&panels) {
-                    draw_lines(area, title, "patients N", label, data, Scale::Linear)?;
+                for (area, (title, data)) in areas.into_iter().zip(panels) {
+                    draw_lines(area, title, x_label, y_label, data, scale)?;
                 }
                 root.present().map_err(|e| e.to_string())
             })()
@@ -238,6 +250,17 @@ pub fn plot_optimum_percent(
         path: path.to_path_buf(),
         message,
     })
+}
+
+/// The belief modes of `rows`, in order of appearance.
+fn modes_of(rows: &[ResultRow]) -> Vec<String> {
+    let mut modes: Vec<String> = Vec::new();
+    for r in rows {
+        if !modes.contains(&r.beliefs) {
+            modes.push(r.beliefs.clone());
+        }
+    }
+    modes
 }
 
 /// The methods' series, `y` giving a row's value and its symmetric error.
@@ -293,6 +316,23 @@ pub fn check_axis(scenario: &Scenario) -> Result<(), PlotError> {
 /// mechanism, against the swept parameter.
 pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
+    let modes = modes_of(rows);
+    if modes.len() > 1 {
+        // One panel per belief mode, each mechanism in the same colour.
+        let panels: Vec<(String, Series)> = modes
+            .iter()
+            .map(|mode| {
+                let own: Vec<ResultRow> = rows
+                    .iter()
+                    .filter(|r| &r.beliefs == mode)
+                    .cloned()
+                    .collect();
+                let data = series(scenario, &own, axis, |r| (r.mean, r.std));
+                (format!("{} | beliefs = {mode}", scenario.name), data)
+            })
+            .collect();
+        return render_panels(path, &panels, axis.label(), REWARD_LABEL, Scale::Linear);
+    }
     let data = series(scenario, rows, axis, |r| (r.mean, r.std));
     let title = title(scenario);
     render(
