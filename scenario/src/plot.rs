@@ -295,8 +295,14 @@ fn render(
     register_font();
     let size = (1000, 650);
     let result = match path.extension().and_then(|e| e.to_str()) {
-        Some("svg") => draw(SVGBackend::new(path, size).into_drawing_area()),
-        Some("png") => draw_png(BitMapBackend::new(path, size).into_drawing_area()),
+        Some("svg") => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            draw(root.clone()).and_then(|()| root.present().map_err(|e| e.to_string()))
+        }
+        Some("png") => {
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            draw_png(root.clone()).and_then(|()| root.present().map_err(|e| e.to_string()))
+        }
         _ => return Err(PlotError::Extension(path.to_path_buf())),
     };
     result.map_err(|message| PlotError::Draw {
@@ -584,6 +590,6 @@ fn draw_lines<DB: DrawingBackend>(
             .draw()
             .map_err(e)?;
     }
-    root.present().map_err(e)?;
+    // The caller presents the whole figure (one chart, or every panel).
     Ok(())
 }

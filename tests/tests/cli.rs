@@ -663,10 +663,12 @@ fn optimum_reports_every_belief_mode_beside_the_optimum() {
         }
     }
     let svg = std::fs::read_to_string(&fig).expect("figure written");
-    assert!(
-        svg.contains("regret-iterative (calibrated)"),
-        "the figure names each mode"
-    );
+    for mode in ["paper", "calibrated", "learned"] {
+        assert!(
+            svg.contains(&format!("beliefs = {mode}")),
+            "the figure has a panel per mode: {mode}"
+        );
+    }
     let table = stdout(&scenario(&["optimum", f]));
     assert!(
         table.contains("calibrated") && table.contains("±"),

@@ -3,7 +3,8 @@ use std::path::Path;
 
 /// Reduces a shipped scenario so that CI can run it: one draw, two trials,
 /// the first and last value of each swept size, UCT at 20 rollouts on one
-/// trial. Everything else (sizes, mechanisms, horizon rule) is the file's own.
+/// trial. Everything else (sizes, mechanisms, horizon rule, belief modes) is
+/// the file's own.
 fn reduce(text: &str) -> (String, usize, usize) {
     let mut table: toml::Table = text.parse().expect("shipped scenario parses");
     table.insert("draws".into(), toml::Value::Integer(1));
@@ -15,6 +16,10 @@ fn reduce(text: &str) -> (String, usize, usize) {
             points *= ends.len();
             table.insert(key.into(), toml::Value::Array(ends));
         }
+    }
+    // Every belief mode a file sweeps is a point of its own.
+    if let Some(toml::Value::Array(modes)) = table.get("beliefs") {
+        points *= modes.len();
     }
     let mechanisms = table["mechanisms"].as_array().expect("mechanisms").len();
     if let Some(toml::Value::Table(uct)) = table.get_mut("uct") {
