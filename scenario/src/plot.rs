@@ -145,18 +145,13 @@ fn series_with_bars(
     axis: Axis,
     y: impl Fn(&ResultRow) -> (f64, f64, f64),
 ) -> Series {
-    let mut modes: Vec<&str> = Vec::new();
-    for r in rows {
-        if !modes.contains(&r.beliefs.as_str()) {
-            modes.push(&r.beliefs);
-        }
-    }
+    let modes = modes_of(rows);
     let mut out = Vec::new();
     for m in methods {
-        for &mode in &modes {
+        for mode in &modes {
             let points = rows
                 .iter()
-                .filter(|r| r.mechanism == m.name() && r.beliefs == mode)
+                .filter(|r| r.mechanism == m.name() && &r.beliefs == mode)
                 .map(|r| {
                     let (v, low, high) = y(r);
                     (axis.value(r), v, low, high)
@@ -214,19 +209,33 @@ pub fn plot_optimum_percent(
         })
         .collect();
     let label = "% of the exact optimum (mean value / mean optimum)";
-    render_panels(path, &panels, "patients N", label, Scale::Linear)
+    render_panels(
+        path,
+        &panels,
+        "patients N",
+        label,
+        Scale::Linear,
+        PANEL_WIDTH,
+    )
 }
 
-/// Draws one panel per `(title, series)`, side by side, each with its own
-/// axes.
+/// The width of each panel of a figure of several; a figure of one chart
+/// is [`CHART_WIDTH`] wide.
+const PANEL_WIDTH: u32 = 560;
+const CHART_WIDTH: u32 = 1000;
+
+/// Draws one panel per `(title, series)`, side by side, each `width` wide
+/// and with its own axes (a figure of one chart is one panel), to SVG or
+/// PNG by the file's extension.
 fn render_panels(
     path: &Path,
     panels: &[(String, Series)],
     x_label: &str,
     y_label: &str,
     scale: Scale,
+    width: u32,
 ) -> Result<(), PlotError> {
-    let size = (560 * panels.len().max(1) as u32, 650);
+    let size = (width * panels.len().max(1) as u32, 650);
     register_font();
     macro_rules! draw_panels {
         ($root:expr) => {
@@ -287,30 +296,6 @@ enum Scale {
     Difference,
 }
 
-fn render(
-    path: &Path,
-    draw: impl Fn(DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), String>,
-    draw_png: impl Fn(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
-) -> Result<(), PlotError> {
-    register_font();
-    let size = (1000, 650);
-    let result = match path.extension().and_then(|e| e.to_str()) {
-        Some("svg") => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw(root.clone()).and_then(|()| root.present().map_err(|e| e.to_string()))
-        }
-        Some("png") => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_png(root.clone()).and_then(|()| root.present().map_err(|e| e.to_string()))
-        }
-        _ => return Err(PlotError::Extension(path.to_path_buf())),
-    };
-    result.map_err(|message| PlotError::Draw {
-        path: path.to_path_buf(),
-        message,
-    })
-}
-
 const REWARD_LABEL: &str = "average reward per patient (mean ± std over draws)";
 
 /// Checks that the scenario can be drawn (one swept parameter at most).
@@ -337,32 +322,23 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
                 (format!("{} | beliefs = {mode}", scenario.name), data)
             })
             .collect();
-        return render_panels(path, &panels, axis.label(), REWARD_LABEL, Scale::Linear);
+        return render_panels(
+            path,
+            &panels,
+            axis.label(),
+            REWARD_LABEL,
+            Scale::Linear,
+            PANEL_WIDTH,
+        );
     }
     let data = series(scenario, rows, axis, |r| (r.mean, r.std));
-    let title = title(scenario);
-    render(
+    render_panels(
         path,
-        |root| {
-            draw_lines(
-                root,
-                &title,
-                axis.label(),
-                REWARD_LABEL,
-                &data,
-                Scale::Linear,
-            )
-        },
-        |root| {
-            draw_lines(
-                root,
-                &title,
-                axis.label(),
-                REWARD_LABEL,
-                &data,
-                Scale::Linear,
-            )
-        },
+        &[(title(scenario), data)],
+        axis.label(),
+        REWARD_LABEL,
+        Scale::Linear,
+        CHART_WIDTH,
     )
 }
 
@@ -379,13 +355,15 @@ pub fn plot_paired(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Resu
         .filter(|m| m.name() != against)
         .collect();
     let data = series_with_bars(&methods, rows, axis, |r| (r.diff, r.diff_low, r.diff_high));
-    let title = title(scenario);
     let label =
         format!("paired difference from {against} (95% bootstrap interval over draws and trials)");
-    render(
+    render_panels(
         path,
-        |root| draw_lines(root, &title, axis.label(), &label, &data, Scale::Difference),
-        |root| draw_lines(root, &title, axis.label(), &label, &data, Scale::Difference),
+        &[(title(scenario), data)],
+        axis.label(),
+        &label,
+        Scale::Difference,
+        CHART_WIDTH,
     )
 }
 
@@ -398,29 +376,13 @@ pub fn plot_step_times(
 ) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
     let data = series(scenario, rows, axis, |r| (r.step_seconds * 1e6, 0.0));
-    let title = title(scenario);
-    render(
+    render_panels(
         path,
-        |root| {
-            draw_lines(
-                root,
-                &title,
-                axis.label(),
-                "microseconds per allocation step",
-                &data,
-                Scale::Log,
-            )
-        },
-        |root| {
-            draw_lines(
-                root,
-                &title,
-                axis.label(),
-                "microseconds per allocation step",
-                &data,
-                Scale::Log,
-            )
-        },
+        &[(title(scenario), data)],
+        axis.label(),
+        "microseconds per allocation step",
+        Scale::Log,
+        CHART_WIDTH,
     )
 }
 

@@ -63,29 +63,9 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
         "{name}: average reward per patient, mean ± std over {} draws of {} trials (compute seconds)",
         first.draws, first.trials
     );
-    let width = 26;
-    let _ = write!(
-        out,
-        "{:>4} {:>3} {:>3} {:>5} {:>10}",
-        "N", "M", "K", "tau", "beliefs"
-    );
-    for m in methods {
-        let _ = write!(out, " {:>width$}", m.name());
-    }
-    out.push('\n');
-    for chunk in rows.chunks(methods.len()) {
-        let r0 = &chunk[0];
-        let _ = write!(
-            out,
-            "{:>4} {:>3} {:>3} {:>5} {:>10}",
-            r0.patients, r0.resources, r0.pathway_length, r0.horizon, r0.beliefs
-        );
-        for r in chunk {
-            let cell = format!("{:.3} ± {:.3} ({:.2}s)", r.mean, r.std, r.seconds);
-            let _ = write!(out, " {cell:>width$}");
-        }
-        out.push('\n');
-    }
+    block(&mut out, methods, rows, 26, |r| {
+        format!("{:.3} ± {:.3} ({:.2}s)", r.mean, r.std, r.seconds)
+    });
     out.push('\n');
     let _ = writeln!(
         out,
@@ -93,7 +73,20 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
         first.against,
         crate::paired::RESAMPLES
     );
-    let width = 32;
+    block(&mut out, methods, rows, 32, paired_cell);
+    out
+}
+
+/// One block of `scenario run`'s table: a header, then a line per sweep
+/// point (its sizes and belief mode) with `cell(row)` per method, each
+/// `width` wide.
+fn block(
+    out: &mut String,
+    methods: &[Method],
+    rows: &[ResultRow],
+    width: usize,
+    cell: impl Fn(&ResultRow) -> String,
+) {
     let _ = write!(
         out,
         "{:>4} {:>3} {:>3} {:>5} {:>10}",
@@ -111,11 +104,10 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
             r0.patients, r0.resources, r0.pathway_length, r0.horizon, r0.beliefs
         );
         for r in chunk {
-            let _ = write!(out, " {:>width$}", paired_cell(r));
+            let _ = write!(out, " {:>width$}", cell(r));
         }
         out.push('\n');
     }
-    out
 }
 
 /// A cell of the paired block: `reference` in the reference's own column,
