@@ -17,7 +17,7 @@
 //!   function of the totals through step `t - 1` alone: the same in
 //!   process, across processes and after a restart.
 
-use crate::model::{PatientModel, ResourceState};
+use crate::model::{PatientModel, ResourceState, Space};
 use crate::solver::Policy;
 use protocol::market::MarketTotals;
 use protocol::Health;
@@ -96,13 +96,30 @@ pub struct ObtentionTable {
 
 impl ObtentionTable {
     /// The model's own table (SPEC section 3: by health and case).
+    /// On a pathway beyond SPEC's, the table is over its [`Space`], each
+    /// state's belief for one copy by its case (the solver applies the
+    /// copies).
     pub fn of_model(model: &PatientModel) -> ObtentionTable {
+        let shape = model.shape();
+        let space = Space::of(shape);
         let k = model.k();
         ObtentionTable {
-            p: ResourceState::all(k)
-                .map(|s| {
-                    Health::ALL
-                        .map(|h| s.obtention_case(k).map_or(0.0, |c| model.obtention.p(h, c)))
+            p: space
+                .states()
+                .iter()
+                .map(|&s| {
+                    let eligible = if shape.is_spec() {
+                        s.eligible_position(k).is_some()
+                    } else {
+                        s.eligible(shape) != 0
+                    };
+                    Health::ALL.map(|h| {
+                        if eligible {
+                            model.obtention.p(h, s.case())
+                        } else {
+                            0.0
+                        }
+                    })
                 })
                 .collect(),
             by_step: Vec::new(),
@@ -211,6 +228,9 @@ mod tests {
             obtention: ObtentionModel {
                 p: [[0.2, 0.7], [0.3, 0.8], [0.4, 0.9]],
             },
+            after: Vec::new(),
+            durations: Vec::new(),
+            copies: Vec::new(),
         }
     }
 
@@ -248,21 +268,13 @@ mod tests {
         // (10 * 0.3 + 10) / 20 = 0.65 -> 42/64 = 0.65625 for Sick, First.
         assert_eq!(t.p[start][Health::Sick.index()], 42.0 / 64.0);
         // Position 1 (resource 0): (10 * 0.9 + 3) / 40 = 0.3 -> 19/64.
-        let next = ResourceState {
-            had: 1,
-            have: false,
-        }
-        .index(2);
+        let next = ResourceState::chain(1, false).index(2);
         assert_eq!(t.p[next][Health::Critical.index()], 19.0 / 64.0);
         // Holding position 0, position 1 is eligible: the same belief.
-        let holding = ResourceState { had: 0, have: true }.index(2);
+        let holding = ResourceState::chain(0, true).index(2);
         assert_eq!(t.p[holding], t.p[next]);
         // Nothing eligible once every position is had.
-        let done = ResourceState {
-            had: 2,
-            have: false,
-        }
-        .index(2);
+        let done = ResourceState::chain(2, false).index(2);
         assert_eq!(t.p[done], [0.0; 3]);
     }
 

@@ -362,6 +362,9 @@ mod tests {
             obtention: ObtentionModel {
                 p: [[0.1, 0.9], [0.5, 0.123_456_789_012_345_67], [1.0, 0.0]],
             },
+            after: Vec::new(),
+            durations: Vec::new(),
+            copies: Vec::new(),
         };
         // Values whose shortest decimal form needs all 17 digits.
         let uniforms = vec![0.1 + 0.2, 1.0 - f64::EPSILON, 0.0, 0.123_456_789_012_345_67];

@@ -295,6 +295,9 @@ mod tests {
                 weights: [[0.5, 0.0, 0.5]; 4],
             },
             obtention: ObtentionModel { p: [[0.5; 2]; 3] },
+            after: Vec::new(),
+            durations: Vec::new(),
+            copies: Vec::new(),
         };
         let card =
             PatientCard::new(ward, 1, model, vec![0.1, 0.9, 0.2], Path::new("c")).expect("card");

@@ -23,13 +23,95 @@ pub fn reward(from: Health, to: Health) -> f64 {
     REWARD[from.index()][to.index()]
 }
 
-/// A patient's progress along a linear pathway of `K` resources: the first
-/// `had` positions are `Had`, position `had` is `Have` when `have`, the rest
-/// are `Need`. These are exactly the `2K + 1` reachable resource states.
+/// A pathway position being used: its index and the steps of use it has
+/// left after the current one (`Have(left)`, docs/model.md "Wards beyond the
+/// paper"). With SPEC's durations of one step, `left` is always 0.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Hold {
+    pub position: u8,
+    pub left: u16,
+}
+
+/// A patient's resource state: which pathway positions are `Had` (one bit
+/// each, bit `j` for position `j`) and the position it holds (`Have`), if
+/// any. On SPEC's linear pathway the `Had` positions are a prefix and the
+/// held one comes next, so the reachable states are the `2K + 1` pairs
+/// `(had, have)` of [`ResourceState::chain`], indexed by
+/// [`ResourceState::index`]; a partial-order pathway or a use of several
+/// steps reaches more, which [`Space`] enumerates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct ResourceState {
-    pub had: u32,
-    pub have: bool,
+    pub had: u64,
+    pub have: Option<Hold>,
+}
+
+/// The structure of a patient's pathway that its resource states move
+/// through: its length, which positions must precede which, and how long a
+/// use of each position's resource takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shape<'a> {
+    pub k: u32,
+    /// `after[j]`: the positions (a bit set) that must be `Had` or `Have`
+    /// before position `j` is eligible. Empty: SPEC's chain (position
+    /// `j - 1` before `j`).
+    pub after: &'a [u64],
+    /// The steps a use of each position takes. Empty: one each.
+    pub durations: &'a [u32],
+}
+
+impl<'a> Shape<'a> {
+    /// SPEC's linear pathway of `k` positions, one step per use.
+    pub fn chain(k: u32) -> Shape<'static> {
+        Shape {
+            k,
+            after: &[],
+            durations: &[],
+        }
+    }
+
+    /// True for SPEC's pathway: a chain whose every use takes one step.
+    pub fn is_spec(&self) -> bool {
+        self.after.is_empty() && self.durations.iter().all(|&d| d == 1)
+    }
+
+    /// The positions that must be started before position `j`.
+    pub fn before(&self, j: u32) -> u64 {
+        match self.after.get(j as usize) {
+            Some(&mask) => mask,
+            None if j == 0 => 0,
+            None => 1 << (j - 1),
+        }
+    }
+
+    /// The steps a use of position `j` takes.
+    pub fn duration(&self, j: u32) -> u32 {
+        self.durations.get(j as usize).copied().unwrap_or(1)
+    }
+
+    /// Every position, as a bit set.
+    pub fn all(&self) -> u64 {
+        mask(self.k)
+    }
+}
+
+/// The bit set of positions `0..n`.
+fn mask(n: u32) -> u64 {
+    if n >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << n) - 1
+    }
+}
+
+/// The positions of a bit set, in increasing order.
+pub fn positions(mut set: u64) -> impl Iterator<Item = u32> {
+    std::iter::from_fn(move || {
+        (set != 0).then(|| {
+            let j = set.trailing_zeros();
+            set &= set - 1;
+            j
+        })
+    })
 }
 
 /// The four resource categories the health model distinguishes.
@@ -90,23 +172,47 @@ impl ObtentionCase {
 
 impl ResourceState {
     /// Every patient starts with every position `Need`.
-    pub const START: ResourceState = ResourceState {
-        had: 0,
-        have: false,
-    };
+    pub const START: ResourceState = ResourceState { had: 0, have: None };
 
-    /// The number of resource states of a pathway of length `k`: `2k + 1`.
+    /// The chain state with the first `had` positions `Had` and, when
+    /// `have`, position `had` held.
+    pub const fn chain(had: u32, have: bool) -> ResourceState {
+        ResourceState {
+            had: if had >= 64 {
+                u64::MAX
+            } else {
+                (1u64 << had) - 1
+            },
+            have: if have {
+                Some(Hold {
+                    position: had as u8,
+                    left: 0,
+                })
+            } else {
+                None
+            },
+        }
+    }
+
+    /// A chain state's `(had, have)`: the number of `Had` positions and
+    /// whether one is held.
+    pub fn chain_parts(self) -> (u32, bool) {
+        (self.had.count_ones(), self.have.is_some())
+    }
+
+    /// The number of resource states of a chain of length `k`: `2k + 1`.
     pub fn count(k: u32) -> usize {
         2 * k as usize + 1
     }
 
-    /// A dense index in `0..count(k)`: `had` for `have = false`, `k + 1 + had`
-    /// for `have = true`.
+    /// A chain state's dense index in `0..count(k)`: `had` for
+    /// `have = false`, `k + 1 + had` for `have = true`.
     pub fn index(self, k: u32) -> usize {
-        if self.have {
-            (k + 1 + self.had) as usize
+        let (had, have) = self.chain_parts();
+        if have {
+            (k + 1 + had) as usize
         } else {
-            self.had as usize
+            had as usize
         }
     }
 
@@ -114,76 +220,222 @@ impl ResourceState {
     pub fn from_index(index: usize, k: u32) -> ResourceState {
         let k = k as usize;
         if index <= k {
-            ResourceState {
-                had: index as u32,
-                have: false,
-            }
+            ResourceState::chain(index as u32, false)
         } else {
-            ResourceState {
-                had: (index - k - 1) as u32,
-                have: true,
-            }
+            ResourceState::chain((index - k - 1) as u32, true)
         }
     }
 
-    /// Every resource state of a pathway of length `k`, in index order.
+    /// Every resource state of a chain of length `k`, in index order.
     pub fn all(k: u32) -> impl Iterator<Item = ResourceState> {
         (0..ResourceState::count(k)).map(move |i| ResourceState::from_index(i, k))
     }
 
-    /// The pathway position that can be allocated next, if any.
+    /// The held position, as a bit set (empty when nothing is held).
+    pub fn held(self) -> u64 {
+        self.have.map_or(0, |h| 1 << h.position)
+    }
+
+    /// True while a use goes on past this step: the patient takes part in
+    /// nothing ([`Hold::left`] above zero).
+    pub fn busy(self) -> bool {
+        self.have.is_some_and(|h| h.left > 0)
+    }
+
+    /// The positions that can be allocated now (a bit set): `Need`
+    /// positions whose every predecessor is `Had` or `Have`, none while
+    /// busy.
+    pub fn eligible(self, shape: Shape) -> u64 {
+        if self.busy() {
+            return 0;
+        }
+        let started = self.had | self.held();
+        let mut out = 0;
+        for j in 0..shape.k {
+            if started & (1 << j) == 0 && shape.before(j) & !started == 0 {
+                out |= 1 << j;
+            }
+        }
+        out
+    }
+
+    /// On a chain, the pathway position that can be allocated next, if any.
     pub fn eligible_position(self, k: u32) -> Option<u32> {
-        let pos = self.had + u32::from(self.have);
+        let (had, have) = self.chain_parts();
+        let pos = had + u32::from(have);
         (pos < k).then_some(pos)
     }
 
-    /// The category the health model reads, of this state.
+    /// The category the health model reads, of this state: by counts of
+    /// `Had`, `Have` and `Need` positions.
     pub fn category(self, k: u32) -> Category {
-        if self.had == k {
+        let all = mask(k);
+        if self.had == all {
             Category::AllHad
-        } else if self.have && self.had + 1 == k {
+        } else if self.have.is_some() && self.had | self.held() == all {
             Category::AllHadOrHave
-        } else if self.had == 0 && !self.have {
+        } else if self.had == 0 && self.have.is_none() {
             Category::AllNeed
         } else {
             Category::Partial
         }
     }
 
-    /// The obtention case of the eligible resource, if there is one.
+    /// The obtention case of the eligible resources on a chain, if one is
+    /// eligible: `First` while every position is `Need`, else `Next`.
     pub fn obtention_case(self, k: u32) -> Option<ObtentionCase> {
-        self.eligible_position(k).map(|pos| {
-            if pos == 0 {
-                ObtentionCase::First
-            } else {
-                ObtentionCase::Next
-            }
-        })
+        self.eligible_position(k).map(|_| self.case())
     }
 
-    /// The state after one step: a held resource becomes `Had` and an
-    /// allocated one becomes `Have`. `allocated` must only be true when a
-    /// resource is eligible.
-    pub fn advance(self, allocated: bool) -> ResourceState {
-        ResourceState {
-            had: self.had + u32::from(self.have),
-            have: allocated,
+    /// The obtention case of any eligible position: `First` while every
+    /// position is `Need`, else `Next`.
+    pub fn case(self) -> ObtentionCase {
+        if self.had == 0 && self.have.is_none() {
+            ObtentionCase::First
+        } else {
+            ObtentionCase::Next
         }
+    }
+
+    /// On a chain, the state after one step: a held resource becomes `Had`
+    /// and an allocated one becomes `Have`. `allocated` must only be true
+    /// when a resource is eligible.
+    pub fn advance(self, allocated: bool) -> ResourceState {
+        let (had, have) = self.chain_parts();
+        ResourceState::chain(had + u32::from(have), allocated)
+    }
+
+    /// The state after one step on any pathway: a use with steps left goes
+    /// on, a finished one becomes `Had`, and the position `grant` (which
+    /// must be eligible) becomes `Have` for its duration.
+    pub fn advance_in(self, shape: Shape, grant: Option<u32>) -> ResourceState {
+        let mut next = ResourceState {
+            had: self.had,
+            have: None,
+        };
+        match self.have {
+            Some(h) if h.left > 0 => {
+                next.have = Some(Hold {
+                    position: h.position,
+                    left: h.left - 1,
+                })
+            }
+            Some(h) => next.had |= 1 << h.position,
+            None => {}
+        }
+        if let Some(j) = grant {
+            next.have = Some(Hold {
+                position: j as u8,
+                left: (shape.duration(j).max(1) - 1).min(u32::from(u16::MAX)) as u16,
+            });
+        }
+        next
     }
 
     /// True when every position is `Had`: with `Healthy`, the discharge state.
     pub fn complete(self, k: u32) -> bool {
-        self.had == k && !self.have
+        self.had == mask(k) && self.have.is_none()
     }
 
-    /// Whether the state can occur at time `t` (everyone starts at
+    /// Whether the chain state can occur at time `t` (everyone starts at
     /// [`ResourceState::START`] at `t = 0`, and at most one resource is
     /// allocated per step): `(0, 0)` always, otherwise `had + 1 <= t`.
     pub fn reachable_at(self, t: u32, k: u32) -> bool {
-        if self.had > k || (self.have && self.had >= k) {
+        let (had, have) = self.chain_parts();
+        if had > k || (have && had >= k) {
             return false;
         }
-        (self.had == 0 && !self.have) || self.had < t
+        (had == 0 && !have) || had < t
+    }
+
+    /// The first own step at which this state can occur on `shape`: uses
+    /// follow one another, each taking its duration, and a position is
+    /// `Had` one step after its use's last.
+    pub fn earliest(self, shape: Shape) -> u32 {
+        let used: u32 = positions(self.had).map(|j| shape.duration(j)).sum();
+        match self.have {
+            Some(h) => used + shape.duration(u32::from(h.position)) - u32::from(h.left),
+            None if self.had == 0 => 0,
+            None => used + 1,
+        }
+    }
+}
+
+/// The resource states a pathway can reach from [`ResourceState::START`],
+/// densely indexed. On SPEC's pathway ([`Shape::is_spec`]) they are the
+/// chain's `2K + 1` states in [`ResourceState::index`] order; otherwise
+/// every state reachable by [`ResourceState::advance_in`], sorted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Space {
+    states: Vec<ResourceState>,
+    /// `Some(k)` for SPEC's chain, whose index is arithmetic.
+    chain: Option<u32>,
+}
+
+impl Space {
+    /// The states of `shape`.
+    pub fn of(shape: Shape) -> Space {
+        if shape.is_spec() {
+            return Space {
+                states: ResourceState::all(shape.k).collect(),
+                chain: Some(shape.k),
+            };
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        let mut stack = vec![ResourceState::START];
+        seen.insert(ResourceState::START);
+        while let Some(s) = stack.pop() {
+            let grants = positions(s.eligible(shape)).map(Some);
+            for grant in std::iter::once(None).chain(grants) {
+                let next = s.advance_in(shape, grant);
+                if seen.insert(next) {
+                    stack.push(next);
+                }
+            }
+        }
+        Space {
+            states: seen.into_iter().collect(),
+            chain: None,
+        }
+    }
+
+    /// An upper bound on the states of a pathway of `k` positions whose
+    /// longest use takes `longest` steps: `2^k (1 + k longest)`, or the
+    /// chain's `2k + 1` on SPEC's pathway.
+    pub fn bound(k: u32, longest: u32, spec: bool) -> u128 {
+        if spec {
+            return ResourceState::count(k) as u128;
+        }
+        (1u128 << k.min(100)) * (1 + u128::from(k) * u128::from(longest.max(1)))
+    }
+
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+
+    /// The state of index `i`.
+    pub fn state(&self, i: usize) -> ResourceState {
+        self.states[i]
+    }
+
+    /// Every state, in index order.
+    pub fn states(&self) -> &[ResourceState] {
+        &self.states
+    }
+
+    /// The index of `s`, or `None` when the pathway cannot reach it.
+    pub fn index(&self, s: ResourceState) -> Option<usize> {
+        match self.chain {
+            Some(k) => {
+                let i = s.index(k);
+                (self.states.get(i) == Some(&s)).then_some(i)
+            }
+            None => self.states.binary_search(&s).ok(),
+        }
     }
 }
 
@@ -244,6 +496,18 @@ pub struct PatientModel {
     pub pathway: Vec<ResourceId>,
     pub health: HealthModel,
     pub obtention: ObtentionModel,
+    /// Per pathway position, the positions that must be `Had` or `Have`
+    /// before it (a bit set). Empty: SPEC's chain.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub after: Vec<u64>,
+    /// Per pathway position, the steps a use of its resource takes. Empty:
+    /// one each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub durations: Vec<u32>,
+    /// Per pathway position, the copies of its resource in the ward. Empty:
+    /// one each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub copies: Vec<u32>,
 }
 
 impl PatientModel {
@@ -252,11 +516,51 @@ impl PatientModel {
         self.pathway.len() as u32
     }
 
-    /// The resource a patient in `state` can receive, if any.
+    /// The structure of the pathway its resource states move through.
+    pub fn shape(&self) -> Shape<'_> {
+        Shape {
+            k: self.k(),
+            after: &self.after,
+            durations: &self.durations,
+        }
+    }
+
+    /// True when the pathway is SPEC's: a chain, one step per use, one copy
+    /// of every resource.
+    pub fn is_spec(&self) -> bool {
+        self.shape().is_spec() && self.copies.iter().all(|&c| c == 1)
+    }
+
+    /// The copies in the ward of position `j`'s resource.
+    pub fn copies(&self, j: u32) -> u32 {
+        self.copies.get(j as usize).copied().unwrap_or(1)
+    }
+
+    /// The position of `resource` on the pathway, if it is on it.
+    pub fn position_of(&self, resource: ResourceId) -> Option<u32> {
+        self.pathway
+            .iter()
+            .position(|&r| r == resource)
+            .map(|j| j as u32)
+    }
+
+    /// The first resource (by position) a patient in `state` can receive,
+    /// if any: on a chain, the only one.
     pub fn eligible_resource(&self, state: ResourceState) -> Option<ResourceId> {
-        state
-            .eligible_position(self.k())
-            .map(|pos| self.pathway[pos as usize])
+        self.eligible_resources(state).next()
+    }
+
+    /// Every resource a patient in `state` can receive, by position.
+    pub fn eligible_resources(
+        &self,
+        state: ResourceState,
+    ) -> impl Iterator<Item = ResourceId> + '_ {
+        let set = if self.shape().is_spec() {
+            state.eligible_position(self.k()).map_or(0, |j| 1u64 << j)
+        } else {
+            state.eligible(self.shape())
+        };
+        positions(set).map(|j| self.pathway[j as usize])
     }
 
     /// The true health transition: `h' ~ P(. | h, category(state))`, by
@@ -308,7 +612,7 @@ mod tests {
             (3, 3, false, Category::AllHad, None),
         ];
         for (k, had, have, category, case) in cases {
-            let s = ResourceState { had, have };
+            let s = ResourceState::chain(had, have);
             assert_eq!(s.category(k), category, "{s:?} k={k}");
             assert_eq!(s.obtention_case(k), case, "{s:?} k={k}");
         }
@@ -316,15 +620,20 @@ mod tests {
 
     #[test]
     fn advance_moves_have_to_had() {
-        let s = ResourceState { had: 1, have: true };
-        assert_eq!(
-            s.advance(false),
-            ResourceState {
-                had: 2,
-                have: false
+        let s = ResourceState::chain(1, true);
+        assert_eq!(s.advance(false), ResourceState::chain(2, false));
+        assert_eq!(s.advance(true), ResourceState::chain(2, true));
+        // The general step is the chain's on SPEC's pathway.
+        let chain = Shape::chain(3);
+        for s in ResourceState::all(3) {
+            let grant = s.eligible_position(3);
+            assert_eq!(s.advance_in(chain, None), s.advance(false), "{s:?}");
+            if grant.is_some() {
+                assert_eq!(s.advance_in(chain, grant), s.advance(true), "{s:?}");
             }
-        );
-        assert_eq!(s.advance(true), ResourceState { had: 2, have: true });
+            let set = grant.map_or(0, |j| 1u64 << j);
+            assert_eq!(s.eligible(chain), set, "{s:?}");
+        }
     }
 
     #[test]
@@ -360,5 +669,114 @@ mod tests {
         assert_eq!(sample_row(row, 0.69), Health::Sick);
         assert_eq!(sample_row(row, 0.7), Health::Critical);
         assert_eq!(sample_row(row, 0.999_999), Health::Critical);
+    }
+
+    /// A diamond: position 0 first, then 1 and 2 in either order, then 3.
+    const DIAMOND: [u64; 4] = [0, 0b1, 0b1, 0b110];
+
+    #[test]
+    fn a_partial_order_makes_several_positions_eligible() {
+        let shape = Shape {
+            k: 4,
+            after: &DIAMOND,
+            durations: &[],
+        };
+        let s = ResourceState::START;
+        assert_eq!(s.eligible(shape), 0b1);
+        // Holding 0: 1 and 2 are eligible at once.
+        let s = s.advance_in(shape, Some(0));
+        assert_eq!(s.eligible(shape), 0b110);
+        assert_eq!(s.category(4), Category::Partial);
+        assert_eq!(s.case(), ObtentionCase::Next);
+        let s = s.advance_in(shape, Some(2));
+        assert_eq!(s.had, 0b1);
+        assert_eq!(s.eligible(shape), 0b10, "3 still needs 1");
+        let s = s.advance_in(shape, Some(1));
+        assert_eq!(s.eligible(shape), 0b1000);
+        let s = s.advance_in(shape, Some(3));
+        assert_eq!(s.category(4), Category::AllHadOrHave);
+        let s = s.advance_in(shape, None);
+        assert!(s.complete(4));
+        assert_eq!(s.category(4), Category::AllHad);
+    }
+
+    #[test]
+    fn a_use_of_several_steps_keeps_the_patient_busy() {
+        let durations = [3, 1];
+        let shape = Shape {
+            k: 2,
+            after: &[],
+            durations: &durations,
+        };
+        let s = ResourceState::START.advance_in(shape, Some(0));
+        assert_eq!(
+            s.have,
+            Some(Hold {
+                position: 0,
+                left: 2
+            })
+        );
+        assert!(s.busy());
+        assert_eq!(s.eligible(shape), 0, "busy: nothing eligible");
+        let s = s.advance_in(shape, None);
+        assert!(s.busy());
+        let s = s.advance_in(shape, None);
+        assert!(!s.busy(), "the last step of the use");
+        assert_eq!(s.eligible(shape), 0b10);
+        assert_eq!(s.earliest(shape), 3);
+        let s = s.advance_in(shape, None);
+        assert_eq!(s.had, 0b1);
+        assert_eq!(s.earliest(shape), 4);
+    }
+
+    #[test]
+    fn the_space_is_the_chain_on_specs_pathway_and_reachable_otherwise() {
+        for k in 1..6 {
+            let space = Space::of(Shape::chain(k));
+            assert_eq!(space.len(), ResourceState::count(k));
+            for (i, s) in ResourceState::all(k).enumerate() {
+                assert_eq!(space.index(s), Some(i));
+                assert_eq!(space.state(i), s);
+            }
+            // The same chain with durations of one written out explicitly is
+            // still SPEC's.
+            let ones = vec![1; k as usize];
+            let shape = Shape {
+                k,
+                after: &[],
+                durations: &ones,
+            };
+            assert!(shape.is_spec());
+        }
+        // A general chain reaches exactly the chain's states.
+        let twos = [1u32, 1, 1];
+        let general = Space::of(Shape {
+            k: 3,
+            after: &[0, 0b1, 0b10],
+            durations: &twos,
+        });
+        assert_eq!(general.len(), ResourceState::count(3));
+        // Four unordered positions: every subset had, with any position of
+        // the rest held: sum over subsets of (1 + K - |had|) = 48 states.
+        let free = Space::of(Shape {
+            k: 4,
+            after: &[0; 4],
+            durations: &[],
+        });
+        assert_eq!(free.len(), 16 + 32);
+        for &s in free.states() {
+            assert_eq!(
+                free.index(s),
+                Some(free.states().binary_search(&s).unwrap())
+            );
+        }
+        assert!((free.len() as u128) <= Space::bound(4, 1, false));
+        let bound_with_durations = Space::of(Shape {
+            k: 4,
+            after: &[0; 4],
+            durations: &[3, 1, 2, 1],
+        });
+        assert!((bound_with_durations.len() as u128) <= Space::bound(4, 3, false));
+        assert_eq!(free.index(ResourceState::chain(9, false)), None);
     }
 }

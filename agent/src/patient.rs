@@ -15,6 +15,11 @@ pub struct Patient {
     pub resources: ResourceState,
     /// Once true the patient earns nothing and takes part in nothing.
     pub discharged: bool,
+    /// The step it arrives at (docs/model.md "Arrivals over time"): its own
+    /// time, which its policy and health stream are indexed by, is
+    /// `t - arrival`. Zero in SPEC's model.
+    #[serde(default)]
+    pub arrival: u32,
 }
 
 /// What a mechanism asks of a patient each step.
@@ -41,11 +46,17 @@ pub struct StepOutcome {
 impl Patient {
     /// A patient at `t = 0`: sick, every position `Need`.
     pub fn admit(id: PatientId) -> Patient {
+        Patient::admit_at(id, 0)
+    }
+
+    /// A patient arriving at step `arrival`: sick, every position `Need`.
+    pub fn admit_at(id: PatientId, arrival: u32) -> Patient {
         Patient {
             id,
             health: Health::Sick,
             resources: ResourceState::START,
             discharged: false,
+            arrival,
         }
     }
 
@@ -53,43 +64,106 @@ impl Patient {
         !self.discharged
     }
 
-    /// The resource this patient can receive now, if it is active.
-    pub fn eligible(&self, model: &PatientModel) -> Option<ResourceId> {
-        if self.discharged {
-            return None;
-        }
-        model.eligible_resource(self.resources)
+    /// The patient's own time at the run's step `t`: `t - arrival`, or
+    /// `None` before it arrives.
+    pub fn own_time(&self, t: u32) -> Option<u32> {
+        t.checked_sub(self.arrival)
     }
 
-    /// The patient's bid at step `t`, or `None` when it resigns.
+    /// Whether the patient takes part in step `t` of a run whose patients
+    /// each have `horizon` steps of their own: arrived, within its horizon,
+    /// not discharged.
+    pub fn present(&self, t: u32, horizon: u32) -> bool {
+        !self.discharged && self.own_time(t).is_some_and(|own| own < horizon)
+    }
+
+    /// The first resource this patient can receive now, if it is active:
+    /// on a chain, the only one.
+    pub fn eligible(&self, model: &PatientModel) -> Option<ResourceId> {
+        self.eligible_all(model).next()
+    }
+
+    /// Every resource this patient can receive now, if it is active, by
+    /// pathway position.
+    pub fn eligible_all<'a>(
+        &self,
+        model: &'a PatientModel,
+    ) -> impl Iterator<Item = ResourceId> + 'a {
+        let state = self.resources;
+        let active = !self.discharged;
+        model.eligible_resources(state).filter(move |_| active)
+    }
+
+    /// The patient's first bid at step `t` (on a chain, its only one), or
+    /// `None` when it resigns.
     pub fn bid(&self, model: &PatientModel, policy: &Policy, kind: BidKind, t: u32) -> Option<Bid> {
-        let resource = self.eligible(model)?;
-        let amount = policy.bid(kind, t, self.health, self.resources)?;
-        Some(Bid {
-            patient: self.id,
-            resource,
-            amount,
+        self.bids(model, policy, kind, t).next()
+    }
+
+    /// The patient's bids at step `t` of the run: one per eligible
+    /// resource whose regret is positive (on a chain, at most one), none
+    /// before its arrival.
+    pub fn bids<'a>(
+        &self,
+        model: &PatientModel,
+        policy: &'a Policy,
+        kind: BidKind,
+        t: u32,
+    ) -> impl Iterator<Item = Bid> + 'a {
+        let (id, health, state) = (self.id, self.health, self.resources);
+        let own = if self.discharged || model.k() == 0 {
+            None
+        } else {
+            self.own_time(t)
+        };
+        own.into_iter().flat_map(move |own| {
+            policy
+                .bids(kind, own, health, state)
+                .map(move |(resource, amount)| Bid {
+                    patient: id,
+                    resource,
+                    amount,
+                })
         })
     }
 
-    /// The patient's answer to `request` at step `t`, or `None` when it has
-    /// nothing to ask for. The simulator and a patient's own process both
-    /// call this, so a bid is formed in one place.
-    pub fn request(
+    /// The patient's answer to `request` at step `t`: its bids, or nothing
+    /// when it has nothing to ask for. The simulator and a patient's own
+    /// process both call this, so a bid is formed in one place.
+    pub fn request<'a>(
         &self,
-        model: &PatientModel,
-        policy: &Policy,
+        model: &'a PatientModel,
+        policy: &'a Policy,
         request: Request,
         t: u32,
-    ) -> Option<Bid> {
-        match request {
-            Request::Bid(kind) => self.bid(model, policy, kind, t),
-            Request::Eligibility => self.eligible(model).map(|resource| Bid {
-                patient: self.id,
-                resource,
-                amount: 0.0,
-            }),
-        }
+    ) -> impl Iterator<Item = Bid> + 'a {
+        let (id, arrival, horizon) = (self.id, self.arrival, policy.horizon());
+        let (bids, declared) = match request {
+            Request::Bid(kind) => (Some(self.bids(model, policy, kind, t)), None),
+            Request::Eligibility => (
+                None,
+                Some(
+                    self.eligible_all(model)
+                        .filter(move |_| t >= arrival && t - arrival < horizon)
+                        .map(move |resource| Bid {
+                            patient: id,
+                            resource,
+                            amount: 0.0,
+                        }),
+                ),
+            ),
+        };
+        bids.into_iter()
+            .flatten()
+            .chain(declared.into_iter().flatten())
+    }
+
+    /// The resource this patient holds a copy of through this step, if it
+    /// is busy (a use with steps left; docs/model.md "Resources: copies and
+    /// durations").
+    pub fn holding(&self, model: &PatientModel) -> Option<ResourceId> {
+        let hold = self.resources.have.filter(|h| h.left > 0)?;
+        model.pathway.get(usize::from(hold.position)).copied()
     }
 
     /// What the heuristic baselines see of this patient.
@@ -109,6 +183,18 @@ impl Patient {
     /// A discharged patient does not move and earns nothing. `granted` on a
     /// patient with nothing eligible is ignored; the mechanisms never do it.
     pub fn step(&mut self, model: &PatientModel, granted: bool, u: f64) -> StepOutcome {
+        let grant = if granted { self.eligible(model) } else { None };
+        self.step_in(model, grant, u)
+    }
+
+    /// [`Patient::step`] on any pathway: `grant` is the resource granted
+    /// this step, if any (ignored unless it is eligible).
+    pub fn step_in(
+        &mut self,
+        model: &PatientModel,
+        grant: Option<ResourceId>,
+        u: f64,
+    ) -> StepOutcome {
         if self.discharged {
             return StepOutcome {
                 reward: 0.0,
@@ -119,8 +205,16 @@ impl Patient {
         let k = model.k();
         let next = model.next_health(self.health, self.resources, u);
         let earned = reward(self.health, next);
-        let granted = granted && self.resources.eligible_position(k).is_some();
-        self.resources = self.resources.advance(granted);
+        let shape = model.shape();
+        if shape.is_spec() {
+            let granted = grant.is_some() && self.resources.eligible_position(k).is_some();
+            self.resources = self.resources.advance(granted);
+        } else {
+            let position = grant
+                .and_then(|r| model.position_of(r))
+                .filter(|&j| self.resources.eligible(shape) & (1 << j) != 0);
+            self.resources = self.resources.advance_in(shape, position);
+        }
         self.health = next;
         self.discharged = is_discharge(next, self.resources, k);
         StepOutcome {
@@ -145,6 +239,9 @@ mod tests {
                 weights: [[0.5, 0.25, 0.25]; 4],
             },
             obtention: ObtentionModel { p: [[0.5; 2]; 3] },
+            after: Vec::new(),
+            durations: Vec::new(),
+            copies: Vec::new(),
         }
     }
 
@@ -173,12 +270,6 @@ mod tests {
         let mut p = Patient::admit(0);
         p.step(&m, true, 0.9);
         p.step(&m, true, 0.9);
-        assert_eq!(
-            p.resources,
-            ResourceState {
-                had: 1,
-                have: false
-            }
-        );
+        assert_eq!(p.resources, ResourceState::chain(1, false));
     }
 }

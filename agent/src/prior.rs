@@ -22,8 +22,13 @@ use serde::{Deserialize, Serialize};
 pub struct ConditionProfile {
     /// `c_d ~ Uniform[1, 2]`; 2 is the most critical.
     pub criticality: f64,
-    /// `K` distinct resources in the order they must be received.
+    /// `K` distinct resources in the order they must be received (on a
+    /// partial order, a linear extension of it).
     pub pathway: Vec<ResourceId>,
+    /// Per position, the positions that must precede it (a bit set), on a
+    /// partial-order pathway ([`draw_precedence`]). Empty: SPEC's chain.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub after: Vec<u64>,
 }
 
 /// Why a prior could not be drawn.
@@ -73,9 +78,32 @@ pub fn draw_conditions<R: Rng>(
             Ok(ConditionProfile {
                 criticality,
                 pathway: chosen.to_vec(),
+                after: Vec::new(),
             })
         })
         .collect()
+}
+
+/// The precedence of a pathway of `k` positions as a partial order
+/// (docs/model.md "Pathways as partial orders"): for each pair `i < j`, in
+/// the order `(0, 1), (0, 2), .., (1, 2), ..`, position `i` must precede `j`
+/// when one uniform from `rng` is below `q`. Returns `after[j]`, the bit set
+/// of `j`'s predecessors. With `q >= 1` it is SPEC's chain and draws
+/// nothing (an empty list).
+pub fn draw_precedence<R: Rng>(rng: &mut R, k: u32, q: f64) -> Vec<u64> {
+    if q >= 1.0 {
+        return Vec::new();
+    }
+    let mut after = vec![0u64; k as usize];
+    for i in 0..k {
+        for j in i + 1..k {
+            let u: f64 = rng.random();
+            if u < q {
+                after[j as usize] |= 1 << i;
+            }
+        }
+    }
+    after
 }
 
 /// `alpha_H` for a category and criticality `c` (SPEC section 3).
@@ -147,6 +175,9 @@ pub fn draw_patient<R: Rng>(
         pathway: profile.pathway.clone(),
         health: HealthModel { weights },
         obtention: ObtentionModel { p },
+        after: profile.after.clone(),
+        durations: Vec::new(),
+        copies: Vec::new(),
     })
 }
 
@@ -171,6 +202,25 @@ mod tests {
                 assert!((1.0..=2.0).contains(&c.criticality));
             }
         }
+    }
+
+    #[test]
+    fn precedence_is_a_partial_order_of_the_drawn_order() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        assert!(draw_precedence(&mut rng, 5, 1.0).is_empty(), "SPEC's chain");
+        let none = draw_precedence(&mut rng, 5, 0.0);
+        assert_eq!(none, vec![0; 5], "no order at all");
+        let mut some = 0;
+        for _ in 0..50 {
+            let after = draw_precedence(&mut rng, 6, 0.5);
+            for (j, &mask) in after.iter().enumerate() {
+                // Only earlier positions precede: no cycle.
+                assert_eq!(mask >> j, 0, "{after:?}");
+                some += mask.count_ones();
+            }
+        }
+        // 15 pairs per pathway, half of them on average.
+        assert!((300..450).contains(&some), "{some}");
     }
 
     #[test]

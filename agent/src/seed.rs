@@ -31,6 +31,12 @@ pub enum Domain {
     Planner = 4,
     /// The resamples of `scenario run`'s paired bootstrap: key `(point)`.
     Bootstrap = 5,
+    /// A condition's partial-order pathway (`[ward] precedence`): key
+    /// `(point, draw, condition)`.
+    Precedence = 6,
+    /// The patients' arrival steps (`[arrivals] rate`): key `(point,
+    /// draw)`.
+    Arrivals = 7,
 }
 
 /// The parameters that identify one point of a scenario's sweep.
@@ -80,6 +86,22 @@ fn rng(seed: u64, domain: Domain, words: &[u64]) -> ChaCha8Rng {
 pub fn conditions_rng(seed: u64, point: Point, draw: u32) -> ChaCha8Rng {
     let [a, b, c, d] = point.words();
     rng(seed, Domain::Conditions, &[a, b, c, d, u64::from(draw)])
+}
+
+/// The stream that draws one condition's partial-order pathway.
+pub fn precedence_rng(seed: u64, point: Point, draw: u32, condition: u32) -> ChaCha8Rng {
+    let [a, b, c, d] = point.words();
+    rng(
+        seed,
+        Domain::Precedence,
+        &[a, b, c, d, u64::from(draw), u64::from(condition)],
+    )
+}
+
+/// The stream that draws a population's arrival steps.
+pub fn arrivals_rng(seed: u64, point: Point, draw: u32) -> ChaCha8Rng {
+    let [a, b, c, d] = point.words();
+    rng(seed, Domain::Arrivals, &[a, b, c, d, u64::from(draw)])
 }
 
 /// The stream that draws one patient's condition and private model.

@@ -2,83 +2,145 @@
 //! section 4), and the regret and value bids read off the solution.
 
 use crate::belief::ObtentionTable;
-use crate::model::{is_discharge, PatientModel, ResourceState, REWARD};
-use protocol::{BidKind, Health};
+use crate::model::{is_discharge, positions, PatientModel, ResourceState, Space, REWARD};
+use protocol::{BidKind, Health, ResourceId};
 
 /// A patient's solved MDP: `V_t`, the regret and `Q` for every
-/// `(t, h, resource state)`.
+/// `(t, h, resource state)` and eligible resource.
 ///
-/// Tables are flat, indexed `(t * 3 + h) * S + s` with `S = 2K + 1`
-/// resource states in [`ResourceState::index`] order.
+/// `V` is flat, indexed `(t * 3 + h) * S + s` with `S` resource states in
+/// the pathway's [`Space`] order (on SPEC's pathway `S = 2K + 1` in
+/// [`ResourceState::index`] order). The regret and `Q` are indexed
+/// `(t * 3 + h) * E + e`, `e` running over every state's eligible positions
+/// (`options[offsets[s]..offsets[s + 1]]`), `E` of them in all.
 #[derive(Clone, Debug)]
 pub struct Policy {
     k: u32,
     horizon: u32,
-    n_states: usize,
+    space: Space,
+    /// Per state, where its eligible positions start in `options`.
+    offsets: Vec<u32>,
+    /// Every state's eligible resources, by position.
+    options: Vec<ResourceId>,
     /// `V_t` for `t = 0..=tau`; `V_tau = 0`.
     value: Vec<f64>,
-    /// The regret for `t = 0..tau`; NaN where nothing is eligible.
+    /// The regret for `t = 0..tau`, per eligible resource.
     regret: Vec<f64>,
-    /// `Q` for `t = 0..tau`; NaN where nothing is eligible.
+    /// `Q` for `t = 0..tau`, per eligible resource.
     q: Vec<f64>,
 }
 
+/// The belief that a bid on a resource with `copies` copies wins, from the
+/// patient's belief `p` for one: `1 - (1 - p)^copies`, exactly `p` for one
+/// copy (docs/model.md "The patient's MDP").
+pub fn with_copies(p: f64, copies: u32) -> f64 {
+    if copies <= 1 {
+        p
+    } else {
+        1.0 - (1.0 - p).powi(copies.min(i32::MAX as u32) as i32)
+    }
+}
+
 impl Policy {
-    /// The bytes of a solved policy's tables for pathways of length `k`
-    /// over `horizon` steps: `V` for `horizon + 1` steps, the regret and
-    /// `Q` for `horizon`, each `3 (2k + 1)` states of `f64`. What a run's
-    /// memory is made of (`scenario::budget`).
+    /// The bytes of a solved policy's tables for SPEC's pathways of length
+    /// `k` over `horizon` steps: `V` for `horizon + 1` steps over `3 (2k +
+    /// 1)` states, the regret and `Q` for `horizon` over the `3 (2k - 1)`
+    /// eligible pairs, each an `f64`. What a run's memory is made of
+    /// (`scenario::budget`).
     pub fn bytes(k: u32, horizon: u32) -> u64 {
-        let layer = 3 * ResourceState::count(k) as u64;
-        8 * layer * (3 * u64::from(horizon) + 1)
+        let states = ResourceState::count(k) as u64;
+        let options = (2 * u64::from(k)).saturating_sub(1);
+        8 * 3 * (states * (u64::from(horizon) + 1) + 2 * options * u64::from(horizon))
     }
 
     /// Solves the patient's finite-horizon, undiscounted MDP by backward
-    /// induction over every `(t, h, had, have)`.
+    /// induction over every `(t, h, resource state)`.
     pub fn solve(model: &PatientModel, horizon: u32) -> Policy {
         Policy::solve_with(model, horizon, &ObtentionTable::of_model(model))
     }
 
     /// Solves the MDP with the obtention belief `beliefs` in place of the
     /// model's own (`agent::belief`): `beliefs.p[s][h]` for resource state
-    /// `s`. With [`ObtentionTable::of_model`] it is [`Policy::solve`], bit
-    /// for bit.
+    /// `s` (the belief for one copy; the solver applies [`with_copies`]).
+    /// With [`ObtentionTable::of_model`] it is [`Policy::solve`], bit for
+    /// bit.
     pub fn solve_with(model: &PatientModel, horizon: u32, beliefs: &ObtentionTable) -> Policy {
         let k = model.k();
-        let n_states = ResourceState::count(k);
+        let shape = model.shape();
+        let space = Space::of(shape);
+        let n_states = space.len();
         let layer = 3 * n_states;
         let tau = horizon as usize;
-        let mut value = vec![0.0; (tau + 1) * layer];
-        let mut regret = vec![f64::NAN; tau * layer];
-        let mut q = vec![f64::NAN; tau * layer];
+        let spec = shape.is_spec();
 
         // Per resource state, precomputed once: its category's rows, its
-        // successors, and the obtention probability of its eligible resource.
+        // successors, and each eligible resource's successor and belief.
+        struct Option_ {
+            granted: usize,
+            resource: ResourceId,
+            copies: u32,
+        }
         struct StateInfo {
             rows: [[f64; 3]; 3],
-            granted: Option<usize>,
             not_granted: usize,
             p: [f64; 3],
         }
-        let infos: Vec<StateInfo> = ResourceState::all(k)
-            .map(|s| {
+        let successor = |s: ResourceState| space.index(s).expect("the space is closed");
+        let mut offsets = Vec::with_capacity(n_states + 1);
+        let mut opts: Vec<Option_> = Vec::new();
+        let infos: Vec<StateInfo> = space
+            .states()
+            .iter()
+            .enumerate()
+            .map(|(i, &s)| {
                 let category = s.category(k);
                 let rows = Health::ALL.map(|h| model.health.row(h, category));
-                let case = s.obtention_case(k);
+                offsets.push(opts.len() as u32);
+                let eligible = if spec {
+                    s.eligible_position(k).map_or(0, |j| 1u64 << j)
+                } else {
+                    s.eligible(shape)
+                };
+                for j in positions(eligible) {
+                    let next = if spec {
+                        s.advance(true)
+                    } else {
+                        s.advance_in(shape, Some(j))
+                    };
+                    opts.push(Option_ {
+                        granted: successor(next),
+                        resource: model.pathway[j as usize],
+                        copies: model.copies(j),
+                    });
+                }
+                let not_granted = if spec {
+                    s.advance(false)
+                } else {
+                    s.advance_in(shape, None)
+                };
                 StateInfo {
                     rows,
-                    granted: case.map(|_| s.advance(true).index(k)),
-                    not_granted: s.advance(false).index(k),
-                    p: case.map_or([0.0; 3], |_| beliefs.p[s.index(k)]),
+                    not_granted: successor(not_granted),
+                    p: if eligible == 0 {
+                        [0.0; 3]
+                    } else {
+                        beliefs.p[i]
+                    },
                 }
             })
             .collect();
-        let discharge = ResourceState {
-            had: k,
-            have: false,
-        }
-        .index(k);
+        offsets.push(opts.len() as u32);
+        let n_options = opts.len();
+        let mut value = vec![0.0; (tau + 1) * layer];
+        let mut regret = vec![f64::NAN; tau * 3 * n_options];
+        let mut q = vec![f64::NAN; tau * 3 * n_options];
+        let discharge = successor(ResourceState {
+            had: shape.all(),
+            have: None,
+        });
 
+        // A state's positive regrets, best first, with their beliefs.
+        let mut ranked: Vec<(f64, ResourceId, f64)> = Vec::new();
         let timed = beliefs.by_step.len() >= tau && tau > 0;
         for t in (0..tau).rev() {
             let (now, next) = value.split_at_mut((t + 1) * layer);
@@ -101,25 +163,46 @@ impl Policy {
                         resign += prob * (reward_row[h2] + w(h2, n));
                     }
                     let idx = h * n_states + s;
-                    now[idx] = match info.granted {
-                        None => resign,
-                        Some(g) => {
-                            let mut reg = 0.0;
-                            let mut q_val = 0.0;
-                            for (h2, &prob) in row.iter().enumerate() {
-                                reg += prob * (w(h2, g) - w(h2, n));
-                                q_val += prob * (reward_row[h2] + w(h2, g));
-                            }
-                            regret[t * layer + idx] = reg;
-                            q[t * layer + idx] = q_val;
-                            let p = if timed {
-                                beliefs.by_step[t][s][h]
-                            } else {
-                                info.p[h]
-                            };
-                            let bid = resign + p * reg;
-                            bid.max(resign)
+                    let (from, to) = (offsets[s] as usize, offsets[s + 1] as usize);
+                    if from == to {
+                        now[idx] = resign;
+                        continue;
+                    }
+                    let p = if timed {
+                        beliefs.by_step[t][s][h]
+                    } else {
+                        info.p[h]
+                    };
+                    ranked.clear();
+                    for (e, opt) in opts[from..to].iter().enumerate() {
+                        let g = opt.granted;
+                        let mut reg = 0.0;
+                        let mut q_val = 0.0;
+                        for (h2, &prob) in row.iter().enumerate() {
+                            reg += prob * (w(h2, g) - w(h2, n));
+                            q_val += prob * (reward_row[h2] + w(h2, g));
                         }
+                        let cell = (t * 3 + h) * n_options + from + e;
+                        regret[cell] = reg;
+                        q[cell] = q_val;
+                        ranked.push((reg, opt.resource, with_copies(p, opt.copies)));
+                    }
+                    now[idx] = if let [(reg, _, p)] = ranked[..] {
+                        // One eligible resource: SPEC's E_resign + p regret.
+                        let bid = resign + p * reg;
+                        bid.max(resign)
+                    } else {
+                        // The iterative auction's order: the best regret
+                        // first, then the next if that one is lost.
+                        ranked.retain(|&(reg, _, _)| reg > 0.0);
+                        ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+                        let mut lost = 1.0;
+                        let mut gain = 0.0;
+                        for &(reg, _, p) in &ranked {
+                            gain += lost * p * reg;
+                            lost *= 1.0 - p;
+                        }
+                        (resign + gain).max(resign)
                     };
                 }
             }
@@ -127,7 +210,9 @@ impl Policy {
         Policy {
             k,
             horizon,
-            n_states,
+            space,
+            offsets,
+            options: opts.iter().map(|o| o.resource).collect(),
             value,
             regret,
             q,
@@ -142,8 +227,19 @@ impl Policy {
         self.k
     }
 
+    /// The resource states this policy is solved over.
+    pub fn space(&self) -> &Space {
+        &self.space
+    }
+
+    fn state(&self, state: ResourceState) -> usize {
+        self.space
+            .index(state)
+            .unwrap_or_else(|| panic!("{state:?} is not a state of this pathway"))
+    }
+
     fn idx(&self, t: u32, health: Health, state: ResourceState) -> usize {
-        (t as usize * 3 + health.index()) * self.n_states + state.index(self.k)
+        (t as usize * 3 + health.index()) * self.space.len() + self.state(state)
     }
 
     /// `V_t(h, s)` for `t` in `0..=tau`, as the backward induction computed
@@ -163,37 +259,67 @@ impl Policy {
         }
     }
 
-    /// The expected regret of not receiving the eligible resource at step
-    /// `t < tau`, or `None` when nothing is eligible.
+    /// The table cells `(resource, cell)` of every eligible resource at
+    /// `(t, h, s)`, by position; none at or past the horizon.
+    fn cells(
+        &self,
+        t: u32,
+        health: Health,
+        state: ResourceState,
+    ) -> impl Iterator<Item = (ResourceId, usize)> + '_ {
+        let s = self.state(state);
+        let (from, to) = if t < self.horizon {
+            (self.offsets[s] as usize, self.offsets[s + 1] as usize)
+        } else {
+            (0, 0)
+        };
+        let base = (t as usize * 3 + health.index()) * self.options.len();
+        (from..to).map(move |e| (self.options[e], base + e))
+    }
+
+    /// The expected regret of not receiving the first eligible resource
+    /// (on a chain, the eligible resource) at step `t < tau`, or `None`
+    /// when nothing is eligible.
     pub fn regret(&self, t: u32, health: Health, state: ResourceState) -> Option<f64> {
-        if t >= self.horizon {
-            return None;
-        }
-        let r = self.regret[self.idx(t, health, state)];
-        (!r.is_nan()).then_some(r)
+        self.cells(t, health, state)
+            .next()
+            .map(|(_, cell)| self.regret[cell])
     }
 
-    /// The expected value `Q` of receiving the eligible resource at step
-    /// `t < tau`, or `None` when nothing is eligible.
+    /// The expected value `Q` of receiving the first eligible resource at
+    /// step `t < tau`, or `None` when nothing is eligible.
     pub fn q(&self, t: u32, health: Health, state: ResourceState) -> Option<f64> {
-        if t >= self.horizon {
-            return None;
-        }
-        let v = self.q[self.idx(t, health, state)];
-        (!v.is_nan()).then_some(v)
+        self.cells(t, health, state)
+            .next()
+            .map(|(_, cell)| self.q[cell])
     }
 
-    /// The agent's bid amount at step `t`: `None` (resign) unless a resource
-    /// is eligible and the regret is positive; otherwise the regret or `Q`.
+    /// The agent's bid amount at step `t` on its first eligible resource:
+    /// `None` (resign) unless one is eligible and its regret is positive;
+    /// otherwise the regret or `Q`.
     pub fn bid(&self, kind: BidKind, t: u32, health: Health, state: ResourceState) -> Option<f64> {
-        let regret = self.regret(t, health, state)?;
-        if regret <= 0.0 {
-            return None;
-        }
-        match kind {
-            BidKind::Regret => Some(regret),
-            BidKind::Value => self.q(t, health, state),
-        }
+        self.bids(kind, t, health, state).next().map(|(_, a)| a)
+    }
+
+    /// Every bid the agent makes at step `t`: `(resource, amount)` for each
+    /// eligible resource whose regret is positive, by pathway position; the
+    /// amount is the regret or `Q`.
+    pub fn bids(
+        &self,
+        kind: BidKind,
+        t: u32,
+        health: Health,
+        state: ResourceState,
+    ) -> impl Iterator<Item = (ResourceId, f64)> + '_ {
+        self.cells(t, health, state)
+            .filter(|&(_, cell)| self.regret[cell] > 0.0)
+            .map(move |(r, cell)| {
+                let amount = match kind {
+                    BidKind::Regret => self.regret[cell],
+                    BidKind::Value => self.q[cell],
+                };
+                (r, amount)
+            })
     }
 }
 
@@ -216,18 +342,15 @@ mod tests {
                 ],
             },
             obtention: ObtentionModel { p: [[p, p]; 3] },
+            after: Vec::new(),
+            durations: Vec::new(),
+            copies: Vec::new(),
         }
     }
 
-    const NEED: ResourceState = ResourceState {
-        had: 0,
-        have: false,
-    };
-    const HAVE: ResourceState = ResourceState { had: 0, have: true };
-    const HAD: ResourceState = ResourceState {
-        had: 1,
-        have: false,
-    };
+    const NEED: ResourceState = ResourceState::chain(0, false);
+    const HAVE: ResourceState = ResourceState::chain(0, true);
+    const HAD: ResourceState = ResourceState::chain(1, false);
 
     /// K = 1, tau = 2, worked by hand.
     ///
@@ -311,6 +434,9 @@ mod tests {
                     pathway: (0..k).collect(),
                     health: HealthModel { weights },
                     obtention: ObtentionModel { p },
+                    after: Vec::new(),
+                    durations: Vec::new(),
+                    copies: Vec::new(),
                 };
                 (model, tau)
             })
@@ -333,6 +459,120 @@ mod tests {
                 row[h2.index()] * (REWARD[h.index()][h2.index()] + policy.earnings(t + 1, h2, n))
             })
             .sum()
+    }
+
+    /// SPEC's chain written as a general partial order (every position
+    /// after the one before) takes the general path through the solver:
+    /// the values and bids must be the chain path's to the bit.
+    #[test]
+    fn the_general_solver_is_specs_on_a_chain() {
+        use proptest::strategy::{Strategy, ValueTree};
+        let mut runner = proptest::test_runner::TestRunner::deterministic();
+        for _ in 0..20 {
+            let (model, tau) = random_model().new_tree(&mut runner).unwrap().current();
+            let mut general = model.clone();
+            general.after = (0..model.k())
+                .map(|j| if j == 0 { 0 } else { 1 << (j - 1) })
+                .collect();
+            assert!(!general.shape().is_spec());
+            let (a, b) = (Policy::solve(&model, tau), Policy::solve(&general, tau));
+            assert_eq!(b.space().len(), ResourceState::count(model.k()));
+            for t in 0..=tau {
+                for h in Health::ALL {
+                    for s in ResourceState::all(model.k()) {
+                        assert_eq!(a.value(t, h, s).to_bits(), b.value(t, h, s).to_bits());
+                        for kind in [BidKind::Regret, BidKind::Value] {
+                            let x: Vec<_> = a.bids(kind, t, h, s).collect();
+                            let y: Vec<_> = b.bids(kind, t, h, s).collect();
+                            assert_eq!(x, y, "t={t} {h:?} {s:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Two unordered positions, one copy each, then two copies of the
+    /// first: `V` is `E_resign` plus the chance-weighted regrets in the
+    /// iterative auction's order, and a second copy raises the belief to
+    /// `1 - (1 - p)^2`.
+    #[test]
+    fn several_eligible_resources_are_valued_as_the_auction_plays_them() {
+        let mut model = tiny(0.4);
+        model.pathway = vec![3, 1];
+        model.after = vec![0, 0];
+        for copies in [vec![], vec![2, 1]] {
+            model.copies = copies.clone();
+            let tau = 4;
+            let policy = Policy::solve(&model, tau);
+            let s = ResourceState::START;
+            for t in 0..tau - 1 {
+                for h in Health::ALL {
+                    let bids: Vec<_> = policy.bids(BidKind::Regret, t, h, s).collect();
+                    let regret = |r| bids.iter().find(|&&(x, _)| x == r).map_or(0.0, |&(_, a)| a);
+                    let p = |r| {
+                        let j = model.position_of(r).unwrap();
+                        with_copies(0.4, model.copies(j))
+                    };
+                    let mut ranked: Vec<_> = bids.clone();
+                    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+                    let mut lost = 1.0;
+                    let mut gain = 0.0;
+                    for &(r, _) in &ranked {
+                        gain += lost * p(r) * regret(r);
+                        lost *= 1.0 - p(r);
+                    }
+                    let n = s.advance_in(model.shape(), None);
+                    let row = model.health.row(h, s.category(2));
+                    let resign: f64 = Health::ALL
+                        .iter()
+                        .map(|&h2| {
+                            row[h2.index()]
+                                * (REWARD[h.index()][h2.index()] + policy.earnings(t + 1, h2, n))
+                        })
+                        .sum();
+                    let v = policy.value(t, h, s);
+                    assert!(
+                        (v - (resign + gain)).abs() < 1e-9,
+                        "t={t} {h:?}: {v} vs {}",
+                        resign + gain
+                    );
+                    assert!(bids.len() <= 2);
+                }
+            }
+            // Both are eligible at the start, early enough to matter.
+            assert_eq!(
+                policy
+                    .bids(BidKind::Regret, 0, Health::Sick, ResourceState::START)
+                    .count(),
+                2
+            );
+        }
+        assert_eq!(with_copies(0.4, 1).to_bits(), 0.4f64.to_bits());
+        assert!((with_copies(0.4, 2) - 0.64).abs() < 1e-12);
+    }
+
+    /// A use of three steps: while it lasts the patient has nothing to bid
+    /// for, and its value there is the value of waiting.
+    #[test]
+    fn a_busy_patient_bids_for_nothing() {
+        let mut model = tiny(0.5);
+        model.pathway = vec![0, 1];
+        model.durations = vec![3, 1];
+        model.after = vec![0, 0b1];
+        let policy = Policy::solve(&model, 8);
+        let s = ResourceState::START.advance_in(model.shape(), Some(0));
+        assert!(s.busy());
+        assert_eq!(policy.bids(BidKind::Regret, 1, Health::Sick, s).count(), 0);
+        assert_eq!(policy.regret(1, Health::Sick, s), None);
+        let last = s
+            .advance_in(model.shape(), None)
+            .advance_in(model.shape(), None);
+        assert!(!last.busy());
+        assert!(
+            policy.regret(3, Health::Sick, last).is_some(),
+            "the next use can be granted on the last step of this one"
+        );
     }
 
     proptest::proptest! {

@@ -8,12 +8,15 @@ use protocol::{Bid, Grant, PatientId, ResourceId};
 /// The state of one step's iterative auction between rounds.
 #[derive(Clone, Debug)]
 pub struct IterativeAuction {
-    free: Vec<bool>,
+    /// Per resource, the copies nobody has won yet.
+    left: Vec<u32>,
     assigned: Vec<bool>,
     grants: Vec<Grant>,
     rounds: u32,
     /// Per resource, this round's best `(amount, patient)`.
     best: Vec<Option<(f64, PatientId)>>,
+    /// A round's bids on resources with several copies left, best first.
+    ranked: Vec<Bid>,
 }
 
 impl IterativeAuction {
@@ -21,18 +24,31 @@ impl IterativeAuction {
     /// unassigned patients (ids `0..n_patients`).
     pub fn new(n_patients: usize, n_resources: usize) -> IterativeAuction {
         IterativeAuction {
-            free: vec![true; n_resources],
+            left: vec![1; n_resources],
             assigned: vec![false; n_patients],
             grants: Vec::new(),
             rounds: 0,
             best: vec![None; n_resources],
+            ranked: Vec::new(),
         }
     }
 
     /// Starts a new step with the same sizes, keeping the buffers.
     pub fn reset(&mut self, n_patients: usize, n_resources: usize) {
-        self.free.clear();
-        self.free.resize(n_resources, true);
+        self.left.clear();
+        self.left.resize(n_resources, 1);
+        self.reset_rest(n_patients, n_resources);
+    }
+
+    /// Starts a new step where resource `r` has `copies[r]` free copies
+    /// (docs/model.md "Mechanisms with copies").
+    pub fn reset_with(&mut self, n_patients: usize, copies: &[u32]) {
+        self.left.clear();
+        self.left.extend_from_slice(copies);
+        self.reset_rest(n_patients, copies.len());
+    }
+
+    fn reset_rest(&mut self, n_patients: usize, n_resources: usize) {
         self.assigned.clear();
         self.assigned.resize(n_patients, false);
         self.grants.clear();
@@ -41,8 +57,9 @@ impl IterativeAuction {
         self.best.resize(n_resources, None);
     }
 
+    /// Whether a copy of `resource` is still free.
     pub fn is_free(&self, resource: ResourceId) -> bool {
-        self.free.get(resource as usize).copied().unwrap_or(false)
+        self.left.get(resource as usize).is_some_and(|&c| c > 0)
     }
 
     pub fn is_assigned(&self, patient: PatientId) -> bool {
@@ -54,10 +71,10 @@ impl IterativeAuction {
 
     /// The resources nobody has won yet, in id order.
     pub fn free_resources(&self) -> impl Iterator<Item = ResourceId> + '_ {
-        self.free
+        self.left
             .iter()
             .enumerate()
-            .filter(|(_, &f)| f)
+            .filter(|(_, &c)| c > 0)
             .map(|(r, _)| r as ResourceId)
     }
 
@@ -72,7 +89,8 @@ impl IterativeAuction {
     }
 
     /// Resolves one round: each free resource goes to its highest bidder
-    /// among unassigned patients, ties to the smaller patient id. A round's
+    /// among unassigned patients, ties to the smaller patient id; a
+    /// resource with `f` copies left goes to its `f` highest. A round's
     /// bids should hold at most one bid per patient; a bid from an assigned
     /// patient, on a taken or unknown resource, or a second win of the same
     /// patient in this round is ignored. Returns the number of new grants.
@@ -81,11 +99,16 @@ impl IterativeAuction {
         for slot in self.best.iter_mut() {
             *slot = None;
         }
+        self.ranked.clear();
         for bid in round_bids {
-            if self.is_assigned(bid.patient)
+            if (bid.patient as usize) >= self.assigned.len()
+                || self.is_assigned(bid.patient)
                 || !self.is_free(bid.resource)
-                || (bid.patient as usize) >= self.assigned.len()
             {
+                continue;
+            }
+            if self.left[bid.resource as usize] > 1 {
+                self.ranked.push(*bid);
                 continue;
             }
             let slot = &mut self.best[bid.resource as usize];
@@ -99,14 +122,44 @@ impl IterativeAuction {
                 *slot = Some((bid.amount, bid.patient));
             }
         }
+        // Several copies: by resource, then the highest amounts (equal
+        // ones: the earlier arrival), each resource's first `left` win.
+        self.ranked.sort_by(|a, b| {
+            a.resource
+                .cmp(&b.resource)
+                .then(
+                    b.amount
+                        .partial_cmp(&a.amount)
+                        .unwrap_or(std::cmp::Ordering::Equal),
+                )
+                .then(a.patient.cmp(&b.patient))
+        });
         let before = self.grants.len();
+        let mut next = 0;
         for resource in 0..self.best.len() {
             if let Some((_, patient)) = self.best[resource] {
                 if self.assigned[patient as usize] {
                     continue;
                 }
                 self.assigned[patient as usize] = true;
-                self.free[resource] = false;
+                self.left[resource] -= 1;
+                self.grants.push(Grant {
+                    patient,
+                    resource: resource as ResourceId,
+                });
+                continue;
+            }
+            while next < self.ranked.len() && (self.ranked[next].resource as usize) < resource {
+                next += 1;
+            }
+            while next < self.ranked.len() && self.ranked[next].resource as usize == resource {
+                let patient = self.ranked[next].patient;
+                next += 1;
+                if self.left[resource] == 0 || self.assigned[patient as usize] {
+                    continue;
+                }
+                self.assigned[patient as usize] = true;
+                self.left[resource] -= 1;
                 self.grants.push(Grant {
                     patient,
                     resource: resource as ResourceId,

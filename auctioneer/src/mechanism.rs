@@ -121,6 +121,8 @@ pub struct Allocator {
     auction: Option<IterativeAuction>,
     assigned: Vec<bool>,
     grants: Vec<Grant>,
+    /// This step's free copies per resource.
+    copies: Vec<u32>,
 }
 
 impl Allocator {
@@ -142,14 +144,41 @@ impl Allocator {
         bids: &[Bid],
         attributes: &[PublicAttributes],
     ) -> Result<&[Grant], MechanismError> {
+        self.copies.clear();
+        self.copies.resize(n_resources, 1);
+        self.run(mechanism, n_patients, bids, attributes)
+    }
+
+    /// [`Allocator::allocate`] where resource `r` has `copies[r]` free
+    /// copies this step (docs/model.md "Mechanisms with copies"): it is
+    /// granted at most that many times, and never when it has none.
+    pub fn allocate_with(
+        &mut self,
+        mechanism: Mechanism,
+        n_patients: usize,
+        copies: &[u32],
+        bids: &[Bid],
+        attributes: &[PublicAttributes],
+    ) -> Result<&[Grant], MechanismError> {
+        self.copies.clear();
+        self.copies.extend_from_slice(copies);
+        self.run(mechanism, n_patients, bids, attributes)
+    }
+
+    fn run(
+        &mut self,
+        mechanism: Mechanism,
+        n_patients: usize,
+        bids: &[Bid],
+        attributes: &[PublicAttributes],
+    ) -> Result<&[Grant], MechanismError> {
+        let n_resources = self.copies.len();
         self.check(mechanism, n_patients, n_resources, bids, attributes)?;
         self.grants.clear();
         match mechanism {
-            Mechanism::RegretIterative | Mechanism::ValueIterative => {
-                self.iterative(n_patients, n_resources)
-            }
+            Mechanism::RegretIterative | Mechanism::ValueIterative => self.iterative(n_patients),
             Mechanism::RegretSingle => self.single(),
-            Mechanism::RegretMatching => self.matching(n_patients, n_resources),
+            Mechanism::RegretMatching => self.matching(n_patients),
             Mechanism::Fcfs => self.by_priority(n_patients, |a, b| {
                 let (pa, pb) = (
                     &attributes[a.patient as usize],
@@ -229,11 +258,11 @@ impl Allocator {
         Ok(())
     }
 
-    fn iterative(&mut self, n_patients: usize, n_resources: usize) {
+    fn iterative(&mut self, n_patients: usize) {
         let auction = self
             .auction
-            .get_or_insert_with(|| IterativeAuction::new(n_patients, n_resources));
-        auction.reset(n_patients, n_resources);
+            .get_or_insert_with(|| IterativeAuction::new(n_patients, self.copies.len()));
+        auction.reset_with(n_patients, &self.copies);
         loop {
             self.round.clear();
             for group in self.sorted.chunk_by(|a, b| a.patient == b.patient) {
@@ -257,6 +286,9 @@ impl Allocator {
         // earliest arrival's lowest resource.
         let mut best: Option<Bid> = None;
         for bid in &self.sorted {
+            if self.copies[bid.resource as usize] == 0 {
+                continue;
+            }
             if best.is_none_or(|b| bid.amount > b.amount) {
                 best = Some(*bid);
             }
@@ -274,10 +306,23 @@ impl Allocator {
     /// equal total, ties go to the earlier arrival: a grant moves to an
     /// earlier patient who bid the same amount on it and holds nothing, until
     /// no such move remains.
-    fn matching(&mut self, n_patients: usize, n_resources: usize) {
-        if !self.sorted.iter().any(|b| b.amount > 0.0) {
+    fn matching(&mut self, n_patients: usize) {
+        let copies = &self.copies;
+        if !self
+            .sorted
+            .iter()
+            .any(|b| b.amount > 0.0 && copies[b.resource as usize] > 0)
+        {
             return;
         }
+        // One column per free copy: `columns[c]` is its resource (with one
+        // copy of everything, column `r` is resource `r`).
+        let columns: Vec<usize> = copies
+            .iter()
+            .enumerate()
+            .flat_map(|(r, &c)| std::iter::repeat_n(r, c as usize))
+            .collect();
+        let n_columns = columns.len();
         // Only rows of patients with a positive bid enter the solver.
         self.assigned.clear();
         self.assigned.resize(n_patients, false);
@@ -288,33 +333,39 @@ impl Allocator {
             .map(|b| b.patient)
             .collect();
         rows.dedup();
-        let mut weight = vec![0.0; rows.len() * n_resources];
+        let mut amounts = vec![0.0; self.copies.len()];
+        let mut weight = vec![0.0; rows.len() * n_columns];
         for (i, &p) in rows.iter().enumerate() {
+            amounts.fill(0.0);
             for b in self
                 .sorted
                 .iter()
                 .filter(|b| b.patient == p && b.amount > 0.0)
             {
-                weight[i * n_resources + b.resource as usize] = b.amount;
+                amounts[b.resource as usize] = b.amount;
+            }
+            for (c, &r) in columns.iter().enumerate() {
+                weight[i * n_columns + c] = amounts[r];
             }
         }
         // All weights are finite and non-negative, which is all `lsap`
         // refuses otherwise; an error here would be a bug, and falls back to
         // granting nothing rather than panicking.
-        let Ok((row_idx, col_idx)) = lsap::solve(rows.len(), n_resources, &weight, true) else {
+        let Ok((row_idx, col_idx)) = lsap::solve(rows.len(), n_columns, &weight, true) else {
             return;
         };
-        let mut holder: Vec<Option<(PatientId, f64)>> = vec![None; n_resources];
-        for (&i, &r) in row_idx.iter().zip(&col_idx) {
-            let amount = weight[i * n_resources + r];
+        let mut holder: Vec<Option<(PatientId, f64)>> = vec![None; n_columns];
+        for (&i, &c) in row_idx.iter().zip(&col_idx) {
+            let amount = weight[i * n_columns + c];
             if amount > 0.0 {
-                holder[r] = Some((rows[i], amount));
+                holder[c] = Some((rows[i], amount));
                 self.assigned[rows[i] as usize] = true;
             }
         }
         loop {
             let mut moved = false;
-            for (r, slot) in holder.iter_mut().enumerate() {
+            for (c, slot) in holder.iter_mut().enumerate() {
+                let r = columns[c];
                 let Some((p, amount)) = *slot else { continue };
                 let earlier = self.sorted.iter().find(|b| {
                     b.resource as usize == r
@@ -333,30 +384,38 @@ impl Allocator {
                 break;
             }
         }
-        for (r, slot) in holder.iter().enumerate() {
+        for (c, slot) in holder.iter().enumerate() {
             if let Some((patient, _)) = slot {
                 self.grants.push(Grant {
                     patient: *patient,
-                    resource: r as ResourceId,
+                    resource: columns[c] as ResourceId,
                 });
             }
         }
     }
 
-    /// Each resource in id order goes to the first patient, by `priority`,
-    /// among those who declared it and hold nothing yet.
+    /// Each resource in id order goes to the first patient (with several
+    /// free copies, the first that many), by `priority`, among those who
+    /// declared it and hold nothing yet.
     fn by_priority(&mut self, n_patients: usize, priority: impl Fn(&Bid, &Bid) -> Ordering) {
         self.sorted
             .sort_unstable_by(|a, b| a.resource.cmp(&b.resource).then_with(|| priority(a, b)));
         self.assigned.clear();
         self.assigned.resize(n_patients, false);
         for group in self.sorted.chunk_by(|a, b| a.resource == b.resource) {
-            if let Some(bid) = group.iter().find(|b| !self.assigned[b.patient as usize]) {
-                self.assigned[bid.patient as usize] = true;
-                self.grants.push(Grant {
-                    patient: bid.patient,
-                    resource: bid.resource,
-                });
+            let mut left = self.copies[group[0].resource as usize];
+            for bid in group {
+                if left == 0 {
+                    break;
+                }
+                if !self.assigned[bid.patient as usize] {
+                    self.assigned[bid.patient as usize] = true;
+                    left -= 1;
+                    self.grants.push(Grant {
+                        patient: bid.patient,
+                        resource: bid.resource,
+                    });
+                }
             }
         }
     }
@@ -552,6 +611,70 @@ mod tests {
         );
     }
 
+    /// Hand-worked steps with copies and with several bids per patient:
+    /// the second round of the iterative auction, and copies counted by
+    /// every mechanism.
+    #[test]
+    fn copies_and_second_rounds_by_hand() {
+        let b = |patient, resource, amount| Bid {
+            patient,
+            resource,
+            amount,
+        };
+        // Patient 0 prefers r0 (5) to r1 (3); patient 1 bids 6 on r0;
+        // patient 2 bids 4 on r0.
+        let bids = [b(0, 0, 5.0), b(0, 1, 3.0), b(1, 0, 6.0), b(2, 0, 4.0)];
+        let g = |patient, resource| Grant { patient, resource };
+        // (mechanism, copies, grants)
+        let cases: Vec<(Mechanism, Vec<u32>, Vec<Grant>)> = vec![
+            // One copy: 1 wins r0; 0 loses and wins r1 in the second round.
+            (
+                Mechanism::RegretIterative,
+                vec![1, 1],
+                vec![g(0, 1), g(1, 0)],
+            ),
+            // Two copies of r0: the two highest, 1 and 0.
+            (
+                Mechanism::RegretIterative,
+                vec![2, 1],
+                vec![g(0, 0), g(1, 0)],
+            ),
+            // Three: everybody on r0.
+            (
+                Mechanism::RegretIterative,
+                vec![3, 1],
+                vec![g(0, 0), g(1, 0), g(2, 0)],
+            ),
+            // r0 full: 0 takes r1, nobody else gets anything.
+            (Mechanism::RegretIterative, vec![0, 1], vec![g(0, 1)]),
+            (Mechanism::RegretSingle, vec![2, 1], vec![g(1, 0)]),
+            (Mechanism::RegretSingle, vec![0, 1], vec![g(0, 1)]),
+            // The matching: 1 on r0 and 0 on r1 (9) beats 0 and 1 on r0
+            // only with one copy; with two, 1 and 0 on r0 plus nobody on r1
+            // is 11 against 6 + 3 + 4 = 13 for 1, 2 on r0 and 0 on r1.
+            (
+                Mechanism::RegretMatching,
+                vec![1, 1],
+                vec![g(0, 1), g(1, 0)],
+            ),
+            (
+                Mechanism::RegretMatching,
+                vec![2, 1],
+                vec![g(0, 1), g(1, 0), g(2, 0)],
+            ),
+            // fcfs: r0's two copies to 0 and 1, r1 to nobody left.
+            (Mechanism::Fcfs, vec![2, 1], vec![g(0, 0), g(1, 0)]),
+            (Mechanism::Fcfs, vec![1, 1], vec![g(0, 0)]),
+        ];
+        let mut a = Allocator::new();
+        for (mech, copies, want) in cases {
+            let got = a
+                .allocate_with(mech, 3, &copies, &bids, &sick(3))
+                .expect("valid");
+            assert_eq!(got, &want[..], "{mech} with copies {copies:?}");
+        }
+    }
+
     /// Random step inputs: up to 8 patients, up to 6 resources, each
     /// patient bidding on a random subset with small integer amounts (so that
     /// ties are frequent), with random health and criticality.
@@ -710,6 +833,52 @@ mod tests {
             let iterative = a.allocate(Mechanism::RegretIterative, n, m, &one_each, &attrs).expect("valid").to_vec();
             let matched = a.allocate(Mechanism::RegretMatching, n, m, &one_each, &attrs).expect("valid").to_vec();
             prop_assert_eq!(matched, iterative);
+        }
+
+        /// With copies: a resource at most its free copies' times (never
+        /// with none), a patient at most once, only what it bid on; the
+        /// iterative auction leaves no bidder out of a resource that kept a
+        /// copy; the matching is never below the iterative auction.
+        #[test]
+        fn every_allocation_with_copies_is_feasible(
+            (n, m, bids, attrs) in step_input(),
+            copies in proptest::collection::vec(0u32..4, 6),
+        ) {
+            let copies = &copies[..m];
+            let mut a = Allocator::new();
+            for mech in Mechanism::ALL {
+                let grants = a.allocate_with(mech, n, copies, &bids, &attrs).expect("valid").to_vec();
+                let mut patients: Vec<_> = grants.iter().map(|g| g.patient).collect();
+                patients.sort_unstable();
+                patients.dedup();
+                prop_assert_eq!(patients.len(), grants.len(), "{} gave a patient two resources", mech);
+                for (r, &c) in copies.iter().enumerate() {
+                    let used = grants.iter().filter(|g| g.resource as usize == r).count();
+                    prop_assert!(used <= c as usize, "{} granted resource {} {} times with {} copies", mech, r, used, c);
+                }
+                for g in &grants {
+                    prop_assert!(bids.iter().any(|b| b.patient == g.patient && b.resource == g.resource));
+                }
+                if mech == Mechanism::RegretIterative {
+                    for b in &bids {
+                        let holds = grants.iter().any(|g| g.patient == b.patient);
+                        let used = grants.iter().filter(|g| g.resource == b.resource).count();
+                        prop_assert!(holds || used == copies[b.resource as usize] as usize,
+                            "patient {} holds nothing though resource {} kept a copy", b.patient, b.resource);
+                    }
+                }
+            }
+            let positive: Vec<Bid> = bids.iter().map(|b| Bid { amount: b.amount + 1.0, ..*b }).collect();
+            let iterative = a.allocate_with(Mechanism::RegretIterative, n, copies, &positive, &attrs).expect("valid").to_vec();
+            let matched = a.allocate_with(Mechanism::RegretMatching, n, copies, &positive, &attrs).expect("valid").to_vec();
+            prop_assert!(total(&positive, &matched) >= total(&positive, &iterative) - 1e-9);
+            // One copy of everything is `allocate`.
+            let ones = vec![1; m];
+            for mech in Mechanism::ALL {
+                let with = a.allocate_with(mech, n, &ones, &bids, &attrs).expect("valid").to_vec();
+                let plain = a.allocate(mech, n, m, &bids, &attrs).expect("valid").to_vec();
+                prop_assert_eq!(with, plain);
+            }
         }
     }
 }

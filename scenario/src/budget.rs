@@ -4,7 +4,8 @@
 //! the machine down) hours later.
 //!
 //! A run's memory is its solved policies: each patient's [`Policy`] holds
-//! `3 (2K + 1)` states of `V`, regret and `Q` per step ([`Policy::bytes`]);
+//! `3 (2K + 1)` states of `V` per step, and the regret and `Q` of the
+//! `3 (2K - 1)` with a resource to bid on ([`Policy::bytes`]);
 //! everything else of a population is small. A whole experiment holds one
 //! population per draw under way, at most one per worker thread. A trial
 //! that records its trace (`simulate`) adds one record per patient and step.
@@ -235,12 +236,14 @@ mod tests {
     #[test]
     fn a_policy_is_three_tables_of_every_state_and_step() {
         // K = 4: 9 resource states, 27 states; horizon 100: V has 101
-        // layers, the regret and Q 100 each.
-        assert_eq!(Policy::bytes(4, 100), 8 * 27 * 301);
+        // layers; the regret and Q 100 each, over the 7 states with an
+        // eligible resource (21 with health).
+        assert_eq!(Policy::bytes(4, 100), 8 * (27 * 101 + 2 * 21 * 100));
         let point = SweepPoint::new(3000, 4, 4, 4, 30_000);
-        // The example: about 58 GB of policy tables.
+        // The example: about 50 GB of policy tables (58 GB before
+        // the regret and Q tables kept only the states with a bid).
         let gb = population_bytes(point) as f64 / 1e9;
-        assert!((58.0..59.0).contains(&gb), "{gb}");
+        assert!((49.0..51.0).contains(&gb), "{gb}");
     }
 
     fn load(text: &str) -> Scenario {
@@ -270,7 +273,7 @@ mod tests {
             .to_string();
         for needed in [
             "o.toml: fields `patients` = 5, `pathway_length` = 4",
-            "needs about 242.8 MiB of memory",
+            "needs about 242.7 MiB of memory",
             "N = 5, K = 4: two steps of 14348907 joint states",
             "more than the 100.0 MiB of the test's limit",
         ] {

@@ -71,6 +71,119 @@ pub struct Scenario {
     /// The patients' obtention belief modes swept (`beliefs`; `["paper"]`
     /// when absent).
     pub beliefs: Vec<BeliefMode>,
+    /// The ward beyond the paper (`[ward]`, `[arrivals]`; docs/model.md
+    /// "Wards beyond the paper"): SPEC's when both tables are absent.
+    pub ward: Ward,
+}
+
+/// A value per resource: one for all, or a list with one per resource.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PerResource {
+    All(u32),
+    List(Vec<u32>),
+}
+
+impl PerResource {
+    /// The value of resource `r`.
+    pub fn at(&self, r: usize) -> u32 {
+        match self {
+            PerResource::All(v) => *v,
+            PerResource::List(list) => list.get(r).copied().unwrap_or(1),
+        }
+    }
+
+    /// The values of `m` resources.
+    pub fn of(&self, m: u32) -> Vec<u32> {
+        (0..m as usize).map(|r| self.at(r)).collect()
+    }
+
+    fn is_one(&self) -> bool {
+        match self {
+            PerResource::All(v) => *v == 1,
+            PerResource::List(list) => list.iter().all(|&v| v == 1),
+        }
+    }
+
+    /// The largest value.
+    pub fn max(&self) -> u32 {
+        match self {
+            PerResource::All(v) => *v,
+            PerResource::List(list) => list.iter().copied().max().unwrap_or(1),
+        }
+    }
+}
+
+/// When patients arrive (`[arrivals]`).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub enum Arrivals {
+    /// Everybody at step 0 (SPEC).
+    #[default]
+    Together,
+    /// Patient `i` at `steps[i]` (nondecreasing).
+    Fixed(Vec<u32>),
+    /// The first `N` arrivals of a Poisson process of this rate per step.
+    Poisson(f64),
+}
+
+/// The ward's resources and patients beyond SPEC's: copies and durations of
+/// resources, partial-order pathways, arrivals over time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ward {
+    pub copies: PerResource,
+    pub durations: PerResource,
+    /// Resource labels (`r0`, `r1`, ... when empty).
+    pub names: Vec<String>,
+    /// The chance that an earlier pathway position must precede a later
+    /// one; 1 is SPEC's chain.
+    pub precedence: f64,
+    pub arrivals: Arrivals,
+}
+
+impl Default for Ward {
+    fn default() -> Ward {
+        Ward {
+            copies: PerResource::All(1),
+            durations: PerResource::All(1),
+            names: Vec::new(),
+            precedence: 1.0,
+            arrivals: Arrivals::Together,
+        }
+    }
+}
+
+/// The upper bound on one patient's resource states that a scenario may
+/// reach ([`agent::model::Space::bound`]).
+pub const MAX_PATIENT_STATES: u128 = 4_000_000;
+
+impl Ward {
+    /// True for SPEC's ward: one copy and one step per resource, chains,
+    /// everybody at step 0. Labels change nothing.
+    pub fn is_spec(&self) -> bool {
+        self.copies.is_one()
+            && self.durations.is_one()
+            && self.precedence >= 1.0
+            && self.arrivals == Arrivals::Together
+    }
+
+    /// The table a feature comes from, for the refusals of what does not
+    /// run it yet: `[arrivals]` or `[ward]`.
+    pub fn feature(&self) -> Option<&'static str> {
+        if self.arrivals != Arrivals::Together {
+            Some("[arrivals]")
+        } else if !self.is_spec() {
+            Some("[ward]")
+        } else {
+            None
+        }
+    }
+
+    /// The label of resource `r`.
+    pub fn name(&self, r: usize) -> String {
+        self.names
+            .get(r)
+            .cloned()
+            .unwrap_or_else(|| format!("r{r}"))
+    }
 }
 
 /// One point of a scenario's sweep, with its horizon.
@@ -176,7 +289,7 @@ impl Scenario {
             field: Some(field.to_string()),
             message,
         };
-        const KNOWN: [&str; 12] = [
+        const KNOWN: [&str; 14] = [
             "name",
             "patients",
             "resources",
@@ -189,6 +302,8 @@ impl Scenario {
             "seed",
             "uct",
             "beliefs",
+            "ward",
+            "arrivals",
         ];
         for key in table.keys() {
             if !KNOWN.contains(&key.as_str()) {
@@ -259,6 +374,22 @@ impl Scenario {
                 check_patients(n).map_err(|m| err("patients", m))?;
             }
         }
+        let ward =
+            ward(&table, &resources, &patients, &pathway_length).map_err(|(f, m)| err(&f, m))?;
+        if let Some(feature) = ward.feature() {
+            if let Some(mode) = beliefs.iter().find(|&&b| b != BeliefMode::Paper) {
+                return Err(err(
+                    "beliefs",
+                    format!("\"{mode}\" is defined for the paper's ward only, and this scenario has {feature} (docs/model.md \"Where each part stands\")"),
+                ));
+            }
+            if mechanisms.contains(&Method::Uct) {
+                return Err(err(
+                    "mechanisms",
+                    format!("\"uct\" does not run a ward with {feature} yet (docs/model.md \"Where each part stands\")"),
+                ));
+            }
+        }
         if let Some(t) = uct.trials {
             if t > trials {
                 return Err(err(
@@ -280,8 +411,225 @@ impl Scenario {
             seed,
             uct,
             beliefs,
+            ward,
         })
     }
+}
+
+/// `[ward]` and `[arrivals]`, checked against the sweep: a list per
+/// resource must match every `resources`, fixed arrivals must cover every
+/// `patients`, and the patients' state spaces must fit.
+fn ward(
+    table: &toml::Table,
+    resources: &[u32],
+    patients: &[u32],
+    pathway_length: &[u32],
+) -> Result<Ward, (String, String)> {
+    let mut ward = Ward::default();
+    let field = |t: &str, k: &str| format!("{t}.{k}");
+    if let Some(v) = table.get("ward") {
+        let toml::Value::Table(t) = v else {
+            return Err((
+                "ward".into(),
+                format!("expected a table, found {}", show(v)),
+            ));
+        };
+        const KNOWN: [&str; 4] = ["copies", "durations", "names", "precedence"];
+        for key in t.keys() {
+            if !KNOWN.contains(&key.as_str()) {
+                return Err((
+                    field("ward", key),
+                    format!("unknown field (known fields: {})", KNOWN.join(", ")),
+                ));
+            }
+        }
+        let per_resource = |key: &str| -> Result<Option<PerResource>, (String, String)> {
+            let Some(v) = t.get(key) else { return Ok(None) };
+            let f = field("ward", key);
+            let value = match v {
+                toml::Value::Array(items) => PerResource::List(
+                    items
+                        .iter()
+                        .enumerate()
+                        .map(|(i, item)| {
+                            positive(item).map_err(|m| (f.clone(), format!("entry {i}: {m}")))
+                        })
+                        .collect::<Result<_, _>>()?,
+                ),
+                v => PerResource::All(positive(v).map_err(|m| (f.clone(), m))?),
+            };
+            if let PerResource::List(list) = &value {
+                if let Some(&m) = resources.iter().find(|&&m| m as usize != list.len()) {
+                    return Err((
+                        f,
+                        format!("{} entries, but resources = {m}: one per resource, or one value for all", list.len()),
+                    ));
+                }
+            }
+            Ok(Some(value))
+        };
+        if let Some(c) = per_resource("copies")? {
+            ward.copies = c;
+        }
+        if let Some(d) = per_resource("durations")? {
+            if d.max() > u32::from(u16::MAX) {
+                return Err((
+                    field("ward", "durations"),
+                    format!("{} steps is more than the most, {}", d.max(), u16::MAX),
+                ));
+            }
+            ward.durations = d;
+        }
+        if let Some(v) = t.get("names") {
+            let f = field("ward", "names");
+            let toml::Value::Array(items) = v else {
+                return Err((f, format!("expected a list of strings, found {}", show(v))));
+            };
+            let names = items
+                .iter()
+                .enumerate()
+                .map(|(i, item)| match item {
+                    toml::Value::String(s) if !s.trim().is_empty() => Ok(s.clone()),
+                    v => Err((
+                        f.clone(),
+                        format!("entry {i}: expected a non-empty string, found {}", show(v)),
+                    )),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            if let Some(&m) = resources.iter().find(|&&m| m as usize != names.len()) {
+                return Err((f, format!("{} names, but resources = {m}", names.len())));
+            }
+            if let Some(dup) = names
+                .iter()
+                .enumerate()
+                .find_map(|(i, n)| names[..i].contains(n).then_some(n))
+            {
+                return Err((f, format!("\"{dup}\" is listed twice")));
+            }
+            ward.names = names;
+        }
+        if let Some(v) = t.get("precedence") {
+            let f = field("ward", "precedence");
+            let q = match v {
+                toml::Value::Float(x) => *x,
+                toml::Value::Integer(i) => *i as f64,
+                v => {
+                    return Err((
+                        f,
+                        format!("expected a probability in [0, 1], found {}", show(v)),
+                    ))
+                }
+            };
+            if !(0.0..=1.0).contains(&q) {
+                return Err((f, format!("expected a probability in [0, 1], found {q}")));
+            }
+            ward.precedence = q;
+        }
+    }
+    if let Some(v) = table.get("arrivals") {
+        let toml::Value::Table(t) = v else {
+            return Err((
+                "arrivals".into(),
+                format!("expected a table, found {}", show(v)),
+            ));
+        };
+        const KNOWN: [&str; 2] = ["steps", "rate"];
+        for key in t.keys() {
+            if !KNOWN.contains(&key.as_str()) {
+                return Err((
+                    field("arrivals", key),
+                    format!("unknown field (known fields: {})", KNOWN.join(", ")),
+                ));
+            }
+        }
+        ward.arrivals = match (t.get("steps"), t.get("rate")) {
+            (Some(_), Some(_)) => {
+                return Err((
+                    "arrivals".into(),
+                    "give either steps or rate, not both".into(),
+                ))
+            }
+            (None, None) => {
+                return Err((
+                    "arrivals".into(),
+                    "expected steps = [..] or rate = R".into(),
+                ))
+            }
+            (Some(v), None) => {
+                let f = field("arrivals", "steps");
+                let toml::Value::Array(items) = v else {
+                    return Err((f, format!("expected a list of steps, found {}", show(v))));
+                };
+                let steps = items
+                    .iter()
+                    .enumerate()
+                    .map(|(i, item)| match item {
+                        toml::Value::Integer(x) if *x >= 0 && *x <= i64::from(u32::MAX) => {
+                            Ok(*x as u32)
+                        }
+                        v => Err((
+                            f.clone(),
+                            format!(
+                                "entry {i}: expected a step (an integer >= 0), found {}",
+                                show(v)
+                            ),
+                        )),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                if let Some(i) = (1..steps.len()).find(|&i| steps[i] < steps[i - 1]) {
+                    return Err((
+                        f,
+                        format!("entry {i} ({}) is before entry {} ({}): a patient's index is its arrival order, so steps must not decrease", steps[i], i - 1, steps[i - 1]),
+                    ));
+                }
+                if let Some(&n) = patients.iter().find(|&&n| n as usize > steps.len()) {
+                    return Err((
+                        f,
+                        format!(
+                            "{} steps, but patients = {n}: one step per patient",
+                            steps.len()
+                        ),
+                    ));
+                }
+                Arrivals::Fixed(steps)
+            }
+            (None, Some(v)) => {
+                let f = field("arrivals", "rate");
+                let rate = match v {
+                    toml::Value::Float(x) => *x,
+                    toml::Value::Integer(i) => *i as f64,
+                    v => {
+                        return Err((
+                            f,
+                            format!(
+                                "expected a positive number of patients per step, found {}",
+                                show(v)
+                            ),
+                        ))
+                    }
+                };
+                if !(rate.is_finite() && rate > 0.0) {
+                    return Err((
+                        f,
+                        format!("expected a positive number of patients per step, found {rate}"),
+                    ));
+                }
+                Arrivals::Poisson(rate)
+            }
+        };
+    }
+    if ward.precedence < 1.0 || !ward.durations.is_one() {
+        for &k in pathway_length {
+            let bound = agent::model::Space::bound(k, ward.durations.max(), false);
+            if bound > MAX_PATIENT_STATES {
+                return Err((
+                    "pathway_length".into(),
+                    format!("{k} with [ward] precedence or durations gives up to {bound} resource states per patient, more than the most, {MAX_PATIENT_STATES}"),
+                ));
+            }
+        }
+    }
+    Ok(ward)
 }
 
 /// `beliefs`: one mode's name, or a non-empty list of distinct names.
@@ -604,6 +952,154 @@ seed = 7
                 assert!(msg.contains(w), "{line}: {msg} lacks {w}");
             }
         }
+    }
+
+    #[test]
+    fn a_ward_beyond_the_papers_parses_and_defaults_to_specs() {
+        let s = parse(GOOD).expect("valid");
+        assert!(s.ward.is_spec());
+        assert_eq!(s.ward.feature(), None);
+        let s = parse(&format!(
+            "{GOOD}\n[ward]\ncopies = [2, 1, 1, 3]\ndurations = 2\nnames = [\"a\", \"b\", \"c\", \"d\"]\nprecedence = 0.5\n[arrivals]\nsteps = [0, 1, 1, 4]\n"
+        ))
+        .expect("valid");
+        assert_eq!(s.ward.copies.of(4), vec![2, 1, 1, 3]);
+        assert_eq!(s.ward.durations.of(4), vec![2; 4]);
+        assert_eq!(s.ward.name(3), "d");
+        assert_eq!(s.ward.precedence, 0.5);
+        assert_eq!(s.ward.arrivals, Arrivals::Fixed(vec![0, 1, 1, 4]));
+        assert_eq!(s.ward.feature(), Some("[arrivals]"));
+        let s = parse(&format!("{GOOD}\n[arrivals]\nrate = 0.25\n")).expect("valid");
+        assert_eq!(s.ward.arrivals, Arrivals::Poisson(0.25));
+        // Only labels: still SPEC's ward.
+        let s = parse(&format!(
+            "{GOOD}\n[ward]\nnames = [\"a\", \"b\", \"c\", \"d\"]\ncopies = 1\n"
+        ))
+        .expect("valid");
+        assert!(s.ward.is_spec());
+    }
+
+    #[test]
+    fn bad_wards_name_the_field_and_the_value() {
+        // (the tables' text, words the one-line error must hold)
+        let cases: &[(&str, &[&str])] = &[
+            (
+                "[ward]\nbeds = 3",
+                &[
+                    "`ward.beds`",
+                    "unknown field",
+                    "copies, durations, names, precedence",
+                ],
+            ),
+            (
+                "[ward]\ncopies = 0",
+                &["`ward.copies`", "positive integer", "integer 0"],
+            ),
+            (
+                "[ward]\ncopies = [1, 0, 1, 1]",
+                &["`ward.copies`", "entry 1", "integer 0"],
+            ),
+            (
+                "[ward]\ncopies = [1, 2]",
+                &["`ward.copies`", "2 entries", "resources = 4"],
+            ),
+            (
+                "[ward]\ndurations = -1",
+                &["`ward.durations`", "integer -1"],
+            ),
+            (
+                "[ward]\ndurations = 70000",
+                &["`ward.durations`", "70000 steps", "65535"],
+            ),
+            (
+                "[ward]\nnames = [\"a\", \"a\", \"b\", \"c\"]",
+                &["`ward.names`", "\"a\"", "twice"],
+            ),
+            (
+                "[ward]\nnames = [\"a\"]",
+                &["`ward.names`", "1 names", "resources = 4"],
+            ),
+            (
+                "[ward]\nprecedence = 1.5",
+                &["`ward.precedence`", "[0, 1]", "1.5"],
+            ),
+            (
+                "[ward]\nprecedence = \"some\"",
+                &["`ward.precedence`", "string"],
+            ),
+            ("ward = 3", &["`ward`", "expected a table"]),
+            (
+                "[arrivals]\nsteps = [0, 2, 1, 3]",
+                &[
+                    "`arrivals.steps`",
+                    "entry 2 (1)",
+                    "entry 1 (2)",
+                    "must not decrease",
+                ],
+            ),
+            (
+                "[arrivals]\nsteps = [0, 2]",
+                &["`arrivals.steps`", "2 steps", "patients = 3"],
+            ),
+            (
+                "[arrivals]\nsteps = [0, -2, 3]",
+                &["`arrivals.steps`", "entry 1", "integer -2"],
+            ),
+            (
+                "[arrivals]\nrate = 0",
+                &["`arrivals.rate`", "positive number", "0"],
+            ),
+            (
+                "[arrivals]\nrate = 1\nsteps = [0, 0, 0]",
+                &["`arrivals`", "not both"],
+            ),
+            ("[arrivals]\n", &["`arrivals`", "steps = [..] or rate = R"]),
+            (
+                "[arrivals]\nwhen = 3",
+                &["`arrivals.when`", "unknown field"],
+            ),
+        ];
+        for (tables, words) in cases {
+            let text = if tables.starts_with('[') {
+                format!("{GOOD}\n{tables}\n")
+            } else {
+                format!("{tables}\n{GOOD}")
+            };
+            let msg = parse(&text).expect_err(tables);
+            assert!(msg.starts_with("s.toml: "), "{msg}");
+            assert!(!msg.contains('\n'), "one line: {msg}");
+            for w in *words {
+                assert!(msg.contains(w), "{tables}: {msg} lacks {w}");
+            }
+        }
+        // What runs only on the paper's ward is refused with it.
+        let learned = parse(&format!(
+            "beliefs = \"learned\"\n{GOOD}\n[ward]\ncopies = 2\n"
+        ))
+        .expect_err("learned");
+        assert!(
+            learned.contains("`beliefs`") && learned.contains("[ward]"),
+            "{learned}"
+        );
+        let uct = parse(&format!(
+            "{}\n[arrivals]\nrate = 1\n",
+            GOOD.replace("\"fcfs\"]", "\"uct\"]")
+        ))
+        .expect_err("uct");
+        assert!(
+            uct.contains("`mechanisms`") && uct.contains("[arrivals]"),
+            "{uct}"
+        );
+        // A partial order over 20 positions has too many states.
+        let big = GOOD
+            .replace("resources = 4", "resources = 20")
+            .replace("pathway_length = 4", "pathway_length = 20");
+        let msg = parse(&format!("{big}\n[ward]\nprecedence = 0.2\n")).expect_err("too big");
+        assert!(
+            msg.contains("`pathway_length`") && msg.contains("resource states"),
+            "{msg}"
+        );
+        parse(&format!("{big}\n")).expect("the chain of 20 is small");
     }
 
     #[test]

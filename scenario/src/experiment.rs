@@ -115,10 +115,12 @@ fn run_draw(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<DrawResult, RunError> {
     let population =
-        Population::draw(scenario.seed, point, draw).map_err(|source| RunError::Prior {
-            patients: point.point.patients,
-            draw,
-            source,
+        Population::draw_in(scenario.seed, point, &scenario.ward, draw).map_err(|source| {
+            RunError::Prior {
+                patients: point.point.patients,
+                draw,
+                source,
+            }
         })?;
     let mut means = Vec::with_capacity(scenario.mechanisms.len());
     let mut seconds = Vec::with_capacity(scenario.mechanisms.len());

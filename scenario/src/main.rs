@@ -189,6 +189,18 @@ impl SizeArgs {
 
 /// An error in what the user gave (a flag, or a flag against the
 /// scenario): exit status 2.
+/// Refuses, for what does not run it yet, a scenario whose ward goes beyond
+/// the paper's (docs/model.md "Where each part stands").
+fn paper_ward_only(file: &Path, scenario: &Scenario, what: &str) -> Result<()> {
+    if let Some(feature) = scenario.ward.feature() {
+        bail!(input(format!(
+            "{}: {feature}: {what} does not run a ward beyond the paper's yet (docs/model.md \"Where each part stands\"); scenario run and simulate do",
+            file.display()
+        )));
+    }
+    Ok(())
+}
+
 fn input(msg: impl Into<String>) -> anyhow::Error {
     FlagError(msg.into()).into()
 }
@@ -418,7 +430,7 @@ fn population(file: &Path, scenario: &Scenario, size: &SizeArgs, draw: u32) -> R
     let point = trial::point(file, scenario, size.sizes()?)?;
     trial::check_draw(file, scenario, draw)?;
     scenario::budget::check_trial(file, scenario, point, true)?;
-    Population::draw(scenario.seed, point, draw)
+    Population::draw_in(scenario.seed, point, &scenario.ward, draw)
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
 
@@ -438,6 +450,7 @@ fn simulate(args: &TrialArgs) -> Result<()> {
     if method == Method::Uct {
         scenario::uct::check_patients(size.patients)
             .map_err(|m| input(format!("--patients: {m}")))?;
+        paper_ward_only(file, &scenario, "--mechanism uct")?;
     }
     let population = population(file, &scenario, size, draw)?;
     let outcome = Simulator::with_uct(scenario.uct).run(&population, method, trial, true)?;
@@ -486,6 +499,7 @@ const OPTIMUM_MC_TRIALS: u32 = 200_000;
 fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     use scenario::optimum::{check_size, expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
+    paper_ward_only(file, &scenario, "scenario optimum")?;
     if let Some(fig) = plot {
         if !matches!(
             fig.extension().and_then(|e| e.to_str()),
@@ -813,6 +827,7 @@ fn model_overrides(
 
 fn deploy(args: &DeployArgs) -> Result<()> {
     let scenario = Scenario::load(&args.file)?;
+    paper_ward_only(&args.file, &scenario, "scenario deploy")?;
     let (_, mechanism) = bid_mechanism(&args.mechanism)?;
     let run_name = args.run.clone().unwrap_or_else(|| scenario.name.clone());
     let run = protocol::keys::RunId::new(&run_name).map_err(|e| {
@@ -901,6 +916,7 @@ fn deploy(args: &DeployArgs) -> Result<()> {
 fn launch(args: LaunchArgs) -> Result<()> {
     use scenario::launch::{self, LaunchConfig};
     let scenario = Scenario::load(&args.trial.file)?;
+    paper_ward_only(&args.trial.file, &scenario, "scenario launch")?;
     let (method, mechanism) = bid_mechanism(&args.trial.mechanism)?;
     let trial = Trial::resolve(
         &args.trial.file,
@@ -1012,6 +1028,7 @@ fn soak(args: &SoakArgs) -> Result<()> {
         )));
     }
     let scenario = Scenario::load(&args.file)?;
+    paper_ward_only(&args.file, &scenario, "scenario soak")?;
     let mechanism = match &args.mechanism {
         Some(name) => bid_mechanism(name)?.1,
         None => scenario

@@ -367,6 +367,7 @@ fn bids_respect(classes: &Classes, population: &Population, mechanism: Mechanism
                 health,
                 resources: s,
                 discharged: is_discharge(health, s, k),
+                arrival: 0,
             })
             .collect()
     };
@@ -434,6 +435,7 @@ impl Successors {
                 health: Health::Sick,
                 resources: s,
                 discharged: false,
+                arrival: 0,
             }));
             let space = ActionSpace::new(
                 &patients,
@@ -597,6 +599,7 @@ fn fill_policy(
                 health,
                 resources: s,
                 discharged: is_discharge(health, s, joint.k),
+                arrival: 0,
             }));
         probe.fill(mechanism, t, &scratch.patients, joint.population);
     }
@@ -1012,6 +1015,7 @@ mod tests {
                             health,
                             resources: r,
                             discharged: is_discharge(health, r, joint.k),
+                            arrival: 0,
                         });
                     }
                     let masks: Vec<u64> = match objective {

@@ -199,6 +199,9 @@ pub fn inspect_json(population: &Population, index: usize) -> Value {
             }),
         );
     }
+    if !model.is_spec() || population.arrivals[index] != 0 {
+        return inspect_general_json(population, index, health_model, obtention);
+    }
     let mut states = Vec::new();
     for t in 0..population.horizon() {
         for h in Health::ALL {
@@ -212,8 +215,8 @@ pub fn inspect_json(population: &Population, index: usize) -> Value {
                 states.push(json!({
                     "t": t,
                     "health": h.name(),
-                    "had": s.had,
-                    "have": u8::from(s.have),
+                    "had": s.chain_parts().0,
+                    "have": u8::from(s.chain_parts().1),
                     "value": policy.earnings(t, h, s),
                     "regret": regret,
                     "bid_value": bid_value,
@@ -224,6 +227,62 @@ pub fn inspect_json(population: &Population, index: usize) -> Value {
     json!({
         "horizon": population.horizon(),
         "pathway": model.pathway,
+        "criticality": model.criticality,
+        "health_model": health_model,
+        "obtention": obtention,
+        "states": states,
+    })
+}
+
+/// [`inspect_json`] of a patient beyond SPEC's model: its arrival, its
+/// pathway's order, copies and durations, and per state (`t` its own time)
+/// the `Had` positions, the held one with its steps left, and one entry per
+/// eligible resource in `bids`.
+fn inspect_general_json(
+    population: &Population,
+    index: usize,
+    health_model: Map<String, Value>,
+    obtention: Map<String, Value>,
+) -> Value {
+    let model = &population.patients[index];
+    let policy = &population.policies[index];
+    let k = model.k();
+    let shape = model.shape();
+    let mut states = Vec::new();
+    for t in 0..population.horizon() {
+        for h in Health::ALL {
+            for &s in policy.space().states() {
+                if s.earliest(shape) > t {
+                    continue;
+                }
+                let discharged = agent::model::is_discharge(h, s, k);
+                let bids: Vec<Value> = if discharged {
+                    Vec::new()
+                } else {
+                    let regrets: Vec<_> = policy.bids(protocol::BidKind::Regret, t, h, s).collect();
+                    regrets
+                        .iter()
+                        .map(|&(r, regret)| json!({"resource": r, "regret": regret}))
+                        .collect()
+                };
+                states.push(json!({
+                    "t": t,
+                    "health": h.name(),
+                    "had": agent::model::positions(s.had).collect::<Vec<_>>(),
+                    "have": s.have.map(|hold| json!({"position": hold.position, "left": hold.left})),
+                    "value": policy.earnings(t, h, s),
+                    "bids": bids,
+                }));
+            }
+        }
+    }
+    json!({
+        "horizon": population.horizon(),
+        "arrival": population.arrivals[index],
+        "pathway": model.pathway,
+        "after": (0..k).map(|j| agent::model::positions(shape.before(j)).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "durations": (0..k).map(|j| shape.duration(j)).collect::<Vec<_>>(),
+        "copies": (0..k).map(|j| model.copies(j)).collect::<Vec<_>>(),
         "criticality": model.criticality,
         "health_model": health_model,
         "obtention": obtention,

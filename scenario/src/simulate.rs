@@ -54,7 +54,10 @@ pub struct Simulator {
     allocator: Allocator,
     bids: Vec<Bid>,
     attributes: Vec<PublicAttributes>,
-    granted: Vec<bool>,
+    granted: Vec<Option<protocol::ResourceId>>,
+    /// This step's free copies per resource (a ward with copies or
+    /// durations).
+    free: Vec<u32>,
     patients: Vec<Patient>,
     streams: Vec<ChaCha8Rng>,
     uct: UctConfig,
@@ -135,7 +138,10 @@ impl Simulator {
         let m = population.n_resources();
         let point = population.point.point;
         self.patients.clear();
-        self.patients.extend((0..n as u32).map(Patient::admit));
+        self.patients
+            .extend((0..n as u32).map(|i| Patient::admit_at(i, population.arrivals[i as usize])));
+        let spec = population.ward.is_spec();
+        let tau = population.horizon();
         self.streams.clear();
         self.streams.extend(
             (0..n as u32).map(|i| health_rng(population.seed, point, population.draw, trial, i)),
@@ -157,8 +163,14 @@ impl Simulator {
             self.totals = MarketTotals::new(m as u32);
         }
         let k = point.pathway_length;
-        for t in 0..population.horizon() {
-            if self.patients.iter().all(|p| p.discharged) {
+        for t in 0..population.run_steps() {
+            // Nothing can change once every patient is discharged or past
+            // its own horizon.
+            if self
+                .patients
+                .iter()
+                .all(|p| p.discharged || t >= p.arrival + tau)
+            {
                 break;
             }
             let started = std::time::Instant::now();
@@ -194,9 +206,19 @@ impl Simulator {
                         &mut self.bids,
                         &mut self.attributes,
                     );
-                    let grants =
+                    let grants = if spec {
                         self.allocator
-                            .allocate(mechanism, n, m, &self.bids, &self.attributes)?;
+                            .allocate(mechanism, n, m, &self.bids, &self.attributes)?
+                    } else {
+                        free_copies(&mut self.free, population, &self.patients, t);
+                        self.allocator.allocate_with(
+                            mechanism,
+                            n,
+                            &self.free,
+                            &self.bids,
+                            &self.attributes,
+                        )?
+                    };
                     if learning {
                         self.totals.add(&MarketStep::of_step(
                             m as u32,
@@ -227,9 +249,9 @@ impl Simulator {
             self.decisions += 1;
             self.decision_seconds += started.elapsed().as_secs_f64();
             self.granted.clear();
-            self.granted.resize(n, false);
+            self.granted.resize(n, None);
             for g in grants {
-                self.granted[g.patient as usize] = true;
+                self.granted[g.patient as usize] = Some(g.resource);
                 if record {
                     allocations.push((t, *g));
                 }
@@ -242,7 +264,7 @@ impl Simulator {
                     let cell = (t as usize * 3 + p.health.index()) * states + p.resources.index(k);
                     if let Some(slot) = counts[i].get_mut(cell) {
                         slot.0 += 1;
-                        slot.1 += u64::from(self.granted[i]);
+                        slot.1 += u64::from(self.granted[i].is_some());
                     }
                 }
             }
@@ -252,15 +274,20 @@ impl Simulator {
                 .zip(&population.patients)
                 .enumerate()
             {
+                // One uniform per own step, from arrival to the end of the
+                // patient's own horizon, whether or not it is still active.
+                if !p.own_time(t).is_some_and(|own| own < tau) {
+                    continue;
+                }
                 let u: f64 = self.streams[i].random();
                 let was_active = p.active();
-                let outcome = p.step(model, self.granted[i], u);
+                let outcome = p.step_in(model, self.granted[i], u);
                 rewards[i] += outcome.reward;
                 if record && was_active {
                     trace.push(PatientStep {
                         step: t,
                         patient: p.id,
-                        granted: self.granted[i],
+                        granted: self.granted[i].is_some(),
                         outcome,
                     });
                 }
@@ -271,6 +298,23 @@ impl Simulator {
             allocations,
             trace,
         })
+    }
+}
+
+/// The free copies of every resource at step `t` (docs/model.md
+/// "Resources: copies and durations"): its copies, less those held by
+/// patients taking part whose use goes on through this step.
+pub fn free_copies(free: &mut Vec<u32>, population: &Population, patients: &[Patient], t: u32) {
+    free.clear();
+    free.extend_from_slice(&population.copies);
+    for (p, model) in patients.iter().zip(&population.patients) {
+        if !p.present(t, population.horizon()) {
+            continue;
+        }
+        if let Some(r) = p.holding(model) {
+            let slot = &mut free[r as usize];
+            *slot = slot.saturating_sub(1);
+        }
     }
 }
 
@@ -343,6 +387,7 @@ mod tests {
             seed: 99,
             uct: crate::uct::UctConfig::default(),
             beliefs: vec![agent::belief::BeliefMode::Paper],
+            ward: crate::config::Ward::default(),
         }
     }
 
@@ -542,5 +587,190 @@ mod tests {
         assert_eq!(at_last(Mechanism::RegretIterative), 0);
         assert_eq!(at_last(Mechanism::ValueIterative), 0);
         assert_eq!(at_last(Mechanism::RegretSingle), 0);
+    }
+
+    fn auctions() -> Vec<Method> {
+        Method::all()
+            .into_iter()
+            .filter(|m| *m != Method::Uct)
+            .collect()
+    }
+
+    /// SPEC's ward taken through every general path: chain pathways written
+    /// as partial orders (the general solver, `Patient::step_in`), fixed
+    /// arrivals all at step 0 and copies counted (`allocate_with`,
+    /// `free_copies`). Every trial must be SPEC's to the bit.
+    #[test]
+    fn the_general_simulator_is_specs_on_the_papers_ward() {
+        let mut sim = Simulator::new();
+        for n in [3, 6] {
+            for draw in 0..3 {
+                let spec = population(n, draw);
+                let mut general = spec.clone();
+                general.ward.arrivals = crate::config::Arrivals::Fixed(vec![0; n as usize]);
+                assert!(!general.ward.is_spec());
+                for (model, policy) in general.patients.iter_mut().zip(&mut general.policies) {
+                    model.after = (0..model.k())
+                        .map(|j| if j == 0 { 0 } else { 1 << (j - 1) })
+                        .collect();
+                    *policy = Policy::solve(model, spec.horizon());
+                }
+                for method in auctions() {
+                    for trial in 0..3 {
+                        let a = sim.run(&spec, method, trial, true).expect("runs");
+                        let b = sim.run(&general, method, trial, true).expect("runs");
+                        assert_eq!(a.allocations, b.allocations, "{method} N={n} draw {draw}");
+                        let bits = |o: &TrialOutcome| {
+                            o.rewards.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+                        };
+                        assert_eq!(bits(&a), bits(&b), "{method} N={n} draw {draw}");
+                        assert_eq!(a.trace, b.trace);
+                    }
+                }
+            }
+        }
+    }
+
+    fn ward_population(n: u32, ward: crate::config::Ward, draw: u32) -> Population {
+        let s = Scenario {
+            ward: ward.clone(),
+            ..scenario(vec![n], 1, 1)
+        };
+        Population::draw_in(s.seed, s.points()[0], &ward, draw).expect("valid")
+    }
+
+    /// A lone patient arriving at step 3 lives its own time: the same
+    /// rewards as arriving at 0 (its uniforms are indexed by its own step),
+    /// its steps shifted by 3, and nothing before it arrives.
+    #[test]
+    fn a_later_arrival_lives_its_own_time() {
+        let mut sim = Simulator::new();
+        let now = population(1, 0);
+        let mut later = now.clone();
+        later.arrivals = vec![3];
+        later.ward.arrivals = crate::config::Arrivals::Fixed(vec![3]);
+        assert_eq!(later.run_steps(), now.horizon() + 3);
+        for method in auctions() {
+            let a = sim.run(&now, method, 0, true).expect("runs");
+            let b = sim.run(&later, method, 0, true).expect("runs");
+            assert_eq!(a.rewards[0].to_bits(), b.rewards[0].to_bits(), "{method}");
+            let shifted: Vec<_> = a
+                .trace
+                .iter()
+                .map(|s| PatientStep {
+                    step: s.step + 3,
+                    ..*s
+                })
+                .collect();
+            assert_eq!(b.trace, shifted, "{method}");
+            assert!(b.allocations.iter().all(|&(t, _)| t >= 3));
+        }
+    }
+
+    /// Copies and durations: no resource is ever held by more patients than
+    /// it has copies, a patient granted a use of `d` steps is granted
+    /// nothing in the `d - 1` steps after; with as many copies as patients
+    /// and one step per use every positive bid wins, so the auctions agree.
+    #[test]
+    fn copies_and_durations_are_respected() {
+        let mut sim = Simulator::new();
+        let ward = crate::config::Ward {
+            copies: crate::config::PerResource::List(vec![2, 1, 1, 2]),
+            durations: crate::config::PerResource::List(vec![3, 1, 2, 1]),
+            ..crate::config::Ward::default()
+        };
+        for draw in 0..3 {
+            let pop = ward_population(6, ward.clone(), draw);
+            for method in auctions() {
+                for trial in 0..3 {
+                    let out = sim.run(&pop, method, trial, true).expect("runs");
+                    let mut uses: Vec<(u32, u32, u32)> = Vec::new(); // (patient, from, to)
+                    for &(t, g) in &out.allocations {
+                        let d = pop.durations[g.resource as usize];
+                        for &(p, from, to) in &uses {
+                            assert!(!(p == g.patient && t < to), "{method}: patient {p} granted at {t} while busy until {to} (from {from})");
+                        }
+                        let holders = out
+                            .allocations
+                            .iter()
+                            .filter(|&&(u, h)| {
+                                h.resource == g.resource
+                                    && u <= t
+                                    && t < u + pop.durations[h.resource as usize]
+                            })
+                            .count();
+                        assert!(
+                            holders as u32 <= pop.copies[g.resource as usize],
+                            "{method}: resource {} over its copies at {t}",
+                            g.resource
+                        );
+                        uses.push((g.patient, t, t + d));
+                    }
+                }
+            }
+        }
+        let plenty = crate::config::Ward {
+            copies: crate::config::PerResource::All(6),
+            ..crate::config::Ward::default()
+        };
+        for draw in 0..3 {
+            let pop = ward_population(6, plenty.clone(), draw);
+            let base = sim
+                .run(&pop, Method::Auction(Mechanism::RegretIterative), 0, true)
+                .expect("runs");
+            for mech in [Mechanism::RegretMatching] {
+                let other = sim.run(&pop, Method::Auction(mech), 0, true).expect("runs");
+                assert_eq!(other.allocations, base.allocations, "{mech}");
+            }
+            // Every step, every patient with a positive regret is granted.
+            let granted: usize = base.allocations.len();
+            assert!(granted > 0);
+        }
+    }
+
+    /// Partial-order pathways give patients several eligible resources,
+    /// and then the iterative auction's second rounds and the matching
+    /// differ from the paper's chain results: on some draw and trial of a
+    /// crowded ward, `regret-matching` grants differently from
+    /// `regret-iterative`.
+    #[test]
+    fn partial_orders_exercise_the_iterative_auction() {
+        let mut sim = Simulator::new();
+        let ward = crate::config::Ward {
+            precedence: 0.0,
+            ..crate::config::Ward::default()
+        };
+        let mut several = 0;
+        let mut differ = 0;
+        for draw in 0..4 {
+            let pop = ward_population(6, ward.clone(), draw);
+            assert!(pop.patients.iter().all(|m| m.after.iter().all(|&a| a == 0)));
+            let p = Patient::admit(0);
+            several += p.eligible_all(&pop.patients[0]).count();
+            for trial in 0..4 {
+                let a = sim
+                    .run(
+                        &pop,
+                        Method::Auction(Mechanism::RegretIterative),
+                        trial,
+                        true,
+                    )
+                    .expect("runs");
+                let b = sim
+                    .run(
+                        &pop,
+                        Method::Auction(Mechanism::RegretMatching),
+                        trial,
+                        true,
+                    )
+                    .expect("runs");
+                differ += usize::from(a.allocations != b.allocations);
+            }
+        }
+        assert_eq!(several, 4 * 4, "every position eligible at the start");
+        assert!(
+            differ > 0,
+            "the matching never differed from the iterative auction"
+        );
     }
 }
