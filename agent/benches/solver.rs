@@ -24,6 +24,40 @@ fn solve(c: &mut Criterion) {
     group.finish();
 }
 
+/// Pathways beyond SPEC's (docs/model.md "Wards beyond the paper"): the
+/// same K = 10, tau = 500 patient on a partial order drawn with precedence
+/// q (1 is the chain through the general path's code, for the floor), and
+/// the chain with uses of 1 to 3 steps.
+fn solve_general(c: &mut Criterion) {
+    use agent::prior::draw_precedence;
+    let mut group = c.benchmark_group("solve_patient_general");
+    let (k, tau) = (10u32, 500u32);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let conditions = draw_conditions(&mut rng, 4, k, k).expect("valid");
+    let base = draw_patient(&mut rng, &conditions, 10).expect("valid");
+    let mut cases = Vec::new();
+    for q in [0.8, 0.5, 0.2] {
+        let mut model = base.clone();
+        model.after = draw_precedence(&mut ChaCha8Rng::seed_from_u64(2), k, q);
+        cases.push((format!("precedence={q}"), model));
+    }
+    let mut model = base.clone();
+    model.durations = (0..k).map(|j| 1 + j % 3).collect();
+    cases.push(("durations=1..3".to_string(), model));
+    for (name, model) in cases {
+        let states = agent::model::Space::of(model.shape()).len();
+        group.bench_with_input(
+            BenchmarkId::new(
+                format!("K={k} tau={tau}"),
+                format!("{name} states={states}"),
+            ),
+            &model,
+            |b, model| b.iter(|| Policy::solve(black_box(model), tau)),
+        );
+    }
+    group.finish();
+}
+
 /// A learning patient's step (`agent::belief::Learner::observe`): the
 /// learned table from the market totals, and a solve when it moved.
 fn observe(c: &mut Criterion) {
@@ -59,6 +93,6 @@ fn observe(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(50).measurement_time(std::time::Duration::from_secs(3));
-    targets = solve, observe
+    targets = solve, solve_general, observe
 }
 criterion_main!(benches);
