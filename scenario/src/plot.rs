@@ -2,7 +2,9 @@
 //! or PNG (by the file's extension): the mean average reward per patient with
 //! ± std error bars per mechanism against the swept parameter, the compute
 //! time per allocation step, and each method's paired difference from the
-//! reference with its bootstrap interval.
+//! reference with its bootstrap interval. [`render`] writes every figure
+//! of the crate (these, and `timeline`'s): the backend by the extension,
+//! the shipped font, one error type.
 
 use crate::config::Scenario;
 use crate::experiment::ResultRow;
@@ -235,30 +237,71 @@ fn render_panels(
     scale: Scale,
     width: u32,
 ) -> Result<(), PlotError> {
-    let size = (width * panels.len().max(1) as u32, 650);
-    register_font();
-    macro_rules! draw_panels {
-        ($root:expr) => {
-            (|| -> Result<(), String> {
-                let root = $root;
-                root.fill(&WHITE).map_err(|e| e.to_string())?;
-                let areas = root.split_evenly((1, panels.len().max(1)));
-                for (area, (title, data)) in areas.into_iter().zip(panels) {
-                    draw_lines(area, title, x_label, y_label, data, scale)?;
-                }
-                root.present().map_err(|e| e.to_string())
-            })()
-        };
+    let figure = Panels {
+        panels,
+        x_label,
+        y_label,
+        scale,
+        width,
+    };
+    render(path, &figure)
+}
+
+/// A figure that any backend can draw: its size, and how to draw it on a
+/// white root area. [`render`] picks the backend by the file's extension.
+pub(crate) trait Figure {
+    /// The figure's size in pixels, `(width, height)`.
+    fn size(&self) -> (u32, u32);
+
+    /// Draws the figure on `root`, already white; [`render`] presents it.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+/// Draws `figure` to `path`, SVG or PNG by its extension, with the shipped
+/// font: every figure of the crate is written through here.
+pub(crate) fn render(path: &Path, figure: &impl Figure) -> Result<(), PlotError> {
+    fn on<DB: DrawingBackend>(
+        root: DrawingArea<DB, Shift>,
+        figure: &impl Figure,
+    ) -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        figure.draw(&root)?;
+        root.present().map_err(|e| e.to_string())
     }
+    register_font();
+    let size = figure.size();
     let result = match path.extension().and_then(|e| e.to_str()) {
-        Some("svg") => draw_panels!(SVGBackend::new(path, size).into_drawing_area()),
-        Some("png") => draw_panels!(BitMapBackend::new(path, size).into_drawing_area()),
+        Some("svg") => on(SVGBackend::new(path, size).into_drawing_area(), figure),
+        Some("png") => on(BitMapBackend::new(path, size).into_drawing_area(), figure),
         _ => return Err(PlotError::Extension(path.to_path_buf())),
     };
     result.map_err(|message| PlotError::Draw {
         path: path.to_path_buf(),
         message,
     })
+}
+
+/// Line charts side by side, one per `(title, series)`.
+struct Panels<'a> {
+    panels: &'a [(String, Series)],
+    x_label: &'a str,
+    y_label: &'a str,
+    scale: Scale,
+    width: u32,
+}
+
+impl Figure for Panels<'_> {
+    fn size(&self) -> (u32, u32) {
+        (self.width * self.panels.len().max(1) as u32, 650)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let areas = root.split_evenly((1, self.panels.len().max(1)));
+        for (area, (title, data)) in areas.into_iter().zip(self.panels) {
+            draw_lines(area, title, self.x_label, self.y_label, data, self.scale)?;
+        }
+        Ok(())
+    }
 }
 
 /// The belief modes of `rows`, in order of appearance.
