@@ -26,6 +26,10 @@
 //! - [`report`]: JSON, CSV and table output.
 //! - [`plot`]: paper-style figures (SVG or PNG) of a run's results and of the
 //!   compute time per allocation step.
+//! - [`timeline`]: the ward timeline, one trial drawn as a row per
+//!   patient (health at each step, resource uses, arrival and discharge),
+//!   from plain data that [`timeline::Timeline::of_trial`] builds from a
+//!   recorded trial.
 //! - [`trial`]: one trial of a scenario (sizes, draw, trial), resolved and
 //!   checked: what `simulate`, `inspect`, `deploy` and `launch` share.
 //! - [`deploy`]: `scenario deploy`: a trial's ward file and one patient card
@@ -62,6 +66,7 @@ pub mod report;
 pub mod router;
 pub mod simulate;
 pub mod soak;
+pub mod timeline;
 pub mod trial;
 pub mod trust;
 pub mod uct;

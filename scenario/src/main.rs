@@ -270,6 +270,20 @@ fn print_json(value: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a figure `flag` names unless it ends in .svg or .png, before
+/// any work is done.
+fn check_figure(flag: &str, path: Option<&Path>) -> Result<()> {
+    match path {
+        Some(p) if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) => {
+            bail!(input(format!(
+                "{flag}: {} must end in .svg or .png",
+                p.display()
+            )))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// The figures `scenario run` draws after its run.
 struct Figures<'a> {
     rewards: Option<&'a Path>,
@@ -330,14 +344,7 @@ fn run_experiment(
         ("--plot-time", plot_time),
         ("--plot-paired", plot_paired),
     ] {
-        if let Some(p) = path {
-            if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) {
-                bail!(input(format!(
-                    "{flag}: {} must end in .svg or .png",
-                    p.display()
-                )));
-            }
-        }
+        check_figure(flag, path)?;
     }
     if plot_paired.is_some() && scenario.mechanisms.len() < 2 {
         bail!(input(format!(
@@ -430,9 +437,11 @@ fn simulate(args: &TrialArgs) -> Result<()> {
         draw,
         trial,
         json,
+        plot,
     } = args;
     let (file, draw, trial, json) = (file.as_path(), *draw, *trial, *json);
     let scenario = Scenario::load(file)?;
+    check_figure("--plot", plot.as_deref())?;
     let method = method(mechanism)?;
     trial::check_trial(file, &scenario, trial)?;
     if method == Method::Uct {
@@ -442,18 +451,42 @@ fn simulate(args: &TrialArgs) -> Result<()> {
     let population = population(file, &scenario, size, draw)?;
     let outcome = Simulator::with_uct(scenario.uct).run(&population, method, trial, true)?;
     if json {
-        return print_json(&report::simulate_json(
+        print_json(&report::simulate_json(
             size.patients,
             method,
             draw,
             trial,
             &outcome,
-        ));
+        ))?;
+    } else {
+        print!(
+            "{}",
+            report::trial_text(size.patients, method, draw, trial, &outcome)
+        );
     }
-    print!(
-        "{}",
-        report::trial_text(size.patients, method, draw, trial, &outcome)
-    );
+    // The figure comes last, so that one that cannot be written loses none
+    // of the trial printed above.
+    if let Some(fig) = plot {
+        draw_timeline(&population.point, method, draw, trial, &outcome, fig)?;
+    }
+    Ok(())
+}
+
+/// `--plot FILE` of `simulate` and `launch`: the trial's ward timeline.
+/// Every resource lasts one step and every patient arrives at step 0.
+fn draw_timeline(
+    point: &scenario::SweepPoint,
+    method: Method,
+    draw: u32,
+    trial: u32,
+    outcome: &scenario::TrialOutcome,
+    fig: &Path,
+) -> Result<()> {
+    use scenario::timeline::{self, Timeline};
+    let durations = vec![1; point.point.resources as usize];
+    let arrivals = vec![0; point.point.patients as usize];
+    let timeline = Timeline::of_trial(point, method, draw, trial, outcome, &durations, &arrivals);
+    timeline::draw_timeline(&timeline, fig)?;
     Ok(())
 }
 
@@ -486,17 +519,7 @@ const OPTIMUM_MC_TRIALS: u32 = 200_000;
 fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     use scenario::optimum::{check_size, expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
-    if let Some(fig) = plot {
-        if !matches!(
-            fig.extension().and_then(|e| e.to_str()),
-            Some("svg" | "png")
-        ) {
-            bail!(input(format!(
-                "--plot: {} must end in .svg or .png",
-                fig.display()
-            )));
-        }
-    }
+    check_figure("--plot", plot)?;
     // Refused before anything runs: a size the solver does not take on, or
     // one this machine cannot hold.
     for point in &scenario.points() {
@@ -666,6 +689,11 @@ struct TrialArgs {
     /// prints).
     #[arg(long)]
     json: bool,
+    /// Also draw the trial as a ward timeline to FILE (.svg or .png): a row
+    /// per patient with its health at each step, its resource uses, its
+    /// arrival and its discharge.
+    #[arg(long, value_name = "FILE")]
+    plot: Option<PathBuf>,
 }
 
 /// `scenario launch`'s flags: the trial, and how the processes connect.
@@ -901,6 +929,7 @@ fn deploy(args: &DeployArgs) -> Result<()> {
 fn launch(args: LaunchArgs) -> Result<()> {
     use scenario::launch::{self, LaunchConfig};
     let scenario = Scenario::load(&args.trial.file)?;
+    check_figure("--plot", args.trial.plot.as_deref())?;
     let (method, mechanism) = bid_mechanism(&args.trial.mechanism)?;
     let trial = Trial::resolve(
         &args.trial.file,
@@ -992,6 +1021,18 @@ fn launch(args: LaunchArgs) -> Result<()> {
         for (p, t) in &out.departed {
             println!("  patient {p} left at step {t}");
         }
+    }
+    // The agents' reports are the trace: every patient's health at each
+    // step it took part in, as `simulate` records it.
+    if let Some(fig) = &args.trial.plot {
+        draw_timeline(
+            &config.trial.point,
+            method,
+            args.trial.draw,
+            args.trial.trial,
+            &out.outcome,
+            fig,
+        )?;
     }
     if !out.failures.is_empty() {
         bail!(

@@ -266,6 +266,99 @@ fn simulate_is_deterministic() {
     assert_eq!(stdout(&scenario(&args)), stdout(&scenario(&args)));
 }
 
+/// How many text elements of an SVG that `plotters` wrote read exactly
+/// `label` (it writes each text on a line of its own).
+fn svg_texts(svg: &str, label: &str) -> usize {
+    svg.matches(&format!(">\n{label}\n</text>")).count()
+}
+
+/// `simulate --plot`: the ward timeline has a row per patient and a bar
+/// labelled with its resource per grant of the trial, its title is the
+/// text's first line, and the text and the JSON are what they are without
+/// the figure.
+#[test]
+fn simulate_plot_draws_the_ward_timeline() {
+    let dir = temp();
+    let file = scenario_file(&dir, "small.toml", SMALL);
+    let trial = [
+        "simulate",
+        file.to_str().expect("utf-8"),
+        "--patients",
+        "4",
+        "--mechanism",
+        "regret-iterative",
+        "--draw",
+        "1",
+        "--trial",
+        "2",
+    ];
+    let with = |extra: &[&str]| {
+        let args: Vec<&str> = trial.iter().chain(extra).copied().collect();
+        scenario(&args)
+    };
+    let plain = with(&[]);
+    assert!(plain.status.success(), "{}", stderr(&plain));
+    let svg = dir.path().join("timeline.svg");
+    let svg_arg = svg.to_str().expect("utf-8");
+    let drawn = with(&["--plot", svg_arg]);
+    assert!(drawn.status.success(), "{}", stderr(&drawn));
+    assert_eq!(stdout(&drawn), stdout(&plain), "--plot changed the text");
+    assert_eq!(drawn.stdout, plain.stdout);
+    let figure = std::fs::read_to_string(&svg).expect("svg written");
+    assert!(figure.starts_with("<svg"), "{figure}");
+    for p in 0..4 {
+        assert_eq!(
+            svg_texts(&figure, &format!("patient {p}")),
+            1,
+            "patient {p}"
+        );
+    }
+    assert_eq!(
+        figure.matches(">\npatient ").count(),
+        4,
+        "one row label each"
+    );
+    let title = stdout(&plain)
+        .lines()
+        .next()
+        .expect("a first line")
+        .to_string();
+    assert_eq!(svg_texts(&figure, &title), 1, "{title}");
+    for word in ["Healthy", "Sick", "Critical", "arrival", "discharge"] {
+        assert!(figure.contains(word), "the legend lacks {word}");
+    }
+    // Every grant of the trial, and nothing else, is a bar labelled with
+    // its resource.
+    let json_plain = with(&["--json"]);
+    let doc = json(&json_plain);
+    let allocations = doc["allocations"].as_array().expect("allocations");
+    assert!(
+        !allocations.is_empty(),
+        "a trial with no grant proves nothing"
+    );
+    for r in 0..4u64 {
+        let grants = allocations.iter().filter(|a| a[2] == r).count();
+        assert_eq!(svg_texts(&figure, &format!("r{r}")), grants, "r{r}");
+    }
+    // With --json, still exactly the JSON.
+    std::fs::remove_file(&svg).expect("remove");
+    let json_drawn = with(&["--json", "--plot", svg_arg]);
+    assert!(json_drawn.status.success(), "{}", stderr(&json_drawn));
+    assert_eq!(json_drawn.stdout, json_plain.stdout);
+    assert!(svg.exists(), "--json --plot draws the figure too");
+    let png = dir.path().join("timeline.png");
+    let png_drawn = with(&["--plot", png.to_str().expect("utf-8")]);
+    assert!(png_drawn.status.success(), "{}", stderr(&png_drawn));
+    assert_eq!(png_drawn.stdout, plain.stdout);
+    let bytes = std::fs::read(&png).expect("png written");
+    assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "not a PNG");
+    // Any other extension is refused before the trial runs.
+    let txt = dir.path().join("timeline.txt");
+    let refused = with(&["--plot", txt.to_str().expect("utf-8")]);
+    check_error(&refused, &["--plot", "timeline.txt", ".svg or .png"]);
+    assert!(!txt.exists(), "a refused figure is not written");
+}
+
 #[test]
 fn inspect_json_lists_every_reachable_state() {
     let dir = temp();

@@ -334,6 +334,38 @@ fn launch_prints_what_simulate_prints_for_every_mechanism() {
     }
 }
 
+/// `launch --plot`: the agents' reports are the trace the ward timeline is
+/// drawn from, so the figure of a run on the wire is `simulate --plot`'s,
+/// byte for byte, and the JSON is unchanged; a figure that is neither SVG
+/// nor PNG is refused before any process starts.
+#[test]
+fn launch_plot_draws_the_timeline_simulate_draws() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let simulated = dir.path().join("simulated.svg");
+    let launched = dir.path().join("launched.svg");
+    let path = |p: &Path| p.display().to_string();
+    let expected = simulate_with(3, "fcfs", 0, 1, &["--plot", &path(&simulated)]);
+    assert_eq!(expected, simulate(3, "fcfs", 0, 1));
+    let out = launch(3, "fcfs", 0, 1, &["--plot", &path(&launched)]).wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), expected);
+    let figure = std::fs::read_to_string(&launched).expect("launch wrote the figure");
+    assert!(figure.contains("patient 2") && figure.contains("discharge"));
+    assert_eq!(
+        figure,
+        std::fs::read_to_string(&simulated).expect("simulate wrote the figure")
+    );
+    let gif = dir.path().join("launched.gif");
+    let refused = launch(3, "fcfs", 0, 1, &["--plot", &path(&gif)]).wait(RUN_TIMEOUT);
+    assert_eq!(refused.status.code(), Some(2), "{}", text(&refused.stderr));
+    let err = text(&refused.stderr);
+    assert!(
+        err.contains("--plot") && err.contains("launched.gif"),
+        "{err}"
+    );
+    assert!(refused.stdout.is_empty() && !gif.exists());
+}
+
 /// Issue 13: with learned beliefs (each agent learns from the market
 /// statistics on `aucmdp/<run>/market`) and calibrated ones (the
 /// experimenter's fixed point, carried on the cards), the run on the wire
