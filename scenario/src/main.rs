@@ -282,6 +282,20 @@ fn print_json(value: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a figure `flag` names unless it ends in .svg or .png, before
+/// any work is done.
+fn check_figure(flag: &str, path: Option<&Path>) -> Result<()> {
+    match path {
+        Some(p) if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) => {
+            bail!(input(format!(
+                "{flag}: {} must end in .svg or .png",
+                p.display()
+            )))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// The figures `scenario run` draws after its run.
 struct Figures<'a> {
     rewards: Option<&'a Path>,
@@ -342,14 +356,7 @@ fn run_experiment(
         ("--plot-time", plot_time),
         ("--plot-paired", plot_paired),
     ] {
-        if let Some(p) = path {
-            if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) {
-                bail!(input(format!(
-                    "{flag}: {} must end in .svg or .png",
-                    p.display()
-                )));
-            }
-        }
+        check_figure(flag, path)?;
     }
     if plot_paired.is_some() && scenario.mechanisms.len() < 2 {
         bail!(input(format!(
@@ -442,9 +449,11 @@ fn simulate(args: &TrialArgs) -> Result<()> {
         draw,
         trial,
         json,
+        plot,
     } = args;
     let (file, draw, trial, json) = (file.as_path(), *draw, *trial, *json);
     let scenario = Scenario::load(file)?;
+    check_figure("--plot", plot.as_deref())?;
     let method = method(mechanism)?;
     trial::check_trial(file, &scenario, trial)?;
     if method == Method::Uct {
@@ -455,18 +464,67 @@ fn simulate(args: &TrialArgs) -> Result<()> {
     let population = population(file, &scenario, size, draw)?;
     let outcome = Simulator::with_uct(scenario.uct).run(&population, method, trial, true)?;
     if json {
-        return print_json(&report::simulate_json(
+        print_json(&report::simulate_json(
             size.patients,
             method,
             draw,
             trial,
             &outcome,
-        ));
+        ))?;
+    } else {
+        print!(
+            "{}",
+            report::trial_text(size.patients, method, draw, trial, &outcome)
+        );
     }
-    print!(
-        "{}",
-        report::trial_text(size.patients, method, draw, trial, &outcome)
+    // The figure comes last, so that one that cannot be written loses none
+    // of the trial printed above.
+    if let Some(fig) = plot {
+        let names = (0..population.n_resources())
+            .map(|r| scenario.ward.name(r))
+            .collect();
+        let ward = WardFacts {
+            durations: &population.durations,
+            arrivals: &population.arrivals,
+            names,
+        };
+        draw_timeline(&population.point, method, draw, trial, &outcome, &ward, fig)?;
+    }
+    Ok(())
+}
+
+/// What a timeline draws of the ward: each resource's duration and label,
+/// each patient's arrival (empty: one step each, everybody at step 0).
+struct WardFacts<'a> {
+    durations: &'a [u32],
+    arrivals: &'a [u32],
+    names: Vec<String>,
+}
+
+/// `--plot FILE` of `simulate` and `launch`: the trial's ward timeline.
+fn draw_timeline(
+    point: &scenario::SweepPoint,
+    method: Method,
+    draw: u32,
+    trial: u32,
+    outcome: &scenario::TrialOutcome,
+    ward: &WardFacts,
+    fig: &Path,
+) -> Result<()> {
+    use scenario::timeline::{self, Timeline};
+    let mut timeline = Timeline::of_trial(
+        point,
+        method,
+        draw,
+        trial,
+        outcome,
+        ward.durations,
+        ward.arrivals,
     );
+    if !ward.names.is_empty() {
+        timeline.resource_names = ward.names.clone();
+    }
+    timeline::draw_timeline(&timeline, fig)?;
     Ok(())
 }
 
@@ -500,17 +558,7 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     use scenario::optimum::{check_size, expected_average_reward, Objective};
     let scenario = Scenario::load(file)?;
     paper_ward_only(file, &scenario, "scenario optimum")?;
-    if let Some(fig) = plot {
-        if !matches!(
-            fig.extension().and_then(|e| e.to_str()),
-            Some("svg" | "png")
-        ) {
-            bail!(input(format!(
-                "--plot: {} must end in .svg or .png",
-                fig.display()
-            )));
-        }
-    }
+    check_figure("--plot", plot)?;
     // Refused before anything runs: a size the solver does not take on, or
     // one this machine cannot hold.
     for point in &scenario.points() {
@@ -680,6 +728,11 @@ struct TrialArgs {
     /// prints).
     #[arg(long)]
     json: bool,
+    /// Also draw the trial as a ward timeline to FILE (.svg or .png): a row
+    /// per patient with its health at each step, its resource uses, its
+    /// arrival and its discharge.
+    #[arg(long, value_name = "FILE")]
+    plot: Option<PathBuf>,
 }
 
 /// `scenario launch`'s flags: the trial, and how the processes connect.
@@ -917,6 +970,7 @@ fn launch(args: LaunchArgs) -> Result<()> {
     use scenario::launch::{self, LaunchConfig};
     let scenario = Scenario::load(&args.trial.file)?;
     paper_ward_only(&args.trial.file, &scenario, "scenario launch")?;
+    check_figure("--plot", args.trial.plot.as_deref())?;
     let (method, mechanism) = bid_mechanism(&args.trial.mechanism)?;
     let trial = Trial::resolve(
         &args.trial.file,
@@ -1008,6 +1062,28 @@ fn launch(args: LaunchArgs) -> Result<()> {
         for (p, t) in &out.departed {
             println!("  patient {p} left at step {t}");
         }
+    }
+    // The agents' reports are the trace: every patient's health at each
+    // step it took part in, as `simulate` records it.
+    if let Some(fig) = &args.trial.plot {
+        // `launch` runs SPEC's ward only (`paper_ward_only`): one step per
+        // use, everybody at step 0; the labels are the scenario's.
+        let ward = WardFacts {
+            durations: &[],
+            arrivals: &[],
+            names: (0..config.trial.point.point.resources as usize)
+                .map(|r| config.trial.scenario.ward.name(r))
+                .collect(),
+        };
+        draw_timeline(
+            &config.trial.point,
+            method,
+            args.trial.draw,
+            args.trial.trial,
+            &out.outcome,
+            &ward,
+            fig,
+        )?;
     }
     if !out.failures.is_empty() {
         bail!(
