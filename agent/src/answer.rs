@@ -23,7 +23,6 @@ pub fn answer(
         Ask::Single(kind) | Ask::Iterative(kind) => (
             patient
                 .request(model, policy, Request::Bid(kind), t)
-                .into_iter()
                 .collect(),
             None,
         ),
@@ -32,7 +31,6 @@ pub fn answer(
         Ask::Attributes => (
             patient
                 .request(model, policy, Request::Eligibility, t)
-                .into_iter()
                 .collect(),
             Some(patient.attributes(model)),
         ),

@@ -767,7 +767,7 @@ mod tests {
         for &s in free.states() {
             assert_eq!(
                 free.index(s),
-                Some(free.states().binary_search(&s).unwrap())
+                Some(free.states().binary_search(&s).expect("listed"))
             );
         }
         assert!((free.len() as u128) <= Space::bound(4, 1, false));

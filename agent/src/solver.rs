@@ -469,7 +469,10 @@ mod tests {
         use proptest::strategy::{Strategy, ValueTree};
         let mut runner = proptest::test_runner::TestRunner::deterministic();
         for _ in 0..20 {
-            let (model, tau) = random_model().new_tree(&mut runner).unwrap().current();
+            let (model, tau) = random_model()
+                .new_tree(&mut runner)
+                .expect("a model")
+                .current();
             let mut general = model.clone();
             general.after = (0..model.k())
                 .map(|j| if j == 0 { 0 } else { 1 << (j - 1) })
@@ -511,7 +514,7 @@ mod tests {
                     let bids: Vec<_> = policy.bids(BidKind::Regret, t, h, s).collect();
                     let regret = |r| bids.iter().find(|&&(x, _)| x == r).map_or(0.0, |&(_, a)| a);
                     let p = |r| {
-                        let j = model.position_of(r).unwrap();
+                        let j = model.position_of(r).expect("on the pathway");
                         with_copies(0.4, model.copies(j))
                     };
                     let mut ranked: Vec<_> = bids.clone();

@@ -276,7 +276,7 @@ impl Simulator {
             {
                 // One uniform per own step, from arrival to the end of the
                 // patient's own horizon, whether or not it is still active.
-                if !p.own_time(t).is_some_and(|own| own < tau) {
+                if p.own_time(t).is_none_or(|own| own >= tau) {
                     continue;
                 }
                 let u: f64 = self.streams[i].random();
@@ -718,13 +718,12 @@ mod tests {
             let base = sim
                 .run(&pop, Method::Auction(Mechanism::RegretIterative), 0, true)
                 .expect("runs");
-            for mech in [Mechanism::RegretMatching] {
-                let other = sim.run(&pop, Method::Auction(mech), 0, true).expect("runs");
-                assert_eq!(other.allocations, base.allocations, "{mech}");
-            }
-            // Every step, every patient with a positive regret is granted.
-            let granted: usize = base.allocations.len();
-            assert!(granted > 0);
+            // Nobody competes: the matching grants what the auction grants.
+            let other = sim
+                .run(&pop, Method::Auction(Mechanism::RegretMatching), 0, true)
+                .expect("runs");
+            assert_eq!(other.allocations, base.allocations);
+            assert!(!base.allocations.is_empty());
         }
     }
 
