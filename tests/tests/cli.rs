@@ -841,3 +841,110 @@ fn optimum_refuses_sizes_it_cannot_solve() {
         &["big.toml", "N = 7", "limit"],
     );
 }
+
+/// A ward beyond the paper's runs in process (`run`, `simulate`,
+/// `inspect`), and what does not run it yet refuses it with one line
+/// naming the file and the table, exit 2, before any work.
+#[test]
+fn wards_beyond_the_papers_run_in_process_and_are_refused_elsewhere() {
+    let dir = temp();
+    let text = std::fs::read_to_string(crate::support::root().join("scenarios/setup-i.toml"))
+        .expect("setup-i")
+        .replace(
+            "patients = [2, 3, 4, 5, 6, 7, 8, 9, 10]",
+            "patients = [3, 6]",
+        )
+        .replace("draws = 10", "draws = 2")
+        .replace("trials = 100", "trials = 3");
+    let file = scenario_file(&dir, "i.toml", &text);
+    let f = file.to_str().expect("utf-8");
+    let doc = json(&scenario(&["run", f, "--json"]));
+    let rows = doc["results"].as_array().expect("results");
+    assert_eq!(rows.len(), 2 * 6);
+    let sim = json(&scenario(&[
+        "simulate",
+        f,
+        "--patients",
+        "6",
+        "--mechanism",
+        "regret-iterative",
+        "--draw",
+        "0",
+        "--trial",
+        "0",
+        "--json",
+    ]));
+    assert!(
+        sim["allocations"].as_array().is_some_and(|a| !a.is_empty()),
+        "{sim}"
+    );
+    let inspect = json(&scenario(&[
+        "inspect",
+        f,
+        "--patients",
+        "6",
+        "--draw",
+        "0",
+        "--patient",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(
+        inspect["after"].as_array().map(Vec::len),
+        Some(4),
+        "{inspect}"
+    );
+    let states = inspect["states"].as_array().expect("states");
+    assert!(
+        states
+            .iter()
+            .any(|s| s["bids"].as_array().is_some_and(|b| b.len() >= 2)),
+        "a partial order gives some state two bids"
+    );
+    let h = "scenarios/setup-h.toml";
+    for (args, words) in [
+        (
+            vec!["optimum", h],
+            vec!["setup-h.toml", "[ward]", "scenario optimum"],
+        ),
+        (
+            vec![
+                "deploy",
+                h,
+                "--patients",
+                "3",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--out",
+                dir.path().join("d").to_str().expect("utf-8"),
+            ],
+            vec!["setup-h.toml", "[ward]", "scenario deploy"],
+        ),
+        (
+            vec![
+                "simulate",
+                h,
+                "--patients",
+                "3",
+                "--mechanism",
+                "uct",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+            ],
+            vec!["setup-h.toml", "[ward]", "--mechanism uct"],
+        ),
+        (
+            vec!["optimum", "scenarios/setup-g-near.toml"],
+            vec!["setup-g-near.toml", "[arrivals]"],
+        ),
+    ] {
+        check_error(&scenario(&args), &words);
+    }
+    assert!(!dir.path().join("d").exists(), "deploy wrote nothing");
+}
