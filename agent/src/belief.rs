@@ -102,17 +102,12 @@ impl ObtentionTable {
     pub fn of_model(model: &PatientModel) -> ObtentionTable {
         let shape = model.shape();
         let space = Space::of(shape);
-        let k = model.k();
         ObtentionTable {
             p: space
                 .states()
                 .iter()
                 .map(|&s| {
-                    let eligible = if shape.is_spec() {
-                        s.eligible_position(k).is_some()
-                    } else {
-                        s.eligible(shape) != 0
-                    };
+                    let eligible = s.eligible(shape) != 0;
                     Health::ALL.map(|h| {
                         if eligible {
                             model.obtention.p(h, s.case())

@@ -206,15 +206,10 @@ impl Patient {
         let next = model.next_health(self.health, self.resources, u);
         let earned = reward(self.health, next);
         let shape = model.shape();
-        if shape.is_spec() {
-            let granted = grant.is_some() && self.resources.eligible_position(k).is_some();
-            self.resources = self.resources.advance(granted);
-        } else {
-            let position = grant
-                .and_then(|r| model.position_of(r))
-                .filter(|&j| self.resources.eligible(shape) & (1 << j) != 0);
-            self.resources = self.resources.advance_in(shape, position);
-        }
+        let position = grant
+            .and_then(|r| model.position_of(r))
+            .filter(|&j| self.resources.eligible(shape) & (1 << j) != 0);
+        self.resources = self.resources.advance_in(shape, position);
         self.health = next;
         self.discharged = is_discharge(next, self.resources, k);
         StepOutcome {

@@ -71,7 +71,6 @@ impl Policy {
         let n_states = space.len();
         let layer = 3 * n_states;
         let tau = horizon as usize;
-        let spec = shape.is_spec();
 
         // Per resource state, precomputed once: its category's rows, its
         // successors, and each eligible resource's successor and belief.
@@ -96,31 +95,17 @@ impl Policy {
                 let category = s.category(k);
                 let rows = Health::ALL.map(|h| model.health.row(h, category));
                 offsets.push(opts.len() as u32);
-                let eligible = if spec {
-                    s.eligible_position(k).map_or(0, |j| 1u64 << j)
-                } else {
-                    s.eligible(shape)
-                };
+                let eligible = s.eligible(shape);
                 for j in positions(eligible) {
-                    let next = if spec {
-                        s.advance(true)
-                    } else {
-                        s.advance_in(shape, Some(j))
-                    };
                     opts.push(Option_ {
-                        granted: successor(next),
+                        granted: successor(s.advance_in(shape, Some(j))),
                         resource: model.pathway[j as usize],
                         copies: model.copies(j),
                     });
                 }
-                let not_granted = if spec {
-                    s.advance(false)
-                } else {
-                    s.advance_in(shape, None)
-                };
                 StateInfo {
                     rows,
-                    not_granted: successor(not_granted),
+                    not_granted: successor(s.advance_in(shape, None)),
                     p: if eligible == 0 {
                         [0.0; 3]
                     } else {

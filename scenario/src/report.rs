@@ -306,6 +306,18 @@ pub struct OptimumRow {
     pub errors: Map<String, Value>,
 }
 
+impl OptimumRow {
+    /// A mechanism's value in this row (NaN when it has none).
+    fn value(&self, mechanism: &str) -> f64 {
+        self.values[mechanism].as_f64().unwrap_or(f64::NAN)
+    }
+}
+
+/// The mean of `f` over a size's rows (one per draw).
+fn mean_over(rows: &[OptimumRow], f: impl Fn(&OptimumRow) -> f64) -> f64 {
+    rows.iter().map(f).sum::<f64>() / rows.len() as f64
+}
+
 /// `scenario optimum --json`: `{"results": [{"patients", "beliefs",
 /// "draw", "optimal", "method", "mechanisms": {name: value},
 /// "standard_errors": {name: {"error", "trials"}}}, ...]}`; `method` is
@@ -333,13 +345,9 @@ pub fn optimum_percentages(
 ) -> Vec<(u32, String, String, f64)> {
     let mut out = Vec::new();
     for chunk in rows.chunks(scenario.draws as usize) {
-        let mean_opt = chunk.iter().map(|r| r.optimal).sum::<f64>() / chunk.len() as f64;
+        let mean_opt = mean_over(chunk, |r| r.optimal);
         for m in mechanisms {
-            let mean = chunk
-                .iter()
-                .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
-                .sum::<f64>()
-                / chunk.len() as f64;
+            let mean = mean_over(chunk, |r| r.value(m.name()));
             out.push((
                 chunk[0].patients,
                 m.name().to_string(),
@@ -409,14 +417,10 @@ pub fn optimum_table(
             out.push('\n');
         }
         let n = chunk[0].patients;
-        let mean_opt = chunk.iter().map(|r| r.optimal).sum::<f64>() / chunk.len() as f64;
+        let mean_opt = mean_over(chunk, |r| r.optimal);
         let _ = write!(out, "{n:>4} {b:>10} {:>5} {mean_opt:>9.3}", "mean");
         for m in mechanisms {
-            let mean = chunk
-                .iter()
-                .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
-                .sum::<f64>()
-                / chunk.len() as f64;
+            let mean = mean_over(chunk, |r| r.value(m.name()));
             // The standard error of a mean of independent estimates.
             let e = chunk
                 .iter()
@@ -433,11 +437,7 @@ pub fn optimum_table(
         // the gap to the optimum always does.
         let _ = write!(out, "{n:>4} {b:>10} {:>5} {:>9}", "gap", "");
         for m in mechanisms {
-            let gap = chunk
-                .iter()
-                .map(|r| r.optimal - r.values[m.name()].as_f64().unwrap_or(f64::NAN))
-                .sum::<f64>()
-                / chunk.len() as f64;
+            let gap = mean_over(chunk, |r| r.optimal - r.value(m.name()));
             let _ = write!(out, " {:>28}", format!("{gap:.3}"));
         }
         out.push('\n');

@@ -140,7 +140,6 @@ impl Simulator {
         self.patients.clear();
         self.patients
             .extend((0..n as u32).map(|i| Patient::admit_at(i, population.arrivals[i as usize])));
-        let spec = population.ward.is_spec();
         let tau = population.horizon();
         self.streams.clear();
         self.streams.extend(
@@ -206,19 +205,14 @@ impl Simulator {
                         &mut self.bids,
                         &mut self.attributes,
                     );
-                    let grants = if spec {
-                        self.allocator
-                            .allocate(mechanism, n, m, &self.bids, &self.attributes)?
-                    } else {
-                        free_copies(&mut self.free, population, &self.patients, t);
-                        self.allocator.allocate_with(
-                            mechanism,
-                            n,
-                            &self.free,
-                            &self.bids,
-                            &self.attributes,
-                        )?
-                    };
+                    free_copies(&mut self.free, population, &self.patients, t);
+                    let grants = self.allocator.allocate_with(
+                        mechanism,
+                        n,
+                        &self.free,
+                        &self.bids,
+                        &self.attributes,
+                    )?;
                     if learning {
                         self.totals.add(&MarketStep::of_step(
                             m as u32,
@@ -747,23 +741,16 @@ mod tests {
             let p = Patient::admit(0);
             several += p.eligible_all(&pop.patients[0]).count();
             for trial in 0..4 {
-                let a = sim
-                    .run(
-                        &pop,
-                        Method::Auction(Mechanism::RegretIterative),
-                        trial,
-                        true,
-                    )
-                    .expect("runs");
-                let b = sim
-                    .run(
-                        &pop,
-                        Method::Auction(Mechanism::RegretMatching),
-                        trial,
-                        true,
-                    )
-                    .expect("runs");
-                differ += usize::from(a.allocations != b.allocations);
+                let mut grants = |m| {
+                    sim.run(&pop, Method::Auction(m), trial, true)
+                        .expect("runs")
+                        .allocations
+                };
+                let (a, b) = (
+                    grants(Mechanism::RegretIterative),
+                    grants(Mechanism::RegretMatching),
+                );
+                differ += usize::from(a != b);
             }
         }
         assert_eq!(several, 4 * 4, "every position eligible at the start");
