@@ -27,8 +27,9 @@ fn solve(c: &mut Criterion) {
 /// Pathways beyond SPEC's (docs/model.md "Wards beyond the paper"): the
 /// same K = 10, tau = 500 patient on a partial order drawn with precedence
 /// q (0: the empty order, every position eligible from the start, the
-/// most states a K = 10 pathway can have), and the chain with uses of 1 to
-/// 3 steps.
+/// most states a K = 10 pathway can have, whose positions are all twins
+/// and solved as 21 classes), the chain with uses of 1 to 3 steps, and the
+/// empty order with positions told apart by durations or by copies.
 fn solve_general(c: &mut Criterion) {
     use agent::prior::draw_precedence;
     let mut group = c.benchmark_group("solve_patient_general");
@@ -45,8 +46,26 @@ fn solve_general(c: &mut Criterion) {
     let mut model = base.clone();
     model.durations = (0..k).map(|j| 1 + j % 3).collect();
     cases.push(("durations=1..3".to_string(), model));
+    // The empty order with positions told apart: by durations (three
+    // classes of twins), and by copies of 1 and 2 in the order of the
+    // resource ids drawn (the twins a position with other copies splits).
+    let mut model = base.clone();
+    model.after = vec![0; k as usize];
+    model.durations = (0..k).map(|j| 1 + j % 3).collect();
+    cases.push(("precedence=0 durations=1..3".to_string(), model));
+    let mut model = base.clone();
+    model.after = vec![0; k as usize];
+    model.copies = (0..k).map(|j| 1 + j % 2).collect();
+    cases.push(("precedence=0 copies=1..2".to_string(), model));
     for (name, model) in cases {
-        let states = agent::model::Space::of(model.shape()).len();
+        use agent::model::{Space, Twins};
+        let all = Space::of(model.shape()).len();
+        let solved = Space::of_twins(model.shape(), &Twins::of_model(&model)).len();
+        let states = if solved == all {
+            format!("{all}")
+        } else {
+            format!("{solved}of{all}")
+        };
         let mib = Policy::solve(&model, tau).table_bytes() as f64 / f64::from(1 << 20);
         group.bench_with_input(
             BenchmarkId::new(
@@ -95,7 +114,7 @@ fn bids(c: &mut Criterion) {
             model.after = draw_precedence(&mut ChaCha8Rng::seed_from_u64(2), k, q);
         }
         let policy = Policy::solve(&model, tau);
-        let states = policy.space().states().to_vec();
+        let states = agent::model::Space::of(model.shape()).states().to_vec();
         let calls: Vec<_> = [0, 1, tau / 2, tau - 2]
             .into_iter()
             .flat_map(|t| {

@@ -399,6 +399,31 @@ impl Space {
         }
     }
 
+    /// The canonical states of `shape` under `twins`
+    /// ([`Twins::canonical`]): one per class of reachable states, sorted.
+    /// [`Space::of`] when there are no twins.
+    pub fn of_twins(shape: Shape, twins: &Twins) -> Space {
+        if twins.is_empty() {
+            return Space::of(shape);
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        let mut stack = vec![ResourceState::START];
+        seen.insert(ResourceState::START);
+        while let Some(s) = stack.pop() {
+            let grants = positions(s.eligible(shape)).map(Some);
+            for grant in std::iter::once(None).chain(grants) {
+                let next = twins.canonical(s.advance_in(shape, grant));
+                if seen.insert(next) {
+                    stack.push(next);
+                }
+            }
+        }
+        Space {
+            states: seen.into_iter().collect(),
+            chain: None,
+        }
+    }
+
     /// An upper bound on the states of a pathway of `k` positions whose
     /// longest use takes `longest` steps: `2^k (1 + k longest)`, or the
     /// chain's `2k + 1` on SPEC's pathway.
@@ -436,6 +461,161 @@ impl Space {
             }
             None => self.states.binary_search(&s).ok(),
         }
+    }
+}
+
+/// Positions of a pathway that the patient's MDP cannot tell apart
+/// (docs/model.md "Twin positions"): two positions are twins when they have
+/// the same predecessors and the same successors (so neither precedes the
+/// other), the same duration and the same copies, and no position with
+/// other copies lies between them in the iterative auction's order of ties
+/// (resource id, then position). Exchanging twins maps the pathway onto
+/// itself and leaves every number the backward induction computes
+/// unchanged, to the bit; so the solver solves one state per class of
+/// states that differ only by a permutation of twins
+/// ([`Twins::canonical`]), and a policy answers for any state through its
+/// class. A chain has no twins.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Twins {
+    /// Each class of two or more positions, as a bit set.
+    classes: Vec<u64>,
+    /// Per position, its class (0: a position without a twin).
+    class_of: Vec<u64>,
+}
+
+impl Twins {
+    /// No twins: every state is its own class.
+    pub fn none() -> Twins {
+        Twins::default()
+    }
+
+    /// The twins of a pathway of `shape` whose position `j` holds resource
+    /// `resources[j]` with `copies[j]` copies (empty: one each).
+    pub fn of(shape: Shape, resources: &[ResourceId], copies: &[u32]) -> Twins {
+        let k = shape.k.min(64) as usize;
+        if shape.after.is_empty() || k < 2 || resources.len() < k {
+            // SPEC's chain: every position has its own predecessor.
+            return Twins::none();
+        }
+        let copies_of = |j: usize| copies.get(j).copied().unwrap_or(1);
+        let succ: Vec<u64> = (0..k)
+            .map(|j| {
+                (0..k)
+                    .filter(|&m| shape.before(m as u32) >> j & 1 == 1)
+                    .fold(0, |acc, m| acc | 1 << m)
+            })
+            .collect();
+        let mut groups: std::collections::BTreeMap<(u64, u64, u32, u32), Vec<usize>> =
+            std::collections::BTreeMap::new();
+        for (j, &succ) in succ.iter().enumerate() {
+            let key = (
+                shape.before(j as u32),
+                succ,
+                shape.duration(j as u32),
+                copies_of(j),
+            );
+            groups.entry(key).or_default().push(j);
+        }
+        // The order in which the auction breaks ties between equal regrets.
+        let order = |j: usize| (resources[j], j);
+        let mut twins = Twins {
+            classes: Vec::new(),
+            class_of: vec![0; k],
+        };
+        for mut members in groups.into_values() {
+            if members.len() < 2 {
+                continue;
+            }
+            members.sort_by_key(|&j| order(j));
+            let c = copies_of(members[0]);
+            // Split the group where a position with other copies (another
+            // belief of winning) comes between two members in the order.
+            let mut runs: Vec<Vec<usize>> = vec![vec![members[0]]];
+            for pair in members.windows(2) {
+                let between = (0..k).any(|m| {
+                    copies_of(m) != c && order(pair[0]) < order(m) && order(m) < order(pair[1])
+                });
+                if between {
+                    runs.push(Vec::new());
+                }
+                runs.last_mut().expect("a run").push(pair[1]);
+            }
+            for run in runs.into_iter().filter(|r| r.len() >= 2) {
+                let class = run.iter().fold(0u64, |acc, &j| acc | 1 << j);
+                for &j in &run {
+                    twins.class_of[j] = class;
+                }
+                twins.classes.push(class);
+            }
+        }
+        if twins.classes.is_empty() {
+            return Twins::none();
+        }
+        twins.classes.sort_unstable();
+        twins
+    }
+
+    /// The twins of a patient's pathway.
+    pub fn of_model(model: &PatientModel) -> Twins {
+        Twins::of(model.shape(), &model.pathway, &model.copies)
+    }
+
+    /// True when no two positions are twins.
+    pub fn is_empty(&self) -> bool {
+        self.classes.is_empty()
+    }
+
+    /// The classes of twins, each a bit set of two or more positions.
+    pub fn classes(&self) -> &[u64] {
+        &self.classes
+    }
+
+    /// Position `j`'s class (a bit set), or 0 when it has no twin.
+    pub fn class_of(&self, j: u32) -> u64 {
+        self.class_of.get(j as usize).copied().unwrap_or(0)
+    }
+
+    /// The state of `s`'s class that the solver solves: in each class of
+    /// twins, the `Had` positions first (lowest positions), then the held
+    /// one, then the `Need` ones. Reachable whenever `s` is.
+    pub fn canonical(&self, s: ResourceState) -> ResourceState {
+        let mut out = s;
+        for &class in &self.classes {
+            let mut rest = class;
+            let mut had = 0;
+            for _ in 0..(s.had & class).count_ones() {
+                let low = rest & rest.wrapping_neg();
+                had |= low;
+                rest &= rest - 1;
+            }
+            out.had = (out.had & !class) | had;
+            if let Some(hold) = s.have.filter(|h| class >> h.position & 1 == 1) {
+                out.have = Some(Hold {
+                    position: rest.trailing_zeros() as u8,
+                    left: hold.left,
+                });
+            }
+        }
+        out
+    }
+
+    /// The positions eligible in `s`, from those of its class's canonical
+    /// state `eligible` (whose `Need` twins are eligible together): the
+    /// same outside the classes, and in a class with an eligible position
+    /// every `Need` one of `s`.
+    pub fn eligible_from(&self, s: ResourceState, eligible: u64) -> u64 {
+        if self.classes.is_empty() {
+            return eligible;
+        }
+        let started = s.had | s.held();
+        let mut out = eligible;
+        for &class in &self.classes {
+            out &= !class;
+            if eligible & class != 0 {
+                out |= class & !started;
+            }
+        }
+        out
     }
 }
 
@@ -778,5 +958,111 @@ mod tests {
         });
         assert!((bound_with_durations.len() as u128) <= Space::bound(4, 3, false));
         assert_eq!(free.index(ResourceState::chain(9, false)), None);
+    }
+
+    /// Table-driven: which positions are twins, and why the others are not.
+    #[test]
+    fn twins_are_positions_the_mdp_cannot_tell_apart() {
+        let none: &[u64] = &[];
+        // (after, durations, resources, copies, the classes)
+        type Case<'a> = (&'a [u64], &'a [u32], &'a [ResourceId], &'a [u32], &'a [u64]);
+        let cases: Vec<Case> = vec![
+            // SPEC's chain, and a chain written as an order: no twins.
+            (&[], &[], &[0, 1, 2], &[], none),
+            (&[0, 0b1, 0b10], &[], &[0, 1, 2], &[], none),
+            // The empty order: all of them.
+            (&[0; 4], &[], &[3, 1, 0, 2], &[], &[0b1111]),
+            // A diamond: the two middle positions.
+            (&[0, 0b1, 0b1, 0b110], &[], &[0, 1, 2, 3], &[], &[0b0110]),
+            // Other durations or other copies tell positions apart.
+            (
+                &[0; 4],
+                &[1, 2, 1, 2],
+                &[0, 1, 2, 3],
+                &[],
+                &[0b0101, 0b1010],
+            ),
+            (&[0; 3], &[], &[0, 1, 2], &[1, 1, 2], &[0b011]),
+            // A position with other copies between two in the order of
+            // ties (resource id) splits them: 0 and 2 are not twins, 3 and
+            // 4 are.
+            (&[0; 5], &[], &[0, 1, 2, 3, 4], &[1, 2, 1, 1, 1], &[0b11100]),
+            (&[0; 5], &[], &[0, 4, 1, 2, 3], &[1, 2, 1, 1, 1], &[0b11101]),
+            // A repeated resource ties by position.
+            (&[0; 3], &[], &[5, 0, 5], &[1, 2, 1], &[0b101]),
+        ];
+        for (after, durations, resources, copies, classes) in cases {
+            let shape = Shape {
+                k: resources.len() as u32,
+                after,
+                durations,
+            };
+            let twins = Twins::of(shape, resources, copies);
+            assert_eq!(
+                twins.classes(),
+                classes,
+                "{after:?} {durations:?} {resources:?} {copies:?}"
+            );
+        }
+    }
+
+    /// The canonical state puts a class's `Had` positions first, then the
+    /// held one, then the `Need` ones; the canonical states are one per
+    /// class of reachable states, and every reachable state's canonical
+    /// state is among them, with the same eligible twins.
+    #[test]
+    fn canonical_states_are_one_per_class() {
+        let after = [0u64; 4];
+        let durations = [2, 2, 2, 1];
+        let shape = Shape {
+            k: 4,
+            after: &after,
+            durations: &durations,
+        };
+        let twins = Twins::of(shape, &[0, 1, 2, 3], &[]);
+        assert_eq!(twins.classes(), &[0b0111]);
+        let s = ResourceState {
+            had: 0b1100,
+            have: Some(Hold {
+                position: 1,
+                left: 1,
+            }),
+        };
+        let c = twins.canonical(s);
+        assert_eq!(
+            c,
+            ResourceState {
+                had: 0b1001,
+                have: Some(Hold {
+                    position: 1,
+                    left: 1
+                }),
+            }
+        );
+        let all = Space::of(shape);
+        let solved = Space::of_twins(shape, &twins);
+        let classes: std::collections::BTreeSet<_> =
+            all.states().iter().map(|&s| twins.canonical(s)).collect();
+        assert_eq!(solved.states(), classes.into_iter().collect::<Vec<_>>());
+        for &s in all.states() {
+            let c = twins.canonical(s);
+            assert_eq!(twins.canonical(c), c);
+            assert_eq!(
+                twins.eligible_from(s, c.eligible(shape)),
+                s.eligible(shape),
+                "{s:?}"
+            );
+        }
+        // The empty order of ten positions of one step: 6144 states, 21
+        // classes (0 to 10 had, with or without one held).
+        let after = [0u64; 10];
+        let shape = Shape {
+            k: 10,
+            after: &after,
+            durations: &[],
+        };
+        let twins = Twins::of(shape, &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9], &[]);
+        assert_eq!(Space::of(shape).len(), 6144);
+        assert_eq!(Space::of_twins(shape, &twins).len(), 21);
     }
 }

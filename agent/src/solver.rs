@@ -3,7 +3,7 @@
 
 use crate::belief::ObtentionTable;
 use crate::model::{
-    is_discharge, positions, Category, PatientModel, ResourceState, Shape, Space, REWARD,
+    is_discharge, positions, Category, PatientModel, ResourceState, Shape, Space, Twins, REWARD,
 };
 use protocol::{BidKind, Health, ResourceId};
 
@@ -26,17 +26,26 @@ use protocol::{BidKind, Health, ResourceId};
 /// backward induction did, so they are its numbers to the bit. What that
 /// reads beside `V` is kept from the solve: per state its category and its
 /// successor without a grant, per eligible pair its successor with the
-/// grant (`offsets`, `options` and `granted` list every state's eligible
-/// positions, `options[offsets[s]..offsets[s + 1]]`).
+/// grant (`eligible` and `offsets` list every state's eligible positions,
+/// their successors `granted[offsets[s]..offsets[s + 1]]`).
+///
+/// On a pathway with twin positions ([`Twins`]) the states solved are one
+/// per class of states that differ by a permutation of twins, whose
+/// numbers are equal to the bit; a state is answered for through its
+/// class's canonical state, its resources by its own positions.
 #[derive(Clone, Debug)]
 pub struct Policy {
     k: u32,
     horizon: u32,
+    /// The states solved: every state, or one per class of twins.
     space: Space,
-    /// Per state, where its eligible positions start in `options`.
+    twins: Twins,
+    /// The resource of each pathway position.
+    resources: Vec<ResourceId>,
+    /// Per state, its eligible positions (a bit set).
+    eligible: Vec<u64>,
+    /// Per state, where its eligible pairs start in `granted`.
     offsets: Vec<u32>,
-    /// Every state's eligible resources, by position.
-    options: Vec<ResourceId>,
     /// Per eligible pair, the index of `adv(s, j)`.
     granted: Vec<u32>,
     /// Per state, the index of `adv(s, none)`.
@@ -67,6 +76,8 @@ pub fn with_copies(p: f64, copies: u32) -> f64 {
 /// grant, per eligible pair (state, position) its successor with the grant,
 /// its resource, its copies and (for a belief fixed over time) its belief.
 struct Tables {
+    /// Per state, its eligible positions.
+    eligible: Vec<u64>,
     /// Per state, where its eligible pairs start; `n_states + 1` entries.
     offsets: Vec<u32>,
     /// Per state, the index of its category's rows in `rows`.
@@ -87,12 +98,24 @@ struct Tables {
 }
 
 impl Tables {
-    fn of(model: &PatientModel, space: &Space, beliefs: &ObtentionTable) -> Tables {
+    /// The tables over `space`'s states (canonical under `twins`), with
+    /// each state's belief for one copy from `belief(i, s)`.
+    fn of(
+        model: &PatientModel,
+        space: &Space,
+        twins: &Twins,
+        belief: impl Fn(usize, ResourceState) -> [f64; 3],
+    ) -> Tables {
         let k = model.k();
         let shape = model.shape();
         let n_states = space.len();
-        let index = |s: ResourceState| space.index(s).expect("the space is closed") as u32;
+        let index = |s: ResourceState| {
+            space
+                .index(twins.canonical(s))
+                .expect("the space is closed") as u32
+        };
         let mut tables = Tables {
+            eligible: Vec::with_capacity(n_states),
             offsets: Vec::with_capacity(n_states + 1),
             category: Vec::with_capacity(n_states),
             not_granted: Vec::with_capacity(n_states),
@@ -107,15 +130,22 @@ impl Tables {
             }) as usize,
         };
         for (i, &s) in space.states().iter().enumerate() {
+            let eligible = s.eligible(shape);
+            tables.eligible.push(eligible);
             tables.offsets.push(tables.options.len() as u32);
             tables.category.push(s.category(k).index() as u8);
             tables.not_granted.push(index(s.advance_in(shape, None)));
-            for j in positions(s.eligible(shape)) {
+            let p = if eligible == 0 {
+                [0.0; 3]
+            } else {
+                belief(i, s)
+            };
+            for j in positions(eligible) {
                 let copies = model.copies(j);
                 tables.granted.push(index(s.advance_in(shape, Some(j))));
                 tables.options.push(model.pathway[j as usize]);
                 tables.copies.push(copies);
-                tables.p.push(beliefs.p[i].map(|p| with_copies(p, copies)));
+                tables.p.push(p.map(|p| with_copies(p, copies)));
             }
         }
         tables.offsets.push(tables.options.len() as u32);
@@ -170,46 +200,78 @@ impl Policy {
     }
 
     /// The bytes of a solved policy's table on any pathway, from its
-    /// shape: `V` for `horizon + 1` steps over 3 x its [`Space`]'s states.
-    /// [`Policy::bytes`] on SPEC's pathway, and what
-    /// [`Policy::table_bytes`] of the solved policy is.
-    pub fn bytes_in(shape: Shape, horizon: u32) -> u64 {
-        let states = Space::of(shape).len() as u64;
+    /// shape and twins: `V` for `horizon + 1` steps over 3 x the states
+    /// solved ([`Space::of_twins`]). [`Policy::bytes`] on SPEC's pathway,
+    /// and what [`Policy::table_bytes`] of the policy [`Policy::solve`]
+    /// solves is.
+    pub fn bytes_in(shape: Shape, twins: &Twins, horizon: u32) -> u64 {
+        let states = Space::of_twins(shape, twins).len() as u64;
         states
             .saturating_mul(u64::from(horizon) + 1)
             .saturating_mul(8 * 3)
     }
 
     /// Solves the patient's finite-horizon, undiscounted MDP by backward
-    /// induction over every `(t, h, resource state)`.
+    /// induction over every `(t, h, resource state)`, one state per class
+    /// of twins ([`Twins`]).
     pub fn solve(model: &PatientModel, horizon: u32) -> Policy {
-        Policy::solve_with(model, horizon, &ObtentionTable::of_model(model))
+        let twins = Twins::of_model(model);
+        let space = Space::of_twins(model.shape(), &twins);
+        let tables = Tables::of(model, &space, &twins, |_, s| {
+            Health::ALL.map(|h| model.obtention.p(h, s.case()))
+        });
+        Policy::induct(model, horizon, space, twins, tables, &[])
     }
 
     /// Solves the MDP with the obtention belief `beliefs` in place of the
     /// model's own (`agent::belief`): `beliefs.p[s][h]` for resource state
-    /// `s` (the belief for one copy; the solver applies [`with_copies`]).
-    /// With [`ObtentionTable::of_model`] it is [`Policy::solve`], bit for
-    /// bit.
+    /// `s` of the pathway's [`Space`] (the belief for one copy; the solver
+    /// applies [`with_copies`]). With [`ObtentionTable::of_model`] it is
+    /// [`Policy::solve`], bit for bit; any other table is solved over
+    /// every state (a table need not be the same for twins).
+    pub fn solve_with(model: &PatientModel, horizon: u32, beliefs: &ObtentionTable) -> Policy {
+        let tau = horizon as usize;
+        let timed = beliefs.by_step.len() >= tau && tau > 0;
+        let bits = |p: &[[f64; 3]]| -> Vec<[u64; 3]> {
+            p.iter().map(|row| row.map(f64::to_bits)).collect()
+        };
+        if !timed && bits(&beliefs.p) == bits(&ObtentionTable::of_model(model).p) {
+            return Policy::solve(model, horizon);
+        }
+        let twins = Twins::none();
+        let space = Space::of(model.shape());
+        let tables = Tables::of(model, &space, &twins, |i, _| beliefs.p[i]);
+        let by_step = if timed { &beliefs.by_step[..] } else { &[] };
+        Policy::induct(model, horizon, space, twins, tables, by_step)
+    }
+
+    /// The backward induction over `space` (canonical under `twins`), with
+    /// the beliefs of `tables` or, when `by_step` is not empty, of
+    /// `by_step[t]` (indexed by `space`'s states).
     ///
     /// Every number is computed by the same floating-point operations, in
-    /// the same order, as the recursion written plainly (the test module's
-    /// `reference`); what is arranged for speed is only where they are read
-    /// from and when: the successors, categories and beliefs are looked up
-    /// once per solve, `W_{t+1}` is copied per step into a buffer indexed
-    /// `[s][h']` (the discharge cell zeroed) so that a successor's three
-    /// values are adjacent, and the three health levels of a state share
-    /// those reads.
-    pub fn solve_with(model: &PatientModel, horizon: u32, beliefs: &ObtentionTable) -> Policy {
+    /// the same order, as the recursion written plainly over every state
+    /// (the test module's `reference`); what is arranged for speed is only
+    /// where they are read from and when: the successors, categories and
+    /// beliefs are looked up once per solve, `W_{t+1}` is copied per step
+    /// into a buffer indexed `[s][h']` (the discharge cell zeroed) so that
+    /// a successor's three values are adjacent, the three health levels of
+    /// a state share those reads, and the states that differ by twins are
+    /// solved once.
+    fn induct(
+        model: &PatientModel,
+        horizon: u32,
+        space: Space,
+        twins: Twins,
+        tables: Tables,
+        by_step: &[Vec<[f64; 3]>],
+    ) -> Policy {
         let k = model.k();
-        let shape = model.shape();
-        let space = Space::of(shape);
-        let tables = Tables::of(model, &space, beliefs);
         let n_states = space.len();
         let n_options = tables.options.len();
         let layer = 3 * n_states;
         let tau = horizon as usize;
-        let timed = beliefs.by_step.len() >= tau && tau > 0;
+        let timed = !by_step.is_empty();
 
         let mut value = vec![0.0; (tau + 1) * layer];
         // The regrets of the state being solved, per pair and `h`: they
@@ -246,11 +308,7 @@ impl Policy {
                 cell[2] = next[2 * n_states + s];
             }
             w[discharge] = 0.0;
-            let by_step = if timed {
-                Some(&beliefs.by_step[t])
-            } else {
-                None
-            };
+            let by_step = if timed { Some(&by_step[t]) } else { None };
 
             for s in 0..n_states {
                 let rows = &tables.rows[tables.category[s] as usize];
@@ -325,8 +383,10 @@ impl Policy {
             k,
             horizon,
             space,
+            twins,
+            resources: model.pathway.clone(),
+            eligible: tables.eligible,
             offsets: tables.offsets,
-            options: tables.options,
             granted: tables.granted,
             not_granted: tables.not_granted,
             category: tables.category,
@@ -355,9 +415,15 @@ impl Policy {
         &self.space
     }
 
+    /// The twins this policy's states are canonical under.
+    pub fn twins(&self) -> &Twins {
+        &self.twins
+    }
+
+    /// The index of `state`'s class in the solved states.
     fn state(&self, state: ResourceState) -> usize {
         self.space
-            .index(state)
+            .index(self.twins.canonical(state))
             .unwrap_or_else(|| panic!("{state:?} is not a state of this pathway"))
     }
 
@@ -413,31 +479,43 @@ impl Policy {
     ) -> impl Iterator<Item = (ResourceId, f64, Grant)> + '_ {
         let s = self.state(state);
         let layer = 3 * self.space.len();
-        let (from, to, next) = if t < self.horizon {
+        // The state's eligible positions, and its class's canonical
+        // state's, whose pairs the tables list.
+        let canonical = self.eligible[s];
+        let (eligible, next) = if t < self.horizon {
             let back = (self.horizon - 1 - t) as usize;
             (
-                self.offsets[s] as usize,
-                self.offsets[s + 1] as usize,
+                self.twins.eligible_from(state, canonical),
                 &self.value[back * layer..(back + 1) * layer],
             )
         } else {
-            (0, 0, &self.value[..0])
+            (0, &self.value[..0])
         };
+        let from = self.offsets[s] as usize;
         let h = health.index();
         let row = self.rows[self.category[s] as usize][h];
-        let wn = if from < to {
+        let wn = if eligible != 0 {
             self.next(next, self.not_granted[s] as usize)
         } else {
             [0.0; 3]
         };
-        (from..to).map(move |e| {
+        positions(eligible).map(move |own| {
+            // A twin's pair is any eligible twin's of the canonical state:
+            // they are equal to the bit. The resource is the position's own.
+            let class = self.twins.class_of(own);
+            let j = if class == 0 {
+                own
+            } else {
+                (canonical & class).trailing_zeros()
+            };
+            let e = from + (canonical & ((1u64 << j) - 1)).count_ones() as usize;
             let wg = self.next(next, self.granted[e] as usize);
             let diff = [wg[0] - wn[0], wg[1] - wn[1], wg[2] - wn[2]];
             let mut reg = 0.0;
             for h2 in 0..3 {
                 reg += row[h2] * diff[h2];
             }
-            (self.options[e], reg, Grant { wg, row, h })
+            (self.resources[own as usize], reg, Grant { wg, row, h })
         })
     }
 
@@ -1015,12 +1093,16 @@ mod tests {
                 .expect("a model")
                 .current();
             let solved = Policy::solve(&model, tau).table_bytes();
-            assert_eq!(Policy::bytes_in(model.shape(), tau), solved, "{model:?}");
+            assert_eq!(
+                Policy::bytes_in(model.shape(), &Twins::of_model(&model), tau),
+                solved,
+                "{model:?}"
+            );
         }
         for k in 0..8 {
             for tau in [0, 1, 7] {
                 assert_eq!(
-                    Policy::bytes_in(Shape::chain(k), tau),
+                    Policy::bytes_in(Shape::chain(k), &Twins::none(), tau),
                     Policy::bytes(k, tau)
                 );
             }
@@ -1031,14 +1113,27 @@ mod tests {
     /// against the plain recursion's, to the bit.
     fn assert_same_bits(a: &Policy, b: &Reference) {
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(a.space, b.space);
-        assert_eq!(a.offsets, b.offsets);
-        assert_eq!(a.options, b.options);
-        assert_eq!(bits(&a.value), bits(&b.value), "V");
+        if a.twins.is_empty() {
+            // Without twins the solved states and tables are the plain
+            // recursion's own.
+            assert_eq!(a.space, b.space);
+            assert_eq!(a.offsets, b.offsets);
+            assert_eq!(bits(&a.value), bits(&b.value), "V");
+        } else {
+            assert!(a.space.len() < b.space.len(), "twins solve fewer states");
+        }
         let n_options = b.options.len();
+        let n_states = b.space.len();
         for t in 0..=a.horizon {
             for h in Health::ALL {
-                for (i, &s) in a.space.states().iter().enumerate() {
+                for (i, &s) in b.space.states().iter().enumerate() {
+                    let back = (a.horizon - t) as usize;
+                    let want = b.value[(back * 3 + h.index()) * n_states + i];
+                    assert_eq!(
+                        a.value(t, h, s).to_bits(),
+                        want.to_bits(),
+                        "V at t={t} {h:?} {s:?}"
+                    );
                     let pairs: Vec<_> = a.pairs(t, h, s).collect();
                     let (from, to) = (b.offsets[i] as usize, b.offsets[i + 1] as usize);
                     let expected: Vec<_> = if t < a.horizon {
@@ -1112,6 +1207,53 @@ mod tests {
                 &reference(&model, tau, &ObtentionTable::of_model(&model)),
             );
         }
+    }
+
+    /// Pathways with twin positions (sparse orders, few durations, copies
+    /// that differ, resources that repeat) are solved one state per class
+    /// of twins, and every state's `V`, regret, `Q` and bids are the plain
+    /// recursion's over every state, to the bit.
+    #[test]
+    fn twins_are_solved_once_and_answer_to_the_bit() {
+        use proptest::strategy::{Strategy, ValueTree};
+        let mut runner = proptest::test_runner::TestRunner::deterministic();
+        let (mut twinned, mut partly) = (0, 0);
+        for _ in 0..400 {
+            let (mut model, tau, _) = random_general()
+                .new_tree(&mut runner)
+                .expect("a model")
+                .current();
+            let k = model.k() as usize;
+            // One edge in four of the drawn ones, durations of 1 or 2.
+            let thin = model
+                .after
+                .iter()
+                .fold(0u64, |acc, &m| acc.rotate_left(7) ^ m);
+            for (j, after) in model.after.iter_mut().enumerate() {
+                *after &= thin.rotate_left(j as u32 * 11) & thin.rotate_left(j as u32 * 5 + 3);
+            }
+            for d in model.durations.iter_mut() {
+                *d = 1 + (*d + 1) % 2;
+            }
+            let twins = Twins::of_model(&model);
+            let policy = Policy::solve(&model, tau);
+            if !twins.is_empty() {
+                twinned += 1;
+                let grouped = (0..k as u32).filter(|&j| twins.class_of(j) != 0).count();
+                if grouped < k {
+                    partly += 1;
+                }
+            }
+            assert_eq!(policy.twins(), &twins);
+            assert_same_bits(
+                &policy,
+                &reference(&model, tau, &ObtentionTable::of_model(&model)),
+            );
+        }
+        assert!(
+            twinned > 100 && partly > 50,
+            "{twinned} with twins, {partly} with positions of no twin"
+        );
     }
 
     proptest::proptest! {

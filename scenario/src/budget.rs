@@ -24,7 +24,7 @@ use crate::config::{Scenario, SweepPoint};
 use crate::optimum;
 use crate::population;
 use crate::simulate::PatientStep;
-use agent::model::{Shape, Space};
+use agent::model::{Shape, Space, Twins};
 use agent::{Policy, ResourceState};
 use net::{FlagError, MemoryLimit};
 use std::path::Path;
@@ -64,7 +64,7 @@ pub struct Policies {
 /// precedence or durations), every draw's conditions and patients are
 /// drawn as `scenario run` draws them (`population::conditions_in`,
 /// `population::patient`), not solved, and each patient's pathway counted
-/// with [`Policy::bytes_in`]; the estimate is the draw with the largest
+/// with [`Policy::bytes_in`] (its twin positions solved once); the estimate is the draw with the largest
 /// total, to the byte. A draw that cannot be made (the run reports why)
 /// counts every patient at [`Space::bound`]'s states.
 pub fn policies(scenario: &Scenario, point: SweepPoint) -> Policies {
@@ -80,13 +80,15 @@ pub fn policies(scenario: &Scenario, point: SweepPoint) -> Policies {
         };
     }
     let per_resource = ward.durations.of(p.resources);
+    let copies_per_resource = ward.copies.of(p.resources);
     let mut out = Policies {
         total: 0,
         largest: 0,
         largest_states: 0,
     };
     for draw in 0..scenario.draws.max(1) {
-        let Some(drawn) = draw_policies(scenario, point, &per_resource, draw) else {
+        let Some(drawn) = draw_policies(scenario, point, &per_resource, &copies_per_resource, draw)
+        else {
             let states = Space::bound(p.pathway_length, ward.durations.max(), false);
             let states = u64::try_from(states).unwrap_or(u64::MAX);
             let one = states
@@ -112,6 +114,7 @@ fn draw_policies(
     scenario: &Scenario,
     point: SweepPoint,
     per_resource: &[u32],
+    copies_per_resource: &[u32],
     draw: u32,
 ) -> Option<Policies> {
     let conditions = population::conditions_in(scenario.seed, point, &scenario.ward, draw).ok()?;
@@ -129,9 +132,15 @@ fn draw_policies(
                 after: &c.after,
                 durations: &durations,
             };
+            let copies: Vec<u32> = c
+                .pathway
+                .iter()
+                .map(|&r| copies_per_resource[r as usize])
+                .collect();
+            let twins = Twins::of(shape, &c.pathway, &copies);
             (
-                Policy::bytes_in(shape, point.horizon),
-                Space::of(shape).len() as u64,
+                Policy::bytes_in(shape, &twins, point.horizon),
+                Space::of_twins(shape, &twins).len() as u64,
             )
         })
         .collect();

@@ -260,10 +260,13 @@ fn inspect_general_json(
     let policy = &population.policies[index];
     let k = model.k();
     let shape = model.shape();
+    // Every state, not only those the policy solved (one per class of
+    // twins): the policy answers for each.
+    let space = agent::model::Space::of(shape);
     let mut states = Vec::new();
     for t in 0..population.horizon() {
         for h in Health::ALL {
-            for &s in policy.space().states() {
+            for &s in space.states() {
                 if s.earliest(shape) > t {
                     continue;
                 }
