@@ -89,7 +89,8 @@ pub enum OptimumError {
         states: u128,
         bytes: u64,
     },
-    /// A ward beyond the paper's: the draw's own resource states.
+    /// A ward beyond the paper's: the draw's own resource states (`k` its
+    /// longest pathway).
     #[error("the joint state space of N = {patients}, K = {k}, draw {draw} (resource states per patient: {spaces}) has {states} states (about {} of values), more than the exact solver's limit of {MAX_JOINT_STATES} states", net::human(*bytes))]
     WardTooLarge {
         patients: usize,
@@ -100,8 +101,6 @@ pub enum OptimumError {
         states: u128,
         bytes: u64,
     },
-    #[error("patients with pathways of different lengths are not supported by the exact solver")]
-    MixedPathways,
     #[error(transparent)]
     Mechanism(#[from] MechanismError),
 }
@@ -162,14 +161,17 @@ pub fn population_states(population: &Population) -> (u128, Vec<usize>) {
 }
 
 /// The memory of [`population_states`]' joint states, at most: two steps
-/// of 8-byte values, and the optimum's successor lists (at most `(1 + K)^N`
-/// actions per resource combination, a patient getting nothing or one of
-/// its positions; 4 bytes each and an 8-byte offset).
-fn population_bytes(states: u128, spaces: &[usize], k: u32) -> u64 {
+/// of 8-byte values, and the optimum's successor lists (at most the product
+/// of every patient's `1 + K` actions per resource combination, a patient
+/// getting nothing or one of its positions; 4 bytes each and an 8-byte
+/// offset).
+fn population_bytes(states: u128, spaces: &[usize], ks: &[u32]) -> u64 {
     let combos = spaces
         .iter()
         .fold(1u128, |acc, &s| acc.saturating_mul(s as u128));
-    let actions = (1 + u128::from(k)).saturating_pow(spaces.len() as u32);
+    let actions = ks
+        .iter()
+        .fold(1u128, |acc, &k| acc.saturating_mul(1 + u128::from(k)));
     let successors = combos.saturating_mul(actions.saturating_mul(4).saturating_add(8));
     u64::try_from(states.saturating_mul(16).saturating_add(successors)).unwrap_or(u64::MAX)
 }
@@ -185,6 +187,9 @@ pub fn check_population(population: &Population) -> Result<u128, OptimumError> {
     }
     let (states, spaces) = population_states(population);
     if states > MAX_JOINT_STATES {
+        let ks: Vec<u32> = population.patients.iter().map(PatientModel::k).collect();
+        // Named conditions' pathways may differ in length: the longest.
+        let k = ks.iter().copied().max().unwrap_or(0);
         return Err(OptimumError::WardTooLarge {
             patients: n,
             k,
@@ -195,7 +200,7 @@ pub fn check_population(population: &Population) -> Result<u128, OptimumError> {
                 .collect::<Vec<_>>()
                 .join(", "),
             states,
-            bytes: population_bytes(states, &spaces, k),
+            bytes: population_bytes(states, &spaces, &ks),
         });
     }
     Ok(states)
@@ -292,6 +297,8 @@ impl Classes {
 /// their classes, and per resource state the 3x3 health transition (rows
 /// current `h`, columns next `h'`) and the expected one-step reward per `h`.
 struct Member {
+    /// Its pathway's length (patients' pathways may differ in length).
+    k: u32,
     space: Space,
     classes: Classes,
     trans: Vec<[[f64; 3]; 3]>,
@@ -323,6 +330,7 @@ impl Member {
         }
         let classes = Classes::of_model(&space, model.shape());
         Member {
+            k,
             space,
             classes,
             trans,
@@ -353,7 +361,6 @@ struct Joint<'a> {
     population: &'a Population,
     mmdp: Mmdp<'a>,
     n: usize,
-    k: u32,
     members: Vec<Member>,
     h_combos: usize,
     /// Resource combinations: the product of the members' class counts.
@@ -365,10 +372,6 @@ struct Joint<'a> {
 impl<'a> Joint<'a> {
     fn new(population: &'a Population, objective: Objective) -> Result<Joint<'a>, OptimumError> {
         let n = population.n_patients();
-        let k = population.patients.first().map_or(0, |m| m.k());
-        if population.patients.iter().any(|m| m.k() != k) {
-            return Err(OptimumError::MixedPathways);
-        }
         check_population(population)?;
         let mut members: Vec<Member> = population
             .patients
@@ -388,7 +391,6 @@ impl<'a> Joint<'a> {
             population,
             mmdp,
             n,
-            k,
             members,
             h_combos: 3usize.pow(n as u32),
             s_combos: 0,
@@ -448,7 +450,7 @@ impl<'a> Joint<'a> {
                         id: i as u32,
                         health,
                         resources,
-                        discharged: is_discharge(health, resources, self.k),
+                        discharged: is_discharge(health, resources, m.k),
                         arrival: m.arrival,
                     }
                 }),
@@ -548,7 +550,6 @@ fn bids_respect(
     mmdp: &Mmdp<'_>,
     mechanism: Mechanism,
 ) -> bool {
-    let k = population.patients.first().map_or(0, PatientModel::k);
     let longest = members.iter().map(|m| m.space.len()).max().unwrap_or(0);
     let patients = |health: Health, j: usize, representative: bool| -> Vec<Patient> {
         members
@@ -567,7 +568,7 @@ fn bids_respect(
                     id: i as u32,
                     health,
                     resources,
-                    discharged: is_discharge(health, resources, k),
+                    discharged: is_discharge(health, resources, m.k),
                     arrival: m.arrival,
                 }
             })
@@ -1208,10 +1209,10 @@ mod tests {
                 for (h_combo, v) in block.iter_mut().enumerate() {
                     joint.patients(&s.states, Health::Sick, &mut s.patients);
                     let mut rest = h_combo;
-                    for p in &mut s.patients {
+                    for (p, m) in s.patients.iter_mut().zip(&joint.members) {
                         p.health = Health::ALL[rest % 3];
                         rest /= 3;
-                        p.discharged = is_discharge(p.health, p.resources, joint.k);
+                        p.discharged = is_discharge(p.health, p.resources, m.k);
                     }
                     let actions: Vec<Vec<Grant>> = match objective {
                         Objective::Optimal => {
