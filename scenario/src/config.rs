@@ -19,6 +19,10 @@
 //! # milliseconds = 500        # per decision (machine-dependent)
 //! exploration = 1.0           # UCB1 constant, in units of the return spread
 //! threads = 1                 # independent trees (root parallelism)
+//!
+//! [arrivals]                  # beyond the paper (docs/model.md): either
+//! rate = [0.25, 0.8, 2.0]     # Poisson, patients per step: one value or a list to sweep
+//! # steps = [0, 0, 3, 5]      # or each patient's arrival step
 //! ```
 
 use crate::method::Method;
@@ -121,8 +125,11 @@ pub enum Arrivals {
     Together,
     /// Patient `i` at `steps[i]` (nondecreasing).
     Fixed(Vec<u32>),
-    /// The first `N` arrivals of a Poisson process of this rate per step.
-    Poisson(f64),
+    /// The first `N` arrivals of a Poisson process of a rate per step: the
+    /// rates the scenario sweeps (`rate = 0.8` or `rate = [0.25, 0.8, 2]`),
+    /// in file order, at least one and distinct. A sweep point's own rate
+    /// is [`SweepPoint::rate`] ([`Ward::rate_of`]).
+    Poisson(Vec<f64>),
 }
 
 /// The ward's resources and patients beyond SPEC's: copies and durations of
@@ -208,6 +215,25 @@ impl Ward {
         }
     }
 
+    /// The Poisson rate of `point`'s arrivals: `None` unless the ward has
+    /// Poisson arrivals; the point's own rate, or the first rate swept for
+    /// a point that carries none (one made by [`SweepPoint::new`]).
+    pub fn rate_of(&self, point: &SweepPoint) -> Option<f64> {
+        match &self.arrivals {
+            Arrivals::Poisson(rates) => point.rate.or_else(|| rates.first().copied()),
+            Arrivals::Together | Arrivals::Fixed(_) => None,
+        }
+    }
+
+    /// The Poisson rates swept (`[arrivals] rate`), in file order; empty
+    /// without Poisson arrivals.
+    pub fn rates(&self) -> &[f64] {
+        match &self.arrivals {
+            Arrivals::Poisson(rates) => rates,
+            Arrivals::Together | Arrivals::Fixed(_) => &[],
+        }
+    }
+
     /// The label of resource `r`.
     pub fn name(&self, r: usize) -> String {
         self.names
@@ -218,14 +244,20 @@ impl Ward {
 }
 
 /// One point of a scenario's sweep, with its horizon.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SweepPoint {
     /// The sizes: every random stream's coordinates (`agent::seed`). The
-    /// belief mode is not among them, so every mode of a point sees the
-    /// same draws and the same health randomness.
+    /// belief mode and the arrival rate are not among them, so every mode
+    /// and every rate of a point sees the same draws and the same health
+    /// randomness (and, at each rate, the same arrival stream's uniforms:
+    /// a rate scales the gaps between arrivals).
     pub point: Point,
     pub horizon: u32,
     pub beliefs: BeliefMode,
+    /// The Poisson arrival rate (`[arrivals] rate`); `None` when the
+    /// scenario has no Poisson arrivals (or the point was made without a
+    /// scenario: the ward's first rate, [`Ward::rate_of`]).
+    pub rate: Option<f64>,
 }
 
 impl SweepPoint {
@@ -247,6 +279,7 @@ impl SweepPoint {
             },
             horizon,
             beliefs: BeliefMode::Paper,
+            rate: None,
         }
     }
 
@@ -254,18 +287,31 @@ impl SweepPoint {
     pub fn with_beliefs(self, beliefs: BeliefMode) -> SweepPoint {
         SweepPoint { beliefs, ..self }
     }
+
+    /// The same point with another Poisson arrival rate.
+    pub fn with_rate(self, rate: Option<f64>) -> SweepPoint {
+        SweepPoint { rate, ..self }
+    }
 }
 
 impl Scenario {
-    /// Every point of the sweep: patients, then resources, then pathway
+    /// Every point of the sweep: the Poisson arrival rate (outermost, so
+    /// that each rate's points are one block, in the order a file of that
+    /// rate alone gives them), then patients, then resources, then pathway
     /// length, then belief mode, each in file order.
     pub fn points(&self) -> Vec<SweepPoint> {
+        let rates: Vec<Option<f64>> = match self.ward.rates() {
+            [] => vec![None],
+            rates => rates.iter().copied().map(Some).collect(),
+        };
         let mut out = Vec::new();
-        for &n in &self.patients {
-            for &m in &self.resources {
-                for &k in &self.pathway_length {
-                    for &b in &self.beliefs {
-                        out.push(self.point(n, m, k).with_beliefs(b));
+        for &rate in &rates {
+            for &n in &self.patients {
+                for &m in &self.resources {
+                    for &k in &self.pathway_length {
+                        for &b in &self.beliefs {
+                            out.push(self.point(n, m, k).with_beliefs(b).with_rate(rate));
+                        }
                     }
                 }
             }
@@ -274,7 +320,7 @@ impl Scenario {
     }
 
     /// The point for explicit sizes (which need not be in the sweep), with
-    /// the scenario's first belief mode.
+    /// the scenario's first belief mode and first arrival rate.
     pub fn point(&self, patients: u32, resources: u32, pathway_length: u32) -> SweepPoint {
         SweepPoint {
             point: Point {
@@ -285,6 +331,7 @@ impl Scenario {
             },
             horizon: self.horizon.steps(patients),
             beliefs: self.beliefs.first().copied().unwrap_or_default(),
+            rate: self.ward.rates().first().copied(),
         }
     }
 
@@ -668,10 +715,12 @@ fn ward(
             }
         }
         ward.arrivals = match (t.get("steps"), t.get("rate")) {
-            (Some(_), Some(_)) => {
+            (Some(steps), Some(rate)) => {
                 return Err((
                     "arrivals".into(),
-                    "give either steps or rate, not both".into(),
+                    format!(
+                    "give either steps or rate, not both: found steps = {steps} and rate = {rate}"
+                ),
                 ))
             }
             (None, None) => {
@@ -729,35 +778,8 @@ fn ward(
                 Arrivals::Fixed(steps)
             }
             (None, Some(v)) => {
-                let f = field("arrivals", "rate");
-                let rate = match v {
-                    toml::Value::Float(x) => *x,
-                    toml::Value::Integer(i) => *i as f64,
-                    v => {
-                        return Err((
-                            f,
-                            format!(
-                                "expected a positive number of patients per step, found {}",
-                                show(v)
-                            ),
-                        ))
-                    }
-                };
-                if !(rate.is_finite() && rate > 0.0) {
-                    return Err((
-                        f,
-                        format!("expected a positive number of patients per step, found {rate}"),
-                    ));
-                }
                 let most = patients.iter().copied().max().unwrap_or(1);
-                let span = f64::from(most.saturating_sub(1)) / rate;
-                if span > f64::from(MAX_ARRIVAL_STEP) {
-                    return Err((
-                        f,
-                        format!("{rate} patients per step: {most} patients would arrive over about {span:.0} steps, more than {MAX_ARRIVAL_STEP} (a run lasts at most {} steps)", protocol::ward::MAX_RUN_STEPS),
-                    ));
-                }
-                Arrivals::Poisson(rate)
+                Arrivals::Poisson(rate_list(v, most).map_err(|m| (field("arrivals", "rate"), m))?)
             }
         };
     }
@@ -1065,6 +1087,62 @@ fn linear_extension(before: &[u64]) -> Result<Vec<usize>, Vec<usize>> {
         }
     }
     Ok(order)
+}
+
+/// `[arrivals] rate`: one rate, or a non-empty list of distinct rates (a
+/// sweep axis), each checked by [`check_rate`] against the most patients
+/// of the sweep.
+fn rate_list(v: &toml::Value, most: u32) -> Result<Vec<f64>, String> {
+    const EXPECTED: &str = "expected a positive number of patients per step";
+    let one = |v: &toml::Value| -> Result<f64, String> {
+        let rate = match v {
+            toml::Value::Float(x) => *x,
+            toml::Value::Integer(i) => *i as f64,
+            v => return Err(format!("{EXPECTED}, found {}", show(v))),
+        };
+        check_rate(rate, most)?;
+        Ok(rate)
+    };
+    let rates = match v {
+        toml::Value::Array(items) if items.is_empty() => {
+            return Err(format!(
+                "{EXPECTED} or a non-empty list of them, found an empty list"
+            ))
+        }
+        toml::Value::Array(items) => items
+            .iter()
+            .enumerate()
+            .map(|(i, item)| one(item).map_err(|m| format!("entry {i}: {m}")))
+            .collect::<Result<Vec<_>, _>>()?,
+        v => vec![one(v)?],
+    };
+    if let Some((i, dup)) = rates
+        .iter()
+        .enumerate()
+        .find(|&(i, r)| rates[..i].contains(r))
+    {
+        return Err(format!(
+            "entry {i}: {dup} is listed twice: each rate is a sweep point of its own"
+        ));
+    }
+    Ok(rates)
+}
+
+/// Checks one Poisson arrival rate for a population of up to `patients`:
+/// a finite positive number of patients per step whose arrivals spread
+/// over at most [`MAX_ARRIVAL_STEP`] steps (`(N - 1) / rate`, their
+/// expected span). The message names the value.
+pub fn check_rate(rate: f64, patients: u32) -> Result<(), String> {
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(format!(
+            "expected a positive number of patients per step, found {rate}"
+        ));
+    }
+    let span = f64::from(patients.saturating_sub(1)) / rate;
+    if span > f64::from(MAX_ARRIVAL_STEP) {
+        return Err(format!("{rate} patients per step: {patients} patients would arrive over about {span:.0} steps, more than {MAX_ARRIVAL_STEP} (a run lasts at most {} steps)", protocol::ward::MAX_RUN_STEPS));
+    }
+    Ok(())
 }
 
 /// `beliefs`: one mode's name, or a non-empty list of distinct names.
@@ -1405,13 +1483,54 @@ seed = 7
         assert_eq!(s.ward.arrivals, Arrivals::Fixed(vec![0, 1, 1, 4]));
         assert_eq!(s.ward.feature(), Some("[arrivals]"));
         let s = parse(&format!("{GOOD}\n[arrivals]\nrate = 0.25\n")).expect("valid");
-        assert_eq!(s.ward.arrivals, Arrivals::Poisson(0.25));
+        assert_eq!(s.ward.arrivals, Arrivals::Poisson(vec![0.25]));
         // Only labels: still SPEC's ward.
         let s = parse(&format!(
             "{GOOD}\n[ward]\nnames = [\"a\", \"b\", \"c\", \"d\"]\ncopies = 1\n"
         ))
         .expect("valid");
         assert!(s.ward.is_spec());
+    }
+
+    /// `[arrivals] rate` sweeps: the outermost axis, each rate's points in
+    /// its own file's order, and no stream coordinate.
+    #[test]
+    fn a_swept_rate_is_the_outermost_axis_and_no_stream_coordinate() {
+        let sweep = parse(&format!("{GOOD}\n[arrivals]\nrate = [2, 0.25]\n")).expect("valid");
+        assert_eq!(sweep.ward.arrivals, Arrivals::Poisson(vec![2.0, 0.25]));
+        assert_eq!(sweep.ward.rates(), &[2.0, 0.25]);
+        let points = sweep.points();
+        let rates: Vec<Option<f64>> = points.iter().map(|p| p.rate).collect();
+        assert_eq!(rates, [Some(2.0), Some(2.0), Some(0.25), Some(0.25)]);
+        for rate in [2.0, 0.25] {
+            let single = parse(&format!("{GOOD}\n[arrivals]\nrate = {rate:?}\n")).expect("valid");
+            let own: Vec<SweepPoint> = points
+                .iter()
+                .copied()
+                .filter(|p| p.rate == Some(rate))
+                .collect();
+            assert_eq!(own, single.points(), "rate {rate}");
+            assert_eq!(single.point(3, 4, 4).rate, Some(rate));
+        }
+        // The same sizes at both rates: the same streams.
+        assert_eq!(points[0].point, points[2].point);
+        assert_eq!(points[1].point, points[3].point);
+        // One value and a list of one are the same file.
+        assert_eq!(
+            parse(&format!("{GOOD}\n[arrivals]\nrate = 0.8\n")),
+            parse(&format!("{GOOD}\n[arrivals]\nrate = [0.8]\n"))
+        );
+        // Without Poisson arrivals no point has a rate.
+        let plain = parse(GOOD).expect("valid");
+        assert!(plain.points().iter().all(|p| p.rate.is_none()));
+        assert_eq!(plain.ward.rate_of(&plain.points()[0]), None);
+        let fixed = parse(&format!("{GOOD}\n[arrivals]\nsteps = [0, 1, 2]\n")).expect("valid");
+        assert!(fixed.points().iter().all(|p| p.rate.is_none()));
+        // A point made without a scenario takes the ward's first rate.
+        assert_eq!(
+            sweep.ward.rate_of(&SweepPoint::new(2, 4, 4, 4, 20)),
+            Some(2.0)
+        );
     }
 
     #[test]
@@ -1498,7 +1617,53 @@ seed = 7
             ),
             (
                 "[arrivals]\nrate = 1\nsteps = [0, 0, 0]",
-                &["`arrivals`", "not both"],
+                &["`arrivals`", "not both", "steps = [0, 0, 0]", "rate = 1"],
+            ),
+            (
+                "[arrivals]\nrate = [0.25, 0.8]\nsteps = [0, 0, 0]",
+                &["`arrivals`", "not both", "rate = [0.25, 0.8]"],
+            ),
+            (
+                "[arrivals]\nrate = []",
+                &["`arrivals.rate`", "non-empty list", "found an empty list"],
+            ),
+            (
+                "[arrivals]\nrate = [0.25, 0]",
+                &["`arrivals.rate`", "entry 1", "positive number", "found 0"],
+            ),
+            (
+                "[arrivals]\nrate = [0.25, -2]",
+                &["`arrivals.rate`", "entry 1", "found -2"],
+            ),
+            (
+                "[arrivals]\nrate = nan",
+                &["`arrivals.rate`", "positive number", "found NaN"],
+            ),
+            (
+                "[arrivals]\nrate = [1, inf]",
+                &["`arrivals.rate`", "entry 1", "found inf"],
+            ),
+            (
+                "[arrivals]\nrate = [0.5, 1e-9]",
+                &[
+                    "`arrivals.rate`",
+                    "entry 1",
+                    "0.000000001 patients per step",
+                    "over about",
+                    "more than 5000000",
+                ],
+            ),
+            (
+                "[arrivals]\nrate = [0.8, 2, 0.8]",
+                &["`arrivals.rate`", "entry 2", "0.8 is listed twice"],
+            ),
+            (
+                "[arrivals]\nrate = [0.8, \"fast\"]",
+                &["`arrivals.rate`", "entry 1", "string \"fast\""],
+            ),
+            (
+                "[arrivals]\nrate = true",
+                &["`arrivals.rate`", "boolean true"],
             ),
             ("[arrivals]\n", &["`arrivals`", "steps = [..] or rate = R"]),
             (

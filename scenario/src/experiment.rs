@@ -21,6 +21,10 @@ pub struct ResultRow {
     pub resources: u32,
     pub pathway_length: u32,
     pub horizon: u32,
+    /// The Poisson arrival rate, patients per step (`[arrivals] rate`);
+    /// absent (and left out of the JSON) without Poisson arrivals.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate: Option<f64>,
     /// The patients' belief mode (`paper`, `learned`, `calibrated`).
     pub beliefs: String,
     pub mechanism: String,
@@ -299,6 +303,7 @@ pub fn run_against(
                 resources: point.point.resources,
                 pathway_length: point.point.pathway_length,
                 horizon: point.horizon,
+                rate: scenario.ward.rate_of(point),
                 beliefs: point.beliefs.name().to_string(),
                 mechanism: method.name().to_string(),
                 mean,
@@ -325,7 +330,89 @@ pub fn run_against(
 
 #[cfg(test)]
 mod tests {
-    use super::mean_std;
+    use super::*;
+    use std::path::Path;
+
+    /// A row's every field but the two clocks (`seconds`, `step_seconds`),
+    /// the numbers as bits.
+    fn key(r: &ResultRow) -> String {
+        let bits = |x: f64| format!("{:016x}", x.to_bits());
+        format!(
+            "{} {} {} {} {:?} {} {} {} {} {} {} {} {} {} {} {} {}",
+            r.patients,
+            r.resources,
+            r.pathway_length,
+            r.horizon,
+            r.rate.map(f64::to_bits),
+            r.beliefs,
+            r.mechanism,
+            bits(r.mean),
+            bits(r.std),
+            r.draws,
+            r.trials,
+            r.decisions,
+            r.against,
+            bits(r.diff),
+            bits(r.diff_low),
+            bits(r.diff_high),
+            r.diff_trials
+        )
+    }
+
+    fn scenario(name: &str, rate: &str) -> Scenario {
+        let text = format!(
+            r#"
+name = "{name}"
+patients = [3, 6]
+resources = 3
+conditions = 2
+pathway_length = 2
+horizon = 10
+draws = 2
+trials = 4
+mechanisms = ["regret-iterative", "regret-single", "fcfs"]
+seed = 41
+
+[arrivals]
+rate = {rate}
+"#
+        );
+        Scenario::parse(&text, Path::new("r.toml")).expect("valid")
+    }
+
+    /// A swept rate changes no stream: at each rate the sweep's rows are,
+    /// bit for bit and in order, those of a file of that rate alone (with
+    /// another name: the name enters no stream).
+    #[test]
+    fn a_swept_rate_gives_each_rate_the_rows_of_its_own_file() {
+        let sweep = run(&scenario("sweep", "[0.3, 1.5, 4]"), &|_| {}).expect("runs");
+        assert_eq!(sweep.len(), 3 * 2 * 3);
+        for (i, rate) in [0.3, 1.5, 4.0].into_iter().enumerate() {
+            let single = run(&scenario("single", &format!("{rate:?}")), &|_| {}).expect("runs");
+            let block: Vec<String> = sweep[i * 6..(i + 1) * 6].iter().map(key).collect();
+            let own: Vec<String> = single.iter().map(key).collect();
+            assert_eq!(block, own, "rate {rate}");
+            assert!(single.iter().all(|r| r.rate == Some(rate)));
+        }
+        // The rate matters: the same draws arrive otherwise.
+        assert!(
+            (0..6).any(|j| sweep[j].mean != sweep[12 + j].mean),
+            "the rows at 0.3 and at 4 are alike"
+        );
+    }
+
+    #[test]
+    fn rows_without_poisson_arrivals_have_no_rate() {
+        let text = scenario("plain", "1");
+        let mut plain = text.clone();
+        plain.ward = crate::config::Ward::default();
+        let rows = run(&plain, &|_| {}).expect("runs");
+        assert!(rows.iter().all(|r| r.rate.is_none()));
+        let doc = serde_json::to_value(&rows[0]).expect("json");
+        assert!(doc.get("rate").is_none(), "{doc}");
+        let rated = serde_json::to_value(&run(&text, &|_| {}).expect("runs")[0]).expect("json");
+        assert_eq!(rated["rate"], 1.0);
+    }
 
     #[test]
     fn std_is_the_sample_standard_deviation() {

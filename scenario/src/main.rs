@@ -134,7 +134,7 @@ enum Command {
         #[arg(long)]
         json: bool,
         /// Also draw each mechanism's percentage of the optimum against N
-        /// (per belief mode when the scenario has several), SVG or PNG.
+        /// (a panel per belief mode and Poisson rate), SVG or PNG.
         #[arg(long, value_name = "FIG")]
         plot: Option<PathBuf>,
     },
@@ -167,6 +167,10 @@ struct SizeArgs {
     /// scenario sweeps `beliefs`.
     #[arg(long)]
     beliefs: Option<String>,
+    /// The Poisson arrival rate, patients per step (any valid rate, like
+    /// --patients); needed only when the scenario sweeps `[arrivals] rate`.
+    #[arg(long, value_name = "R")]
+    rate: Option<f64>,
 }
 
 impl SizeArgs {
@@ -183,6 +187,7 @@ impl SizeArgs {
             resources: self.resources,
             pathway_length: self.pathway_length,
             beliefs,
+            rate: self.rate,
         })
     }
 }
@@ -642,6 +647,7 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
                 }
                 by_mode[mi].push(report::OptimumRow {
                     patients: size.point.patients,
+                    rate: scenario.ward.rate_of(size),
                     beliefs: mode.name().to_string(),
                     draw,
                     optimal,

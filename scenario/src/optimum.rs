@@ -1355,7 +1355,7 @@ mod tests {
             (
                 "poisson arrivals",
                 Ward {
-                    arrivals: Arrivals::Poisson(0.5),
+                    arrivals: Arrivals::Poisson(vec![0.5]),
                     ..Ward::default()
                 },
             ),

@@ -5,10 +5,16 @@
 //! reference with its bootstrap interval. [`render`] writes every figure
 //! of the crate (these, and `timeline`'s): the backend by the extension,
 //! the shipped font, one error type.
+//!
+//! A swept Poisson arrival rate (`[arrivals] rate = [..]`) beside a swept
+//! size draws one panel per rate, each against the size; a rate swept
+//! alone is the x axis. Two swept sizes are refused, with or without a
+//! rate.
 
 use crate::config::Scenario;
 use crate::experiment::ResultRow;
 use crate::method::Method;
+use crate::report::OptimumPercentage;
 use crate::uct::Budget;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -21,7 +27,7 @@ pub enum PlotError {
     Extension(PathBuf),
     #[error("{}: {message}", path.display())]
     Draw { path: PathBuf, message: String },
-    #[error("the scenario sweeps {0}: a figure has one swept parameter on its x axis")]
+    #[error("the scenario sweeps {0}: a figure has one swept parameter on its x axis (and a panel per [arrivals] rate)")]
     TooManySweeps(String),
 }
 
@@ -31,6 +37,8 @@ enum Axis {
     Patients,
     Resources,
     PathwayLength,
+    /// The Poisson arrival rate, when it is the only parameter swept.
+    Rate,
 }
 
 impl Axis {
@@ -49,6 +57,7 @@ impl Axis {
         .map(|(a, _, name)| (a, name))
         .collect();
         match swept.as_slice() {
+            [] if scenario.ward.rates().len() > 1 => Ok(Axis::Rate),
             [] => Ok(Axis::Patients),
             [(a, _)] => Ok(*a),
             many => Err(PlotError::TooManySweeps(
@@ -65,6 +74,7 @@ impl Axis {
             Axis::Patients => row.patients,
             Axis::Resources => row.resources,
             Axis::PathwayLength => row.pathway_length,
+            Axis::Rate => return row.rate.unwrap_or(f64::NAN),
         })
     }
 
@@ -73,8 +83,26 @@ impl Axis {
             Axis::Patients => "number of patients N",
             Axis::Resources => "number of resources M",
             Axis::PathwayLength => "resources needed per patient K",
+            Axis::Rate => "Poisson arrival rate (patients per step)",
         }
     }
+
+    /// Whether the axis counts (integer ticks) or measures (a rate).
+    fn ticks(self) -> Ticks {
+        match self {
+            Axis::Rate => Ticks::Real,
+            Axis::Patients | Axis::Resources | Axis::PathwayLength => Ticks::Integer,
+        }
+    }
+}
+
+/// The x axis's tick labels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Ticks {
+    /// Sizes: one tick per unit on a short axis, no decimals.
+    Integer,
+    /// Rates: as many decimals as a tick needs.
+    Real,
 }
 
 fn register_font() {
@@ -172,28 +200,28 @@ fn series_with_bars(
 
 /// Draws `scenario optimum`'s figure: per mechanism, its value as a
 /// percentage of the optimum (mean value over draws / mean optimum) against
-/// N, one panel per belief mode. `rows` are `(N, mechanism, mode,
-/// percentage)`.
+/// N, one panel per belief mode and Poisson rate.
 pub fn plot_optimum_percent(
     scenario: &Scenario,
-    rows: &[(u32, String, String, f64)],
+    rows: &[OptimumPercentage],
     path: &Path,
 ) -> Result<(), PlotError> {
-    let mut modes: Vec<&str> = Vec::new();
-    for (_, _, mode, _) in rows {
-        if !modes.contains(&mode.as_str()) {
-            modes.push(mode);
+    let mut groups: Vec<(Option<f64>, &str)> = Vec::new();
+    for r in rows {
+        if !groups.contains(&(r.rate, r.beliefs.as_str())) {
+            groups.push((r.rate, &r.beliefs));
         }
     }
-    // One panel per belief mode, the mechanisms in the same colours in
-    // each.
-    let panels: Vec<(String, Series)> = modes
+    // One panel per rate and belief mode, the mechanisms in the same
+    // colours in each.
+    let panels: Vec<(String, Series)> = groups
         .iter()
-        .map(|&mode| {
+        .map(|&(rate, mode)| {
+            let own = |r: &&OptimumPercentage| r.rate == rate && r.beliefs == mode;
             let mut names: Vec<&str> = Vec::new();
-            for (_, name, m, _) in rows {
-                if m == mode && !names.contains(&name.as_str()) {
-                    names.push(name);
+            for r in rows.iter().filter(own) {
+                if !names.contains(&r.mechanism.as_str()) {
+                    names.push(&r.mechanism);
                 }
             }
             let data: Series = names
@@ -201,20 +229,22 @@ pub fn plot_optimum_percent(
                 .map(|&name| {
                     let points = rows
                         .iter()
-                        .filter(|(_, n, m, _)| n == name && m == mode)
-                        .map(|&(patients, _, _, v)| (f64::from(patients), v, v, v))
+                        .filter(own)
+                        .filter(|r| r.mechanism == name)
+                        .map(|r| (f64::from(r.patients), r.percent, r.percent, r.percent))
                         .collect();
                     (name.to_string(), points)
                 })
                 .collect();
-            (format!("{} | beliefs = {mode}", scenario.name), data)
+            let rate = rate.map(|r| format!(" | rate = {r}")).unwrap_or_default();
+            (format!("{}{rate} | beliefs = {mode}", scenario.name), data)
         })
         .collect();
     let label = "% of the exact optimum (mean value / mean optimum)";
     render_panels(
         path,
         &panels,
-        "patients N",
+        ("patients N", Ticks::Integer),
         label,
         Scale::Linear,
         PANEL_WIDTH,
@@ -232,7 +262,7 @@ const CHART_WIDTH: u32 = 1000;
 fn render_panels(
     path: &Path,
     panels: &[(String, Series)],
-    x_label: &str,
+    (x_label, ticks): (&str, Ticks),
     y_label: &str,
     scale: Scale,
     width: u32,
@@ -240,6 +270,7 @@ fn render_panels(
     let figure = Panels {
         panels,
         x_label,
+        ticks,
         y_label,
         scale,
         width,
@@ -285,6 +316,7 @@ pub(crate) fn render(path: &Path, figure: &impl Figure) -> Result<(), PlotError>
 struct Panels<'a> {
     panels: &'a [(String, Series)],
     x_label: &'a str,
+    ticks: Ticks,
     y_label: &'a str,
     scale: Scale,
     width: u32,
@@ -298,7 +330,8 @@ impl Figure for Panels<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let areas = root.split_evenly((1, self.panels.len().max(1)));
         for (area, (title, data)) in areas.into_iter().zip(self.panels) {
-            draw_lines(area, title, self.x_label, self.y_label, data, self.scale)?;
+            let x = (self.x_label, self.ticks);
+            draw_lines(area, title, x, self.y_label, data, self.scale)?;
         }
         Ok(())
     }
@@ -346,11 +379,65 @@ pub fn check_axis(scenario: &Scenario) -> Result<(), PlotError> {
     Axis::of(scenario).map(|_| ())
 }
 
+/// The Poisson rates of `rows` that get a panel each: every rate, in
+/// order of appearance, when there are several and the rate is not on the
+/// x axis; none otherwise.
+fn panel_rates(rows: &[ResultRow], axis: Axis) -> Vec<f64> {
+    let mut rates: Vec<f64> = Vec::new();
+    for r in rows {
+        if let Some(rate) = r.rate {
+            if !rates.contains(&rate) {
+                rates.push(rate);
+            }
+        }
+    }
+    if axis == Axis::Rate || rates.len() < 2 {
+        Vec::new()
+    } else {
+        rates
+    }
+}
+
+/// One panel per rate of [`panel_rates`], each titled with its rate and
+/// drawn by `data` from its own rows; `None` when there is one chart.
+fn rate_panels(
+    scenario: &Scenario,
+    rows: &[ResultRow],
+    axis: Axis,
+    data: impl Fn(&[ResultRow]) -> Series,
+) -> Option<Vec<(String, Series)>> {
+    let rates = panel_rates(rows, axis);
+    if rates.is_empty() {
+        return None;
+    }
+    Some(
+        rates
+            .iter()
+            .map(|&rate| {
+                let own: Vec<ResultRow> = rows
+                    .iter()
+                    .filter(|r| r.rate == Some(rate))
+                    .cloned()
+                    .collect();
+                (format!("{} | rate = {rate}", scenario.name), data(&own))
+            })
+            .collect(),
+    )
+}
+
 /// Draws the mean average reward per patient, ± std over draws, per
-/// mechanism, against the swept parameter.
+/// mechanism, against the swept parameter: one panel per belief mode, or
+/// per Poisson rate, when the scenario sweeps several (never both: a ward
+/// with arrivals has the paper's beliefs only).
 pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
+    let x = (axis.label(), axis.ticks());
     let modes = modes_of(rows);
+    if let Some(panels) = rate_panels(scenario, rows, axis, |own| {
+        series(scenario, own, axis, |r| (r.mean, r.std))
+    }) {
+        return render_panels(path, &panels, x, REWARD_LABEL, Scale::Linear, PANEL_WIDTH);
+    }
     if modes.len() > 1 {
         // One panel per belief mode, each mechanism in the same colour.
         let panels: Vec<(String, Series)> = modes
@@ -365,20 +452,13 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
                 (format!("{} | beliefs = {mode}", scenario.name), data)
             })
             .collect();
-        return render_panels(
-            path,
-            &panels,
-            axis.label(),
-            REWARD_LABEL,
-            Scale::Linear,
-            PANEL_WIDTH,
-        );
+        return render_panels(path, &panels, x, REWARD_LABEL, Scale::Linear, PANEL_WIDTH);
     }
     let data = series(scenario, rows, axis, |r| (r.mean, r.std));
     render_panels(
         path,
         &[(title(scenario), data)],
-        axis.label(),
+        x,
         REWARD_LABEL,
         Scale::Linear,
         CHART_WIDTH,
@@ -387,7 +467,8 @@ pub fn plot_rewards(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Res
 
 /// Draws each method's paired difference from the rows' reference
 /// (`ResultRow::against`), with its 95% bootstrap interval, against the
-/// swept parameter; the reference itself is the line at 0.
+/// swept parameter; the reference itself is the line at 0. One panel per
+/// Poisson rate when the scenario sweeps several.
 pub fn plot_paired(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
     let against = rows.first().map(|r| r.against.clone()).unwrap_or_default();
@@ -397,35 +478,46 @@ pub fn plot_paired(scenario: &Scenario, rows: &[ResultRow], path: &Path) -> Resu
         .copied()
         .filter(|m| m.name() != against)
         .collect();
-    let data = series_with_bars(&methods, rows, axis, |r| (r.diff, r.diff_low, r.diff_high));
+    let data = |own: &[ResultRow]| {
+        series_with_bars(&methods, own, axis, |r| (r.diff, r.diff_low, r.diff_high))
+    };
     let label =
         format!("paired difference from {against} (95% bootstrap interval over draws and trials)");
+    let (panels, width) = match rate_panels(scenario, rows, axis, data) {
+        Some(panels) => (panels, PANEL_WIDTH),
+        None => (vec![(title(scenario), data(rows))], CHART_WIDTH),
+    };
     render_panels(
         path,
-        &[(title(scenario), data)],
-        axis.label(),
+        &panels,
+        (axis.label(), axis.ticks()),
         &label,
         Scale::Difference,
-        CHART_WIDTH,
+        width,
     )
 }
 
 /// Draws the mean compute time per allocation step, per mechanism, against
-/// the swept parameter, on a logarithmic axis.
+/// the swept parameter, on a logarithmic axis; one panel per Poisson rate
+/// when the scenario sweeps several.
 pub fn plot_step_times(
     scenario: &Scenario,
     rows: &[ResultRow],
     path: &Path,
 ) -> Result<(), PlotError> {
     let axis = Axis::of(scenario)?;
-    let data = series(scenario, rows, axis, |r| (r.step_seconds * 1e6, 0.0));
+    let data = |own: &[ResultRow]| series(scenario, own, axis, |r| (r.step_seconds * 1e6, 0.0));
+    let (panels, width) = match rate_panels(scenario, rows, axis, data) {
+        Some(panels) => (panels, PANEL_WIDTH),
+        None => (vec![(title(scenario), data(rows))], CHART_WIDTH),
+    };
     render_panels(
         path,
-        &[(title(scenario), data)],
-        axis.label(),
+        &panels,
+        (axis.label(), axis.ticks()),
         "microseconds per allocation step",
         Scale::Log,
-        CHART_WIDTH,
+        width,
     )
 }
 
@@ -449,7 +541,7 @@ fn short_number(y: f64) -> String {
 fn draw_lines<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
-    x_label: &str,
+    (x_label, ticks): (&str, Ticks),
     y_label: &str,
     data: &Series,
     scale: Scale,
@@ -476,10 +568,29 @@ fn draw_lines<DB: DrawingBackend>(
         y_min = y_min.min(0.0);
         y_max = y_max.max(0.0);
     }
-    let x_pad = ((x_max - x_min) * 0.05).max(0.5);
-    // About one tick per unit on a short axis (N = 2..4), so that no two
-    // ticks print the same rounded number.
-    let x_ticks = ((x_max - x_min).round() as usize + 1).clamp(2, 10);
+    let (x_pad, x_ticks) = match ticks {
+        // About one tick per unit on a short axis (N = 2..4), so that no
+        // two ticks print the same rounded number.
+        Ticks::Integer => (
+            ((x_max - x_min) * 0.05).max(0.5),
+            ((x_max - x_min).round() as usize + 1).clamp(2, 10),
+        ),
+        // A rate's axis keeps its small values off zero.
+        Ticks::Real => (((x_max - x_min) * 0.05).max(x_min.abs() * 0.05), 10),
+    };
+    let x_pad = if x_pad > 0.0 { x_pad } else { 0.5 };
+    let x_format = move |x: &f64| match ticks {
+        Ticks::Integer => format!("{x:.0}"),
+        Ticks::Real => {
+            let text = format!("{x:.3}");
+            let text = text.trim_end_matches('0').trim_end_matches('.');
+            if text == "-0" {
+                "0".to_string()
+            } else {
+                text.to_string()
+            }
+        }
+    };
     let (x_lo, x_hi) = (x_min - x_pad, x_max + x_pad);
     let title_style = ("sans-serif", 15).into_font();
     let mut builder = ChartBuilder::on(&root);
@@ -502,7 +613,7 @@ fn draw_lines<DB: DrawingBackend>(
             .x_desc(x_label)
             .y_desc(y_label)
             .x_labels(x_ticks)
-            .x_label_formatter(&|x| format!("{x:.0}"))
+            .x_label_formatter(&x_format)
             .y_label_formatter(&|y| short_number(*y))
             .light_line_style(RGBColor(235, 235, 235))
             .axis_desc_style(("sans-serif", 16))
@@ -543,7 +654,7 @@ fn draw_lines<DB: DrawingBackend>(
             .x_desc(x_label)
             .y_desc(y_label)
             .x_labels(x_ticks)
-            .x_label_formatter(&|x| format!("{x:.0}"))
+            .x_label_formatter(&x_format)
             .light_line_style(RGBColor(235, 235, 235))
             .axis_desc_style(("sans-serif", 16))
             .draw()
@@ -597,4 +708,68 @@ fn draw_lines<DB: DrawingBackend>(
     }
     // The caller presents the whole figure (one chart, or every panel).
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(patients: &str, resources: &str, rate: &str) -> Scenario {
+        let text = format!(
+            "name = \"p\"\npatients = {patients}\nresources = {resources}\nconditions = 2\npathway_length = 2\nhorizon = 8\ndraws = 2\ntrials = 2\nmechanisms = [\"regret-iterative\", \"fcfs\"]\nseed = 3\n\n[arrivals]\nrate = {rate}\n"
+        );
+        Scenario::parse(&text, Path::new("p.toml")).expect("valid")
+    }
+
+    /// One of `scenario run`'s figures.
+    type Draw = fn(&Scenario, &[ResultRow], &Path) -> Result<(), PlotError>;
+
+    /// An SVG of `figure` drawn from `scenario`'s rows, as text.
+    fn svg(scenario: &Scenario, name: &str, figure: Draw) -> String {
+        let rows = crate::experiment::run(scenario, &|_| {}).expect("runs");
+        let path =
+            std::env::temp_dir().join(format!("aucmdp-plot-{}-{name}.svg", std::process::id()));
+        figure(scenario, &rows, &path).expect("drawn");
+        let text = std::fs::read_to_string(&path).expect("written");
+        let _ = std::fs::remove_file(&path);
+        text
+    }
+
+    /// A swept rate beside a swept size: a panel per rate in every figure;
+    /// a rate swept alone: the x axis; two swept sizes: refused.
+    #[test]
+    fn a_swept_rate_draws_a_panel_per_rate_or_is_the_x_axis() {
+        let both = scenario("[2, 3]", "2", "[0.25, 2]");
+        assert_eq!(Axis::of(&both).expect("one size"), Axis::Patients);
+        let figures: [(&str, Draw); 3] = [
+            ("rewards", plot_rewards),
+            ("paired", plot_paired),
+            ("times", plot_step_times),
+        ];
+        for (name, figure) in figures {
+            let text = svg(&both, name, figure);
+            for title in ["p | rate = 0.25", "p | rate = 2"] {
+                assert!(text.contains(title), "{name} lacks {title}");
+            }
+            assert!(
+                text.contains(&format!("width=\"{}\"", 2 * PANEL_WIDTH)),
+                "{name}: two panels"
+            );
+        }
+        let alone = scenario("3", "2", "[0.25, 0.8, 2]");
+        assert_eq!(Axis::of(&alone).expect("the rate"), Axis::Rate);
+        let text = svg(&alone, "alone", plot_rewards);
+        assert!(text.contains("Poisson arrival rate"), "the x axis");
+        // Ticks with decimals, not sizes rounded to integers.
+        for tick in ["0.4", "1.2"] {
+            assert!(text.lines().any(|l| l.trim() == tick), "tick {tick}");
+        }
+        assert!(!text.contains("| rate ="), "one chart");
+        // One rate: one chart, as before.
+        let one = scenario("[2, 3]", "2", "0.8");
+        assert!(!svg(&one, "one", plot_rewards).contains("| rate ="));
+        let two = scenario("[2, 3]", "[2, 3]", "[0.25, 2]");
+        let e = Axis::of(&two).expect_err("two sizes");
+        assert!(e.to_string().contains("patients and resources"), "{e}");
+    }
 }

@@ -115,13 +115,15 @@ fn named_conditions(
 
 /// The arrival steps of a draw's `n` patients (docs/model.md "Arrivals over
 /// time"): all 0, the fixed list, or the first `n` arrivals of a Poisson
-/// process from the draw's arrival stream.
+/// process of the point's rate ([`Ward::rate_of`]) from the draw's arrival
+/// stream. The stream's key has no rate: at every rate the same uniforms,
+/// each gap `-ln(u) / rate`.
 pub fn arrivals(seed: u64, point: SweepPoint, ward: &Ward, draw: u32) -> Vec<u32> {
     let n = point.point.patients as usize;
-    match &ward.arrivals {
-        Arrivals::Together => vec![0; n],
-        Arrivals::Fixed(steps) => steps[..n.min(steps.len())].to_vec(),
-        Arrivals::Poisson(rate) => {
+    match (&ward.arrivals, ward.rate_of(&point)) {
+        (Arrivals::Together, _) | (Arrivals::Poisson(_), None) => vec![0; n],
+        (Arrivals::Fixed(steps), _) => steps[..n.min(steps.len())].to_vec(),
+        (Arrivals::Poisson(_), Some(rate)) => {
             let mut rng = arrivals_rng(seed, point.point, draw);
             let mut at = 0.0f64;
             (0..n)

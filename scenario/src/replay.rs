@@ -490,6 +490,7 @@ mod tests {
             resources: None,
             pathway_length: None,
             beliefs: None,
+            rate: None,
         };
         Trial::resolve(f, s, sizes, 0, 0).expect("a valid trial")
     }
@@ -726,6 +727,7 @@ mod tests {
             resources: None,
             pathway_length: None,
             beliefs: None,
+            rate: None,
         };
         let trial = Trial::resolve(f, s, sizes, 0, 0).expect("a valid trial");
         let run = RunId::new("replay-ward").expect("a run id");

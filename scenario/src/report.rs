@@ -17,13 +17,16 @@ pub fn results_json(name: &str, rows: &[ResultRow]) -> Value {
 
 /// `scenario run --out DIR`: the same rows as CSV. The paired columns
 /// (`against` to `diff_trials`) come last, so that readers of the older
-/// columns keep working.
+/// columns keep working; after them `beliefs`, and `rate` (the Poisson
+/// arrival rate) only when the rows have one.
 pub fn results_csv(rows: &[ResultRow]) -> String {
+    let rated = rows.iter().any(|r| r.rate.is_some());
     let mut out = String::from(
-        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds,against,diff,diff_low,diff_high,diff_trials,beliefs\n",
+        "patients,resources,pathway_length,horizon,mechanism,mean,std,draws,trials,seconds,decisions,step_seconds,against,diff,diff_low,diff_high,diff_trials,beliefs",
     );
+    out.push_str(if rated { ",rate\n" } else { "\n" });
     for r in rows {
-        let _ = writeln!(
+        let _ = write!(
             out,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.patients,
@@ -45,8 +48,18 @@ pub fn results_csv(rows: &[ResultRow]) -> String {
             r.diff_trials,
             r.beliefs
         );
+        if rated {
+            let _ = write!(out, ",{}", show_rate(r.rate));
+        }
+        out.push('\n');
     }
     out
+}
+
+/// A Poisson rate as a table or a CSV shows it (`0.25`, `2`); empty for
+/// none.
+pub fn show_rate(rate: Option<f64>) -> String {
+    rate.map(|r| r.to_string()).unwrap_or_default()
 }
 
 /// `scenario run`: one line per sweep point, one column per method, each
@@ -78,8 +91,8 @@ pub fn results_table(name: &str, methods: &[Method], rows: &[ResultRow]) -> Stri
 }
 
 /// One block of `scenario run`'s table: a header, then a line per sweep
-/// point (its sizes and belief mode) with `cell(row)` per method, each
-/// `width` wide.
+/// point (its Poisson rate when the rows have one, its sizes and belief
+/// mode) with `cell(row)` per method, each `width` wide.
 fn block(
     out: &mut String,
     methods: &[Method],
@@ -87,6 +100,10 @@ fn block(
     width: usize,
     cell: impl Fn(&ResultRow) -> String,
 ) {
+    let rated = rows.iter().any(|r| r.rate.is_some());
+    if rated {
+        let _ = write!(out, "{:>6} ", "rate");
+    }
     let _ = write!(
         out,
         "{:>4} {:>3} {:>3} {:>5} {:>10}",
@@ -98,6 +115,9 @@ fn block(
     out.push('\n');
     for chunk in rows.chunks(methods.len()) {
         let r0 = &chunk[0];
+        if rated {
+            let _ = write!(out, "{:>6} ", show_rate(r0.rate));
+        }
         let _ = write!(
             out,
             "{:>4} {:>3} {:>3} {:>5} {:>10}",
@@ -307,6 +327,8 @@ fn inspect_general_json(
 #[derive(Clone, Debug, PartialEq)]
 pub struct OptimumRow {
     pub patients: u32,
+    /// The Poisson arrival rate (`[arrivals] rate`), if any.
+    pub rate: Option<f64>,
     /// The belief mode the mechanisms' agents planned with.
     pub beliefs: String,
     pub draw: u32,
@@ -333,47 +355,64 @@ fn mean_over(rows: &[OptimumRow], f: impl Fn(&OptimumRow) -> f64) -> f64 {
 /// `scenario optimum --json`: `{"results": [{"patients", "beliefs",
 /// "draw", "optimal", "method", "mechanisms": {name: value},
 /// "standard_errors": {name: {"error", "trials"}}}, ...]}`; `method` is
-/// `exact` or `monte-carlo`.
+/// `exact` or `monte-carlo`; with Poisson arrivals each result has its
+/// `rate` too.
 pub fn optimum_json(rows: &[OptimumRow]) -> Value {
     let results: Vec<Value> = rows
         .iter()
         .map(|r| {
             let method = if r.errors.is_empty() { "exact" } else { "monte-carlo" };
-            json!({"patients": r.patients, "beliefs": r.beliefs, "draw": r.draw, "optimal": r.optimal,
-                "method": method, "mechanisms": r.values, "standard_errors": r.errors})
+            let mut doc = json!({"patients": r.patients, "beliefs": r.beliefs, "draw": r.draw, "optimal": r.optimal,
+                "method": method, "mechanisms": r.values, "standard_errors": r.errors});
+            if let (Some(rate), Value::Object(map)) = (r.rate, &mut doc) {
+                map.insert("rate".to_string(), json!(rate));
+            }
+            doc
         })
         .collect();
     json!({ "results": results })
 }
 
-/// Per size, belief mode and mechanism: the mean value over draws as a
-/// percentage of the mean optimum, as `(N, mechanism, mode, percentage)`.
-/// `rows` come in chunks of the scenario's draws, as `scenario optimum`
-/// makes them.
+/// One size, rate, belief mode and mechanism of `scenario optimum`'s
+/// figure: the mean value over draws as a percentage of the mean optimum.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptimumPercentage {
+    pub patients: u32,
+    /// The Poisson arrival rate, if any.
+    pub rate: Option<f64>,
+    pub mechanism: String,
+    pub beliefs: String,
+    pub percent: f64,
+}
+
+/// Per size, rate, belief mode and mechanism: the mean value over draws as
+/// a percentage of the mean optimum. `rows` come in chunks of the
+/// scenario's draws, as `scenario optimum` makes them.
 pub fn optimum_percentages(
     scenario: &crate::Scenario,
     mechanisms: &[auctioneer::Mechanism],
     rows: &[OptimumRow],
-) -> Vec<(u32, String, String, f64)> {
+) -> Vec<OptimumPercentage> {
     let mut out = Vec::new();
     for chunk in rows.chunks(scenario.draws as usize) {
         let mean_opt = mean_over(chunk, |r| r.optimal);
         for m in mechanisms {
             let mean = mean_over(chunk, |r| r.value(m.name()));
-            out.push((
-                chunk[0].patients,
-                m.name().to_string(),
-                chunk[0].beliefs.clone(),
-                100.0 * mean / mean_opt,
-            ));
+            out.push(OptimumPercentage {
+                patients: chunk[0].patients,
+                rate: chunk[0].rate,
+                mechanism: m.name().to_string(),
+                beliefs: chunk[0].beliefs.clone(),
+                percent: 100.0 * mean / mean_opt,
+            });
         }
     }
     out
 }
 
-/// `scenario optimum`'s table: per size, a row per draw, then the mean
-/// row (mean value / mean optimum) and the gap row (mean of optimum -
-/// value).
+/// `scenario optimum`'s table: per size (and Poisson rate, in a first
+/// column when the scenario has one), a row per draw, then the mean row
+/// (mean value / mean optimum) and the gap row (mean of optimum - value).
 pub fn optimum_table(
     scenario: &crate::Scenario,
     mechanisms: &[auctioneer::Mechanism],
@@ -395,6 +434,10 @@ pub fn optimum_table(
             out,
             "(learned beliefs: the policy depends on the run's history, so its values are Monte Carlo means ± their standard error)"
         );
+    }
+    let rated = rows.iter().any(|r| r.rate.is_some());
+    if rated {
+        let _ = write!(out, "{:>6} ", "rate");
     }
     let _ = write!(
         out,
@@ -419,8 +462,14 @@ pub fn optimum_table(
     };
     for chunk in rows.chunks(scenario.draws as usize) {
         let b = &chunk[0].beliefs;
+        let rate = |out: &mut String| {
+            if rated {
+                let _ = write!(out, "{:>6} ", show_rate(chunk[0].rate));
+            }
+        };
         for row in chunk {
             let (n, d, opt, values) = (row.patients, row.draw, &row.optimal, &row.values);
+            rate(&mut out);
             let _ = write!(out, "{n:>4} {b:>10} {d:>5} {opt:>9.3}");
             for m in mechanisms {
                 let v = values[m.name()].as_f64().unwrap_or(f64::NAN);
@@ -430,6 +479,7 @@ pub fn optimum_table(
         }
         let n = chunk[0].patients;
         let mean_opt = mean_over(chunk, |r| r.optimal);
+        rate(&mut out);
         let _ = write!(out, "{n:>4} {b:>10} {:>5} {mean_opt:>9.3}", "mean");
         for m in mechanisms {
             let mean = mean_over(chunk, |r| r.value(m.name()));
@@ -447,6 +497,7 @@ pub fn optimum_table(
         out.push('\n');
         // The ratio means little when the optimum is near zero or negative;
         // the gap to the optimum always does.
+        rate(&mut out);
         let _ = write!(out, "{n:>4} {b:>10} {:>5} {:>9}", "gap", "");
         for m in mechanisms {
             let gap = mean_over(chunk, |r| r.optimal - r.value(m.name()));
@@ -467,6 +518,7 @@ mod tests {
             resources: 4,
             pathway_length: 4,
             horizon: 30,
+            rate: None,
             beliefs: "paper".to_string(),
             mechanism: mechanism.to_string(),
             mean: 1.5,
@@ -511,6 +563,55 @@ mod tests {
             lines[1],
             "3,4,4,30,fcfs,1.5,0.25,10,100,0.5,7,0.000001,regret-iterative,-1.25,-2,-0.5,100,paper"
         );
+    }
+
+    /// With Poisson arrivals the rate is the CSV's last column and the
+    /// table's first; without, neither has it.
+    #[test]
+    fn a_rate_is_the_csvs_last_column_and_the_tables_first() {
+        let methods = [
+            Method::Auction(auctioneer::Mechanism::RegretIterative),
+            Method::Auction(auctioneer::Mechanism::Fcfs),
+        ];
+        let plain = [
+            row("regret-iterative", 0.0, 0.0, 0.0),
+            row("fcfs", -1.25, -2.0, -0.5),
+        ];
+        let rated: Vec<ResultRow> = [0.25, 2.0]
+            .into_iter()
+            .flat_map(|rate| {
+                plain.iter().cloned().map(move |r| ResultRow {
+                    rate: Some(rate),
+                    ..r
+                })
+            })
+            .collect();
+        let csv = results_csv(&rated);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines[0],
+            format!(
+                "{},rate",
+                results_csv(&plain).lines().next().expect("header")
+            )
+        );
+        assert!(lines[1].ends_with(",paper,0.25"), "{}", lines[1]);
+        assert!(lines[4].ends_with(",paper,2"), "{}", lines[4]);
+        assert!(!results_csv(&plain).contains("rate"));
+        let table = results_table("t", &methods, &rated);
+        let text: Vec<&str> = table.lines().collect();
+        assert!(text[1].starts_with("  rate    N"), "{table}");
+        assert!(text[2].starts_with("  0.25    3   4   4    30"), "{table}");
+        assert!(text[3].starts_with("     2    3"), "{table}");
+        let plain_table = results_table("t", &methods, &plain);
+        assert!(
+            plain_table
+                .lines()
+                .nth(1)
+                .is_some_and(|l| l.starts_with("   N   M")),
+            "{plain_table}"
+        );
+        assert!(!plain_table.contains("rate"), "{plain_table}");
     }
 
     #[test]

@@ -8,13 +8,16 @@ use std::path::Path;
 
 /// The size flags, as given: `--patients`, and `--resources` and
 /// `--pathway-length` where the scenario sweeps them.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sizes {
     pub patients: u32,
     pub resources: Option<u32>,
     pub pathway_length: Option<u32>,
     /// `--beliefs`, needed where the scenario sweeps belief modes.
     pub beliefs: Option<BeliefMode>,
+    /// `--rate`, the Poisson arrival rate: needed where the scenario sweeps
+    /// `[arrivals] rate`, refused where it has no Poisson arrivals.
+    pub rate: Option<f64>,
 }
 
 /// A bad flag: `--flag: message`, exit status 2.
@@ -23,7 +26,10 @@ pub struct Sizes {
 pub struct FlagError(pub String);
 
 /// The sweep point for `sizes`: a size given on the command line, or the
-/// scenario's only value; a swept size must be given.
+/// scenario's only value; a swept size must be given. Like `--patients`,
+/// `--resources` and `--beliefs`, `--rate` takes any valid value, in the
+/// file's list or not (checked as the file's rates are, against
+/// `--patients`).
 pub fn point(file: &Path, scenario: &Scenario, sizes: Sizes) -> Result<SweepPoint, FlagError> {
     if sizes.patients == 0 {
         return Err(FlagError(
@@ -67,7 +73,38 @@ pub fn point(file: &Path, scenario: &Scenario, sizes: Sizes) -> Result<SweepPoin
             )));
         }
     };
-    Ok(scenario.point(sizes.patients, m, k).with_beliefs(beliefs))
+    let rate = match (sizes.rate, scenario.ward.rates()) {
+        (Some(r), []) => {
+            return Err(FlagError(format!(
+                "--rate: {r}, but {} has no Poisson arrivals ([arrivals] rate)",
+                file.display()
+            )))
+        }
+        (Some(r), _) => {
+            crate::config::check_rate(r, sizes.patients)
+                .map_err(|m| FlagError(format!("--rate: {m}")))?;
+            Some(r)
+        }
+        (None, []) => None,
+        (None, [only]) => Some(*only),
+        (None, rates) => {
+            return Err(FlagError(format!(
+                "--rate is needed: {} sweeps it over {}",
+                file.display(),
+                show_rates(rates)
+            )));
+        }
+    };
+    Ok(scenario
+        .point(sizes.patients, m, k)
+        .with_beliefs(beliefs)
+        .with_rate(rate))
+}
+
+/// Rates as a file would write them: `[0.25, 0.8, 2]`.
+fn show_rates(rates: &[f64]) -> String {
+    let shown: Vec<String> = rates.iter().map(f64::to_string).collect();
+    format!("[{}]", shown.join(", "))
 }
 
 /// The one size resolver: the flag's value, or the scenario's only one.
@@ -157,6 +194,7 @@ mod tests {
             resources,
             pathway_length,
             beliefs: None,
+            rate: None,
         };
         let ok = Trial::resolve(f, s.clone(), sizes(3, Some(4), None), 1, 2).expect("valid");
         assert_eq!(ok.point.point.resources, 4);
@@ -214,6 +252,76 @@ mod tests {
         }
     }
 
+    /// `--rate` as the size flags: needed where the file sweeps it, any
+    /// valid rate taken, refused without Poisson arrivals.
+    #[test]
+    fn the_rate_flag_picks_a_rate_like_the_size_flags() {
+        let text = r#"
+            patients = [3, 5]
+            resources = 2
+            conditions = 2
+            pathway_length = 2
+            horizon = 6
+            draws = 2
+            trials = 3
+            mechanisms = ["fcfs"]
+            seed = 1
+        "#;
+        let f = Path::new("s.toml");
+        let at = |rates: &str| {
+            Scenario::parse(&format!("{text}\n[arrivals]\nrate = {rates}\n"), f).expect("valid")
+        };
+        let sizes = |rate| Sizes {
+            patients: 3,
+            resources: None,
+            pathway_length: None,
+            beliefs: None,
+            rate,
+        };
+        let swept = at("[0.25, 0.8, 2]");
+        let e = point(f, &swept, sizes(None)).expect_err("--rate needed");
+        assert_eq!(
+            e.0,
+            "--rate is needed: s.toml sweeps it over [0.25, 0.8, 2]"
+        );
+        let picked = point(f, &swept, sizes(Some(0.8))).expect("in the list");
+        assert_eq!(picked.rate, Some(0.8));
+        // The point of a rate is the sweep's own point at that rate.
+        assert_eq!(
+            Some(&picked),
+            swept
+                .points()
+                .iter()
+                .find(|p| p.rate == Some(0.8) && p.point.patients == 3)
+        );
+        // Like --patients, a rate outside the list is taken.
+        assert_eq!(
+            point(f, &swept, sizes(Some(3.5))).expect("valid").rate,
+            Some(3.5)
+        );
+        // One rate: the file's, or the flag's.
+        let one = at("0.8");
+        assert_eq!(point(f, &one, sizes(None)).expect("valid").rate, Some(0.8));
+        assert_eq!(
+            point(f, &one, sizes(Some(2.0))).expect("valid").rate,
+            Some(2.0)
+        );
+        let plain = Scenario::parse(text, f).expect("valid");
+        assert_eq!(point(f, &plain, sizes(None)).expect("valid").rate, None);
+        for (scenario, rate, words) in [
+            (&swept, 0.0, "--rate: expected a positive number of patients per step, found 0"),
+            (&swept, -1.0, "--rate: expected a positive number of patients per step, found -1"),
+            (&swept, f64::NAN, "--rate: expected a positive number of patients per step, found NaN"),
+            (&swept, f64::INFINITY, "--rate: expected a positive number of patients per step, found inf"),
+            (&swept, 1e-7, "--rate: 0.0000001 patients per step: 3 patients would arrive over about 20000000 steps, more than 5000000"),
+            (&plain, 0.8, "--rate: 0.8, but s.toml has no Poisson arrivals ([arrivals] rate)"),
+        ] {
+            let e = point(f, scenario, sizes(Some(rate))).expect_err(words);
+            assert!(e.0.starts_with(words), "{e}");
+            assert!(!e.0.contains('\n'), "{e}");
+        }
+    }
+
     #[test]
     fn named_conditions_fix_the_size_flags() {
         let s = crate::population::tests::named();
@@ -223,6 +331,7 @@ mod tests {
             resources,
             pathway_length,
             beliefs: None,
+            rate: None,
         };
         let ok = point(f, &s, sizes(None, None)).expect("the scenario's sizes");
         assert_eq!((ok.point.resources, ok.point.pathway_length), (4, 4));

@@ -608,7 +608,7 @@ mod tests {
             (
                 "poisson arrivals",
                 Ward {
-                    arrivals: Arrivals::Poisson(0.7),
+                    arrivals: Arrivals::Poisson(vec![0.7]),
                     ..Ward::default()
                 },
             ),
