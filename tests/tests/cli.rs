@@ -489,6 +489,36 @@ fn bad_input_gets_one_line_naming_the_file_field_and_value_and_exit_2() {
             good.replace("\"fcfs\"", "\"fifo\""),
             &["`mechanisms`", "\"fifo\""],
         ),
+        (
+            "rate-twice.toml",
+            format!("{good}\n[arrivals]\nrate = [0.25, 0.8, 0.8]\n"),
+            &[
+                "rate-twice.toml",
+                "`arrivals.rate`",
+                "entry 2",
+                "0.8 is listed twice",
+            ],
+        ),
+        (
+            "rate-empty.toml",
+            format!("{good}\n[arrivals]\nrate = []\n"),
+            &["rate-empty.toml", "`arrivals.rate`", "empty list"],
+        ),
+        (
+            "rate-zero.toml",
+            format!("{good}\n[arrivals]\nrate = [0.5, 0]\n"),
+            &["rate-zero.toml", "`arrivals.rate`", "entry 1", "found 0"],
+        ),
+        (
+            "rate-steps.toml",
+            format!("{good}\n[arrivals]\nrate = [0.5, 1]\nsteps = [0, 1, 2, 3]\n"),
+            &[
+                "rate-steps.toml",
+                "`arrivals`",
+                "not both",
+                "rate = [0.5, 1]",
+            ],
+        ),
     ];
     for (name, text, words) in bad_files {
         let file = scenario_file(&dir, name, text);
@@ -930,8 +960,8 @@ fn wards_beyond_the_papers_run_in_process_and_are_refused_elsewhere() {
             vec!["setup-h.toml", "[ward]", "scenario soak"],
         ),
         (
-            vec!["optimum", "scenarios/setup-g-near.toml"],
-            vec!["setup-g-near.toml", "N = 10, K = 4", "limit"],
+            vec!["optimum", "scenarios/setup-g.toml"],
+            vec!["setup-g.toml", "N = 10, K = 4", "limit"],
         ),
     ] {
         check_error(&scenario(&args), &words);
@@ -1063,14 +1093,15 @@ fn named_conditions_run_in_process_and_bad_ones_name_the_field() {
 
 /// `scenario optimum` on wards beyond the paper's: every mechanism's exact
 /// value is at most the optimum's, for copies and durations (h) and
-/// arrivals (g); a draw over the limit is refused naming each patient's
-/// resource states, before any work.
+/// arrivals (g, at each of its swept rates, named in every result); a draw
+/// over the limit is refused naming each patient's resource states, before
+/// any work.
 #[test]
 fn optimum_runs_wards_beyond_the_papers() {
     let dir = temp();
-    for (source, name) in [
-        ("scenarios/optimum-h.toml", "h.toml"),
-        ("scenarios/optimum-g-near.toml", "g.toml"),
+    for (source, name, rates) in [
+        ("scenarios/optimum-h.toml", "h.toml", &[][..]),
+        ("scenarios/optimum-g.toml", "g.toml", &[0.25, 0.8, 2.0][..]),
     ] {
         let text = std::fs::read_to_string(crate::support::root().join(source))
             .expect("scenario")
@@ -1083,8 +1114,12 @@ fn optimum_runs_wards_beyond_the_papers() {
             "--json",
         ]));
         let results = doc["results"].as_array().expect("results");
-        assert_eq!(results.len(), 2, "{source}");
-        for r in results {
+        assert_eq!(results.len(), 2 * rates.len().max(1), "{source}");
+        for (i, r) in results.iter().enumerate() {
+            match rates.get(i / 2) {
+                Some(&rate) => assert_eq!(r["rate"].as_f64(), Some(rate), "{source}: {r}"),
+                None => assert!(r.get("rate").is_none(), "{source}: {r}"),
+            }
             let opt = r["optimal"].as_f64().expect("optimal");
             let mechs = r["mechanisms"].as_object().expect("mechanisms");
             assert_eq!(mechs.len(), 6, "{source}");
@@ -1107,4 +1142,283 @@ fn optimum_runs_wards_beyond_the_papers() {
             "limit of 20000000 states",
         ],
     );
+}
+
+/// Setup (g) as one file sweeping the Poisson rate: every row names its
+/// rate (JSON, CSV, table), each rate's rows are a single-rate file's, a
+/// figure has a panel per rate, and the commands of one point take
+/// `--rate` (needed here, refused without Poisson arrivals); a file
+/// without Poisson arrivals prints no rate.
+#[test]
+fn a_swept_rate_is_in_every_row_and_a_flag_of_every_point() {
+    let dir = temp();
+    let text = std::fs::read_to_string(crate::support::root().join("scenarios/setup-g.toml"))
+        .expect("setup-g")
+        .replace("patients = [5, 10, 20, 40]", "patients = [5, 10]")
+        .replace("draws = 10", "draws = 2")
+        .replace("trials = 100", "trials = 3");
+    assert!(text.contains("rate = [0.25, 0.8, 2.0]"), "{text}");
+    let file = scenario_file(&dir, "g.toml", &text);
+    let f = file.to_str().expect("utf-8");
+    let near = scenario_file(
+        &dir,
+        "near.toml",
+        &text
+            .replace("name = \"setup-g\"", "name = \"near\"")
+            .replace("rate = [0.25, 0.8, 2.0]", "rate = 0.8"),
+    );
+    let n = near.to_str().expect("utf-8");
+    let out_dir = dir.path().join("out");
+    let figures: Vec<String> = ["rewards.svg", "paired.svg", "time.svg"]
+        .iter()
+        .map(|name| dir.path().join(name).to_str().expect("utf-8").to_string())
+        .collect();
+    let doc = json(&scenario(&[
+        "run",
+        f,
+        "--json",
+        "--out",
+        out_dir.to_str().expect("utf-8"),
+        "--plot",
+        &figures[0],
+        "--plot-paired",
+        &figures[1],
+        "--plot-time",
+        &figures[2],
+    ]));
+    let rows = doc["results"].as_array().expect("results");
+    assert_eq!(rows.len(), 3 * 2 * 6);
+    let rates: Vec<f64> = rows
+        .iter()
+        .map(|r| r["rate"].as_f64().expect("rate"))
+        .collect();
+    for (i, rate) in [0.25, 0.8, 2.0].into_iter().enumerate() {
+        assert!(
+            rates[i * 12..(i + 1) * 12].iter().all(|&r| r == rate),
+            "{rates:?}"
+        );
+    }
+    // The rows at 0.8 are the single-rate file's, but for the clocks.
+    let clockless = |r: &Value| {
+        let mut r = r.clone();
+        for key in ["seconds", "step_seconds"] {
+            r.as_object_mut().expect("row").remove(key);
+        }
+        r
+    };
+    let single = json(&scenario(&["run", n, "--json"]));
+    let single: Vec<Value> = single["results"]
+        .as_array()
+        .expect("results")
+        .iter()
+        .map(clockless)
+        .collect();
+    let at_near: Vec<Value> = rows[12..24].iter().map(clockless).collect();
+    assert_eq!(at_near, single);
+    let csv = std::fs::read_to_string(out_dir.join("setup-g.csv")).expect("csv");
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].ends_with(",beliefs,rate"), "{}", lines[0]);
+    assert!(
+        lines[1].ends_with(",paper,0.25") && lines[36].ends_with(",paper,2"),
+        "{csv}"
+    );
+    for fig in &figures {
+        let svg = std::fs::read_to_string(fig).expect("figure");
+        for title in [
+            "setup-g | rate = 0.25",
+            "setup-g | rate = 0.8",
+            "setup-g | rate = 2",
+        ] {
+            assert!(svg.contains(title), "{fig} lacks {title}");
+        }
+    }
+    let table = stdout(&scenario(&["run", f]));
+    assert!(
+        table
+            .lines()
+            .nth(1)
+            .is_some_and(|l| l.trim_start().starts_with("rate    N")),
+        "{table}"
+    );
+    assert!(
+        table
+            .lines()
+            .nth(2)
+            .is_some_and(|l| l.trim_start().starts_with("0.25    5")),
+        "{table}"
+    );
+    // One point: --rate picks it, and the trial is the single-rate file's.
+    let trial = |file: &str, extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            file,
+            "--patients",
+            "5",
+            "--mechanism",
+            "regret-iterative",
+            "--draw",
+            "1",
+            "--trial",
+            "2",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        scenario(&args)
+    };
+    let picked = trial(f, &["--rate", "0.8"]);
+    assert!(picked.status.success(), "{}", stderr(&picked));
+    assert_eq!(picked.stdout, trial(n, &[]).stdout);
+    assert_ne!(
+        picked.stdout,
+        trial(f, &["--rate", "2"]).stdout,
+        "the rate matters"
+    );
+    let inspect = json(&scenario(&[
+        "inspect",
+        f,
+        "--patients",
+        "5",
+        "--draw",
+        "0",
+        "--patient",
+        "4",
+        "--rate",
+        "0.25",
+        "--json",
+    ]));
+    assert!(inspect["arrival"].as_u64().is_some(), "{inspect}");
+    // Deployed, the arrivals are the single-rate file's (the scenario's
+    // name is the ward's `scenario`, in no stream).
+    let arrivals = |file: &str, extra: &[&str], name: &str| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "deploy",
+            file,
+            "--patients",
+            "5",
+            "--mechanism",
+            "fcfs",
+            "--draw",
+            "0",
+            "--trial",
+            "0",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        let done = scenario(&args);
+        assert!(done.status.success(), "{}", stderr(&done));
+        let ward: Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("ward.json")).expect("ward.json"),
+        )
+        .expect("json");
+        ward["arrivals"].clone()
+    };
+    let deployed = arrivals(f, &["--rate", "0.8"], "d-sweep");
+    assert!(
+        deployed.as_array().is_some_and(|a| a.len() == 5),
+        "{deployed}"
+    );
+    assert_eq!(deployed, arrivals(n, &[], "d-near"));
+    let h = "scenarios/setup-h.toml";
+    for (args, words) in [
+        (
+            vec![
+                "simulate",
+                f,
+                "--patients",
+                "5",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+            ],
+            vec!["--rate is needed", "g.toml sweeps it over [0.25, 0.8, 2]"],
+        ),
+        (
+            vec![
+                "inspect",
+                f,
+                "--patients",
+                "5",
+                "--draw",
+                "0",
+                "--patient",
+                "0",
+            ],
+            vec!["--rate is needed"],
+        ),
+        (
+            vec![
+                "simulate",
+                f,
+                "--patients",
+                "5",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--rate",
+                "0",
+            ],
+            vec!["--rate", "positive number of patients per step", "found 0"],
+        ),
+        (
+            vec![
+                "simulate",
+                f,
+                "--patients",
+                "5",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--rate",
+                "NaN",
+            ],
+            vec!["--rate", "found NaN"],
+        ),
+        (
+            vec![
+                "simulate",
+                h,
+                "--patients",
+                "3",
+                "--mechanism",
+                "fcfs",
+                "--draw",
+                "0",
+                "--trial",
+                "0",
+                "--rate",
+                "0.8",
+            ],
+            vec!["--rate: 0.8", "setup-h.toml has no Poisson arrivals"],
+        ),
+    ] {
+        check_error(&scenario(&args), &words);
+    }
+    // Without Poisson arrivals: no rate anywhere.
+    let small = scenario_file(&dir, "small.toml", SMALL);
+    let out_small = dir.path().join("out-small");
+    let plain = json(&scenario(&[
+        "run",
+        small.to_str().expect("utf-8"),
+        "--json",
+        "--out",
+        out_small.to_str().expect("utf-8"),
+    ]));
+    assert!(plain["results"]
+        .as_array()
+        .expect("results")
+        .iter()
+        .all(|r| r.get("rate").is_none()));
+    let csv = std::fs::read_to_string(out_small.join("small.csv")).expect("csv");
+    assert!(!csv.contains("rate"), "{csv}");
 }

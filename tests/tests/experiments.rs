@@ -21,6 +21,19 @@ fn reduce(text: &str) -> (String, usize, usize) {
     if let Some(toml::Value::Array(modes)) = table.get("beliefs") {
         points *= modes.len();
     }
+    // A swept Poisson rate is an axis too: its first and last rate.
+    if let Some(toml::Value::Table(arrivals)) = table.get_mut("arrivals") {
+        if let Some(toml::Value::Array(rates)) = arrivals.get("rate") {
+            // Distinct: a rate is never listed twice.
+            let ends = if rates.len() > 1 {
+                vec![rates[0].clone(), rates[rates.len() - 1].clone()]
+            } else {
+                rates.clone()
+            };
+            points *= ends.len();
+            arrivals.insert("rate".into(), toml::Value::Array(ends));
+        }
+    }
     let mechanisms = table["mechanisms"].as_array().expect("mechanisms").len();
     if let Some(toml::Value::Table(uct)) = table.get_mut("uct") {
         uct.remove("milliseconds");

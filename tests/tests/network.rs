@@ -471,6 +471,50 @@ fn launch_prints_what_simulate_prints_on_a_ward_beyond_the_papers() {
         figure,
         std::fs::read_to_string(&simulated).expect("simulate drew")
     );
+    // Setup (g) sweeps its Poisson rate: `--rate` picks the point, on the
+    // wire as in process; without it the launch is refused before any
+    // process starts.
+    let g = root().join("scenarios/setup-g.toml").display().to_string();
+    let trial = [
+        "--patients",
+        "5",
+        "--draw",
+        "1",
+        "--trial",
+        "0",
+        "--rate",
+        "2",
+    ];
+    let out = Command::new(bin("scenario"))
+        .args(["simulate", &g])
+        .args(mechanism)
+        .args(trial)
+        .output()
+        .expect("simulate");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let expected = text(&out.stdout);
+    let out = Spawned::new(
+        "scenario launch",
+        Command::new(bin("scenario"))
+            .args(["launch", &g])
+            .args(mechanism)
+            .args(trial),
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "setup (g): {}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), expected, "setup (g) at rate 2");
+    let out = Command::new(bin("scenario"))
+        .args(["launch", &g])
+        .args(mechanism)
+        .args(&trial[..6])
+        .output()
+        .expect("launch");
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("--rate is needed") && out.stdout.is_empty(),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 /// A later patient that never registers (its machine died before it
