@@ -310,13 +310,80 @@ pub fn check_launch(file: &Path, scenario: &Scenario, point: SweepPoint) -> Resu
 }
 
 /// `scenario optimum` at `point`: the exact solver's values and successor
-/// lists ([`optimum::memory_bytes`], every resource state counted: the
-/// solver's largest case), the draw's population and the process.
-pub fn optimum_bytes(scenario: &Scenario, point: SweepPoint) -> u64 {
+/// lists, the draw's population and the process. On SPEC's ward
+/// [`optimum::memory_bytes`] (every resource state counted: the solver's
+/// largest case); beyond it the draw with the most joint states, each
+/// patient's pathway counted with [`Space::of`] ([`optimum::ward_memory`]),
+/// or the chain's count when a draw cannot be made. Returns the joint
+/// states and the bytes.
+pub fn optimum_need(scenario: &Scenario, point: SweepPoint) -> (u128, u64) {
     let p = point.point;
-    optimum::memory_bytes(p.patients as usize, p.pathway_length)
+    let n = p.patients as usize;
+    let chain = (
+        optimum::joint_states(n, p.pathway_length),
+        optimum::memory_bytes(n, p.pathway_length),
+    );
+    let (states, solver) = if scenario.ward.is_spec() {
+        chain
+    } else {
+        let per_resource = scenario.ward.durations.of(p.resources);
+        (0..scenario.draws.max(1))
+            .map(|draw| draw_spaces(scenario, point, &per_resource, draw))
+            .try_fold((0u128, 0u64), |worst, drawn| {
+                let (spaces, ks) = drawn?;
+                let (states, bytes) = optimum::ward_memory(&spaces, &ks);
+                Some(if bytes > worst.1 {
+                    (states, bytes)
+                } else {
+                    worst
+                })
+            })
+            .unwrap_or(chain)
+    };
+    let bytes = solver
         .saturating_add(population_bytes_in(scenario, point))
-        .saturating_add(PROCESS_BYTES)
+        .saturating_add(PROCESS_BYTES);
+    (states, bytes)
+}
+
+/// [`optimum_need`]'s bytes.
+pub fn optimum_bytes(scenario: &Scenario, point: SweepPoint) -> u64 {
+    optimum_need(scenario, point).1
+}
+
+/// One draw's resource states per patient as the exact solver counts them
+/// (every state of its pathway, [`Space::of`]) and its pathway's length,
+/// drawn as `scenario run` draws them and not solved.
+fn draw_spaces(
+    scenario: &Scenario,
+    point: SweepPoint,
+    per_resource: &[u32],
+    draw: u32,
+) -> Option<(Vec<usize>, Vec<u32>)> {
+    let conditions = population::conditions_in(scenario.seed, point, &scenario.ward, draw).ok()?;
+    let per_condition: Vec<(usize, u32)> = conditions
+        .iter()
+        .map(|c| {
+            let durations: Vec<u32> = c
+                .pathway
+                .iter()
+                .map(|&r| per_resource.get(r as usize).copied().unwrap_or(1))
+                .collect();
+            let shape = Shape {
+                k: c.pathway.len() as u32,
+                after: &c.after,
+                durations: &durations,
+            };
+            (Space::of(shape).len(), shape.k)
+        })
+        .collect();
+    (0..point.point.patients)
+        .map(|i| {
+            let model = population::patient(scenario.seed, point, draw, &conditions, i).ok()?;
+            per_condition.get(model.condition).copied()
+        })
+        .collect::<Option<Vec<_>>>()
+        .map(|v| v.into_iter().unzip())
 }
 
 /// `scenario optimum`: the point that needs the most, one draw at a time.
@@ -329,11 +396,11 @@ fn check_optimum_within(
     file: &Path,
     scenario: &Scenario,
 ) -> Result<u64, FlagError> {
-    let Some((worst, need)) = scenario
+    let Some((worst, (states, need))) = scenario
         .points()
         .iter()
-        .map(|&p| (p, optimum_bytes(scenario, p)))
-        .max_by_key(|&(_, bytes)| bytes)
+        .map(|&p| (p, optimum_need(scenario, p)))
+        .max_by_key(|&(_, (_, bytes))| bytes)
     else {
         return Ok(PROCESS_BYTES);
     };
@@ -343,9 +410,7 @@ fn check_optimum_within(
         need,
         &format!(
             "the exact solver at N = {}, K = {}: two steps of {} joint states x 8 bytes and the optimum's actions",
-            p.patients,
-            p.pathway_length,
-            optimum::joint_states(p.patients as usize, p.pathway_length)
+            p.patients, p.pathway_length, states
         ),
     )?;
     Ok(need)

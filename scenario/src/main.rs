@@ -559,15 +559,24 @@ const OPTIMUM_MC_ERROR: f64 = 0.02;
 const OPTIMUM_MC_TRIALS: u32 = 200_000;
 
 fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
-    use scenario::optimum::{check_population, check_size, expected_average_reward, Objective};
+    use scenario::optimum::{
+        check_population, check_size, check_ward_size, expected_average_reward, Objective,
+    };
     let scenario = Scenario::load(file)?;
     check_figure("--plot", plot)?;
     // Refused before anything runs: a size the solver does not take on, or
-    // one this machine cannot hold. Any ward's pathway has at least the
-    // chain's states; beyond the paper's ward each draw's own are counted.
+    // one this machine cannot hold. On SPEC's ward every pathway is the
+    // chain; beyond it each draw's own states are counted (named
+    // conditions' pathways differ in length), after a bound no draw can
+    // pass.
     for point in &scenario.points() {
-        check_size(point.point.patients as usize, point.point.pathway_length)
-            .map_err(|e| input(format!("{}: {e}", file.display())))?;
+        let n = point.point.patients as usize;
+        if scenario.ward.is_spec() {
+            check_size(n, point.point.pathway_length)
+        } else {
+            check_ward_size(n)
+        }
+        .map_err(|e| input(format!("{}: {e}", file.display())))?;
     }
     if !scenario.ward.is_spec() {
         for point in &scenario.points() {

@@ -101,6 +101,9 @@ pub enum OptimumError {
         states: u128,
         bytes: u64,
     },
+    /// A ward beyond the paper's, whatever its draws.
+    #[error("the joint state space of N = {patients} has at least {states} states in any ward (3 resource states per patient at the least, times 3^N health combinations), more than the exact solver's limit of {MAX_JOINT_STATES} states")]
+    WardTooLargeAnyway { patients: usize, states: u128 },
     #[error(transparent)]
     Mechanism(#[from] MechanismError),
 }
@@ -174,6 +177,36 @@ fn population_bytes(states: u128, spaces: &[usize], ks: &[u32]) -> u64 {
         .fold(1u128, |acc, &k| acc.saturating_mul(1 + u128::from(k)));
     let successors = combos.saturating_mul(actions.saturating_mul(4).saturating_add(8));
     u64::try_from(states.saturating_mul(16).saturating_add(successors)).unwrap_or(u64::MAX)
+}
+
+/// The memory of a ward's joint states whose patients have `spaces`
+/// resource states and pathways of lengths `ks`, at most (as
+/// [`memory_bytes`] on SPEC's ward): two steps of values and the optimum's
+/// successor lists. Returns the joint states and the bytes.
+pub fn ward_memory(spaces: &[usize], ks: &[u32]) -> (u128, u64) {
+    let states = spaces
+        .iter()
+        .fold(1u128, |acc, &s| acc.saturating_mul(s as u128))
+        .saturating_mul(3u128.saturating_pow(spaces.len() as u32));
+    (states, population_bytes(states, spaces, ks))
+}
+
+/// The fewest joint states `N` patients can have in any ward: a pathway has
+/// at least one position, so at least three resource states (`Need`,
+/// `Have`, `Had`), and `3^N` health combinations.
+pub fn least_ward_states(patients: usize) -> u128 {
+    9u128.saturating_pow(patients.min(u32::MAX as usize) as u32)
+}
+
+/// Refuses `N` patients in a ward beyond the paper's that no draw could
+/// bring under [`MAX_JOINT_STATES`] ([`least_ward_states`]), before any is
+/// drawn; each draw's own states are [`check_population`]'s.
+pub fn check_ward_size(patients: usize) -> Result<u128, OptimumError> {
+    let states = least_ward_states(patients);
+    if states > MAX_JOINT_STATES {
+        return Err(OptimumError::WardTooLargeAnyway { patients, states });
+    }
+    Ok(states)
 }
 
 /// Refuses a draw whose joint state space is over [`MAX_JOINT_STATES`]: on
@@ -1529,6 +1562,84 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Named conditions whose pathways differ in length (two positions, and
+    /// three in a partial order), with copies, durations and arrivals: the
+    /// solver's optimum and every mechanism's value are the enumeration's,
+    /// on draws where the patients' lengths differ.
+    #[test]
+    fn pathways_of_different_lengths_are_solved_exactly() {
+        use crate::config::NamedCondition;
+        let ward = Ward {
+            copies: PerResource::List(vec![1, 2, 1, 1]),
+            durations: PerResource::List(vec![1, 2, 1, 1]),
+            arrivals: Arrivals::Fixed(vec![0, 1, 1]),
+            names: ["a", "b", "c", "d"].map(String::from).to_vec(),
+            conditions: vec![
+                NamedCondition {
+                    name: "short".into(),
+                    pathway: vec![0, 3],
+                    after: Vec::new(),
+                    criticality: None,
+                    share: Some(0.5),
+                },
+                NamedCondition {
+                    name: "branching".into(),
+                    pathway: vec![0, 1, 2],
+                    after: vec![0, 0b1, 0b1],
+                    criticality: Some(1.5),
+                    share: Some(0.5),
+                },
+            ],
+            ..Ward::default()
+        };
+        let mut mixed = 0;
+        for (n, tau) in [(2, 6), (3, 4)] {
+            for draw in 0..4 {
+                let point = crate::SweepPoint::new(n, 4, 2, 3, tau);
+                let pop = Population::draw_in(17, point, &ward, draw).expect("valid");
+                let lengths: std::collections::BTreeSet<u32> =
+                    pop.patients.iter().map(PatientModel::k).collect();
+                if lengths.len() < 2 {
+                    continue;
+                }
+                mixed += 1;
+                let best = expected_average_reward(&pop, Objective::Optimal).expect("solves");
+                let exact = enumerate(&pop, Objective::Optimal);
+                assert!(
+                    (best - exact).abs() <= 1e-9 * (1.0 + exact.abs()),
+                    "N={n} draw {draw}: optimum {best}, enumeration {exact}"
+                );
+                for m in Mechanism::ALL {
+                    let v = expected_average_reward(&pop, Objective::Policy(m)).expect("solves");
+                    let e = enumerate(&pop, Objective::Policy(m));
+                    assert!(
+                        (v - e).abs() <= 1e-9 * (1.0 + e.abs()),
+                        "N={n} draw {draw} {m}: solver {v}, enumeration {e}"
+                    );
+                    assert!(best >= v - 1e-9, "N={n} draw {draw}: {m} {v} over {best}");
+                }
+            }
+        }
+        assert!(
+            mixed >= 3,
+            "{mixed} draws with pathways of different lengths"
+        );
+    }
+
+    /// A ward beyond the paper's is refused before any draw only when no
+    /// draw could fit (three resource states per patient at the least),
+    /// naming N and the bound; each draw is then counted as it is.
+    #[test]
+    fn a_ward_is_refused_by_its_own_states() {
+        assert_eq!(check_ward_size(7), Ok(4_782_969));
+        let err = check_ward_size(8).expect_err("9^8 is over the limit");
+        assert!(
+            err.to_string()
+                .contains("N = 8 has at least 43046721 states"),
+            "{err}"
+        );
     }
 
     /// The exact values on the wards agree with the simulator's Monte Carlo

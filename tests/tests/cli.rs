@@ -961,7 +961,7 @@ fn wards_beyond_the_papers_run_in_process_and_are_refused_elsewhere() {
         ),
         (
             vec!["optimum", "scenarios/setup-g.toml"],
-            vec!["setup-g.toml", "N = 10, K = 4", "limit"],
+            vec!["setup-g.toml", "N = 10 has at least", "limit"],
         ),
     ] {
         check_error(&scenario(&args), &words);
