@@ -55,7 +55,8 @@ pub struct Policies {
     pub total: u64,
     /// The largest one patient's.
     pub largest: u64,
-    /// The resource states of that patient's pathway.
+    /// The resource states that patient's policy is solved over (one per
+    /// class of twin positions, `agent::model::Twins`).
     pub largest_states: u64,
 }
 
@@ -314,8 +315,8 @@ pub fn check_launch(file: &Path, scenario: &Scenario, point: SweepPoint) -> Resu
 /// [`optimum::memory_bytes`] (every resource state counted: the solver's
 /// largest case); beyond it the draw with the most joint states, each
 /// patient's pathway counted with [`Space::of`] ([`optimum::ward_memory`]),
-/// or the chain's count when a draw cannot be made. Returns the joint
-/// states and the bytes.
+/// the draw with the most bytes, or the chain's count when a draw cannot be
+/// made. Returns its joint states and the bytes.
 pub fn optimum_need(scenario: &Scenario, point: SweepPoint) -> (u128, u64) {
     let p = point.point;
     let n = p.patients as usize;
@@ -353,8 +354,9 @@ pub fn optimum_bytes(scenario: &Scenario, point: SweepPoint) -> u64 {
 
 /// One draw's resource states per patient as the exact solver counts them
 /// (every state of its pathway, [`Space::of`]) and its pathway's length,
-/// drawn as `scenario run` draws them and not solved.
-fn draw_spaces(
+/// drawn as `scenario run` draws them and not solved; `None` when the draw
+/// cannot be made (the run reports why).
+pub fn draw_spaces(
     scenario: &Scenario,
     point: SweepPoint,
     per_resource: &[u32],

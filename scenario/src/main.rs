@@ -169,7 +169,7 @@ struct SizeArgs {
     beliefs: Option<String>,
     /// The Poisson arrival rate, patients per step (any valid rate, like
     /// --patients); needed only when the scenario sweeps `[arrivals] rate`.
-    #[arg(long, value_name = "R")]
+    #[arg(long, value_name = "R", allow_negative_numbers = true)]
     rate: Option<f64>,
 }
 
@@ -560,32 +560,48 @@ const OPTIMUM_MC_TRIALS: u32 = 200_000;
 
 fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     use scenario::optimum::{
-        check_population, check_size, check_ward_size, expected_average_reward, Objective,
+        check_population, check_size, check_spaces, check_ward_size, expected_average_reward,
+        Objective,
     };
     let scenario = Scenario::load(file)?;
     check_figure("--plot", plot)?;
-    // Refused before anything runs: a size the solver does not take on, or
-    // one this machine cannot hold. On SPEC's ward every pathway is the
-    // chain; beyond it each draw's own states are counted (named
-    // conditions' pathways differ in length), after a bound no draw can
-    // pass.
+    // Refused before anything runs, point by point so that the first size
+    // refused is the one named: a size the solver does not take on, or one
+    // this machine cannot hold. Every pathway of K positions has at least
+    // the chain's states: on SPEC's ward and without named conditions
+    // every pathway has K positions; named ones may be shorter. Beyond
+    // SPEC's ward each draw's own states are then counted, before anything
+    // is solved.
     for point in &scenario.points() {
         let n = point.point.patients as usize;
-        if scenario.ward.is_spec() {
-            check_size(n, point.point.pathway_length)
-        } else {
-            check_ward_size(n)
+        let shortest = scenario
+            .ward
+            .conditions
+            .iter()
+            .map(|c| c.pathway.len() as u32)
+            .min();
+        match shortest {
+            None => check_size(n, point.point.pathway_length),
+            Some(shortest) => check_ward_size(n, shortest),
         }
         .map_err(|e| input(format!("{}: {e}", file.display())))?;
-    }
-    if !scenario.ward.is_spec() {
-        for point in &scenario.points() {
-            for draw in 0..scenario.draws {
-                let population = Population::draw_in(scenario.seed, *point, &scenario.ward, draw)
-                    .map_err(|e| input(format!("{}: {e}", file.display())))?;
-                check_population(&population)
-                    .map_err(|e| input(format!("{}: {e}", file.display())))?;
-            }
+        if scenario.ward.is_spec() {
+            continue;
+        }
+        let per_resource = scenario.ward.durations.of(point.point.resources);
+        for draw in 0..scenario.draws {
+            let checked =
+                match scenario::budget::draw_spaces(&scenario, *point, &per_resource, draw) {
+                    Some((spaces, ks)) => {
+                        check_spaces(draw, &spaces, &ks).map_err(|e| e.to_string())
+                    }
+                    // A draw that cannot be made is drawn as the run draws
+                    // it, for its error.
+                    None => Population::draw_in(scenario.seed, *point, &scenario.ward, draw)
+                        .map_err(|e| e.to_string())
+                        .and_then(|p| check_population(&p).map_err(|e| e.to_string())),
+                };
+            checked.map_err(|e| input(format!("{}: {e}", file.display())))?;
         }
     }
     scenario::budget::check_optimum(file, &scenario)?;

@@ -90,7 +90,7 @@ pub enum OptimumError {
         bytes: u64,
     },
     /// A ward beyond the paper's: the draw's own resource states (`k` its
-    /// longest pathway).
+    /// longest pathway; each patient's count is in `spaces`).
     #[error("the joint state space of N = {patients}, K = {k}, draw {draw} (resource states per patient: {spaces}) has {states} states (about {} of values), more than the exact solver's limit of {MAX_JOINT_STATES} states", net::human(*bytes))]
     WardTooLarge {
         patients: usize,
@@ -101,9 +101,13 @@ pub enum OptimumError {
         states: u128,
         bytes: u64,
     },
-    /// A ward beyond the paper's, whatever its draws.
-    #[error("the joint state space of N = {patients} has at least {states} states in any ward (3 resource states per patient at the least, times 3^N health combinations), more than the exact solver's limit of {MAX_JOINT_STATES} states")]
-    WardTooLargeAnyway { patients: usize, states: u128 },
+    /// A ward of named conditions, whatever its draws.
+    #[error("the joint state space of N = {patients} has at least {states} states in this ward (its shortest pathway, K = {shortest}, has at least 2K + 1 resource states; times 3^N health combinations), more than the exact solver's limit of {MAX_JOINT_STATES} states")]
+    WardTooLargeAnyway {
+        patients: usize,
+        shortest: u32,
+        states: u128,
+    },
     #[error(transparent)]
     Mechanism(#[from] MechanismError),
 }
@@ -191,20 +195,54 @@ pub fn ward_memory(spaces: &[usize], ks: &[u32]) -> (u128, u64) {
     (states, population_bytes(states, spaces, ks))
 }
 
-/// The fewest joint states `N` patients can have in any ward: a pathway has
-/// at least one position, so at least three resource states (`Need`,
-/// `Have`, `Had`), and `3^N` health combinations.
-pub fn least_ward_states(patients: usize) -> u128 {
-    9u128.saturating_pow(patients.min(u32::MAX as usize) as u32)
+/// The fewest joint states `N` patients can have in a ward whose shortest
+/// pathway has `shortest` positions: any pathway of `K` positions reaches
+/// at least the `2K + 1` states of the chain of one of its linear
+/// extensions (durations and arrivals only add states), and `3^N` health
+/// combinations.
+pub fn least_ward_states(patients: usize, shortest: u32) -> u128 {
+    let n = patients.min(u32::MAX as usize) as u32;
+    (ResourceState::count(shortest.max(1)) as u128)
+        .saturating_pow(n)
+        .saturating_mul(3u128.saturating_pow(n))
 }
 
-/// Refuses `N` patients in a ward beyond the paper's that no draw could
-/// bring under [`MAX_JOINT_STATES`] ([`least_ward_states`]), before any is
-/// drawn; each draw's own states are [`check_population`]'s.
-pub fn check_ward_size(patients: usize) -> Result<u128, OptimumError> {
-    let states = least_ward_states(patients);
+/// Refuses `N` patients in a ward of named conditions whose shortest
+/// pathway has `shortest` positions when no draw could bring them under
+/// [`MAX_JOINT_STATES`] ([`least_ward_states`]), before any is drawn (a
+/// ward without named conditions is [`check_size`]'s: every pathway has
+/// `K` positions); each draw's own states are [`check_spaces`]'.
+pub fn check_ward_size(patients: usize, shortest: u32) -> Result<u128, OptimumError> {
+    let states = least_ward_states(patients, shortest);
     if states > MAX_JOINT_STATES {
-        return Err(OptimumError::WardTooLargeAnyway { patients, states });
+        return Err(OptimumError::WardTooLargeAnyway {
+            patients,
+            shortest,
+            states,
+        });
+    }
+    Ok(states)
+}
+
+/// Refuses draw `draw` of a ward beyond the paper's whose patients have
+/// `spaces` resource states and pathways of lengths `ks` when its joint
+/// states are over [`MAX_JOINT_STATES`] (what [`check_population`] checks
+/// of a drawn population, here counted before anything is solved).
+pub fn check_spaces(draw: u32, spaces: &[usize], ks: &[u32]) -> Result<u128, OptimumError> {
+    let (states, bytes) = ward_memory(spaces, ks);
+    if states > MAX_JOINT_STATES {
+        return Err(OptimumError::WardTooLarge {
+            patients: spaces.len(),
+            k: ks.iter().copied().max().unwrap_or(0),
+            draw,
+            spaces: spaces
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", "),
+            states,
+            bytes,
+        });
     }
     Ok(states)
 }
@@ -1628,16 +1666,30 @@ mod tests {
         );
     }
 
-    /// A ward beyond the paper's is refused before any draw only when no
-    /// draw could fit (three resource states per patient at the least),
-    /// naming N and the bound; each draw is then counted as it is.
+    /// A ward of named conditions is refused before any draw only when no
+    /// draw could fit (`2K + 1` resource states per patient at the least,
+    /// `K` its shortest pathway), naming N and the bound; each draw is then
+    /// counted as it is, naming the draw and every patient's states.
     #[test]
     fn a_ward_is_refused_by_its_own_states() {
-        assert_eq!(check_ward_size(7), Ok(4_782_969));
-        let err = check_ward_size(8).expect_err("9^8 is over the limit");
+        assert_eq!(check_ward_size(7, 1), Ok(4_782_969));
+        let err = check_ward_size(8, 1).expect_err("9^8 is over the limit");
         assert!(
-            err.to_string()
-                .contains("N = 8 has at least 43046721 states"),
+            err.to_string().contains(
+                "N = 8 has at least 43046721 states in this ward (its shortest pathway, K = 1,"
+            ),
+            "{err}"
+        );
+        // Pathways of two positions: 5 states each at the least.
+        assert_eq!(check_ward_size(6, 2), Ok(11_390_625));
+        assert!(check_ward_size(7, 2).is_err());
+        // A drawn ward's own count, naming the draw and each patient's.
+        assert_eq!(check_spaces(3, &[5, 9], &[2, 4]), Ok(405));
+        let err = check_spaces(3, &[12; 6], &[4; 6]).expect_err("over");
+        assert!(
+            err.to_string().contains(
+                "N = 6, K = 4, draw 3 (resource states per patient: 12, 12, 12, 12, 12, 12) has 2176782336 states"
+            ),
             "{err}"
         );
     }

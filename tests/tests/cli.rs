@@ -953,7 +953,11 @@ fn wards_beyond_the_papers_run_in_process_and_are_refused_elsewhere() {
     for (args, words) in [
         (
             vec!["optimum", h],
-            vec!["setup-h.toml", "N = 6, K = 4", "limit of 20000000 states"],
+            vec![
+                "setup-h.toml",
+                "N = 5, K = 4, draw 0 (resource states per patient: 12, 12, 12, 12, 12)",
+                "limit of 20000000 states",
+            ],
         ),
         (
             vec!["soak", h, "--patients", "3", "--minutes", "1"],
@@ -961,7 +965,7 @@ fn wards_beyond_the_papers_run_in_process_and_are_refused_elsewhere() {
         ),
         (
             vec!["optimum", "scenarios/setup-g.toml"],
-            vec!["setup-g.toml", "N = 10 has at least", "limit"],
+            vec!["setup-g.toml", "N = 10, K = 4", "limit"],
         ),
     ] {
         check_error(&scenario(&args), &words);
