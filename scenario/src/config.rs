@@ -183,8 +183,9 @@ impl Default for Ward {
 }
 
 /// The upper bound on one patient's resource states that a scenario may
-/// reach ([`agent::model::Space::bound`]).
-pub const MAX_PATIENT_STATES: u128 = 4_000_000;
+/// reach ([`agent::model::Space::bound`]): the card's own limit, so that a
+/// scenario's patient always fits in a card.
+pub const MAX_PATIENT_STATES: u128 = agent::card::MAX_CARD_STATES;
 
 /// The latest arrival step a scenario may give (half of the longest run a
 /// ward may describe, `protocol::ward::MAX_RUN_STEPS`).

@@ -163,7 +163,7 @@ const COLOURS: [RGBColor; 8] = [
 ];
 
 /// One series per method: `(x, y, bar's low end, bar's high end)` points in
-/// sweep order.
+/// increasing `x`.
 type Series = Vec<(String, Vec<(f64, f64, f64, f64)>)>;
 
 /// The methods' series, `y` giving a row's value and its bar's ends: one
@@ -179,7 +179,7 @@ fn series_with_bars(
     let mut out = Vec::new();
     for m in methods {
         for mode in &modes {
-            let points = rows
+            let mut points: Vec<_> = rows
                 .iter()
                 .filter(|r| r.mechanism == m.name() && &r.beliefs == mode)
                 .map(|r| {
@@ -187,6 +187,9 @@ fn series_with_bars(
                     (axis.value(r), v, low, high)
                 })
                 .collect();
+            // Along the axis, whatever order the file lists its values in
+            // (`rate = [2, 0.25]`): a line joins neighbours.
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
             let name = if modes.len() > 1 {
                 format!("{} ({mode})", m.name())
             } else {
@@ -771,5 +774,23 @@ mod tests {
         let two = scenario("[2, 3]", "[2, 3]", "[0.25, 2]");
         let e = Axis::of(&two).expect_err("two sizes");
         assert!(e.to_string().contains("patients and resources"), "{e}");
+    }
+
+    /// A rate axis listed out of order (`rate = [2, 0.25, 0.8]`) is drawn
+    /// in increasing rate: each series' points go along the axis.
+    #[test]
+    fn series_go_along_the_axis_whatever_the_files_order() {
+        let s = scenario("3", "2", "[2, 0.25, 0.8]");
+        let rows = crate::experiment::run(&s, &|_| {}).expect("runs");
+        let listed: Vec<f64> = rows.iter().filter_map(|r| r.rate).collect();
+        assert_eq!(&listed[..3], &[2.0, 2.0, 0.25], "rows in file order");
+        let series = series_with_bars(&s.mechanisms, &rows, Axis::Rate, |r| {
+            (r.mean, r.mean, r.mean)
+        });
+        assert_eq!(series.len(), 2);
+        for (name, points) in series {
+            let x: Vec<f64> = points.iter().map(|p| p.0).collect();
+            assert_eq!(x, [0.25, 0.8, 2.0], "{name}");
+        }
     }
 }
