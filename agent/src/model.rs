@@ -381,22 +381,7 @@ impl Space {
                 chain: Some(shape.k),
             };
         }
-        let mut seen = std::collections::BTreeSet::new();
-        let mut stack = vec![ResourceState::START];
-        seen.insert(ResourceState::START);
-        while let Some(s) = stack.pop() {
-            let grants = positions(s.eligible(shape)).map(Some);
-            for grant in std::iter::once(None).chain(grants) {
-                let next = s.advance_in(shape, grant);
-                if seen.insert(next) {
-                    stack.push(next);
-                }
-            }
-        }
-        Space {
-            states: seen.into_iter().collect(),
-            chain: None,
-        }
+        Space::reachable(shape, &Twins::none())
     }
 
     /// The canonical states of `shape` under `twins`
@@ -406,6 +391,13 @@ impl Space {
         if twins.is_empty() {
             return Space::of(shape);
         }
+        Space::reachable(shape, twins)
+    }
+
+    /// Every state reachable from [`ResourceState::START`] by
+    /// [`ResourceState::advance_in`], each taken to its canonical state
+    /// under `twins` (itself without twins), sorted.
+    fn reachable(shape: Shape, twins: &Twins) -> Space {
         let mut seen = std::collections::BTreeSet::new();
         let mut stack = vec![ResourceState::START];
         seen.insert(ResourceState::START);

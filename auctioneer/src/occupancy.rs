@@ -65,8 +65,7 @@ impl Occupancy {
 
     /// Whether `p` has arrived and its own horizon goes on at step `t`.
     pub fn is_due(&self, p: PatientId, t: u32) -> bool {
-        let a = self.arrival(p);
-        t >= a && t - a < self.horizon
+        protocol::ward::is_due_at(self.arrival(p), self.horizon, t)
     }
 
     /// Whether `p`'s own horizon ended before step `t`.

@@ -100,6 +100,14 @@ pub const MAX_DURATION: u32 = u16::MAX as u32;
 /// horizon), in steps.
 pub const MAX_RUN_STEPS: u32 = 10_000_000;
 
+/// Whether a patient arriving at step `arrival` is due at run step `t`:
+/// `arrival <= t < arrival + horizon` (docs/model.md "Arrivals over time").
+/// The one statement of the rule, for the auctioneer, the collector and
+/// replay.
+pub fn is_due_at(arrival: u32, horizon: u32, t: u32) -> bool {
+    t >= arrival && t - arrival < horizon
+}
+
 impl Ward {
     /// A ward from its facts, with its digest computed. Errors name the
     /// field as it is named in the file.
@@ -268,6 +276,12 @@ impl Ward {
     /// Patient `p`'s arrival step.
     pub fn arrival_of(&self, p: u32) -> u32 {
         self.arrivals.get(p as usize).copied().unwrap_or(0)
+    }
+
+    /// Whether patient `p` is due at run step `t`: one of the ward's
+    /// patients, arrived, and within its own horizon ([`is_due_at`]).
+    pub fn is_due(&self, p: u32, t: u32) -> bool {
+        p < self.patients && is_due_at(self.arrival_of(p), self.horizon, t)
     }
 
     /// Every resource's copies (all ones on SPEC's ward).
@@ -445,6 +459,30 @@ mod tests {
         )
         .and_then(|w| w.for_trial("demo", 2, 3))
         .expect("valid")
+    }
+
+    /// Due from its arrival for `horizon` steps, and only the ward's own
+    /// patients: the one rule the auctioneer and the collector read.
+    #[test]
+    fn a_patient_is_due_from_its_arrival_for_its_horizon() {
+        let mut w = ward();
+        w.arrivals = (0..10).map(|p| if p < 5 { 0 } else { 7 }).collect();
+        // (patient, step, due)
+        for (p, t, due) in [
+            (0, 0, true),
+            (0, 99, true),
+            (0, 100, false),
+            (5, 6, false),
+            (5, 7, true),
+            (5, 106, true),
+            (5, 107, false),
+            (10, 7, false),
+            (u32::MAX, 0, false),
+        ] {
+            assert_eq!(w.is_due(p, t), due, "patient {p} at step {t}");
+        }
+        assert!(!is_due_at(u32::MAX, 100, 5));
+        assert!(is_due_at(u32::MAX - 1, 100, u32::MAX));
     }
 
     #[test]

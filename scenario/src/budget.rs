@@ -25,6 +25,7 @@ use crate::optimum;
 use crate::population;
 use crate::simulate::PatientStep;
 use agent::model::{Shape, Space, Twins};
+use agent::prior::ConditionProfile;
 use agent::{Policy, ResourceState};
 use net::{FlagError, MemoryLimit};
 use std::path::Path;
@@ -118,9 +119,47 @@ fn draw_policies(
     copies_per_resource: &[u32],
     draw: u32,
 ) -> Option<Policies> {
+    // Per patient: its policy's bytes and states.
+    let sizes = per_patient(scenario, point, per_resource, draw, |c, shape| {
+        let copies: Vec<u32> = c
+            .pathway
+            .iter()
+            .map(|&r| copies_per_resource[r as usize])
+            .collect();
+        let twins = Twins::of(shape, &c.pathway, &copies);
+        (
+            Policy::bytes_in(shape, &twins, point.horizon),
+            Space::of_twins(shape, &twins).len() as u64,
+        )
+    })?;
+    let mut out = Policies {
+        total: 0,
+        largest: 0,
+        largest_states: 0,
+    };
+    for (bytes, states) in sizes {
+        out.total = out.total.saturating_add(bytes);
+        if bytes > out.largest {
+            out.largest = bytes;
+            out.largest_states = states;
+        }
+    }
+    Some(out)
+}
+
+/// One draw's conditions and patients, drawn as `scenario run` draws them
+/// and not solved: per patient, `of` its condition and its pathway's shape
+/// (durations by resource from `per_resource`), computed once per
+/// condition. `None` when the draw cannot be made (the run reports why).
+fn per_patient<T: Copy>(
+    scenario: &Scenario,
+    point: SweepPoint,
+    per_resource: &[u32],
+    draw: u32,
+    of: impl Fn(&ConditionProfile, Shape) -> T,
+) -> Option<Vec<T>> {
     let conditions = population::conditions_in(scenario.seed, point, &scenario.ward, draw).ok()?;
-    // Per condition: its policy's bytes and states.
-    let sizes: Vec<(u64, u64)> = conditions
+    let per_condition: Vec<T> = conditions
         .iter()
         .map(|c| {
             let durations: Vec<u32> = c
@@ -133,33 +172,15 @@ fn draw_policies(
                 after: &c.after,
                 durations: &durations,
             };
-            let copies: Vec<u32> = c
-                .pathway
-                .iter()
-                .map(|&r| copies_per_resource[r as usize])
-                .collect();
-            let twins = Twins::of(shape, &c.pathway, &copies);
-            (
-                Policy::bytes_in(shape, &twins, point.horizon),
-                Space::of_twins(shape, &twins).len() as u64,
-            )
+            of(c, shape)
         })
         .collect();
-    let mut out = Policies {
-        total: 0,
-        largest: 0,
-        largest_states: 0,
-    };
-    for i in 0..point.point.patients {
-        let model = population::patient(scenario.seed, point, draw, &conditions, i).ok()?;
-        let (bytes, states) = *sizes.get(model.condition)?;
-        out.total = out.total.saturating_add(bytes);
-        if bytes > out.largest {
-            out.largest = bytes;
-            out.largest_states = states;
-        }
-    }
-    Some(out)
+    (0..point.point.patients)
+        .map(|i| {
+            let model = population::patient(scenario.seed, point, draw, &conditions, i).ok()?;
+            per_condition.get(model.condition).copied()
+        })
+        .collect()
 }
 
 /// One population of `point` in `scenario`'s ward: every patient's policy
@@ -362,30 +383,10 @@ pub fn draw_spaces(
     per_resource: &[u32],
     draw: u32,
 ) -> Option<(Vec<usize>, Vec<u32>)> {
-    let conditions = population::conditions_in(scenario.seed, point, &scenario.ward, draw).ok()?;
-    let per_condition: Vec<(usize, u32)> = conditions
-        .iter()
-        .map(|c| {
-            let durations: Vec<u32> = c
-                .pathway
-                .iter()
-                .map(|&r| per_resource.get(r as usize).copied().unwrap_or(1))
-                .collect();
-            let shape = Shape {
-                k: c.pathway.len() as u32,
-                after: &c.after,
-                durations: &durations,
-            };
-            (Space::of(shape).len(), shape.k)
-        })
-        .collect();
-    (0..point.point.patients)
-        .map(|i| {
-            let model = population::patient(scenario.seed, point, draw, &conditions, i).ok()?;
-            per_condition.get(model.condition).copied()
-        })
-        .collect::<Option<Vec<_>>>()
-        .map(|v| v.into_iter().unzip())
+    per_patient(scenario, point, per_resource, draw, |_, shape| {
+        (Space::of(shape).len(), shape.k)
+    })
+    .map(|v| v.into_iter().unzip())
 }
 
 /// `scenario optimum`: the point that needs the most, one draw at a time.

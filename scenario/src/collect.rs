@@ -53,12 +53,8 @@ impl Collector {
         let arrivals: Vec<u32> = (0..patients).map(|p| ward.arrival_of(p)).collect();
         let horizon = ward.horizon;
         let within = {
-            let arrivals = arrivals.clone();
-            move |p: PatientId, t: u32| {
-                arrivals
-                    .get(p as usize)
-                    .is_some_and(|&a| t >= a && t - a < horizon)
-            }
+            let ward = ward.clone();
+            move |p: PatientId, t: u32| ward.is_due(p, t)
         };
         let book: Arc<Mutex<Book>> = Arc::default();
         let drops: Arc<Drops> = Arc::default();

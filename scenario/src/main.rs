@@ -572,7 +572,13 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     // every pathway has K positions; named ones may be shorter. Beyond
     // SPEC's ward each draw's own states are then counted, before anything
     // is solved.
+    let mut counted = std::collections::HashSet::new();
     for point in &scenario.points() {
+        // The draws are the sizes' alone (a rate or belief mode is no
+        // stream coordinate): each is counted once.
+        if !counted.insert(point.point) {
+            continue;
+        }
         let n = point.point.patients as usize;
         let shortest = scenario
             .ward

@@ -1583,22 +1583,29 @@ mod tests {
             };
             for &(n, tau, draw) in sizes {
                 let pop = ward_population(n, tau, &ward, draw);
-                let best = expected_average_reward(&pop, Objective::Optimal).expect("solves");
-                let exact = enumerate(&pop, Objective::Optimal);
-                assert!(
-                    (best - exact).abs() <= 1e-9 * (1.0 + exact.abs()),
-                    "{name} N={n}: optimum {best}, enumeration {exact}"
-                );
-                for m in Mechanism::ALL {
-                    let v = expected_average_reward(&pop, Objective::Policy(m)).expect("solves");
-                    let e = enumerate(&pop, Objective::Policy(m));
-                    assert!(
-                        (v - e).abs() <= 1e-9 * (1.0 + e.abs()),
-                        "{name} N={n} {m}: solver {v}, enumeration {e}"
-                    );
-                    assert!(v <= best + 1e-9, "{name} N={n}: {m} {v} > optimum {best}");
-                }
+                assert_enumerated(&pop, &format!("{name} N={n}"));
             }
+        }
+    }
+
+    /// The solver's optimum and every mechanism's exact value are the
+    /// enumeration's (to 1e-9, the sums' order differs), and the optimum is
+    /// at least every mechanism.
+    fn assert_enumerated(pop: &Population, label: &str) {
+        let best = expected_average_reward(pop, Objective::Optimal).expect("solves");
+        let exact = enumerate(pop, Objective::Optimal);
+        assert!(
+            (best - exact).abs() <= 1e-9 * (1.0 + exact.abs()),
+            "{label}: optimum {best}, enumeration {exact}"
+        );
+        for m in Mechanism::ALL {
+            let v = expected_average_reward(pop, Objective::Policy(m)).expect("solves");
+            let e = enumerate(pop, Objective::Policy(m));
+            assert!(
+                (v - e).abs() <= 1e-9 * (1.0 + e.abs()),
+                "{label} {m}: solver {v}, enumeration {e}"
+            );
+            assert!(v <= best + 1e-9, "{label}: {m} {v} > optimum {best}");
         }
     }
 
@@ -1643,21 +1650,7 @@ mod tests {
                     continue;
                 }
                 mixed += 1;
-                let best = expected_average_reward(&pop, Objective::Optimal).expect("solves");
-                let exact = enumerate(&pop, Objective::Optimal);
-                assert!(
-                    (best - exact).abs() <= 1e-9 * (1.0 + exact.abs()),
-                    "N={n} draw {draw}: optimum {best}, enumeration {exact}"
-                );
-                for m in Mechanism::ALL {
-                    let v = expected_average_reward(&pop, Objective::Policy(m)).expect("solves");
-                    let e = enumerate(&pop, Objective::Policy(m));
-                    assert!(
-                        (v - e).abs() <= 1e-9 * (1.0 + e.abs()),
-                        "N={n} draw {draw} {m}: solver {v}, enumeration {e}"
-                    );
-                    assert!(best >= v - 1e-9, "N={n} draw {draw}: {m} {v} over {best}");
-                }
+                assert_enumerated(&pop, &format!("N={n} draw {draw}"));
             }
         }
         assert!(

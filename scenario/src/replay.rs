@@ -694,29 +694,9 @@ mod tests {
         }
     }
 
-    /// A ward with every feature beyond the paper's: copies, uses of
-    /// several steps, partial-order pathways, and arrivals over time with a
-    /// gap where nobody is in the ward (steps 3 and 4 before patient 3).
-    const WARD_SCENARIO: &str = r#"
-        name = "replay-ward"
-        patients = 7
-        resources = 4
-        conditions = 3
-        pathway_length = 3
-        horizon = 8
-        draws = 1
-        trials = 1
-        mechanisms = ["regret-iterative"]
-        seed = 5
-
-        [ward]
-        copies = [2, 1, 1, 1]
-        durations = [1, 2, 1, 3]
-        precedence = 0.3
-
-        [arrivals]
-        steps = [0, 0, 1, 10, 10, 11, 13]
-    "#;
+    /// A ward with every feature beyond the paper's, shared with the
+    /// network tests (`tests/data/ward-beyond.toml`).
+    const WARD_SCENARIO: &str = include_str!("../../tests/data/ward-beyond.toml");
 
     /// [`fixture`] of [`WARD_SCENARIO`].
     fn ward_fixture(mechanism: Mechanism) -> (Ward, Vec<PatientCard>, TrialOutcome) {

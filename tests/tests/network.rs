@@ -335,30 +335,9 @@ fn launch_prints_what_simulate_prints_for_every_mechanism() {
 }
 
 /// A ward with every feature beyond the paper's (docs/model.md "Wards
-/// beyond the paper"): two copies of resource 0, uses of 2 and 3 steps,
-/// partial-order pathways, and patients arriving over time, with steps
-/// where nobody is due (patients 0..2 are done by step 9 at the latest;
-/// patient 3 arrives at 10).
-const WARD_SCENARIO: &str = r#"
-name = "net-ward"
-patients = 7
-resources = 4
-conditions = 3
-pathway_length = 3
-horizon = 8
-draws = 1
-trials = 2
-mechanisms = ["regret-iterative"]
-seed = 5
-
-[ward]
-copies = [2, 1, 1, 1]
-durations = [1, 2, 1, 3]
-precedence = 0.3
-
-[arrivals]
-steps = [0, 0, 1, 10, 10, 11, 13]
-"#;
+/// beyond the paper"), shared with `scenario replay`'s tests: its comments
+/// say what it holds.
+const WARD_SCENARIO: &str = include_str!("../data/ward-beyond.toml");
 
 /// Issue 12, item 5: on a ward with arrivals, copies, durations and
 /// partial-order pathways, `launch` prints what `simulate` prints, for
