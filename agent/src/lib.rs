@@ -34,6 +34,7 @@
 pub mod answer;
 pub mod belief;
 pub mod card;
+pub mod handover;
 pub mod machine;
 pub mod model;
 pub mod patient;

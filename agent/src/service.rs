@@ -10,13 +10,18 @@
 //! back after going away (a restarted auctioneer, a router restart), it
 //! registers again and catches up from the log; messages that come in the
 //! meantime wait in a bounded buffer. An auctioneer away for longer than
-//! the grace period ends the agent with an error.
+//! the grace period ends the agent with an error. At the run's end, where
+//! the run has a statistics collector, it hands the collector its reports
+//! and leaves once the collector confirms holding them all ([`handover`]).
+//!
+//! [`handover`]: crate::handover
 //!
 //! What leaves the process: its answers (bids or resignations; for `fcfs`
 //! and `sickest-first` also its public attributes) and its reports. Its
 //! card, model and policy never do.
 
 use crate::card::PatientCard;
+use crate::handover::{self, Unconfirmed};
 use crate::machine::{AgentMachine, MachineError, Reply};
 use net::{batched_publisher, decode_sample, put_now, Drops};
 use protocol::keys::{Keys, RunId};
@@ -79,6 +84,8 @@ pub enum AgentError {
     #[error("no message from the auctioneer for {0:?}")]
     Idle(Duration),
     #[error(transparent)]
+    Unconfirmed(#[from] Unconfirmed),
+    #[error(transparent)]
     Run(#[from] MachineError),
     #[error("{0:#}")]
     Zenoh(anyhow::Error),
@@ -98,9 +105,6 @@ enum Event {
     Missed,
     AuctioneerGone,
     AuctioneerBack,
-    /// The collector's token went (nothing to do until it is back).
-    CollectorGone,
-    CollectorBack,
 }
 
 /// The most messages kept while the agent catches up; past it they are
@@ -158,8 +162,8 @@ struct Bedside {
     syncing: bool,
     buffer: std::collections::VecDeque<Heard>,
     /// Every report of the run, in step order: after an outage the recent
-    /// ones are published again, for whoever missed them (a report
-    /// published while the router was down reached nobody).
+    /// ones are published again for the auctioneer, and at the end all of
+    /// them are handed to the collector.
     sent: Vec<Report>,
     done: bool,
     last_heard: Instant,
@@ -340,22 +344,6 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         })
         .await
         .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.auctioneer_token()))?;
-    // The experimenter's statistics collector, where there is one: when its
-    // token comes back after going (its own link dropped), the reports it
-    // may have missed are published again.
-    let t = tx.clone();
-    let _collector_watch = session
-        .liveliness()
-        .declare_subscriber(keys.collector_token())
-        .history(true)
-        .callback(move |sample| {
-            let _ = t.send(match sample.kind() {
-                SampleKind::Delete => Event::CollectorGone,
-                SampleKind::Put => Event::CollectorBack,
-            });
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.collector_token()))?;
     drop(tx);
 
     let nonce: u64 = rand::random();
@@ -387,6 +375,17 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     let outcome = loop {
         if let Some(f) = finished.take() {
             tracing::info!("patient {id}: run finished after {} steps", f.steps);
+            if f.collector {
+                let reports = lock(&shared).sent.clone();
+                match handover::hand_over(session, &keys, id, &reports, config.grace, &drops).await
+                {
+                    Ok(queries) => tracing::info!(
+                        "patient {id}: the collector holds its {} reports ({queries} queries)",
+                        reports.len()
+                    ),
+                    Err(e) => break Err(e.into()),
+                }
+            }
             break Ok(());
         }
         if pending_gap && auctioneer_gone.is_none() {
@@ -433,32 +432,6 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                 }
                 lock(&shared).syncing = true;
                 pending_gap = true;
-            }
-            Ok(Some(Event::CollectorGone)) => {}
-            Ok(Some(Event::CollectorBack)) => {
-                // Every report again, whenever the collector's token shows
-                // up after the run started (it came back, or this agent's
-                // own link did): its token goes only when the router gives
-                // up on its link (the lease, 10 s), and whatever was routed
-                // to it in between is lost with it; and a report published
-                // while this agent's link was down reached nobody.
-                {
-                    let bedside = lock(&shared);
-                    let again = bedside.sent.len();
-                    for i in 0..bedside.sent.len() {
-                        if let Err(e) = put_now(
-                            &bedside.report_pub,
-                            &Message::Report(bedside.sent[i].clone()),
-                        ) {
-                            tracing::warn!("publishing a report again: {e:#}");
-                        }
-                    }
-                    if again > 0 {
-                        tracing::info!(
-                            "patient {id}: the collector is back: its {again} reports again"
-                        );
-                    }
-                }
             }
             Ok(None) => break Err(AgentError::AuctioneerLeft(config.grace)),
             Err(_) => {

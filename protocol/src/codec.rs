@@ -153,7 +153,24 @@ mod tests {
                     resource: 3,
                 }],
             }),
-            Message::Finish(Finish { steps: 80 }),
+            Message::Finish(Finish {
+                steps: 80,
+                collector: true,
+            }),
+            Message::Handover(Handover {
+                patient: 2,
+                reports: vec![Report {
+                    patient: 2,
+                    step: 9,
+                    reward: -5.0,
+                    health: Health::Sick,
+                    discharged: false,
+                }],
+            }),
+            Message::Collected(Collected {
+                patient: 2,
+                held: 40,
+            }),
             Message::Report(Report {
                 patient: 2,
                 step: 9,
@@ -219,6 +236,31 @@ mod tests {
             let bytes = encode(&m).expect("encode");
             assert_eq!(decode(&bytes, MAX_MESSAGE_BYTES), Ok(m.clone()), "{m:?}");
         }
+    }
+
+    /// The fullest handover, of reports at their widest, fits one message;
+    /// one more report is refused by name.
+    #[test]
+    fn a_full_handover_fits_and_a_longer_one_is_refused() {
+        let widest = Report {
+            patient: u32::MAX,
+            step: u32::MAX,
+            reward: f64::MIN,
+            health: Health::Critical,
+            discharged: true,
+        };
+        let mut handover = Handover {
+            patient: u32::MAX,
+            reports: vec![widest; HANDOVER_REPORTS],
+        };
+        let bytes = encode(&Message::Handover(handover.clone())).expect("encode");
+        assert!(bytes.len() < MAX_MESSAGE_BYTES, "{} bytes", bytes.len());
+        assert!(decode(&bytes, MAX_MESSAGE_BYTES).is_ok());
+        handover.reports.push(handover.reports[0].clone());
+        let err = Message::Handover(handover)
+            .validate()
+            .expect_err("too long");
+        assert!(err.contains("1001 reports"), "{err}");
     }
 
     #[test]

@@ -9,6 +9,7 @@
 //! | `aucmdp/<run>/bid/<patient>` | agent | auctioneer | [`Answer`] |
 //! | `aucmdp/<run>/report/<patient>` | agent | auctioneer, statistics | [`Report`] |
 //! | `aucmdp/<run>/register/<patient>` | agent | auctioneer (queryable) | [`Register`] -> [`Registration`] |
+//! | `aucmdp/<run>/handover/<patient>` | agent | statistics collector (queryable) | [`Handover`] -> [`Collected`] |
 //! | `aucmdp/<run>/status` | the observer | auctioneer (queryable) | JSON [`Status`] |
 //! | `aucmdp/<run>/live/agent/<patient>` | agent | liveliness token | |
 //! | `aucmdp/<run>/live/auctioneer` | auctioneer | liveliness token | |
@@ -23,6 +24,8 @@
 //! [`Answer`]: crate::wire::Answer
 //! [`Report`]: crate::wire::Report
 //! [`Register`]: crate::wire::Register
+//! [`Handover`]: crate::wire::Handover
+//! [`Collected`]: crate::wire::Collected
 //! [`Registration`]: crate::wire::Registration
 //! [`Status`]: crate::wire::Status
 
@@ -108,6 +111,7 @@ pub enum Family {
     Bid,
     Report,
     Register,
+    Handover,
     AgentToken,
 }
 
@@ -117,6 +121,7 @@ impl Family {
             Family::Bid => "bid",
             Family::Report => "report",
             Family::Register => "register",
+            Family::Handover => "handover",
             Family::AgentToken => "live/agent",
         }
     }
@@ -200,6 +205,17 @@ impl Keys {
         format!("{}/live/auctioneer", self.prefix)
     }
 
+    /// Patient `patient`'s handover key: only its agent queries it, to
+    /// give the statistics collector its reports at the run's end.
+    pub fn handover(&self, patient: PatientId) -> String {
+        self.patient_key(Family::Handover, patient)
+    }
+
+    /// Every patient's handover key, which the collector answers.
+    pub fn handovers(&self) -> String {
+        self.family_wildcard(Family::Handover)
+    }
+
     pub fn collector_token(&self) -> String {
         format!("{}/live/collector", self.prefix)
     }
@@ -251,6 +267,10 @@ mod tests {
         check(Family::Register, "aucmdp/r1/register/4", Some(4));
         assert_eq!(keys.register(4), "aucmdp/r1/register/4");
         assert_eq!(keys.registrations(), "aucmdp/r1/register/*");
+        assert_eq!(keys.handover(2), "aucmdp/r1/handover/2");
+        assert_eq!(keys.handovers(), "aucmdp/r1/handover/*");
+        check(Family::Handover, "aucmdp/r1/handover/2", Some(2));
+        check(Family::Handover, "aucmdp/r1/register/2", None);
         check(Family::AgentToken, "aucmdp/r1/live/agent/12", Some(12));
         check(Family::Bid, "aucmdp/r1/bid/07", None);
         check(Family::Bid, "aucmdp/r1/bid/-1", None);

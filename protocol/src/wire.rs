@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 /// The version every encoded message starts with. A process drops a message
 /// of any other version. Bump it whenever a message below changes shape.
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// What the auctioneer asks of the agents in a round.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -80,11 +80,42 @@ pub struct Market {
     pub totals: MarketTotals,
 }
 
-/// The end of the run: `aucmdp/<run>/announce`. Agents exit on it.
+/// The end of the run: `aucmdp/<run>/announce`. Agents exit on it, each
+/// once the statistics collector, where the run has one, holds its
+/// reports.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Finish {
     /// The number of steps the run made.
     pub steps: u32,
+    /// The run has a statistics collector: before leaving, an agent hands
+    /// it its reports ([`Handover`]) until it confirms holding them all.
+    pub collector: bool,
+}
+
+/// The most reports one [`Handover`] carries, so that a handover of the
+/// longest horizon stays under the codec's message limit (a report is at
+/// most 20 bytes encoded: a full handover is under 21 KB of the 64 KiB).
+pub const HANDOVER_REPORTS: usize = 1_000;
+
+/// An agent's reports for the statistics collector, at the run's end: the
+/// payload of a query on `aucmdp/<run>/handover/<patient>`. Reports go out
+/// as the steps happen, on the report key; one published while a link was
+/// down reaches nobody, and this query, answered or asked again, is the
+/// one delivery that is confirmed. An empty `reports` asks only how many
+/// the collector holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Handover {
+    pub patient: PatientId,
+    /// At most [`HANDOVER_REPORTS`], each of `patient`.
+    pub reports: Vec<Report>,
+}
+
+/// The collector's answer to a [`Handover`]: how many of the patient's
+/// reports it now holds, after taking those handed over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Collected {
+    pub patient: PatientId,
+    pub held: u32,
 }
 
 /// What a step did to a patient, for the experiment's statistics:
@@ -267,6 +298,8 @@ pub enum Message {
     Register(Register),
     Registration(Registration),
     Market(Market),
+    Handover(Handover),
+    Collected(Collected),
 }
 
 impl Message {
@@ -281,6 +314,8 @@ impl Message {
             Message::Register(_) => "register",
             Message::Registration(_) => "registration",
             Message::Market(_) => "market",
+            Message::Handover(_) => "handover",
+            Message::Collected(_) => "collected",
         }
     }
 
@@ -311,6 +346,24 @@ impl Message {
                 Ok(())
             }
             Message::Report(r) => finite("reward", r.reward),
+            Message::Handover(h) => {
+                if h.reports.len() > HANDOVER_REPORTS {
+                    return Err(format!(
+                        "a handover of {} reports, more than {HANDOVER_REPORTS}",
+                        h.reports.len()
+                    ));
+                }
+                for r in &h.reports {
+                    if r.patient != h.patient {
+                        return Err(format!(
+                            "a handover of patient {} holds a report of patient {}",
+                            h.patient, r.patient
+                        ));
+                    }
+                    finite("reward", r.reward)?;
+                }
+                Ok(())
+            }
             Message::Market(m) => {
                 let n = m.resources.resources.len() as u32;
                 m.totals.check(n)?;

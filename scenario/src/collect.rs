@@ -5,19 +5,65 @@
 //! It declares the liveliness token `aucmdp/<run>/live/collector` after its
 //! subscriber; an auctioneer started with `wait_collector` does not begin the
 //! run before it sees that token, so no report can be published before the
-//! collector listens.
+//! collector listens. A report published while a link is down reaches
+//! nobody, so the subscriber alone can lose some: at the run's end every
+//! agent hands its reports over on its own key
+//! (`aucmdp/<run>/handover/<patient>`, a query this collector answers with
+//! how many of that patient's reports it holds) and leaves only once the
+//! answer says all of them.
 
-use net::{decode_sample, Drops};
+use net::{decode_payload, decode_sample, Drops};
 use protocol::keys::{Family, Keys};
 use protocol::ward::Ward;
-use protocol::wire::{Message, Report};
+use protocol::wire::{Collected, Message, Report};
 use protocol::PatientId;
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 /// Reports received so far, by patient then step.
 type Book = BTreeMap<PatientId, BTreeMap<u32, Report>>;
+
+/// The book and the one rule for what goes in it, shared by the report
+/// subscriber and the handover queryable.
+#[derive(Clone)]
+struct Shelf {
+    book: Arc<Mutex<Book>>,
+    ward: Ward,
+}
+
+impl Shelf {
+    /// Takes `report`, heard on patient `patient`'s key: a report of
+    /// another patient, or of a step outside the patient's own horizon, is
+    /// refused, so the book stays bounded whatever a peer sends; the first
+    /// report of a step stays.
+    fn take(&self, patient: PatientId, report: Report) -> Result<(), String> {
+        if report.patient != patient {
+            return Err(format!(
+                "a report of patient {} on patient {patient}'s key",
+                report.patient
+            ));
+        }
+        if !self.ward.is_due(patient, report.step) {
+            return Err(format!(
+                "a report of patient {patient} for step {}, outside the run ({} patients, each {} steps from its arrival)",
+                report.step, self.ward.patients, self.ward.horizon
+            ));
+        }
+        let mut book = self.book.lock().unwrap_or_else(|p| p.into_inner());
+        book.entry(patient)
+            .or_default()
+            .entry(report.step)
+            .or_insert(report);
+        Ok(())
+    }
+
+    /// How many of `patient`'s reports the book holds.
+    fn held(&self, patient: PatientId) -> u32 {
+        let book = self.book.lock().unwrap_or_else(|p| p.into_inner());
+        book.get(&patient).map_or(0, |r| r.len() as u32)
+    }
+}
 
 /// A running collector. Dropping it stops collecting.
 #[derive(Debug)]
@@ -29,6 +75,7 @@ pub struct Collector {
     horizon: u32,
     drops: Arc<Drops>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
+    _handovers: zenoh::query::Queryable<()>,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -52,13 +99,13 @@ impl Collector {
         let patients = ward.patients;
         let arrivals: Vec<u32> = (0..patients).map(|p| ward.arrival_of(p)).collect();
         let horizon = ward.horizon;
-        let within = {
-            let ward = ward.clone();
-            move |p: PatientId, t: u32| ward.is_due(p, t)
-        };
         let book: Arc<Mutex<Book>> = Arc::default();
         let drops: Arc<Drops> = Arc::default();
-        let (b, d, k) = (book.clone(), drops.clone(), keys.clone());
+        let shelf = Shelf {
+            book: book.clone(),
+            ward: ward.clone(),
+        };
+        let (s, d, k) = (shelf.clone(), drops.clone(), keys.clone());
         let subscriber = session
             .declare_subscriber(keys.reports())
             .callback(move |sample| {
@@ -68,31 +115,68 @@ impl Collector {
                     return;
                 };
                 match decode_sample(&sample) {
-                    Ok(Message::Report(r)) if !within(patient, r.step) => d.reject(
-                        key,
-                        format!(
-                            "a report of patient {patient} for step {}, outside the run ({patients} patients, each {horizon} steps from its arrival)",
-                            r.step
-                        ),
-                    ),
-                    Ok(Message::Report(r)) if r.patient == patient => {
-                        if let Ok(mut book) = b.lock() {
-                            book.entry(patient).or_default().entry(r.step).or_insert(r);
+                    Ok(Message::Report(r)) => {
+                        if let Err(why) = s.take(patient, r) {
+                            d.reject(key, why);
                         }
                     }
-                    Ok(Message::Report(r)) => d.reject(
-                        key,
-                        format!(
-                            "a report of patient {} on patient {patient}'s key",
-                            r.patient
-                        ),
-                    ),
                     Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
                     Err(e) => d.reject(key, e),
                 }
             })
             .await
             .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.reports()))?;
+        let (s, d, k) = (shelf, drops.clone(), keys.clone());
+        let handovers = session
+            .declare_queryable(keys.handovers())
+            .callback(move |query| {
+                let key = query.key_expr().as_str();
+                let Some(patient) = k.patient_of(Family::Handover, key) else {
+                    d.reject(key, "not a patient's handover key");
+                    return;
+                };
+                let handover = match query.payload().map(decode_payload) {
+                    Some(Ok(Message::Handover(h))) if h.patient == patient => h,
+                    Some(Ok(Message::Handover(h))) => {
+                        d.reject(
+                            key,
+                            format!(
+                                "a handover of patient {} on patient {patient}'s key",
+                                h.patient
+                            ),
+                        );
+                        return;
+                    }
+                    Some(Ok(other)) => {
+                        d.reject(key, format!("an unexpected {} message", other.name()));
+                        return;
+                    }
+                    Some(Err(e)) => {
+                        d.reject(key, e);
+                        return;
+                    }
+                    None => {
+                        d.reject(key, "a handover without a payload");
+                        return;
+                    }
+                };
+                for r in handover.reports {
+                    if let Err(why) = s.take(patient, r) {
+                        d.reject(key, why);
+                    }
+                }
+                let held = s.held(patient);
+                match net::encode(&Message::Collected(Collected { patient, held })) {
+                    Ok(bytes) => {
+                        if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
+                            tracing::warn!("answering a handover on {key}: {e}");
+                        }
+                    }
+                    Err(e) => tracing::warn!("{e:#}"),
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.handovers()))?;
         let token = session
             .liveliness()
             .declare_token(keys.collector_token())
@@ -104,6 +188,7 @@ impl Collector {
             horizon,
             drops,
             _subscriber: subscriber,
+            _handovers: handovers,
             _token: token,
         })
     }

@@ -227,20 +227,23 @@ fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
         Role::Patient(p) => {
             let own = [keys.bid(*p), keys.report(*p)];
             let register = [keys.register(*p)];
-            // The auctioneer's token, and the statistics collector's: after
-            // the collector's link comes back, the agent publishes its
-            // recent reports again.
-            let auctioneer = [keys.auctioneer_token(), keys.collector_token()];
+            // Its reports for the collector at the run's end, confirmed.
+            let handover = [keys.handover(*p)];
+            // The auctioneer's token: when it comes back, the agent
+            // registers again and catches up.
+            let auctioneer = [keys.auctioneer_token()];
             vec![
                 grant("ingress", "put", &own),
                 grant("ingress", "declare_subscriber", &to_agents),
                 grant("ingress", "query", &register),
+                grant("ingress", "query", &handover),
                 grant("ingress", "liveliness_token", &[keys.agent_token(*p)]),
                 grant("ingress", "declare_liveliness_subscriber", &auctioneer),
                 // The watch's history: the tokens there when it starts.
                 grant("ingress", "liveliness_query", &auctioneer),
                 grant("egress", "put", &to_agents),
                 grant("egress", "reply", &register),
+                grant("egress", "reply", &handover),
                 grant("egress", "reply", &auctioneer),
                 grant("egress", "liveliness_token", &auctioneer),
                 // So that its publishers and queries know that the
@@ -251,7 +254,11 @@ fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
                     "declare_subscriber",
                     &[keys.bids(), keys.reports()],
                 ),
-                grant("egress", "declare_queryable", &[keys.registrations()]),
+                grant(
+                    "egress",
+                    "declare_queryable",
+                    &[keys.registrations(), keys.handovers()],
+                ),
             ]
         }
         Role::Auctioneer => {
@@ -286,8 +293,11 @@ fn grants(role: &Role, keys: &Keys) -> Vec<Grant> {
         ],
         Role::Collector => vec![
             grant("ingress", "declare_subscriber", &[keys.reports()]),
+            grant("ingress", "declare_queryable", &[keys.handovers()]),
+            grant("ingress", "reply", &[keys.handovers()]),
             grant("ingress", "liveliness_token", &[keys.collector_token()]),
             grant("egress", "put", &[keys.reports()]),
+            grant("egress", "query", &[keys.handovers()]),
         ],
     }
 }
@@ -365,26 +375,51 @@ mod tests {
         assert!(again.user(&Role::Collector).is_some());
     }
 
+    /// The keys of `user`'s rules for `flow` and `message`, in order.
+    fn keys_of(acl: &Value, user: &str, flow: &str, message: &str) -> Vec<String> {
+        acl["rules"]
+            .as_array()
+            .expect("rules")
+            .iter()
+            .filter(|r| {
+                r["id"]
+                    .as_str()
+                    .is_some_and(|id| id.starts_with(&format!("{user}:")))
+                    && r["flows"][0] == flow
+                    && r["messages"][0] == message
+            })
+            .flat_map(|r| r["key_exprs"].as_array().cloned().unwrap_or_default())
+            .filter_map(|k| k.as_str().map(str::to_string))
+            .collect()
+    }
+
+    /// The collector answers handovers and reads reports; it sends nothing
+    /// else, and no patient may answer a handover.
+    #[test]
+    fn the_collector_reads_reports_and_answers_handovers_only() {
+        let c = Credentials::generate(3, true).expect("credentials");
+        let acl = access_control(&ward(), &c);
+        let of = |user: &str, flow: &str, message: &str| keys_of(&acl, user, flow, message);
+        assert_eq!(of("collector", "egress", "put"), ["aucmdp/r/report/*"]);
+        assert_eq!(of("collector", "egress", "query"), ["aucmdp/r/handover/*"]);
+        assert_eq!(of("collector", "ingress", "reply"), ["aucmdp/r/handover/*"]);
+        assert_eq!(
+            of("collector", "ingress", "declare_queryable"),
+            ["aucmdp/r/handover/*"]
+        );
+        assert!(of("collector", "ingress", "put").is_empty());
+        assert!(of("collector", "ingress", "query").is_empty());
+        assert!(of("auctioneer", "egress", "query")
+            .iter()
+            .all(|k| !k.contains("/handover/")));
+    }
+
     #[test]
     fn a_patient_may_write_only_its_own_keys_and_read_only_the_auctioneers() {
         let c = Credentials::generate(3, false).expect("credentials");
         let acl = access_control(&ward(), &c);
         assert_eq!(acl["default_permission"], "deny");
-        let rules = acl["rules"].as_array().expect("rules");
-        let of = |user: &str, flow: &str, message: &str| -> Vec<String> {
-            rules
-                .iter()
-                .filter(|r| {
-                    r["id"]
-                        .as_str()
-                        .is_some_and(|id| id.starts_with(&format!("{user}:")))
-                        && r["flows"][0] == flow
-                        && r["messages"][0] == message
-                })
-                .flat_map(|r| r["key_exprs"].as_array().cloned().unwrap_or_default())
-                .filter_map(|k| k.as_str().map(str::to_string))
-                .collect()
-        };
+        let of = |user: &str, flow: &str, message: &str| keys_of(&acl, user, flow, message);
         assert_eq!(
             of("patient-1", "ingress", "put"),
             ["aucmdp/r/bid/1", "aucmdp/r/report/1"]
@@ -393,11 +428,23 @@ mod tests {
             of("patient-1", "egress", "put"),
             ["aucmdp/r/announce", "aucmdp/r/alloc", "aucmdp/r/market"]
         );
-        assert_eq!(of("patient-1", "ingress", "query"), ["aucmdp/r/register/1"]);
+        assert_eq!(
+            of("patient-1", "ingress", "query"),
+            ["aucmdp/r/register/1", "aucmdp/r/handover/1"]
+        );
+        assert_eq!(
+            of("patient-1", "egress", "reply"),
+            [
+                "aucmdp/r/register/1",
+                "aucmdp/r/handover/1",
+                "aucmdp/r/live/auctioneer"
+            ]
+        );
         assert!(of("patient-1", "ingress", "declare_queryable").is_empty());
+        assert!(of("patient-1", "ingress", "reply").is_empty());
         assert_eq!(
             of("patient-1", "egress", "liveliness_token"),
-            ["aucmdp/r/live/auctioneer", "aucmdp/r/live/collector"]
+            ["aucmdp/r/live/auctioneer"]
         );
         assert_eq!(
             of("auctioneer", "ingress", "put"),

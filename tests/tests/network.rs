@@ -1244,7 +1244,10 @@ fn bad_payloads(valid: &[u8], wrong_kind: &Message) -> Vec<Vec<u8>> {
 /// its credentials), each patient's bids and reports as that patient.
 async fn inject(auctioneer: Session, patients: Vec<Session>, keys: Keys, stop: Arc<AtomicBool>) {
     let n = patients.len() as u32;
-    let finish = Message::Finish(Finish { steps: 0 });
+    let finish = Message::Finish(Finish {
+        steps: 0,
+        collector: false,
+    });
     let report = Message::Report(Report {
         patient: 0,
         step: 0,
@@ -1497,8 +1500,18 @@ async fn an_agent_drops_bogus_registration_replies() {
     // Only the auctioneer's credentials may answer registrations: a peer
     // holding them, without the auctioneer's process.
     let session = client(&router.endpoint, &dep, "auctioneer").await;
-    let valid = encode(&Message::Finish(Finish { steps: 1 })).expect("encode");
-    let replies = bad_payloads(&valid, &Message::Finish(Finish { steps: 1 }));
+    let valid = encode(&Message::Finish(Finish {
+        steps: 1,
+        collector: false,
+    }))
+    .expect("encode");
+    let replies = bad_payloads(
+        &valid,
+        &Message::Finish(Finish {
+            steps: 1,
+            collector: false,
+        }),
+    );
     let n_replies = replies.len();
     let _bogus = session
         .declare_queryable(keys.registrations())
@@ -2036,7 +2049,11 @@ async fn the_router_holds_every_user_to_its_own_keys() {
         granted: Vec::new(),
     }))
     .expect("encode");
-    let forged_finish = encode(&Message::Finish(Finish { steps: 0 })).expect("encode");
+    let forged_finish = encode(&Message::Finish(Finish {
+        steps: 0,
+        collector: false,
+    }))
+    .expect("encode");
     let garbage = b"not a message".to_vec();
     for _ in 0..20 {
         for (key, payload) in [

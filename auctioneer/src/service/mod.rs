@@ -462,14 +462,12 @@ pub async fn run(
     }
     let summary = auction.run_steps().await?;
     if summary.complete {
-        put(
-            &announce_pub,
-            &Message::Finish(Finish {
-                steps: summary.steps,
-            }),
-        )
-        .await?;
-        auction.linger().await;
+        let finish = Message::Finish(Finish {
+            steps: summary.steps,
+            collector: config.wait_collector || auction.roster.collector,
+        });
+        put(&announce_pub, &finish).await?;
+        auction.linger(&announce_pub, &finish).await?;
     }
     Ok(summary)
 }

@@ -590,19 +590,70 @@ impl RunState<'_> {
         })
     }
 
-    /// After the finish message, waits (at most `linger`) for the agents to
-    /// leave, so that none misses the message because this process closed.
-    pub(super) async fn linger(&mut self) {
-        let deadline = tokio::time::Instant::now() + self.config.linger;
-        while self.roster.present() > 0 {
+    /// After the finish message: waits for the agents present to leave
+    /// (at most `linger`: they heard it, and hand their reports to the
+    /// collector first), and for each patient away at the end, still
+    /// within its grace period, to come back: when it registers again it
+    /// hears the finish again, so that a patient cut off over the last
+    /// steps is not left waiting for an auctioneer that is gone. Nothing
+    /// here is logged: the log's finish line is written.
+    pub(super) async fn linger(
+        &mut self,
+        announce: &zenoh::pubsub::Publisher<'_>,
+        finish: &Message,
+    ) -> Result<(), AuctioneerError> {
+        let linger_end = tokio::time::Instant::now() + self.config.linger;
+        loop {
+            let awaited = self
+                .roster
+                .absent()
+                .into_iter()
+                .filter_map(|p| self.roster.absent_since[p as usize])
+                .map(|since| tokio::time::Instant::from_std(since + self.config.grace))
+                .max();
+            if self.roster.present() == 0 && awaited.is_none() {
+                return Ok(());
+            }
+            let deadline = awaited.map_or(linger_end, |a| a.max(linger_end));
             match tokio::time::timeout_at(deadline, self.rx.recv()).await {
                 Ok(Some(Inbound::Left(p))) => {
-                    if let Some(present) = self.roster.present.get_mut(p as usize) {
-                        *present = false;
+                    let pi = p as usize;
+                    if pi < self.n {
+                        self.roster.present[pi] = false;
+                        self.roster.token[pi] = false;
+                    }
+                }
+                Ok(Some(Inbound::Joined(p))) => {
+                    if let Some(t) = self.roster.token.get_mut(p as usize) {
+                        *t = true;
+                    }
+                }
+                Ok(Some(Inbound::Registered(p))) => {
+                    let pi = p as usize;
+                    if pi < self.n {
+                        if self.roster.absent_since[pi].take().is_some() {
+                            tracing::info!("patient {p} is back after the run: the finish again");
+                        }
+                        self.roster.present[pi] = true;
+                        put(announce, finish).await?;
                     }
                 }
                 Ok(Some(_)) => {}
-                Err(_) | Ok(None) => break,
+                Err(_) | Ok(None) => {
+                    let away: Vec<PatientId> = self
+                        .roster
+                        .absent()
+                        .into_iter()
+                        .filter(|&p| self.roster.absent_since[p as usize].is_some())
+                        .collect();
+                    if !away.is_empty() {
+                        tracing::warn!(
+                            "patients {away:?} were away at the finish and did not come back within the grace period ({:?})",
+                            self.config.grace
+                        );
+                    }
+                    return Ok(());
+                }
             }
         }
     }
