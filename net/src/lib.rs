@@ -11,18 +11,26 @@
 //!   that a flood cannot flood.
 //! - [`decode_sample`], [`encode`], [`publisher`], [`batched_publisher`],
 //!   [`put_now`], [`put`]: messages in and out.
+//! - [`MemoryLimit`] (module `memory`): the memory a process may plan to
+//!   use, the smallest of `MemAvailable`, the rlimits and the cgroup limit;
+//!   [`parse_bytes`], [`human`]: sizes in and out.
 
 use protocol::codec::{self, DecodeError, MAX_MESSAGE_BYTES};
 use protocol::wire::Message;
 use std::collections::HashMap;
 use std::fmt::Display;
 use std::io::IsTerminal;
-
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
+
+mod memory;
+
+pub use memory::{
+    human, memory_cgroups, parse_bytes, CgroupVersion, MemoryCgroup, MemoryLimit, MEMORY_LIMIT_VAR,
+};
 
 /// The agent's default `ZENOH_RUNTIME`: every zenoh runtime handed over to
 /// one thread, the receiving one.
@@ -209,100 +217,6 @@ impl ZenohArgs {
         }
         Ok(config)
     }
-}
-
-/// The memory a process may plan to use: `AUCMDP_MEMORY_LIMIT` (bytes,
-/// or with a `K`, `M`, `G` or `T` suffix, powers of 1024) when set, else
-/// what the kernel says is available (`MemAvailable` of /proc/meminfo).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct MemoryLimit {
-    pub bytes: u64,
-    /// Where the figure comes from, for the error message.
-    pub source: String,
-}
-
-/// The environment variable that overrides the memory limit.
-pub const MEMORY_LIMIT_VAR: &str = "AUCMDP_MEMORY_LIMIT";
-
-/// Parses `64G`, `512M`, `1048576`.
-pub fn parse_bytes(text: &str) -> Option<u64> {
-    let t = text.trim();
-    let (digits, shift) = match t.char_indices().last()? {
-        (i, 'K' | 'k') => (&t[..i], 10),
-        (i, 'M' | 'm') => (&t[..i], 20),
-        (i, 'G' | 'g') => (&t[..i], 30),
-        (i, 'T' | 't') => (&t[..i], 40),
-        _ => (t, 0),
-    };
-    digits.parse::<u64>().ok()?.checked_mul(1u64 << shift)
-}
-
-impl MemoryLimit {
-    /// This process's limit; a bad `AUCMDP_MEMORY_LIMIT` is an error naming
-    /// it and its value.
-    pub fn of_this_machine() -> Result<MemoryLimit, FlagError> {
-        if let Ok(value) = std::env::var(MEMORY_LIMIT_VAR) {
-            return parse_bytes(&value)
-                .map(|bytes| MemoryLimit {
-                    bytes,
-                    source: format!("{MEMORY_LIMIT_VAR}={value}"),
-                })
-                .ok_or_else(|| FlagError {
-                    flag: MEMORY_LIMIT_VAR.to_string(),
-                    message: format!("\"{value}\" is not a size such as 64G, 512M or 1048576"),
-                });
-        }
-        let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
-        let available = meminfo
-            .lines()
-            .find(|l| l.starts_with("MemAvailable:"))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|kib| kib.parse::<u64>().ok())
-            .map(|kib| kib * 1024);
-        Ok(match available {
-            Some(bytes) => MemoryLimit {
-                bytes,
-                source: "this machine's available memory (MemAvailable)".to_string(),
-            },
-            // No /proc: nothing to refuse by.
-            None => MemoryLimit {
-                bytes: u64::MAX,
-                source: "no /proc/meminfo".to_string(),
-            },
-        })
-    }
-
-    /// Refuses `need` bytes beyond the limit: `what` names the input and its
-    /// fields, `detail` how the estimate is made.
-    pub fn check(&self, what: &str, need: u64, detail: &str) -> Result<(), FlagError> {
-        if need <= self.bytes {
-            return Ok(());
-        }
-        Err(FlagError {
-            flag: what.to_string(),
-            message: format!(
-                "needs about {} of memory ({detail}), more than the {} of {}; on a bigger machine set {MEMORY_LIMIT_VAR} (such as {MEMORY_LIMIT_VAR}=256G) to run it",
-                human(need),
-                human(self.bytes),
-                self.source
-            ),
-        })
-    }
-}
-
-/// `1.5 GiB`, `12.0 MiB`, `900 B`.
-pub fn human(bytes: u64) -> String {
-    const UNITS: [&str; 5] = ["KiB", "MiB", "GiB", "TiB", "PiB"];
-    if bytes < 1024 {
-        return format!("{bytes} B");
-    }
-    let mut v = bytes as f64 / 1024.0;
-    let mut unit = 0;
-    while v >= 1024.0 && unit + 1 < UNITS.len() {
-        v /= 1024.0;
-        unit += 1;
-    }
-    format!("{v:.1} {}", UNITS[unit])
 }
 
 /// Reads an input file (a card, a ward, a model) as text, naming it in the
@@ -533,34 +447,6 @@ pub async fn put(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn sizes_parse_and_print() {
-        assert_eq!(parse_bytes("64G"), Some(64 << 30));
-        assert_eq!(parse_bytes("512m"), Some(512 << 20));
-        assert_eq!(parse_bytes("1048576"), Some(1 << 20));
-        assert_eq!(parse_bytes("x"), None);
-        assert_eq!(parse_bytes("99999999999T"), None);
-        assert_eq!(human(1536), "1.5 KiB");
-        assert_eq!(human(3 << 30), "3.0 GiB");
-        let limit = MemoryLimit {
-            bytes: 1 << 30,
-            source: "a test".to_string(),
-        };
-        assert!(limit.check("f", 1 << 29, "d").is_ok());
-        let msg = limit
-            .check("f: field `patients` = 3000", 2 << 30, "3000 policies")
-            .expect_err("over")
-            .to_string();
-        assert!(
-            msg.starts_with("f: field `patients` = 3000: needs about 2.0 GiB"),
-            "{msg}"
-        );
-        assert!(
-            msg.contains("1.0 GiB of a test") && msg.contains(MEMORY_LIMIT_VAR),
-            "{msg}"
-        );
-    }
 
     #[test]
     fn drop_accounting_stays_bounded_whatever_the_keys() {

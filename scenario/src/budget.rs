@@ -17,8 +17,9 @@
 //! A launch runs one agent process per patient, each with its own policy.
 //! The exact solver (`scenario optimum`) holds two steps of values over the
 //! joint state of one draw.
-//! The limit is [`net::MemoryLimit`]: `AUCMDP_MEMORY_LIMIT`, or what the
-//! machine has available.
+//! The limit is [`net::MemoryLimit`]: `AUCMDP_MEMORY_LIMIT`, or the smallest
+//! of the machine's available memory, the process's rlimits and its
+//! cgroup's memory limit.
 
 use crate::config::{Scenario, SweepPoint};
 use crate::optimum;
