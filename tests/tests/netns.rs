@@ -14,9 +14,14 @@
 //!   ns b (the partitioned agents) ──── .8/30 ────┘
 //! ```
 //!
-//! A test that cannot make a namespace or a veth pair (not root, no
-//! kernel support) prints `netns: skipped: ...` to stderr and passes; one
-//! that ran prints `netns: ran <test>`.
+//! They need root and a kernel that makes namespaces, so they are ignored
+//! by a plain `cargo test` (which says so) and run with `-- --ignored`, as
+//! CI does; asked to run where a namespace or a veth pair cannot be made,
+//! a test fails naming why. Each one that ran prints `netns: ran <test>`,
+//! and CI counts those lines. The root's FORWARD chain may drop what it
+//! does not know (a Docker engine sets its policy to DROP): each test
+//! admits its own hosts' traffic there, by rules it removes on its way
+//! out.
 //!
 //! The kernel has no netem: latency, jitter and stalls come from a TCP
 //! proxy in the root namespace (`proxy`), partitions from setting a veth
@@ -194,13 +199,86 @@ fn restore_forwarding() {
     }
 }
 
-/// The root veths and blackhole routes of a slot.
+/// The root veths, blackhole routes and forwarding rules of a slot.
 fn release_links(octet: u8) {
     for role in ["r", "a", "b"] {
         let _ = ip(&["link", "del", &veth_name(octet, role)]);
     }
     let prefix = format!("10.213.{octet}.0/24");
     let _ = ip(&["route", "flush", "root", &prefix]);
+    release_forward_rules(octet);
+}
+
+/// The comment that marks a slot's rules in the root's FORWARD chain.
+fn forward_rule_tag(octet: u8) -> String {
+    format!("aucmdp-netns-{octet}")
+}
+
+/// `iptables -w ARGS`: `None` where there is no iptables at all (then
+/// no firewall filters forwarding either), its error output on failure.
+fn iptables(args: &[&str]) -> Option<Result<String, String>> {
+    let out = Command::new("iptables")
+        .arg("-w")
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .ok()?;
+    Some(if out.status.success() {
+        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+    } else {
+        Err(format!(
+            "iptables {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    })
+}
+
+/// Lets the root forward between this slot's hosts whatever the FORWARD
+/// chain's policy: a Docker engine sets it to DROP, and would otherwise
+/// cut every host off from every other.
+fn admit_forwarding(octet: u8, hosts: &[(String, Host)]) {
+    let subnet = format!("10.213.{octet}.0/24");
+    let tag = forward_rule_tag(octet);
+    for (_, host) in hosts {
+        let rule = [
+            "-I",
+            "FORWARD",
+            "1",
+            "-i",
+            &host.veth,
+            "-d",
+            &subnet,
+            "-m",
+            "comment",
+            "--comment",
+            &tag,
+            "-j",
+            "ACCEPT",
+        ];
+        if let Some(Err(e)) = iptables(&rule) {
+            panic!("netns setup: {e}");
+        }
+    }
+}
+
+/// Deletes the FORWARD rules [`admit_forwarding`] added for a slot.
+fn release_forward_rules(octet: u8) {
+    let Some(Ok(listed)) = iptables(&["-S", "FORWARD"]) else {
+        return;
+    };
+    let tag = forward_rule_tag(octet);
+    for line in listed.lines() {
+        let Some(rule) = line.strip_prefix("-A FORWARD ") else {
+            continue;
+        };
+        let words: Vec<&str> = rule.split_whitespace().collect();
+        if words.iter().any(|w| w.trim_matches('"') == tag) {
+            let mut args = vec!["-D", "FORWARD"];
+            args.extend(words.iter().map(|w| w.trim_matches('"')));
+            let _ = iptables(&args);
+        }
+    }
 }
 
 fn veth_name(octet: u8, role: &str) -> String {
@@ -228,24 +306,23 @@ struct Net {
     forwarding: bool,
 }
 
-/// Why a test could not make its hosts: printed, and the test passes.
-struct Skip(String);
+/// Why a test could not make its hosts.
+struct Unavailable(String);
 
 impl Net {
     /// One host per role (`r`, `a`, `b`), with the root forwarding between
-    /// them if `forwarding`; `None` (and a line on stderr) if the kernel or
-    /// the permissions refuse.
-    fn new(test: &str, roles: &[&str], forwarding: bool) -> Option<Net> {
+    /// them if `forwarding`; a test asked to run where the kernel or the
+    /// permissions refuse fails, saying which.
+    fn new(test: &str, roles: &[&str], forwarding: bool) -> Net {
         match Net::try_new(roles, forwarding) {
-            Ok(net) => Some(net),
-            Err(Skip(why)) => {
-                eprintln!("netns: skipped: {test}: {why}");
-                None
-            }
+            Ok(net) => net,
+            Err(Unavailable(why)) => panic!(
+                "netns: {test} cannot run here: {why} (these tests need root and network namespaces)"
+            ),
         }
     }
 
-    fn try_new(roles: &[&str], forwarding: bool) -> Result<Net, Skip> {
+    fn try_new(roles: &[&str], forwarding: bool) -> Result<Net, Unavailable> {
         // Can this process make a namespace at all?
         static PROBES: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         let probe = format!(
@@ -253,7 +330,7 @@ impl Net {
             std::process::id(),
             PROBES.fetch_add(1, Ordering::SeqCst)
         );
-        ip(&["netns", "add", &probe]).map_err(Skip)?;
+        ip(&["netns", "add", &probe]).map_err(Unavailable)?;
         let _ = ip(&["netns", "del", &probe]);
         let octet = locked(|| {
             sweep();
@@ -270,8 +347,8 @@ impl Net {
                     && std::fs::write(slot_file(o), std::process::id().to_string()).is_ok()
             })
         })
-        .map_err(|e| Skip(format!("{STATE}: {e}")))?
-        .ok_or_else(|| Skip("no free slot in 10.213.0.0/16".to_string()))?;
+        .map_err(|e| Unavailable(format!("{STATE}: {e}")))?
+        .ok_or_else(|| Unavailable("no free slot in 10.213.0.0/16".to_string()))?;
         let mut net = Net {
             octet,
             hosts: Vec::new(),
@@ -287,13 +364,13 @@ impl Net {
                 prefix: format!("10.213.{octet}.{base}/30"),
             };
             // The kernel's or the permissions' refusal: a skip.
-            ip(&["netns", "add", &host.ns]).map_err(Skip)?;
+            ip(&["netns", "add", &host.ns]).map_err(Unavailable)?;
             net.hosts.push((role.to_string(), host.clone()));
             ip(&[
                 "link", "add", &host.veth, "type", "veth", "peer", "name", "veth0", "netns",
                 &host.ns,
             ])
-            .map_err(Skip)?;
+            .map_err(Unavailable)?;
             // Past this, a failure is this file's bug: no skip.
             let gw = format!("{}/30", host.gateway);
             let addr = format!("{}/30", host.addr);
@@ -324,6 +401,7 @@ impl Net {
             })
             .expect("the slots' lock");
             net.forwarding = true;
+            admit_forwarding(octet, &net.hosts);
         }
         Ok(net)
     }
@@ -541,7 +619,12 @@ fn assert_launch_is_replay(launched: &Output, log: &Path, dep: &Deployed) -> ser
         )
     });
     let replayed = replay(log, dep);
-    assert_eq!(doc, replayed, "launch against replay");
+    assert_eq!(
+        doc,
+        replayed,
+        "launch against replay; the launch's stderr:\n{}",
+        text(&launched.stderr)
+    );
     doc
 }
 
@@ -643,11 +726,10 @@ fn assert_complete(log: &Path) -> auctioneer::journal::Journal {
 /// other way: the root does not forward, the router's host is reachable
 /// from the agents' only through the proxy.
 #[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn delay_and_stalls_change_nothing() {
     let name = "delay_and_stalls_change_nothing";
-    let Some(net) = Net::new(name, &["r", "a"], false) else {
-        return;
-    };
+    let net = Net::new(name, &["r", "a"], false);
     let started = Instant::now();
     let (r, a) = (net.host("r").clone(), net.host("a").clone());
     let dep = deploy("netns-delay");
@@ -748,9 +830,7 @@ const LEASE: Duration = Duration::from_secs(10);
 /// exits 0 and what it printed is what replay recomputes; without a
 /// partition, it is `simulate`'s document, byte for byte.
 fn three_hosts(name: &str, cut: Option<(&str, Duration)>) {
-    let Some(net) = Net::new(name, &["r", "a", "b"], true) else {
-        return;
-    };
+    let net = Net::new(name, &["r", "a", "b"], true);
     let started = Instant::now();
     let (r, a, b) = (
         net.host("r").clone(),
@@ -878,6 +958,7 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration)>) {
 /// Three hosts and no fault: the router and the auctioneer on one, the
 /// launch and half the agents on another, the other half on a third.
 #[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn three_hosts_give_the_simulators_answer() {
     three_hosts("three_hosts_give_the_simulators_answer", None);
 }
@@ -885,6 +966,7 @@ fn three_hosts_give_the_simulators_answer() {
 /// A partition shorter than zenoh's link lease: TCP stalls and resumes, the
 /// cut-off agents are merely silent at the round deadlines.
 #[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn a_partition_costs_steps_not_the_run() {
     three_hosts(
         "a_partition_costs_steps_not_the_run",
@@ -895,6 +977,7 @@ fn a_partition_costs_steps_not_the_run() {
 /// A partition longer than the lease (10 s): the links go, the tokens go
 /// and come back, and the agents catch up from the log.
 #[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn a_partition_past_the_lease_costs_steps_not_the_run() {
     three_hosts(
         "a_partition_past_the_lease_costs_steps_not_the_run",
@@ -904,10 +987,13 @@ fn a_partition_past_the_lease_costs_steps_not_the_run() {
 
 /// The collector's own host (the launch, agents 0..3) cut off past the
 /// lease: the reports routed to the collector while its link was dead die
-/// with its session, so every agent publishes its reports again when it
-/// sees the collector's token come back, and the launch's document is
-/// replay's.
+/// with its session, and its session may come back only after the last
+/// step; at the end every agent hands its reports over until the collector
+/// confirms it holds them all (and the agents on the cut-off host that
+/// missed the finish hear it from the lingering auctioneer), so the
+/// launch's document is replay's.
 #[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn a_partition_of_the_collectors_host_past_the_lease_loses_no_report() {
     three_hosts(
         "a_partition_of_the_collectors_host_past_the_lease_loses_no_report",
