@@ -22,8 +22,10 @@
 //! - `DIR/compose.yml`: a compose override with one agent service per
 //!   patient, each given its own card and credentials by read-only volumes,
 //!   the ward and its credentials for the auctioneer, and the router's
-//!   configuration (`docker compose -f docker-compose.yml -f
-//!   DIR/compose.yml up`).
+//!   configuration, every service hardened (read-only root, no
+//!   capabilities), and for a patient arriving later an arrival gate that
+//!   holds its container until the run is at the step before its arrival
+//!   (`docker-compose -f docker-compose.yml -f DIR/compose.yml up -d`).
 //!
 //! `scenario launch` deploys into a private temporary directory through the
 //! same code.
@@ -499,8 +501,13 @@ fn write_file(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
 /// The compose override: the router's configuration, the ward and the
 /// auctioneer's credentials for the auctioneer, and one agent service per
 /// patient with its own card and credentials only, by read-only volumes
-/// with this machine's absolute paths. Every service of the image runs as
-/// `owner` (the deploying user, who owns the 0600 files).
+/// with this machine's absolute paths. Every service runs as `owner` (the
+/// deploying user, who owns the 0600 files), with a read-only root file
+/// system, no capabilities and no way to gain privileges. A patient
+/// arriving at step `a > 1` has its container wait for the arrival gate
+/// `arrival-<a>`, a service without network that exits once the
+/// auctioneer's log holds `a - 1` steps: its agent starts, and registers,
+/// in the middle of the run, when `scenario launch` would start it.
 pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) -> String {
     let ward = &deployment.ward;
     let (uid, gid) = owner;
@@ -522,14 +529,18 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
         }
         v
     };
+    // What every service of the run has (the compose file gives the same
+    // to the router and the auctioneer).
+    let hardened = "    init: true\n    read_only: true\n    cap_drop:\n      - ALL\n    security_opt:\n      - no-new-privileges:true\n";
     let mut out = format!(
         "# Written by `scenario deploy` for run {run} ({n} patients, {mechanism}).\n\
          # Use it over the repository's compose file:\n\
-         #   docker compose -f docker-compose.yml -f {compose} up\n\
+         #   docker-compose -f docker-compose.yml -f {compose} up -d\n\
          # Each agent service sees its own patient card and credentials only;\n\
          # the auctioneer sees the ward (public facts) and its credentials,\n\
-         # never a card. The router enforces {dir}/router.json5.\n\
-         services:\n  router:\n    command:\n      - -c\n      - /etc/zenoh/router.json5\n      - --listen\n      - {scheme}/0.0.0.0:7447\n    volumes:\n{router_vol}{users_vol}{router_tls}\n  auctioneer:\n    user: \"{uid}:{gid}\"\n    volumes:\n{ward_vol}{auct_vol}{client_tls}    command:\n      - auctioneer\n      - --ward=/ward/ward.json\n      - --zenoh-config=/zenoh/auctioneer.json5\n      - --log=/data/allocations.jsonl\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
+         # never a card; an arrival gate sees the auctioneer's log and has no\n\
+         # network. The router enforces {dir}/router.json5.\n\
+         services:\n  router:\n    user: \"{uid}:{gid}\"\n    command:\n      - -c\n      - /etc/zenoh/router.json5\n      - --listen\n      - {scheme}/0.0.0.0:7447\n    volumes:\n{router_vol}{users_vol}{router_tls}\n  auctioneer:\n    user: \"{uid}:{gid}\"\n    volumes:\n{ward_vol}{auct_vol}{client_tls}    command:\n      - auctioneer\n      - --ward=/ward/ward.json\n      - --zenoh-config=/zenoh/auctioneer.json5\n      - --log=/data/allocations.jsonl\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
         run = ward.run,
         n = ward.patients,
         mechanism = ward.mechanism,
@@ -542,10 +553,28 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
         auct_vol = ro(zenoh_config_path(dir, &Role::Auctioneer), "/zenoh/auctioneer.json5"),
         client_tls = tls_files(false),
     );
+    let gated = |p: PatientId| Some(ward.arrival_of(p)).filter(|&a| a > 1);
+    let mut gates: Vec<u32> = deployment
+        .cards
+        .iter()
+        .filter_map(|c| gated(c.patient))
+        .collect();
+    gates.dedup();
+    for a in gates {
+        out.push_str(&format!(
+            "\n  arrival-{a}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    network_mode: none\n{hardened}    volumes:\n      - \"${{AUCMDP_OUT:-./out}}:/log:ro\"\n    command:\n      - aucmdp-wait-step\n      - /log/allocations.jsonl\n      - \"{steps}\"\n",
+            steps = a - 1,
+        ));
+    }
     for card in &deployment.cards {
         let p = card.patient;
+        let gate = gated(p)
+            .map(|a| {
+                format!("      arrival-{a}:\n        condition: service_completed_successfully\n")
+            })
+            .unwrap_or_default();
         out.push_str(&format!(
-            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: on-failure:5\n    depends_on:\n      - router\n      - auctioneer\n    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
+            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: on-failure:5\n{hardened}    depends_on:\n      router:\n        condition: service_started\n      auctioneer:\n        condition: service_started\n{gate}    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
             card = ro(dir.join(card_name(p)), "/card/patient.json"),
             creds = ro(zenoh_config_path(dir, &Role::Patient(p)), "/zenoh/patient.json5"),
             tls = tls_files(false),

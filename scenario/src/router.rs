@@ -1,5 +1,6 @@
 //! `scenario router`: a plain zenoh router, for the router topology (the
-//! compose file runs `eclipse/zenoh` in its place). Multicast scouting is
+//! compose file runs it, or `eclipse/zenoh` in its place, as
+//! `AUCMDP_ROUTER` says). Multicast scouting is
 //! off; it serves the endpoints it listens on until SIGINT or SIGTERM.
 
 use net::{Mode, ZenohArgs};

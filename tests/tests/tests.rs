@@ -25,9 +25,14 @@ mod experiments;
 
 /// Hosts, latency and partitions on one machine: network namespaces joined
 /// by veth pairs, a delaying and stalling TCP proxy, links set down mid-run
-/// (skipped, saying so, where namespaces cannot be made).
+/// (ignored unless asked for with `--ignored`: they need root).
 mod netns;
 
 /// `scenario soak`: runs back to back under a nemesis that kills and
 /// restarts processes, each run checked against its replay.
 mod soak;
+
+/// The compose deployment in real containers (docker-compose.yml, the
+/// override `scenario deploy` writes, the image): ignored by the ordinary
+/// run, `.ci/compose` builds the image and runs them.
+mod compose;
