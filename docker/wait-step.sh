@@ -6,6 +6,9 @@
 # the run as a patient walking in would.
 #
 #   aucmdp-wait-step LOG STEPS
+#
+# A run that ends (its finish record) before that step never needs the
+# patient: the gate fails, saying so, rather than hold `up` forever.
 set -eu
 log=$1
 steps=$2
@@ -14,6 +17,10 @@ while :; do
     if [ "${logged:-0}" -ge "$steps" ]; then
         echo "the log holds $logged steps (waited for $steps)"
         exit 0
+    fi
+    if grep -q '^{"event":"finish"' "$log" 2>/dev/null; then
+        echo "the run finished after $logged steps, before step $steps: this patient never arrives" >&2
+        exit 1
     fi
     sleep 0.2
 done

@@ -30,13 +30,13 @@ const RETRY_PAUSE: Duration = Duration::from_millis(200);
 
 /// The collector did not confirm.
 #[derive(Debug, thiserror::Error)]
-#[error("the statistics collector did not confirm patient {patient}'s {reports} reports on {key} within {seconds} s ({})", match .held { Some(h) => format!("it last said it holds {h}"), None => "it never answered".to_string() })]
+#[error("the statistics collector did not confirm patient {patient}'s {reports} reports on {key} within {patience:?} ({})", match .held { Some(h) => format!("it last said it holds {h}"), None => "it never answered".to_string() })]
 pub struct Unconfirmed {
     pub patient: PatientId,
     pub key: String,
     pub reports: u32,
     pub held: Option<u32>,
-    pub seconds: u64,
+    pub patience: Duration,
 }
 
 /// Hands `reports` (all of `patient`'s, in step order) to the collector
@@ -57,6 +57,10 @@ pub async fn hand_over(
         .map(|r| r.step)
         .collect::<std::collections::BTreeSet<u32>>()
         .len() as u32;
+    // Nothing to confirm (a patient that took part in no step).
+    if want == 0 {
+        return Ok(0);
+    }
     let deadline = tokio::time::Instant::now() + patience;
     let mut queries = 0u32;
     let mut last_held = None;
@@ -98,7 +102,7 @@ pub async fn hand_over(
                 key,
                 reports: want,
                 held: last_held,
-                seconds: patience.as_secs(),
+                patience,
             });
         }
         tokio::time::sleep(RETRY_PAUSE).await;

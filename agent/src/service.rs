@@ -481,7 +481,7 @@ struct Ctx<'a> {
 
 /// Registers (again) and brings the patient up to the log: the steps the
 /// registration's history holds that the machine has not applied, with
-/// their reports republished for the statistics; then the messages that
+/// their reports republished for the auctioneer; then the messages that
 /// came meanwhile, in order.
 async fn catch_up(
     ctx: &Ctx<'_>,

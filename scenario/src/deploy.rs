@@ -554,12 +554,14 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
         client_tls = tls_files(false),
     );
     let gated = |p: PatientId| Some(ward.arrival_of(p)).filter(|&a| a > 1);
-    let mut gates: Vec<u32> = deployment
+    // One gate per arrival step, in step order.
+    let gates: Vec<u32> = deployment
         .cards
         .iter()
         .filter_map(|c| gated(c.patient))
+        .collect::<std::collections::BTreeSet<u32>>()
+        .into_iter()
         .collect();
-    gates.dedup();
     for a in gates {
         out.push_str(&format!(
             "\n  arrival-{a}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    network_mode: none\n{hardened}    volumes:\n      - \"${{AUCMDP_OUT:-./out}}:/log:ro\"\n    command:\n      - aucmdp-wait-step\n      - /log/allocations.jsonl\n      - \"{steps}\"\n",

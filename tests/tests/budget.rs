@@ -1,4 +1,4 @@
-//! Issue 11, item 10: work that cannot fit is refused before it starts,
+//! Work that cannot fit is refused before it starts,
 //! with one line naming the fields and the estimate, and the estimate is
 //! the memory a run really takes. The limit is the real one: an
 //! address-space rlimit or a cgroup's memory limit counts, and is named.
@@ -31,8 +31,8 @@ fn estimate(err: &str) -> f64 {
 #[test]
 fn a_run_that_cannot_fit_is_refused_at_once_naming_the_fields() {
     let dir = tempfile::tempdir().expect("temp dir");
-    // About 50 GiB of policy values on a 24 GiB machine (the issue's
-    // example, 3000 patients, needed 58 GB when the policies kept their
+    // About 50 GiB of policy values on a 24 GiB machine (3000 patients
+    // needed 58 GB when the policies kept their
     // regret and Q tables; with V alone it needs 18 GiB, which may fit);
     // and a million patients, which used to sit silent.
     for (patients, word) in [(5000, "GiB"), (1_000_000, "PiB")] {
@@ -227,7 +227,7 @@ fn machine_limit() -> u64 {
         .bytes
 }
 
-/// `scenario run` and `simulate` of the issue's 3000 patients over 10N
+/// `scenario run` and `simulate` of 3000 patients over 10N
 /// steps (about 18 GiB of policies), each through `sh -c 'PREFIX && exec
 /// scenario ARGS'`.
 fn refused_3000(dir: &tempfile::TempDir, prefix: &str) -> Vec<Output> {
@@ -269,7 +269,7 @@ fn refused_3000(dir: &tempfile::TempDir, prefix: &str) -> Vec<Output> {
 #[test]
 fn an_address_space_limit_is_counted_and_named() {
     let dir = tempfile::tempdir().expect("temp dir");
-    // The issue's 4000000 KiB, or less where the machine leaves less, so
+    // 4000000 KiB (what a batch scheduler might set), or less where the machine leaves less, so
     // that the rlimit is the limit that binds.
     let kib = 4_000_000u64.min(machine_limit() / 1024 / 2);
     for out in refused_3000(&dir, &format!("ulimit -v {kib}")) {

@@ -515,7 +515,7 @@ fn probe_session(network: &str, user: &str, config: &Path) -> (bool, String) {
     (said.contains(" listening on "), said)
 }
 
-/// Issue "docker compose up, for real", items 3 and 4: `docker-compose up`
+/// `docker-compose up`
 /// runs the demo's trial to the end in 13 containers (the router, the
 /// auctioneer, 10 patients), and the log's replay is `scenario simulate`
 /// byte for byte. Every container trusts no one: each agent container
@@ -656,7 +656,7 @@ fn compose_up_runs_the_demo_as_simulate_does_in_containers_that_trust_no_one() {
     assert!(opened, "the observer got no session: {said}");
 }
 
-/// Issue "docker compose up, for real", item 3: setup (j), whose patients
+/// Setup (j), whose patients
 /// arrive over time, run by `docker-compose up`. A patient arriving at
 /// step `a > 1` has its container held by the arrival gate `arrival-<a>`
 /// until the log holds `a - 1` steps, so that it starts, and registers,
@@ -743,7 +743,7 @@ fn paced_demo(name: &str) -> Project {
     project
 }
 
-/// Issue "docker compose up, for real", item 6: a patient's container
+/// A patient's container
 /// killed (`docker kill`, SIGKILL to the whole container) and started
 /// again mid-run. The auctioneer takes the patient as absent, the new
 /// agent registers again, catches up from the registration's history and
@@ -755,17 +755,24 @@ fn paced_demo(name: &str) -> Project {
 fn compose_a_patient_container_killed_and_started_again_rejoins() {
     let project = paced_demo("kill-patient");
     let id = project.id("patient-3");
+    let fault = Instant::now();
     docker_ok(&["kill", &id]);
     project.wait_event("absent", Some(3), Duration::from_secs(30));
     docker_ok(&["start", &id]);
+    let started = fault.elapsed();
     project.wait_event("back", Some(3), Duration::from_secs(60));
+    eprintln!(
+        "compose: patient-3 killed, started {:.1} s later, back {:.1} s after the kill",
+        started.as_secs_f64(),
+        fault.elapsed().as_secs_f64()
+    );
     project.wait_run(10);
     let journal = project.assert_finished();
     assert!(journal.departed().is_empty(), "{:?}", journal.departed());
     project.replay();
 }
 
-/// Item 6: the auctioneer's container killed and started again mid-run.
+/// The auctioneer's container killed and started again mid-run.
 /// It resumes from its log (a `resume` record), every patient registers
 /// again within the grace period, and no step is decided twice: the run
 /// completes, and its replay is `scenario simulate`'s, byte for byte (no
@@ -775,10 +782,15 @@ fn compose_a_patient_container_killed_and_started_again_rejoins() {
 fn compose_the_auctioneer_container_killed_and_started_again_resumes() {
     let project = paced_demo("kill-auctioneer");
     let id = project.id("auctioneer");
+    let fault = Instant::now();
     docker_ok(&["kill", &id]);
     std::thread::sleep(Duration::from_secs(2));
     docker_ok(&["start", &id]);
     project.wait_event("resume", None, Duration::from_secs(60));
+    eprintln!(
+        "compose: the auctioneer killed, started 2 s later, resumed {:.1} s after the kill",
+        fault.elapsed().as_secs_f64()
+    );
     let s = project.wait_exited("auctioneer", Duration::from_secs(300));
     assert_eq!(s.exit_code, 0, "{s:?}\n{}", project.logs("auctioneer"));
     for p in 0..10 {
@@ -795,7 +807,7 @@ fn compose_the_auctioneer_container_killed_and_started_again_resumes() {
     );
 }
 
-/// Item 6: the router's container killed and started again mid-run,
+/// The router's container killed and started again mid-run,
 /// within the grace period. Every link drops: the auctioneer takes the
 /// patients as absent, zenoh's clients reconnect to the restarted router
 /// by themselves, and they are back; no patient is out, the run
@@ -805,9 +817,15 @@ fn compose_the_auctioneer_container_killed_and_started_again_resumes() {
 fn compose_the_router_container_killed_and_started_again_costs_no_patient() {
     let project = paced_demo("kill-router");
     let id = project.id("router");
+    let fault = Instant::now();
     docker_ok(&["kill", &id]);
     std::thread::sleep(Duration::from_secs(2));
     docker_ok(&["start", &id]);
+    project.wait_event("back", None, Duration::from_secs(60));
+    eprintln!(
+        "compose: the router killed, started 2 s later, a patient back {:.1} s after the kill",
+        fault.elapsed().as_secs_f64()
+    );
     project.wait_run(10);
     let journal = project.assert_finished();
     assert!(journal.departed().is_empty(), "{:?}", journal.departed());
@@ -820,7 +838,7 @@ fn compose_the_router_container_killed_and_started_again_costs_no_patient() {
     project.replay();
 }
 
-/// Item 6: a patient's container paused (`docker pause`, the cgroup
+/// A patient's container paused (`docker pause`, the cgroup
 /// frozen) past zenoh's link lease (10 s), then unpaused. Its rounds wait
 /// for it until their deadline and take it as silent; once the lease ends
 /// the router drops its link and it is absent; thawed, its session
@@ -831,11 +849,19 @@ fn compose_the_router_container_killed_and_started_again_costs_no_patient() {
 fn compose_a_patient_container_paused_past_the_link_lease_comes_back() {
     let project = paced_demo("pause-patient");
     let id = project.id("patient-3");
+    let fault = Instant::now();
     docker_ok(&["pause", &id]);
     project.wait_event("absent", Some(3), Duration::from_secs(60));
+    let absent = fault.elapsed();
     std::thread::sleep(Duration::from_secs(1));
     docker_ok(&["unpause", &id]);
+    let thawed = Instant::now();
     project.wait_event("back", Some(3), Duration::from_secs(60));
+    eprintln!(
+        "compose: patient-3 paused, absent {:.1} s later (the lease), unpaused, back {:.1} s after the unpause",
+        absent.as_secs_f64(),
+        thawed.elapsed().as_secs_f64()
+    );
     project.wait_run(10);
     let journal = project.assert_finished();
     assert!(journal.departed().is_empty(), "{:?}", journal.departed());

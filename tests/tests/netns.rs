@@ -214,8 +214,9 @@ fn forward_rule_tag(octet: u8) -> String {
     format!("aucmdp-netns-{octet}")
 }
 
-/// `iptables -w ARGS`: `None` where there is no iptables at all (then
-/// no firewall filters forwarding either), its error output on failure.
+/// `iptables -w ARGS`: `None` where there is no iptables command (the
+/// rules of a firewall managed otherwise, nftables alone, are then this
+/// machine's own business), its error output on failure.
 fn iptables(args: &[&str]) -> Option<Result<String, String>> {
     let out = Command::new("iptables")
         .arg("-w")

@@ -467,7 +467,7 @@ pub async fn run(
             collector: config.wait_collector || auction.roster.collector,
         });
         put(&announce_pub, &finish).await?;
-        auction.linger(&announce_pub, &finish).await?;
+        auction.linger(&announce_pub, &finish).await;
     }
     Ok(summary)
 }

@@ -595,13 +595,16 @@ impl RunState<'_> {
     /// collector first), and for each patient away at the end, still
     /// within its grace period, to come back: when it registers again it
     /// hears the finish again, so that a patient cut off over the last
-    /// steps is not left waiting for an auctioneer that is gone. Nothing
-    /// here is logged: the log's finish line is written.
+    /// steps is not left waiting for an auctioneer that is gone. (One whose
+    /// link died in the last lease before the finish still has its token
+    /// then: it counts as present, and its token's going, in here, looks
+    /// like any agent's leave.) Nothing here is logged: the log's finish
+    /// line is written.
     pub(super) async fn linger(
         &mut self,
         announce: &zenoh::pubsub::Publisher<'_>,
         finish: &Message,
-    ) -> Result<(), AuctioneerError> {
+    ) {
         let linger_end = tokio::time::Instant::now() + self.config.linger;
         loop {
             let awaited = self
@@ -610,9 +613,10 @@ impl RunState<'_> {
                 .into_iter()
                 .filter_map(|p| self.roster.absent_since[p as usize])
                 .map(|since| tokio::time::Instant::from_std(since + self.config.grace))
+                .filter(|&until| until > tokio::time::Instant::now())
                 .max();
             if self.roster.present() == 0 && awaited.is_none() {
-                return Ok(());
+                return;
             }
             let deadline = awaited.map_or(linger_end, |a| a.max(linger_end));
             match tokio::time::timeout_at(deadline, self.rx.recv()).await {
@@ -635,7 +639,12 @@ impl RunState<'_> {
                             tracing::info!("patient {p} is back after the run: the finish again");
                         }
                         self.roster.present[pi] = true;
-                        put(announce, finish).await?;
+                        // The run is decided and logged: a failed put
+                        // leaves this patient to its grace period, and the
+                        // run finished all the same.
+                        if let Err(e) = put(announce, finish).await {
+                            tracing::warn!("announcing the finish again to patient {p}: {e:#}");
+                        }
                     }
                 }
                 Ok(Some(_)) => {}
@@ -652,7 +661,7 @@ impl RunState<'_> {
                             self.config.grace
                         );
                     }
-                    return Ok(());
+                    return;
                 }
             }
         }
