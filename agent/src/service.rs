@@ -12,7 +12,9 @@
 //! meantime wait in a bounded buffer. An auctioneer away for longer than
 //! the grace period ends the agent with an error. At the run's end, where
 //! the run has a statistics collector, it hands the collector its reports
-//! and leaves once the collector confirms holding them all ([`handover`]).
+//! and leaves once the collector confirms holding them all ([`handover`]);
+//! then it says its farewell to the auctioneer, which lingers until it has
+//! heard every patient's.
 //!
 //! [`handover`]: crate::handover
 //!
@@ -26,7 +28,8 @@ use crate::machine::{AgentMachine, MachineError, Reply};
 use net::{batched_publisher, decode_sample, put_now, Drops};
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
-    Allocation, Announce, Finish, History, Market, Message, Register, Registration, Report,
+    Allocation, Announce, Farewell, Finish, History, Market, Message, Register, Registration,
+    Report,
 };
 use protocol::PatientId;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -386,6 +389,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                     Err(e) => break Err(e.into()),
                 }
             }
+            say_farewell(session, &keys, id, f.steps, &drops).await;
             break Ok(());
         }
         if pending_gap && auctioneer_gone.is_none() {
@@ -538,6 +542,53 @@ async fn catch_up(
     }
     bedside.syncing = false;
     Ok(Caught::Up)
+}
+
+/// Tells the lingering auctioneer, on this patient's own registration key,
+/// that it heard the finish and leaves, so that it does not wait for it.
+/// Best effort: an auctioneer already gone (its linger over) answers
+/// nothing, and the run is over all the same.
+async fn say_farewell(
+    session: &Session,
+    keys: &Keys,
+    patient: PatientId,
+    steps: u32,
+    drops: &Drops,
+) {
+    let key = keys.register(patient);
+    let Ok(bytes) = net::encode(&Message::Farewell(Farewell { patient, steps })) else {
+        return;
+    };
+    for _ in 0..2 {
+        let replies = match session
+            .get(&key)
+            .payload(bytes.clone())
+            .target(QueryTarget::All)
+            .consolidation(ConsolidationMode::None)
+            .timeout(Duration::from_secs(2))
+            .await
+        {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!("querying {key}: {e}");
+                return;
+            }
+        };
+        while let Ok(reply) = replies.recv_async().await {
+            let Ok(sample) = reply.result() else {
+                continue;
+            };
+            match decode_sample(sample) {
+                Ok(Message::Farewell(f)) if f.patient == patient => return,
+                Ok(other) => drops.reject(
+                    &key,
+                    format!("an unexpected {} message in a reply", other.name()),
+                ),
+                Err(e) => drops.reject(&key, format!("a reply: {e}")),
+            }
+        }
+    }
+    tracing::info!("patient {patient}: no auctioneer answered its farewell: it had left");
 }
 
 /// Asks the auctioneer, on this patient's own registration key, to admit

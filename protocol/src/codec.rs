@@ -171,6 +171,10 @@ mod tests {
                 patient: 2,
                 held: 40,
             }),
+            Message::Farewell(Farewell {
+                patient: 2,
+                steps: 80,
+            }),
             Message::Report(Report {
                 patient: 2,
                 step: 9,

@@ -92,6 +92,19 @@ pub struct Finish {
     pub collector: bool,
 }
 
+/// An agent that heard the finish (and, where the run has a collector,
+/// handed its reports over) says it is leaving: the payload of a query on
+/// its own `aucmdp/<run>/register/<patient>`, which the auctioneer answers
+/// with the same message. The auctioneer, lingering after the finish,
+/// waits for a patient whose token goes without it: its link died, and it
+/// has yet to hear the finish.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Farewell {
+    pub patient: PatientId,
+    /// The steps of the finish it heard.
+    pub steps: u32,
+}
+
 /// The most reports one [`Handover`] carries, so that a handover of the
 /// longest horizon stays under the codec's message limit (a report is at
 /// most 20 bytes encoded: a full handover is under 21 KB of the 64 KiB).
@@ -300,6 +313,7 @@ pub enum Message {
     Market(Market),
     Handover(Handover),
     Collected(Collected),
+    Farewell(Farewell),
 }
 
 impl Message {
@@ -316,6 +330,7 @@ impl Message {
             Message::Market(_) => "market",
             Message::Handover(_) => "handover",
             Message::Collected(_) => "collected",
+            Message::Farewell(_) => "farewell",
         }
     }
 

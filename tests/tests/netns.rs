@@ -830,7 +830,9 @@ const LEASE: Duration = Duration::from_secs(10);
 /// is logged once, nobody silent or away is granted anything, the launch
 /// exits 0 and what it printed is what replay recomputes; without a
 /// partition, it is `simulate`'s document, byte for byte.
-fn three_hosts(name: &str, cut: Option<(&str, Duration)>) {
+/// `cut`: the host whose link goes down, for how long, once the log holds
+/// how many steps.
+fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>) {
     let net = Net::new(name, &["r", "a", "b"], true);
     let started = Instant::now();
     let (r, a, b) = (
@@ -861,8 +863,8 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration)>) {
         Some(&bin_dir),
     );
     let mut steps = None;
-    if let Some((role, down)) = cut {
-        wait_for_steps(&log, 3);
+    if let Some((role, down, at)) = cut {
+        wait_for_steps(&log, at);
         net.set_link(role, false);
         let from = journal(&log).logged();
         std::thread::sleep(down);
@@ -891,7 +893,7 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration)>) {
     let back = records(&log, "back");
     let no_report = records(&log, "no-report");
     let expected = simulate(PATIENTS, MECHANISM, 0, 0);
-    let (Some((role, down)), Some((from, to))) = (cut, steps) else {
+    let (Some((role, down, at)), Some((from, to))) = (cut, steps) else {
         assert_eq!(text(&out.stdout), expected, "launch against simulate");
         assert!(
             silent.is_empty() && absent.is_empty(),
@@ -920,7 +922,13 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration)>) {
         absent.iter().all(is_cut),
         "only the cut-off agents away: {absent:?}"
     );
-    if down < LEASE {
+    if to == j.logged() && at > 3 {
+        // Cut over the last steps: the run finished while the cut-off
+        // agents' links were dead and their tokens still there; they came
+        // back after the finish, to a lingering auctioneer that told them
+        // of it, and handed their reports over.
+        assert!(silent_cut > 0, "silent {silent:?}");
+    } else if down < LEASE {
         // Nobody else lost anything. (Past the lease, zenoh's router stalls
         // all its forwarding while it closes the dead links, so agents on
         // other hosts may be silent too: eclipse-zenoh/zenoh#2718.)
@@ -971,7 +979,7 @@ fn three_hosts_give_the_simulators_answer() {
 fn a_partition_costs_steps_not_the_run() {
     three_hosts(
         "a_partition_costs_steps_not_the_run",
-        Some(("b", Duration::from_secs(3))),
+        Some(("b", Duration::from_secs(3), 3)),
     );
 }
 
@@ -982,7 +990,7 @@ fn a_partition_costs_steps_not_the_run() {
 fn a_partition_past_the_lease_costs_steps_not_the_run() {
     three_hosts(
         "a_partition_past_the_lease_costs_steps_not_the_run",
-        Some(("b", Duration::from_secs(12))),
+        Some(("b", Duration::from_secs(12), 3)),
     );
 }
 
@@ -998,6 +1006,21 @@ fn a_partition_past_the_lease_costs_steps_not_the_run() {
 fn a_partition_of_the_collectors_host_past_the_lease_loses_no_report() {
     three_hosts(
         "a_partition_of_the_collectors_host_past_the_lease_loses_no_report",
-        Some(("a", Duration::from_secs(12))),
+        Some(("a", Duration::from_secs(12), 3)),
+    );
+}
+
+/// Host `b` cut off over the run's last steps, past the lease: the run
+/// finishes while its agents' links are dead and their tokens still there
+/// (the router drops them only at the lease's end). Their tokens then go
+/// without a farewell, so the lingering auctioneer waits for them; back,
+/// they register, hear the finish, hand their reports over and say their
+/// farewell: every process exits 0 and the launch's document is replay's.
+#[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
+fn a_partition_over_the_last_steps_past_the_lease_loses_no_report() {
+    three_hosts(
+        "a_partition_over_the_last_steps_past_the_lease_loses_no_report",
+        Some(("b", Duration::from_secs(12), 34)),
     );
 }

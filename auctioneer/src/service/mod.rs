@@ -138,6 +138,8 @@ pub(super) enum Inbound {
     /// A registration was accepted.
     Registered(PatientId),
     Left(PatientId),
+    /// After the finish: the patient's agent heard it and is leaving.
+    Farewell(PatientId),
     CollectorJoined,
 }
 

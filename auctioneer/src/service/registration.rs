@@ -3,7 +3,8 @@
 //! admission carries the patient's [`History`](protocol::wire::History)
 //! from the [`Ledger`], so that an agent that (re)joins mid-run brings its
 //! state up to the log's. A refusal is logged (a few in full, then one in a
-//! thousand).
+//! thousand). After the finish, an agent says its farewell on the same key
+//! ([`Farewell`](protocol::wire::Farewell)), and the answer echoes it.
 
 use super::open_step::Ledger;
 use super::{lock, AuctioneerError, Inbound};
@@ -52,6 +53,28 @@ pub(super) async fn declare(
                     return;
                 }
                 Some(Ok(Message::Register(request))) => request,
+                Some(Ok(Message::Farewell(f))) if f.patient == key_patient => {
+                    let _ = t.send(Inbound::Farewell(key_patient));
+                    match net::encode(&Message::Farewell(f)) {
+                        Ok(bytes) => {
+                            if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
+                                tracing::warn!("answering a farewell on {key}: {e}");
+                            }
+                        }
+                        Err(e) => tracing::warn!("{e:#}"),
+                    }
+                    return;
+                }
+                Some(Ok(Message::Farewell(f))) => {
+                    d.reject(
+                        key,
+                        format!(
+                            "a farewell of patient {} on patient {key_patient}'s key",
+                            f.patient
+                        ),
+                    );
+                    return;
+                }
                 Some(Ok(other)) => {
                     d.reject(key, format!("an unexpected {} message", other.name()));
                     return;

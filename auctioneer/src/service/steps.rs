@@ -67,7 +67,8 @@ impl RunState<'_> {
                 }
             }
             Inbound::CollectorJoined => self.roster.collector = true,
-            Inbound::Report(..) | Inbound::StepDone | Inbound::Failed(_) => {}
+            Inbound::Report(..) | Inbound::StepDone | Inbound::Failed(_) | Inbound::Farewell(_) => {
+            }
         }
         self.publish_status();
         Ok(())
@@ -590,41 +591,60 @@ impl RunState<'_> {
         })
     }
 
-    /// After the finish message: waits for the agents present to leave
-    /// (at most `linger`: they heard it, and hand their reports to the
-    /// collector first), and for each patient away at the end, still
-    /// within its grace period, to come back: when it registers again it
-    /// hears the finish again, so that a patient cut off over the last
-    /// steps is not left waiting for an auctioneer that is gone. (One whose
-    /// link died in the last lease before the finish still has its token
-    /// then: it counts as present, and its token's going, in here, looks
-    /// like any agent's leave.) Nothing here is logged: the log's finish
-    /// line is written.
+    /// After the finish message: waits for every patient's agent to say
+    /// its farewell (it heard the finish, and handed its reports to the
+    /// collector): one whose token is there, for at most `linger`; one
+    /// away, whose token went before the finish or went since without a
+    /// farewell (its link died in the last lease before the finish), for
+    /// what is left of its grace period. When such a patient registers
+    /// again it hears the finish again, so that a patient cut off over the
+    /// last steps is not left waiting for an auctioneer that is gone.
+    /// Nothing here is logged: the log's finish line is written.
     pub(super) async fn linger(
         &mut self,
         announce: &zenoh::pubsub::Publisher<'_>,
         finish: &Message,
     ) {
         let linger_end = tokio::time::Instant::now() + self.config.linger;
+        let mut farewell = vec![false; self.n];
         loop {
-            let awaited = self
-                .roster
-                .absent()
-                .into_iter()
-                .filter_map(|p| self.roster.absent_since[p as usize])
-                .map(|since| tokio::time::Instant::from_std(since + self.config.grace))
-                .filter(|&until| until > tokio::time::Instant::now())
-                .max();
-            if self.roster.present() == 0 && awaited.is_none() {
-                return;
+            let now = tokio::time::Instant::now();
+            let mut until: Option<tokio::time::Instant> = None;
+            for (p, &said) in farewell.iter().enumerate() {
+                if said || !self.roster.joined[p] || self.roster.departed[p].is_some() {
+                    continue;
+                }
+                let due = if self.roster.present[p] {
+                    Some(linger_end)
+                } else {
+                    self.roster.absent_since[p]
+                        .map(|since| tokio::time::Instant::from_std(since + self.config.grace))
+                };
+                if let Some(d) = due.filter(|&d| d > now) {
+                    until = Some(until.map_or(d, |u| u.max(d)));
+                }
             }
-            let deadline = awaited.map_or(linger_end, |a| a.max(linger_end));
+            let Some(deadline) = until else {
+                break;
+            };
             match tokio::time::timeout_at(deadline, self.rx.recv()).await {
+                Ok(Some(Inbound::Farewell(p))) => {
+                    if let Some(f) = farewell.get_mut(p as usize) {
+                        *f = true;
+                    }
+                }
                 Ok(Some(Inbound::Left(p))) => {
                     let pi = p as usize;
                     if pi < self.n {
-                        self.roster.present[pi] = false;
+                        let was_present = std::mem::replace(&mut self.roster.present[pi], false);
                         self.roster.token[pi] = false;
+                        if was_present && !farewell[pi] && self.roster.absent_since[pi].is_none() {
+                            self.roster.absent_since[pi] = Some(Instant::now());
+                            tracing::warn!(
+                                "patient {p} went away after the finish without its farewell: waiting for it for at most {:?}",
+                                self.config.grace
+                            );
+                        }
                     }
                 }
                 Ok(Some(Inbound::Joined(p))) => {
@@ -647,23 +667,23 @@ impl RunState<'_> {
                         }
                     }
                 }
-                Ok(Some(_)) => {}
-                Err(_) | Ok(None) => {
-                    let away: Vec<PatientId> = self
-                        .roster
-                        .absent()
-                        .into_iter()
-                        .filter(|&p| self.roster.absent_since[p as usize].is_some())
-                        .collect();
-                    if !away.is_empty() {
-                        tracing::warn!(
-                            "patients {away:?} were away at the finish and did not come back within the grace period ({:?})",
-                            self.config.grace
-                        );
-                    }
-                    return;
-                }
+                Ok(Some(_)) | Err(_) => {}
+                Ok(None) => break,
             }
+        }
+        let away: Vec<usize> = (0..self.n)
+            .filter(|&p| {
+                !farewell[p]
+                    && self.roster.departed[p].is_none()
+                    && !self.roster.present[p]
+                    && self.roster.absent_since[p].is_some()
+            })
+            .collect();
+        if !away.is_empty() {
+            tracing::warn!(
+                "patients {away:?} were away at the finish and did not come back within the grace period ({:?})",
+                self.config.grace
+            );
         }
     }
 }
