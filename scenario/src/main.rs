@@ -194,18 +194,6 @@ impl SizeArgs {
 
 /// An error in what the user gave (a flag, or a flag against the
 /// scenario): exit status 2.
-/// Refuses, for what does not run it yet, a scenario whose ward goes beyond
-/// the paper's (docs/model.md "Where each part stands").
-fn paper_ward_only(file: &Path, scenario: &Scenario, what: &str) -> Result<()> {
-    if let Some(feature) = scenario.ward.feature() {
-        bail!(input(format!(
-            "{}: {feature}: {what} does not run a ward beyond the paper's yet (docs/model.md \"Where each part stands\"); scenario run, simulate, deploy and launch do",
-            file.display()
-        )));
-    }
-    Ok(())
-}
-
 fn input(msg: impl Into<String>) -> anyhow::Error {
     FlagError(msg.into()).into()
 }
@@ -1155,8 +1143,10 @@ fn soak(args: &SoakArgs) -> Result<()> {
             args.minutes
         )));
     }
+    // Every ward (arrivals, copies, durations, partial orders, named
+    // conditions) and every belief mode where it is defined: the soak starts
+    // a later patient's process at its arrival, as `scenario launch` does.
     let scenario = Scenario::load(&args.file)?;
-    paper_ward_only(&args.file, &scenario, "scenario soak")?;
     let mechanism = match &args.mechanism {
         Some(name) => bid_mechanism(name)?.1,
         None => scenario
@@ -1175,6 +1165,16 @@ fn soak(args: &SoakArgs) -> Result<()> {
     };
     // The largest run is every run's size: check it fits before starting.
     let point = trial::point(&args.file, &scenario, args.size.sizes()?)?;
+    // The belief modes beyond the paper's are defined for its ward only
+    // (the file's `beliefs` is refused so; --beliefs is refused alike).
+    if let (Some(feature), mode) = (scenario.ward.feature(), point.beliefs) {
+        if mode != BeliefMode::Paper {
+            bail!(input(format!(
+                "--beliefs: \"{mode}\" is defined for the paper's ward only, and {} has {feature} (docs/model.md \"Where each part stands\")",
+                args.file.display()
+            )));
+        }
+    }
     scenario::budget::check_deploy(&args.file, &scenario, point)?;
     scenario::budget::check_launch(&args.file, &scenario, point)?;
     let config = SoakConfig {

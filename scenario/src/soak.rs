@@ -21,13 +21,30 @@
 //! `--wait-collector`, one-second round and report timeouts, a 20 s grace
 //! period), N agents (20 s grace period) and this process's [`Collector`].
 //!
+//! Every ward runs, the paper's and those beyond it (copies, durations,
+//! partial orders, named conditions, arrivals), and on the paper's ward
+//! every belief mode (the deployment carries the trial's `beliefs`, and the
+//! replay learns or calibrates as the agents do). A patient's agent process
+//! starts as `scenario launch` starts it: those arriving at step 0 at the
+//! run's start, each later one once the log (read as it grows) shows the
+//! run at the step before its arrival, so that it registers in the middle
+//! of the run; none is started while a fault's process is down (the router or the
+//! auctioneer killed and not yet started again), and a resumed auctioneer
+//! (whose log only grows) cannot move the count back. A run whose log
+//! finishes before some later patient's process was started fails check
+//! (1), naming the patients: the auctioneer waits for a patient at its
+//! arrival (its join timeout), so a finished run has started them all.
+//!
 //! The nemesis, seeded, injects a fault every `fault_every` (jittered by
 //! ±50 %) while a run is under way (from its first logged allocation to
 //! its finish record; a fault due earlier waits, and one fault is
-//! recovered before the next is injected). The kinds come in cycles, each a
+//! recovered before the next is injected, and none is injected while a
+//! started process is down). The kinds come in cycles, each a
 //! seeded shuffle of {agent, auctioneer, router}, so that every kind occurs
 //! once in every three faults. A fault SIGKILLs the process (for an agent,
-//! a patient drawn among those not yet discharged), waits a seeded downtime
+//! a patient drawn among those whose process was started, that have
+//! arrived, whose own horizon goes on and who are not yet discharged: never
+//! an agent not yet started), waits a seeded downtime
 //! of 200–1000 ms (well within the grace period), and starts it again with
 //! the same arguments: the router on the same endpoint, the auctioneer with
 //! the same ward and log (it resumes), the agent with the same card (it
@@ -42,8 +59,9 @@
 //! At the end of each run three checks, any failure naming the run, the
 //! check and the values: (1) the log parses with [`Journal::parse`] (every
 //! step once, no gap), its finish record is `complete` and no patient
-//! departed; (2) the collector's totals (each patient's rewards summed from
-//! its reports, as `launch` sums them) and the log's allocations equal
+//! departed, and every patient's process was started; (2) the collector's
+//! totals (each patient's rewards summed from its reports from its arrival
+//! on, as `launch` sums them) and the log's allocations equal
 //! [`replay::replay`]'s outcome, the rewards bit for bit; (3) every process
 //! exited 0 (a killed process's restarted copy in its place). A failed
 //! run's directory is kept for inspection.
@@ -175,6 +193,11 @@ pub struct RunSummary {
     pub steps: u32,
     pub seconds: f64,
     pub faults: BTreeMap<Kind, u32>,
+    /// Patients arriving after step 0, whose processes start mid-run.
+    pub late_patients: u32,
+    /// Of those, the ones that took part in some logged step (an `active`
+    /// patient of the log): registered in the middle of the run.
+    pub late_joined: u32,
     /// The failed checks, each naming the run, the check and the values.
     pub failures: Vec<String>,
     /// Where a failed run's directory (deployment, log, every process's
@@ -188,6 +211,8 @@ pub struct SoakReport {
     pub scenario: String,
     pub patients: u32,
     pub mechanism: String,
+    /// The belief mode (`paper`, `learned`, `calibrated`).
+    pub beliefs: String,
     pub seed: u64,
     pub fault_every_ms: u64,
     /// The soak's length, the run under way at the end included.
@@ -196,6 +221,10 @@ pub struct SoakReport {
     /// Steps logged, over every run.
     pub steps: u64,
     pub faults: BTreeMap<Kind, u32>,
+    /// Patients arriving after step 0, over every run.
+    pub late_patients: u64,
+    /// Of those, the ones that registered mid-run and took part.
+    pub late_joined: u64,
     /// Every fault's recovery time, in milliseconds, by kind.
     pub recovery_ms: BTreeMap<Kind, Vec<u64>>,
     pub memory: BTreeMap<Kind, RoleMemory>,
@@ -233,12 +262,15 @@ impl SoakReport {
             "scenario": self.scenario,
             "patients": self.patients,
             "mechanism": self.mechanism,
+            "beliefs": self.beliefs,
             "seed": self.seed,
             "fault_every_ms": self.fault_every_ms,
             "minutes": self.minutes,
             "runs": self.runs.len(),
             "steps": self.steps,
             "faults": by_kind(&|k| json!(self.faults.get(&k).copied().unwrap_or(0))),
+            "late_patients": self.late_patients,
+            "late_joined": self.late_joined,
             "recovery_ms": by_kind(&|k| match self.recovery(k) {
                 Some(r) => json!({"count": r.count, "p50": r.p50_ms, "p99": r.p99_ms, "max": r.max_ms}),
                 None => json!({"count": 0, "p50": null, "p99": null, "max": null}),
@@ -268,6 +300,8 @@ impl SoakReport {
                 "steps": r.steps,
                 "seconds": r.seconds,
                 "faults": by_kind(&|k| json!(r.faults.get(&k).copied().unwrap_or(0))),
+                "late_patients": r.late_patients,
+                "late_joined": r.late_joined,
                 "failures": r.failures,
                 "kept": r.kept.as_ref().map(|p| p.display().to_string()),
             })).collect::<Vec<_>>(),
@@ -282,8 +316,13 @@ impl SoakReport {
             out.push('\n');
         };
         line(format!(
-            "soak of {}: N = {}, {}, nemesis seed {}, a fault every ~{} ms",
-            self.scenario, self.patients, self.mechanism, self.seed, self.fault_every_ms
+            "soak of {}: N = {}, {}, beliefs {}, nemesis seed {}, a fault every ~{} ms",
+            self.scenario,
+            self.patients,
+            self.mechanism,
+            self.beliefs,
+            self.seed,
+            self.fault_every_ms
         ));
         line(format!(
             "minutes {:.2}, runs {}, steps {}",
@@ -291,6 +330,12 @@ impl SoakReport {
             self.runs.len(),
             self.steps
         ));
+        if self.late_patients > 0 {
+            line(format!(
+                "later arrivals: {} patients arrived after step 0, {} of them registered mid-run and took part",
+                self.late_patients, self.late_joined
+            ));
+        }
         line(format!(
             "faults: {}",
             Kind::ALL
@@ -722,6 +767,7 @@ impl Nemesis {
     fn tick(
         &mut self,
         members: &mut [Member],
+        ward: &protocol::ward::Ward,
         tail: &mut LogTail,
         ledger: &mut Ledger,
         run_faults: &mut BTreeMap<Kind, u32>,
@@ -761,7 +807,7 @@ impl Nemesis {
             || now < self.next_due
             || tail.allocations == 0
             || tail.finished
-            || !members.iter().all(Member::alive)
+            || !members.iter().all(|m| m.lives.is_empty() || m.alive())
         {
             return Ok(());
         }
@@ -770,8 +816,15 @@ impl Nemesis {
             Kind::Router => ROUTER,
             Kind::Auctioneer => AUCTIONEER,
             Kind::Agent => {
+                // Started, arrived at the step under way and within its own
+                // horizon, not discharged: never an agent not yet started.
                 let candidates: Vec<usize> = (FIRST_AGENT..members.len())
-                    .filter(|&i| !tail.discharged.contains(&((i - FIRST_AGENT) as PatientId)))
+                    .filter(|&i| {
+                        let p = (i - FIRST_AGENT) as PatientId;
+                        members[i].alive()
+                            && ward.is_due(p, tail.allocations)
+                            && !tail.discharged.contains(&p)
+                    })
                     .collect();
                 if candidates.is_empty() {
                     self.cycle.push(kind);
@@ -857,6 +910,10 @@ pub fn run(
     config: &SoakConfig,
     progress: &mut dyn FnMut(&RunSummary),
 ) -> anyhow::Result<SoakReport> {
+    let beliefs = crate::trial::point(&config.file, &config.scenario, config.sizes)?
+        .beliefs
+        .name()
+        .to_string();
     let start = Instant::now();
     let mut soak = Soak {
         config,
@@ -912,10 +969,13 @@ pub fn run(
         scenario: config.scenario.name.clone(),
         patients: config.sizes.patients,
         mechanism: config.mechanism.name().to_string(),
+        beliefs,
         seed: config.seed,
         fault_every_ms: config.fault_every.map_or(0, |d| d.as_millis() as u64),
         minutes: total.as_secs_f64() / 60.0,
         steps: runs.iter().map(|r| u64::from(r.steps)).sum(),
+        late_patients: runs.iter().map(|r| u64::from(r.late_patients)).sum(),
+        late_joined: runs.iter().map(|r| u64::from(r.late_joined)).sum(),
         runs,
         faults: soak.nemesis.faults.clone(),
         recovery_ms: soak.nemesis.recovery_ms.clone(),
@@ -1031,8 +1091,16 @@ impl Soak<'_> {
             let collector = Collector::start(&session, &keys, &deployment.ward).await?;
             anyhow::Ok((session, collector))
         })?;
-        for m in &mut members.0[FIRST_AGENT..] {
-            m.spawn()?;
+        // A patient's process starts when the patient arrives, as `launch`
+        // starts it: those arriving at step 0 now, each later one once the
+        // log holds the steps before the one before its arrival. Arrivals
+        // are in patient order.
+        let ward = &deployment.ward;
+        let arrivals: Vec<u32> = (0..n as u32).map(|p| ward.arrival_of(p)).collect();
+        let mut next_agent = 0;
+        while next_agent < n && arrivals[next_agent] == 0 {
+            members.0[FIRST_AGENT + next_agent].spawn()?;
+            next_agent += 1;
         }
 
         let mut tail = LogTail::new(&log);
@@ -1053,8 +1121,22 @@ impl Soak<'_> {
                 }
             }
             tail.refresh();
+            // Not while a fault's process is down: a later patient's first
+            // start meets a router and an auctioneer that are there.
+            if self.nemesis.pending.as_ref().is_none_or(|f| f.restarted) {
+                while next_agent < n && arrivals[next_agent] <= tail.allocations + 1 {
+                    members.0[FIRST_AGENT + next_agent].spawn()?;
+                    tracing::debug!(
+                        "agent {next_agent} started at {} allocations (arrival {})",
+                        tail.allocations,
+                        arrivals[next_agent]
+                    );
+                    next_agent += 1;
+                }
+            }
             self.nemesis.tick(
                 &mut members.0,
+                ward,
                 &mut tail,
                 &mut self.ledger,
                 &mut run_faults,
@@ -1118,7 +1200,27 @@ impl Soak<'_> {
                 ));
             }
         }
+        // The auctioneer waits for a patient at its arrival: a run that
+        // ended with some patient's process never started did not finish
+        // as it should (whatever the log says of it, the other checks say
+        // too).
+        if next_agent < n {
+            failures.push(format!(
+                "run {run_name}: check 1 (every patient took part): agents {next_agent}..{n} were never started: the log holds {} steps, short of step {}, the step before patient {next_agent}'s arrival (step {})",
+                tail.allocations,
+                arrivals[next_agent].saturating_sub(1),
+                arrivals[next_agent]
+            ));
+        }
         let steps = journal.as_ref().map_or(tail.allocations, Journal::logged);
+        let late: Vec<PatientId> = (0..n as PatientId)
+            .filter(|&p| arrivals[p as usize] > 0)
+            .collect();
+        let late_joined = journal.as_ref().map_or(0, |j| {
+            late.iter()
+                .filter(|p| j.steps.iter().any(|s| s.active.contains(p)))
+                .count() as u32
+        });
 
         // (2) The collector's totals against the replay.
         let totals = collector.totals(n, steps);
@@ -1160,6 +1262,8 @@ impl Soak<'_> {
             steps,
             seconds: started.elapsed().as_secs_f64(),
             faults: run_faults,
+            late_patients: late.len() as u32,
+            late_joined,
             failures,
             kept,
         })
@@ -1273,6 +1377,106 @@ mod tests {
         tail.refresh();
         assert_eq!(tail.allocations, 2);
         assert!(!tail.finished);
+    }
+
+    /// A later patient's agent not yet started is never killed (nor
+    /// started by a restart), nor one started whose patient has not
+    /// arrived at the step under way; those that have arrived are.
+    #[test]
+    fn the_nemesis_kills_only_started_agents_whose_patient_has_arrived() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let log = dir.path().join("log.jsonl");
+        let step = |t: u32| {
+            Record::Allocation(auctioneer::journal::StepRecord {
+                step: t,
+                ..Default::default()
+            })
+            .to_line()
+        };
+        // Steps 0 and 1 logged: step 2 is under way.
+        std::fs::write(&log, format!("{}\n{}\n", step(0), step(1))).expect("write");
+        let ward = protocol::ward::Ward {
+            run: RunId::new("t").expect("run id"),
+            scenario: "s".to_string(),
+            draw: 0,
+            trial: 0,
+            patients: 4,
+            resources: 2,
+            pathway_length: 2,
+            horizon: 10,
+            mechanism: "fcfs".to_string(),
+            copies: Vec::new(),
+            durations: Vec::new(),
+            arrivals: vec![0, 0, 3, 5],
+            digest: String::new(),
+        };
+        let sleep = |kind, name: &str| {
+            Member::new(
+                kind,
+                name.to_string(),
+                Path::new("sleep"),
+                vec!["30".into()],
+                dir.path(),
+            )
+        };
+        let mut members = Members(vec![
+            sleep(Kind::Router, "the router"),
+            sleep(Kind::Auctioneer, "the auctioneer"),
+        ]);
+        for i in 0..4 {
+            members.0.push(sleep(Kind::Agent, &format!("agent {i}")));
+        }
+        // Agents 0 and 1 arrived at step 0, agent 2 (arriving at step 3)
+        // is started at step 2, agent 3 (step 5) not yet.
+        for m in &mut members.0[..FIRST_AGENT + 3] {
+            m.spawn().expect("sleep starts");
+        }
+        let mut ledger = Ledger {
+            start: Instant::now(),
+            lives: Vec::new(),
+        };
+        let mut tail = LogTail::new(&log);
+        tail.refresh();
+        let mut nemesis = Nemesis::new(7, Some(Duration::from_millis(1)));
+        let mut run_faults = BTreeMap::new();
+        for _ in 0..60 {
+            nemesis.next_due = Instant::now();
+            nemesis
+                .tick(
+                    &mut members.0,
+                    &ward,
+                    &mut tail,
+                    &mut ledger,
+                    &mut run_faults,
+                    true,
+                )
+                .expect("tick");
+            if let Some(f) = &mut nemesis.pending {
+                f.restart_at = Instant::now();
+            }
+            nemesis
+                .tick(
+                    &mut members.0,
+                    &ward,
+                    &mut tail,
+                    &mut ledger,
+                    &mut run_faults,
+                    true,
+                )
+                .expect("tick");
+            // Recovered (the log is not growing here): the next fault.
+            assert!(nemesis.pending.as_ref().is_none_or(|f| f.restarted));
+            nemesis.pending = None;
+        }
+        let agents = run_faults.get(&Kind::Agent).copied().unwrap_or(0) as usize;
+        assert!(agents >= 5, "{run_faults:?}");
+        let lives: Vec<usize> = members.0[FIRST_AGENT..]
+            .iter()
+            .map(|m| m.lives.len())
+            .collect();
+        assert_eq!(lives[2], 1, "agent 2 has not arrived: {lives:?}");
+        assert_eq!(lives[3], 0, "agent 3 was never started: {lives:?}");
+        assert_eq!(lives[0] + lives[1], 2 + agents, "{lives:?}");
     }
 
     #[test]

@@ -960,8 +960,17 @@ fn wards_beyond_the_papers_run_in_process_and_are_refused_elsewhere() {
             ],
         ),
         (
-            vec!["soak", h, "--patients", "3", "--minutes", "1"],
-            vec!["setup-h.toml", "[ward]", "scenario soak"],
+            vec![
+                "soak",
+                h,
+                "--patients",
+                "3",
+                "--minutes",
+                "1",
+                "--beliefs",
+                "learned",
+            ],
+            vec!["setup-h.toml", "[ward]", "--beliefs"],
         ),
         (
             vec!["optimum", "scenarios/setup-g.toml"],

@@ -48,3 +48,62 @@ fn a_one_minute_soak_survives_every_kind_of_fault() {
     // Each run is on stderr as it ends.
     assert!(stderr.contains("soak: run 1 "), "{stderr}");
 }
+
+/// `scenario soak` on a ward beyond the paper's (setup-j: Poisson arrivals,
+/// copies, durations, partial orders, named conditions): every run checks
+/// ok, the later patients' processes start mid-run and register (they take
+/// part in logged steps), and the nemesis's faults happen. Half a minute,
+/// to fit CI.
+#[test]
+fn a_soak_of_a_ward_beyond_the_papers_starts_later_patients_mid_run() {
+    let out = Command::new(bin("scenario"))
+        .args(["soak", "scenarios/setup-j.toml", "--patients", "10"])
+        .args([
+            "--minutes",
+            "0.5",
+            "--fault-every-ms",
+            "2000",
+            "--seed",
+            "1",
+        ])
+        .arg("--json")
+        .current_dir(root())
+        .output()
+        .expect("scenario soak runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
+        out.status
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("stdout is not one JSON document ({e}): {stdout}"));
+    assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
+    assert_eq!(doc["scenario"], "setup-j", "{doc}");
+    assert_eq!(doc["beliefs"], "paper", "{doc}");
+    let runs = doc["run_list"].as_array().expect("run_list");
+    assert!(!runs.is_empty(), "{doc}");
+    for r in runs {
+        assert_eq!(r["failures"], serde_json::json!([]), "{r}");
+        assert!(r["steps"].as_u64().is_some_and(|s| s > 0), "{r}");
+        // Every later patient registered mid-run and took part.
+        assert_eq!(r["late_joined"], r["late_patients"], "{r}");
+    }
+    assert!(
+        doc["late_joined"].as_u64().is_some_and(|n| n >= 1),
+        "no later patient registered mid-run: {doc}"
+    );
+    let faults: u64 = ["agent", "auctioneer", "router"]
+        .iter()
+        .map(|k| doc["faults"][k].as_u64().unwrap_or(0))
+        .sum();
+    assert!(faults >= 1, "no fault: {doc}");
+    for kind in ["agent", "auctioneer", "router"] {
+        assert_eq!(
+            doc["recovery_ms"][kind]["count"], doc["faults"][kind],
+            "every {kind} fault recovered: {doc}"
+        );
+    }
+    assert!(stderr.contains("soak: run 0 "), "{stderr}");
+}
