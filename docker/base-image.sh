@@ -10,13 +10,29 @@
 #
 # It does nothing when IMAGE is already in the engine (FORCE=1 makes it
 # again). Needs root and debootstrap (apt-get install debootstrap); the
-# packages come from DEBIAN_MIRROR (http://deb.debian.org/debian). About
-# a minute and 80 MB.
+# packages come from DEBIAN_MIRROR, by default the Debian archive this
+# machine's own apt uses (its first `deb` source that is not a security
+# archive). About a minute and 80 MB.
 set -eu
 
 image=${1:-${AUCMDP_BASE:-debian:bookworm-slim}}
 suite=${DEBIAN_SUITE:-bookworm}
-mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
+# The archive this machine's apt installs from: deb822 sources first, then
+# the one-line format.
+host_mirror() {
+    for f in /etc/apt/sources.list.d/*.sources; do
+        [ -f "$f" ] || continue
+        awk '/^URIs:/ { for (i = 2; i <= NF; i++) if ($i !~ /-security\/?$/) { print $i; exit } }' "$f"
+    done
+    if [ -f /etc/apt/sources.list ]; then
+        awk '$1 == "deb" { for (i = 2; i <= NF; i++) if ($i ~ /^[a-z+]+:\/\//) { if ($i !~ /-security\/?$/) print $i; break } }' /etc/apt/sources.list
+    fi
+}
+mirror=${DEBIAN_MIRROR:-$(host_mirror | head -n 1)}
+if [ -z "$mirror" ]; then
+    echo "base-image: no Debian archive in this machine's apt sources: set DEBIAN_MIRROR to one" >&2
+    exit 2
+fi
 
 if [ "${FORCE:-0}" != 1 ] && docker image inspect "$image" >/dev/null 2>&1; then
     echo "base-image: $image is already in the engine (FORCE=1 to make it again)"
@@ -72,7 +88,7 @@ Components: main
 Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
 
 Types: deb
-URIs: http://deb.debian.org/debian-security
+URIs: ${mirror%/}-security
 Suites: $suite-security
 Components: main
 Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
