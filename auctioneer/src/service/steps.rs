@@ -597,8 +597,9 @@ impl RunState<'_> {
     /// away, whose token went before the finish or went since without a
     /// farewell (its link died in the last lease before the finish), for
     /// what is left of its grace period. When such a patient registers
-    /// again it hears the finish again, so that a patient cut off over the
-    /// last steps is not left waiting for an auctioneer that is gone.
+    /// again it hears the finish again, and is waited for as one present,
+    /// for `linger` from its registration: a patient cut off over the last
+    /// steps is not left waiting for an auctioneer that is gone.
     /// Nothing here is logged: the log's finish line is written.
     pub(super) async fn linger(
         &mut self,
@@ -607,6 +608,8 @@ impl RunState<'_> {
     ) {
         let linger_end = tokio::time::Instant::now() + self.config.linger;
         let mut farewell = vec![false; self.n];
+        // When a patient back after the finish registered, plus `linger`.
+        let mut back_by: Vec<Option<tokio::time::Instant>> = vec![None; self.n];
         loop {
             let now = tokio::time::Instant::now();
             let mut until: Option<tokio::time::Instant> = None;
@@ -615,7 +618,7 @@ impl RunState<'_> {
                     continue;
                 }
                 let due = if self.roster.present[p] {
-                    Some(linger_end)
+                    Some(back_by[p].map_or(linger_end, |b| b.max(linger_end)))
                 } else {
                     self.roster.absent_since[p]
                         .map(|since| tokio::time::Instant::from_std(since + self.config.grace))
@@ -659,6 +662,7 @@ impl RunState<'_> {
                             tracing::info!("patient {p} is back after the run: the finish again");
                         }
                         self.roster.present[pi] = true;
+                        back_by[pi] = Some(tokio::time::Instant::now() + self.config.linger);
                         // The run is decided and logged: a failed put
                         // leaves this patient to its grace period, and the
                         // run finished all the same.
