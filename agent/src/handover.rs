@@ -14,12 +14,11 @@
 //! report over, in chunks of [`HANDOVER_REPORTS`], only when the count
 //! falls short.
 
-use net::{decode_sample, Drops};
+use net::Drops;
 use protocol::keys::Keys;
 use protocol::wire::{Handover, Message, Report, HANDOVER_REPORTS};
 use protocol::PatientId;
 use std::time::Duration;
-use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::Session;
 
 /// How long one query waits for the collector's answer.
@@ -125,26 +124,16 @@ async fn ask(
             return None;
         }
     };
-    let replies = match session
-        .get(key)
-        .payload(bytes)
-        .target(QueryTarget::All)
-        .consolidation(ConsolidationMode::None)
-        .timeout(ANSWER_TIMEOUT)
-        .await
-    {
+    let replies = match net::ask_all(session, key, bytes, ANSWER_TIMEOUT).await {
         Ok(r) => r,
         Err(e) => {
-            tracing::warn!("querying {key}: {e}");
+            tracing::warn!("{e:#}");
             return None;
         }
     };
     let mut held = None;
-    while let Ok(reply) = replies.recv_async().await {
-        let Ok(sample) = reply.result() else {
-            continue;
-        };
-        match decode_sample(sample) {
+    while let Some(reply) = net::next_reply(&replies).await {
+        match reply {
             Ok(Message::Collected(c)) if c.patient == patient => {
                 held = Some(held.map_or(c.held, |h: u32| h.max(c.held)));
             }

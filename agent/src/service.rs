@@ -35,7 +35,6 @@ use protocol::PatientId;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
-use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::sample::SampleKind;
 use zenoh::Session;
 
@@ -560,25 +559,16 @@ async fn say_farewell(
         return;
     };
     for _ in 0..2 {
-        let replies = match session
-            .get(&key)
-            .payload(bytes.clone())
-            .target(QueryTarget::All)
-            .consolidation(ConsolidationMode::None)
-            .timeout(Duration::from_secs(2))
-            .await
+        let replies = match net::ask_all(session, &key, bytes.clone(), Duration::from_secs(2)).await
         {
             Ok(r) => r,
             Err(e) => {
-                tracing::warn!("querying {key}: {e}");
+                tracing::warn!("{e:#}");
                 return;
             }
         };
-        while let Ok(reply) = replies.recv_async().await {
-            let Ok(sample) = reply.result() else {
-                continue;
-            };
-            match decode_sample(sample) {
+        while let Some(reply) = net::next_reply(&replies).await {
+            match reply {
                 Ok(Message::Farewell(f)) if f.patient == patient => return,
                 Ok(other) => drops.reject(
                     &key,
@@ -613,21 +603,9 @@ async fn register(
     let deadline = tokio::time::Instant::now() + patience;
     let mut said_taken = false;
     loop {
-        let replies = session
-            .get(&key)
-            .payload(bytes.clone())
-            // Every queryable, every reply: a bogus answerer on the key can
-            // neither hide the auctioneer nor shadow its reply.
-            .target(QueryTarget::All)
-            .consolidation(ConsolidationMode::None)
-            .timeout(Duration::from_secs(2))
-            .await
-            .map_err(|e| anyhow::anyhow!("querying {key}: {e}"))?;
-        while let Ok(reply) = replies.recv_async().await {
-            let Ok(sample) = reply.result() else {
-                continue;
-            };
-            match decode_sample(sample) {
+        let replies = net::ask_all(session, &key, bytes.clone(), Duration::from_secs(2)).await?;
+        while let Some(reply) = net::next_reply(&replies).await {
+            match reply {
                 Ok(Message::Registration(Registration::Accepted { patient, history })) => {
                     if patient != claimed {
                         return Err(AgentError::WrongPatient {

@@ -359,6 +359,39 @@ impl Drops {
 
 /// Decodes a sample's payload, refusing anything over the codec's limit
 /// before copying it.
+/// The replies of a query from [`ask_all`].
+pub type Replies = zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>;
+
+/// Queries `key` with `payload`: every queryable, every reply, so that a
+/// bogus answerer on the key can neither hide the real one nor shadow its
+/// reply; replies come until `timeout` ([`next_reply`] reads them).
+pub async fn ask_all(
+    session: &Session,
+    key: &str,
+    payload: Vec<u8>,
+    timeout: std::time::Duration,
+) -> anyhow::Result<Replies> {
+    session
+        .get(key)
+        .payload(payload)
+        .target(zenoh::query::QueryTarget::All)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("querying {key}: {e}"))
+}
+
+/// The next reply of [`ask_all`]'s query, decoded (error replies skipped);
+/// `None` once the query is over.
+pub async fn next_reply(replies: &Replies) -> Option<Result<Message, DecodeError>> {
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            return Some(decode_sample(sample));
+        }
+    }
+    None
+}
+
 pub fn decode_sample(sample: &Sample) -> Result<Message, DecodeError> {
     decode_payload(sample.payload())
 }
