@@ -134,6 +134,7 @@ fn main() -> ExitCode {
         wait_collector: cli.wait_collector,
         log: cli.log,
         grace: Duration::from_millis(cli.grace_ms),
+        through_router: cli.zenoh.mode.unwrap_or(default_mode) == Mode::Client,
     };
     if let Err(e) = service::check_log(&config) {
         return input(e.to_string());

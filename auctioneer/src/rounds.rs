@@ -330,6 +330,32 @@ impl StepMachine {
         !self.done && self.book.is_complete()
     }
 
+    /// The open round's announcement, as it was published when the round
+    /// opened: for a patient that comes back while the round waits for it
+    /// (its first copy went out while its link was down). `None` once the
+    /// step is allocated.
+    pub fn announcement(&self) -> Option<Announce> {
+        if self.done {
+            return None;
+        }
+        Some(Announce {
+            step: self.step,
+            round: self.round,
+            ask: self.ask,
+            free: self.free.clone(),
+            granted: if self.round == 0 {
+                Vec::new()
+            } else {
+                self.auction.grants().to_vec()
+            },
+        })
+    }
+
+    /// Whether the open round waits for `patient`'s answer.
+    pub fn waits_for(&self, patient: PatientId) -> bool {
+        !self.done && self.book.waiting().contains(&patient)
+    }
+
     /// The patients the open round still waits for.
     pub fn waiting(&self) -> Vec<PatientId> {
         if self.done {

@@ -2344,24 +2344,76 @@ fn records(log: &Path, event: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
-/// An agent killed with SIGKILL mid-run and started again from its card:
-/// it registers again (its old token is gone), catches up from the log, and
-/// takes part again; the steps it missed are resignations, as the log says.
+/// What a fault test's launch left: its output, its log and deployment.
+struct Faulted {
+    out: Output,
+    log: PathBuf,
+    dep: Deployed,
+    _dir: tempfile::TempDir,
+}
+
+/// The launch printed exactly what `scenario simulate` prints for the same
+/// trial: the fault changed no patient's outcome, rewards included.
+fn assert_launch_is_simulate(out: &Output, patients: u32, mechanism: &str, extra: &[&str]) {
+    let expected = simulate_with(patients, mechanism, 0, 0, extra);
+    assert_eq!(
+        text(&out.stdout),
+        expected,
+        "launch against simulate: {}",
+        text(&out.stderr)
+    );
+}
+
+/// An agent killed (SIGKILL) within a round deadline of being started
+/// again from its card: the step under way waits for it, the restarted
+/// agent registers, catches up from the log and hears the open round
+/// again, and the run is exactly `simulate`'s. The log still says that
+/// its token went and came back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_killed_and_restarted_within_a_round_deadline_changes_nothing() {
+    let f = agent_killed_and_restarted("restart-blip", "paper", 300, "10000").await;
+    assert_launch_is_simulate(&f.out, 6, "regret-iterative", &["--beliefs", "paper"]);
+    assert_launch_is_replay(&f.out, &f.log, &f.dep);
+    assert!(records(&f.log, "absent").iter().any(|r| r["patient"] == 2));
+    assert!(records(&f.log, "back").iter().any(|r| r["patient"] == 2));
+    let j = journal(&f.log);
+    assert!(
+        j.steps
+            .iter()
+            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
+        "nobody was withdrawn or silent"
+    );
+}
+
+/// An agent killed with SIGKILL mid-run and started again from its card
+/// after more than a round deadline: it is withdrawn from the step under
+/// way, absent until it is back, registers again (its old token is gone),
+/// catches up from the log, and takes part again; the steps it missed are
+/// resignations, as the log says.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_agent_killed_and_restarted_rejoins_the_run() {
-    agent_killed_and_restarted("rejoin", "paper").await;
+    let f = agent_killed_and_restarted("rejoin", "paper", 2500, "1000").await;
+    assert_absent_then_back(&f);
 }
 
-/// The same with learned beliefs (issue 13): the restarted agent takes the
-/// market totals of the steps it missed from the registration's history,
-/// and its bids after its return are the ones `scenario replay` recomputes
-/// from the log (which checks every step's market statistics too).
+/// The same with learned beliefs: the restarted agent takes the market
+/// totals of the steps it missed from the registration's history, and its
+/// bids after its return are the ones `scenario replay` recomputes from
+/// the log (which checks every step's market statistics too).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_learning_agent_killed_and_restarted_rejoins_with_the_markets_totals() {
-    agent_killed_and_restarted("rejoin-learned", "learned").await;
+    let f = agent_killed_and_restarted("rejoin-learned", "learned", 2500, "1000").await;
+    assert_absent_then_back(&f);
 }
 
-async fn agent_killed_and_restarted(tag: &str, beliefs: &str) {
+/// Kills agent 2 of a 6-patient launch through a router once step 3 is
+/// logged, and starts it again `away_ms` later.
+async fn agent_killed_and_restarted(
+    tag: &str,
+    beliefs: &str,
+    away_ms: u64,
+    round_timeout_ms: &str,
+) -> Faulted {
     let dep = deploy_with(tag, 6, "regret-iterative", 0, 0, &["--beliefs", beliefs]);
     let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
@@ -2384,6 +2436,8 @@ async fn agent_killed_and_restarted(tag: &str, beliefs: &str) {
             &log_arg,
             "--pace-ms",
             "100",
+            "--round-timeout-ms",
+            round_timeout_ms,
             "--grace-ms",
             "60000",
         ],
@@ -2393,7 +2447,7 @@ async fn agent_killed_and_restarted(tag: &str, beliefs: &str) {
     })
     .await;
     signal(agent_pid(&dep.run, 2).expect("agent 2 runs"), "KILL");
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    tokio::time::sleep(Duration::from_millis(away_ms)).await;
     let restarted = agent(&dep, 2, &router.endpoint);
     let restarted = wait(restarted).await;
     assert!(restarted.status.success(), "{}", text(&restarted.stderr));
@@ -2402,21 +2456,40 @@ async fn agent_killed_and_restarted(tag: &str, beliefs: &str) {
     // The launch's own agent 2 was killed: it says so, and exits 1.
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("agent 2 failed"), "{err}");
-    assert_launch_is_replay(&out, &log, &dep);
     let j = journal(&log);
     let finish = j.finish.as_ref().expect("finished");
     assert!(finish.complete && finish.departed.is_empty(), "{finish:?}");
     assert_eq!(j.logged(), finish.steps);
-    let away = records(&log, "absent");
-    let back = records(&log, "back");
+    Faulted {
+        out,
+        log,
+        dep,
+        _dir: dir,
+    }
+}
+
+/// Patient 2 was away for steps, as resignations, and took part again:
+/// the launch is its log's replay.
+fn assert_absent_then_back(f: &Faulted) {
+    assert_launch_is_replay(&f.out, &f.log, &f.dep);
+    let j = journal(&f.log);
+    let away = records(&f.log, "absent");
+    let back = records(&f.log, "back");
     assert!(away.iter().any(|r| r["patient"] == 2), "{away:?}");
     assert!(back.iter().any(|r| r["patient"] == 2), "{back:?}");
-    // Absent steps are resignations: patient 2 is in no step's `active`
-    // between its absence and its return, and in the steps after it.
+    // Withdrawn from the step under way once its allowance ended.
     let (gone, returned) = (
         away[0]["step"].as_u64().expect("step") as u32,
         back[0]["step"].as_u64().expect("step") as u32,
     );
+    assert!(
+        j.steps
+            .iter()
+            .any(|s| s.step == gone && s.withdrawn.iter().any(|w| w[0] == 2)),
+        "patient 2 withdrawn from step {gone}"
+    );
+    // Absent steps are resignations: patient 2 is in no step's `active`
+    // between its absence and its return, and in the steps after it.
     assert!(gone < returned, "away at {gone}, back at {returned}");
     for s in &j.steps {
         if s.step > gone && s.step < returned {
@@ -2530,20 +2603,19 @@ async fn the_auctioneer_killed_and_restarted_resumes_the_run() {
     let j = journal(&log);
     assert_eq!(j.resumes, 1);
     assert!(j.finish.as_ref().is_some_and(|f| f.complete));
-    // Nobody missed a step: the run is the one `simulate` makes, except
-    // for the steps during which the auctioneer was down, which nobody
-    // made (a step is decided once, by whoever holds the log).
-    let expected: serde_json::Value =
-        serde_json::from_str(&simulate(6, "regret-iterative", 0, 0)).expect("json");
-    assert_eq!(doc["allocations"], expected["allocations"]);
-    assert_eq!(doc["rewards"], expected["rewards"]);
+    // Down for less than a round deadline: nobody missed a step, and the
+    // run is exactly the one `simulate` makes (a step is decided once, by
+    // whoever holds the log).
+    assert_eq!(doc, replay(&log, &dep));
+    assert_launch_is_simulate(&out, 6, "regret-iterative", &[]);
 }
 
-/// A router that restarts within the grace period costs no patient: every
-/// token goes away and comes back, nobody is out, and the run completes
-/// (the steps during the outage are resignations, as the log says). One
-/// that stays down past the grace period ends the run, and everybody says
-/// why with a non-zero exit.
+/// A router killed and started again within a round deadline costs no
+/// patient anything: every token goes away and comes back, the
+/// auctioneer's own deadlines stand still while it has no router, the
+/// round under way waits and is heard again, and the run is exactly
+/// `simulate`'s. One that stays down past the grace period ends the run,
+/// and everybody says why with a non-zero exit.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_router_restart_within_the_grace_period_loses_no_patient() {
     for (down, grace, completes) in [(1000u64, 20_000u64, true), (5000, 1500, false)] {
@@ -2611,7 +2683,17 @@ async fn a_router_restart_within_the_grace_period_loses_no_patient() {
             assert!(err.contains("cut short"), "{err}");
         }
         if completes {
+            // Shorter than a round deadline: every round waited for the
+            // patients, who heard it again once back, and the run is
+            // exactly `simulate`'s.
             assert_launch_is_replay(&out, &log, &dep);
+            assert_launch_is_simulate(&out, 5, "regret-iterative", &[]);
+            assert!(
+                j.steps
+                    .iter()
+                    .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
+                "nobody was withdrawn or silent"
+            );
         } else {
             // Reports published while the router was down reached nobody,
             // and nobody was left to publish them again: the launch's
@@ -2622,6 +2704,56 @@ async fn a_router_restart_within_the_grace_period_loses_no_patient() {
         }
         drop(router);
     }
+}
+
+/// An agent frozen (SIGSTOP) for less than a round deadline, then thawed
+/// (SIGCONT): its token stays, the round waits for it, it answers once
+/// thawed, and the run is exactly `simulate`'s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_frozen_within_a_round_deadline_changes_nothing() {
+    let dep = deploy("freeze-blip", 5, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let session = client(&router.endpoint, &dep, "observer").await;
+    let launched = launch(
+        5,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--connect",
+            &router.endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "100",
+        ],
+    );
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 2
+    })
+    .await;
+    let pid = agent_pid(&dep.run, 1).expect("agent 1 runs");
+    signal(pid, "STOP");
+    tokio::time::sleep(Duration::from_millis(3000)).await;
+    signal(pid, "CONT");
+    let out = wait(launched).await;
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_launch_is_replay(&out, &log, &dep);
+    assert_launch_is_simulate(&out, 5, "regret-iterative", &[]);
+    let j = journal(&log);
+    assert!(
+        j.steps
+            .iter()
+            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
+        "nobody was withdrawn or silent"
+    );
+    // Never long enough for its token to go.
+    assert!(records(&log, "absent").is_empty());
 }
 
 /// An agent frozen (SIGSTOP) for longer than zenoh's link lease (10 s): the

@@ -28,6 +28,7 @@
 
 mod log;
 mod open_step;
+mod outage;
 mod registration;
 mod status;
 mod steps;
@@ -40,6 +41,7 @@ use crate::Mechanism;
 use log::Log;
 use net::{decode_sample, publisher, put, Drops};
 use open_step::{Ledger, OpenStep};
+use outage::Outage;
 use protocol::keys::{Family, Keys};
 use protocol::ward::Ward;
 use protocol::wire::{Finish, Message, Report, Status};
@@ -79,6 +81,9 @@ pub struct AuctioneerConfig {
     /// How long a patient (and, on a resume, every patient) may be away
     /// before it is out for good.
     pub grace: Duration,
+    /// Whether this process reaches the patients through a router (a
+    /// client): while it has none, no deadline runs against them.
+    pub through_router: bool,
 }
 
 /// How the run went.
@@ -141,6 +146,9 @@ pub(super) enum Inbound {
     /// After the finish: the patient's agent heard it and is leaving.
     Farewell(PatientId),
     CollectorJoined,
+    /// This process lost its router (it is a client), or has it again.
+    RouterLost,
+    RouterBack,
 }
 
 /// Where each patient stands.
@@ -232,6 +240,12 @@ pub(super) struct RunState<'a> {
     /// Who is due and who is busy in a step, and the free copies, from
     /// the ward and the grants so far.
     occupancy: Occupancy,
+    /// This process's own link to its router: while it is down, the
+    /// patients' clock stands still.
+    outage: Outage,
+    /// How far the patients' deadlines have moved on for outages so far:
+    /// a wait that began when it was `c` ends `offline - c` later.
+    offline: Duration,
 }
 
 /// The start record of `config`'s run.
@@ -354,6 +368,7 @@ pub async fn run(
         log,
         ledger: ledger.clone(),
         participation: Default::default(),
+        away: BTreeSet::new(),
     }));
     let (d, k, g) = (drops.clone(), keys.clone(), open.clone());
     let _bids = session
@@ -428,6 +443,9 @@ pub async fn run(
         .await
         .map_err(|e| anyhow::anyhow!("watching {}: {e}", keys.collector_token()))?;
 
+    if config.through_router {
+        tokio::spawn(watch_router(session.clone(), tx.clone()));
+    }
     let _status = status::declare(session, &keys, &status, &drops, &round).await?;
     let _register = registration::declare(session, &keys, &registry, &ledger, &drops, &tx).await?;
     drop(tx);
@@ -454,6 +472,8 @@ pub async fn run(
         early_reports: Vec::new(),
         round,
         occupancy: Occupancy::new(&config.ward),
+        outage: Outage::new(config.grace),
+        offline: Duration::ZERO,
     };
     match &journal {
         None => auction.join().await?,
@@ -472,6 +492,32 @@ pub async fn run(
         auction.linger(&announce_pub, &finish).await;
     }
     Ok(summary)
+}
+
+/// Tells the main task when this client's session loses its router and
+/// when it has one again, until the main task is gone. zenoh reconnects by
+/// itself; a link lost shows at once when its peer closes it (a killed
+/// router), and at the lease's end when it goes silent.
+async fn watch_router(session: Session, tx: mpsc::UnboundedSender<Inbound>) {
+    let mut linked = true;
+    loop {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        if tx.is_closed() {
+            return;
+        }
+        let now = session.info().routers_zid().await.next().is_some();
+        if now != linked {
+            linked = now;
+            let event = if now {
+                Inbound::RouterBack
+            } else {
+                Inbound::RouterLost
+            };
+            if tx.send(event).is_err() {
+                return;
+            }
+        }
+    }
 }
 
 impl RunState<'_> {

@@ -116,6 +116,11 @@ pub(super) struct OpenStep {
     pub(super) log: Log,
     pub(super) ledger: Arc<Mutex<Ledger>>,
     pub(super) participation: Participation,
+    /// Patients of the step under way whose token went and who may still
+    /// come back in time (their allowance, kept by the main task): the
+    /// step is not allocated while one of them is away, so that a blip
+    /// costs nobody the step.
+    pub(super) away: BTreeSet<PatientId>,
 }
 
 /// A step whose allocation has been logged and published.
@@ -125,36 +130,76 @@ pub(super) struct StepOutcome {
 }
 
 impl OpenStep {
-    /// `patient` is withdrawn from the step under way (its token went
-    /// away); returns the round, and completes the round if it waited only
-    /// for it.
+    /// `patient` is withdrawn from the step under way (its token went and
+    /// it did not come back in time); returns the round, and resolves the
+    /// round if it waited only for it.
     pub(super) fn withdraw(&mut self, patient: PatientId) -> Result<u32, AuctioneerError> {
         let round = self.machine.round();
+        self.away.remove(&patient);
         if self.machine.is_open() {
             let answered = self.machine.has_answered(patient);
             self.machine.depart(patient);
             self.participation
                 .withdrawn
                 .push([patient, round, u32::from(answered)]);
-            if self.machine.is_complete() {
-                self.advance()?;
-            }
+            self.advance_if_complete()?;
         }
         Ok(round)
     }
 
+    /// `patient`'s token went: if it takes part in the step under way,
+    /// the step waits for it (the main task withdraws it when its
+    /// allowance ends).
+    pub(super) fn went(&mut self, patient: PatientId) {
+        let withdrawn = self.participation.withdrawn.iter().any(|w| w[0] == patient);
+        if self.machine.is_open()
+            && !withdrawn
+            && self.participation.active.binary_search(&patient).is_ok()
+        {
+            self.away.insert(patient);
+        }
+    }
+
+    /// `patient` is back (registered again, its token there): if the step
+    /// under way waited for it, it hears the open round again (the first
+    /// copy may have gone out while its link was down), and the round
+    /// resolves if it waited only for its return.
+    pub(super) fn came_back(&mut self, patient: PatientId) -> Result<(), AuctioneerError> {
+        if !self.away.remove(&patient) {
+            return Ok(());
+        }
+        if self.machine.waits_for(patient) {
+            if let Some(announce) = self.machine.announcement() {
+                put_now(&self.announce_pub, &Message::Announce(announce))?;
+            }
+        }
+        self.advance_if_complete()
+    }
+
+    /// Resolves the open round once nothing is left to wait for: every
+    /// answer in, and nobody of the step away.
+    pub(super) fn advance_if_complete(&mut self) -> Result<(), AuctioneerError> {
+        if self.machine.is_complete() && self.away.is_empty() {
+            self.advance()?;
+        }
+        Ok(())
+    }
+
     /// Opens step `t` for `active`, with `free[r]` free copies of each
-    /// resource: returns its first announcement.
+    /// resource, of whom `away` are away but may come back in time:
+    /// returns its first announcement.
     pub(super) fn open(
         &mut self,
         t: u32,
         active: BTreeSet<PatientId>,
+        away: BTreeSet<PatientId>,
         free: &[u32],
     ) -> protocol::wire::Announce {
         self.participation = Participation {
             active: active.iter().copied().collect(),
             ..Participation::default()
         };
+        self.away = away;
         let announce = self.machine.start_with(t, active, free);
         let now = Instant::now();
         self.started = now;
@@ -187,10 +232,8 @@ impl OpenStep {
                     self.first_answer.get_or_insert(now);
                     self.last_answer = Some(now);
                 }
-                if self.machine.is_complete() {
-                    if let Err(e) = self.advance() {
-                        let _ = self.tx.send(Inbound::Failed(e));
-                    }
+                if let Err(e) = self.advance_if_complete() {
+                    let _ = self.tx.send(Inbound::Failed(e));
                 }
             }
             Ok(Offer::Duplicate) => drops.ignore(key, "a duplicate answer"),

@@ -12,7 +12,17 @@ use net::put;
 use protocol::wire::{Message, Report};
 use protocol::PatientId;
 use std::collections::BTreeSet;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// What [`RunState::next`] woke for.
+enum Wake {
+    Event(Inbound),
+    Deadline,
+    /// This process's outage moved the deadlines on.
+    Moved,
+    /// Every subscriber is gone.
+    Closed,
+}
 
 impl RunState<'_> {
     /// Applies a token's coming or going; answers and reports go to the
@@ -48,14 +58,19 @@ impl RunState<'_> {
                     self.roster.present[pi] = false;
                     lock(&self.registry).set_present(p, false);
                     if self.roster.is_in(pi) {
-                        self.roster.absent_since[pi] = Some(Instant::now());
-                        // Withdrawn from the step under way: the open round
-                        // stops waiting for it, and the step grants it
+                        self.roster.absent_since[pi] = Some(self.clock());
+                        // The step under way waits for it, for at most a
+                        // round deadline (its allowance): a blip costs it
                         // nothing.
-                        let round = lock(&self.open).withdraw(p)?;
+                        let round = {
+                            let mut open = lock(&self.open);
+                            open.went(p);
+                            open.machine.round()
+                        };
                         tracing::warn!(
-                            "patient {p} went away at step {} round {round}: absent for at most {:?}",
+                            "patient {p} went away at step {} round {round}: waited for for at most {:?}, then absent for at most {:?}",
                             self.step,
+                            self.config.round_timeout,
                             self.config.grace
                         );
                         self.record(Record::Absent {
@@ -67,8 +82,12 @@ impl RunState<'_> {
                 }
             }
             Inbound::CollectorJoined => self.roster.collector = true,
-            Inbound::Report(..) | Inbound::StepDone | Inbound::Failed(_) | Inbound::Farewell(_) => {
-            }
+            Inbound::Report(..)
+            | Inbound::StepDone
+            | Inbound::Failed(_)
+            | Inbound::Farewell(_)
+            | Inbound::RouterLost
+            | Inbound::RouterBack => {}
         }
         self.publish_status();
         Ok(())
@@ -90,14 +109,104 @@ impl RunState<'_> {
                 step: self.step,
             })?;
         }
-        Ok(())
+        // Back in time for the step under way: it hears the open round
+        // again.
+        lock(&self.open).came_back(p)
+    }
+
+    /// The patients' clock: it stands still while this process has no
+    /// router.
+    fn clock(&self) -> Instant {
+        self.outage.clock(Instant::now())
+    }
+
+    /// Whether `p`, away, may still come back in time for a step: its
+    /// token went less than a round deadline ago.
+    fn within_allowance(&self, p: usize) -> bool {
+        self.roster.absent_since[p].is_some_and(|since| {
+            self.clock().saturating_duration_since(since) < self.config.round_timeout
+        })
+    }
+
+    /// The deadlines move on by `d` (an outage of this process's own).
+    fn shift(&mut self, d: Duration) {
+        if d.is_zero() {
+            return;
+        }
+        self.offline += d;
+        for since in self.roster.absent_since.iter_mut().flatten() {
+            *since += d;
+        }
+        lock(&self.open).round_opened += d;
+    }
+
+    /// When a wait of `timeout` that began at `start`, when
+    /// [`offline`](Self::offline) was `offline`, ends.
+    fn deadline(
+        &self,
+        start: Instant,
+        offline: Duration,
+        timeout: Duration,
+    ) -> tokio::time::Instant {
+        tokio::time::Instant::from_std(start + timeout + self.offline.saturating_sub(offline))
+    }
+
+    /// The next inbound message, or `deadline`. This process's own
+    /// outages are taken here: while the patients' clock stands still the
+    /// deadline does not run, and [`Wake::Moved`] says the deadlines moved
+    /// on (compute them again).
+    async fn next(&mut self, deadline: Option<tokio::time::Instant>) -> Wake {
+        loop {
+            let until = if self.outage.holds() {
+                self.outage.wake().map(tokio::time::Instant::from_std)
+            } else {
+                deadline
+            };
+            let got = match until {
+                Some(until) => tokio::time::timeout_at(until, self.rx.recv()).await,
+                None => Ok(self.rx.recv().await),
+            };
+            match got {
+                Ok(Some(Inbound::RouterLost)) => {
+                    tracing::warn!(
+                        "step {}: this process lost its router: no deadline runs against the patients until it is back (for at most {:?})",
+                        self.step,
+                        self.config.grace
+                    );
+                    self.outage.lost(Instant::now());
+                }
+                Ok(Some(Inbound::RouterBack)) => {
+                    let d = self.outage.back(Instant::now());
+                    tracing::info!(
+                        "step {}: the router is back after {d:?}: the patients' deadlines move on by as much",
+                        self.step
+                    );
+                    self.shift(d);
+                    return Wake::Moved;
+                }
+                Ok(Some(inbound)) => return Wake::Event(inbound),
+                Ok(None) => return Wake::Closed,
+                Err(_) if self.outage.holds() => {
+                    let d = self.outage.tick(Instant::now());
+                    tracing::warn!(
+                        "step {}: no router for longer than the grace period ({:?}): the patients' deadlines run again",
+                        self.step,
+                        self.config.grace
+                    );
+                    self.shift(d);
+                    return Wake::Moved;
+                }
+                Err(_) => return Wake::Deadline,
+            }
+        }
     }
 
     /// Patients away for longer than the grace period are out for good.
     fn expire(&mut self) -> Result<(), AuctioneerError> {
+        let now = self.clock();
         for p in 0..self.n {
             let expired = self.roster.absent_since[p]
-                .is_some_and(|since| since.elapsed() >= self.config.grace);
+                .is_some_and(|since| now.saturating_duration_since(since) >= self.config.grace);
             // A token already back (its registration on the way) is not
             // a patient gone.
             if expired && self.roster.is_in(p) && !self.roster.token[p] {
@@ -109,6 +218,12 @@ impl RunState<'_> {
 
     fn depart(&mut self, p: PatientId) -> Result<(), AuctioneerError> {
         let pi = p as usize;
+        {
+            let mut open = lock(&self.open);
+            if open.away.contains(&p) {
+                open.withdraw(p)?;
+            }
+        }
         self.roster.absent_since[pi] = None;
         self.roster.departed[pi] = Some(self.step);
         lock(&self.registry).depart(p, self.step);
@@ -162,7 +277,7 @@ impl RunState<'_> {
     /// Mid-run (`mid_run`), a patient that has not joined by the timeout is
     /// out for good; at the first join, the run fails naming the missing.
     async fn join_by(&mut self, t: u32, mid_run: bool) -> Result<(), AuctioneerError> {
-        let deadline = tokio::time::Instant::now() + self.config.join_timeout;
+        let (start, offline) = (Instant::now(), self.offline);
         loop {
             let all = self.unjoined_by(t).is_empty();
             // The collector is waited for at the first join only (a resumed
@@ -170,8 +285,10 @@ impl RunState<'_> {
             if all && (mid_run || self.roster.collector || !self.config.wait_collector) {
                 break;
             }
-            match tokio::time::timeout_at(deadline, self.rx.recv()).await {
-                Err(_) if mid_run => {
+            let deadline = self.deadline(start, offline, self.config.join_timeout);
+            match self.next(Some(deadline)).await {
+                Wake::Moved => {}
+                Wake::Deadline if mid_run => {
                     // A later patient that does not come is out for good
                     // (as a patient away past the grace period), and the
                     // others' run goes on.
@@ -184,7 +301,7 @@ impl RunState<'_> {
                     }
                     break;
                 }
-                Err(_) | Ok(None) => {
+                Wake::Deadline | Wake::Closed => {
                     let patients = self.unjoined_by(t);
                     let collector = if self.config.wait_collector && !self.roster.collector {
                         ", and the statistics collector had not joined"
@@ -199,7 +316,7 @@ impl RunState<'_> {
                         collector,
                     });
                 }
-                Ok(Some(inbound)) => match inbound {
+                Wake::Event(inbound) => match inbound {
                     Inbound::Report(p, report) if t > 0 => self.late_report(p, report)?,
                     Inbound::Report(p, _) => self
                         .drops
@@ -216,7 +333,7 @@ impl RunState<'_> {
     /// patient still in the run to register again; those that do not are
     /// out for good.
     pub(super) async fn rejoin(&mut self) -> Result<(), AuctioneerError> {
-        let deadline = tokio::time::Instant::now() + self.config.grace;
+        let (start, offline) = (Instant::now(), self.offline);
         loop {
             // Patients that arrive at this step or later join at their
             // arrival step (`join_by`, with the join timeout); those whose
@@ -233,15 +350,17 @@ impl RunState<'_> {
             if waiting.is_empty() && (self.roster.collector || !self.config.wait_collector) {
                 break;
             }
-            match tokio::time::timeout_at(deadline, self.rx.recv()).await {
-                Err(_) | Ok(None) => {
+            let deadline = self.deadline(start, offline, self.config.grace);
+            match self.next(Some(deadline)).await {
+                Wake::Moved => {}
+                Wake::Deadline | Wake::Closed => {
                     for p in waiting {
                         self.depart(p as PatientId)?;
                     }
                     break;
                 }
-                Ok(Some(Inbound::Report(p, report))) => self.late_report(p, report)?,
-                Ok(Some(other)) => self.note(&other)?,
+                Wake::Event(Inbound::Report(p, report)) => self.late_report(p, report)?,
+                Wake::Event(other) => self.note(&other)?,
             }
         }
         tracing::info!(
@@ -269,6 +388,20 @@ impl RunState<'_> {
         active
     }
 
+    /// The patients away at step `t` who may still come back in time for
+    /// it (their allowance runs) and would take part.
+    fn away_in_time(&self, t: u32) -> BTreeSet<PatientId> {
+        (0..self.n)
+            .filter(|&p| {
+                self.roster.is_in(p)
+                    && !self.roster.present[p]
+                    && self.within_allowance(p)
+                    && self.takes_part(p as PatientId, t)
+            })
+            .map(|p| p as PatientId)
+            .collect()
+    }
+
     /// Before a step: patients away past the grace period go; patients
     /// arriving by this step join; while nobody due can take part but some
     /// are only away (a router restarting, this process's own link down),
@@ -280,7 +413,7 @@ impl RunState<'_> {
         loop {
             self.expire()?;
             self.join_by(t, true).await?;
-            if !self.stepping(t).is_empty() {
+            if !self.stepping(t).is_empty() || !self.away_in_time(t).is_empty() {
                 return Ok(true);
             }
             let absent: Vec<PatientId> = self
@@ -310,81 +443,76 @@ impl RunState<'_> {
                 );
             }
             let deadline = tokio::time::Instant::from_std(earliest + self.config.grace);
-            match tokio::time::timeout_at(deadline, self.rx.recv()).await {
-                Err(_) => {}
-                Ok(None) => {
+            match self.next(Some(deadline)).await {
+                Wake::Moved | Wake::Deadline => {}
+                Wake::Closed => {
                     return Err(AuctioneerError::Zenoh(anyhow::anyhow!(
                         "the subscribers closed at step {}",
                         self.step
                     )))
                 }
-                Ok(Some(Inbound::Report(p, report))) => self.late_report(p, report)?,
-                Ok(Some(Inbound::Failed(e))) => return Err(e),
-                Ok(Some(other)) => self.note(&other)?,
+                Wake::Event(Inbound::Report(p, report)) => self.late_report(p, report)?,
+                Wake::Event(Inbound::Failed(e)) => return Err(e),
+                Wake::Event(other) => self.note(&other)?,
             }
         }
     }
 
-    /// Runs step `t`'s rounds for the active patients until its allocation
-    /// is published: announces the first round, then waits while the bid
-    /// callback drives the rounds. At a round's deadline the patients it
-    /// still waits for are taken as resigned for the round (`silent`), and
-    /// the main task drives the round on.
+    /// Runs step `t`'s rounds until its allocation is published: announces
+    /// the first round, then waits while the bid callback drives the
+    /// rounds. The step takes the active patients and those away who may
+    /// still come back in time; it is not allocated while one of them is
+    /// away. A patient away for a round deadline (by the patients' clock)
+    /// is withdrawn from the step; at a round's deadline the patients
+    /// there that it still waits for are taken as resigned for the round
+    /// (`silent`), and the main task drives the round on.
     async fn run_step(&mut self, t: u32) -> Result<StepOutcome, AuctioneerError> {
         let mut active = self.roster.active();
         active.retain(|&p| self.takes_part(p, t));
+        let away = self.away_in_time(t);
+        active.extend(away.iter().copied());
         let roster = &self.roster;
         let free = self.occupancy.free(t, |p| {
             roster.departed[p as usize].is_none() && !roster.discharged[p as usize]
         });
-        let announce = lock(&self.open).open(t, active, &free);
+        let announce = lock(&self.open).open(t, active, away, &free);
         self.publish_status();
         let announce_pub = lock(&self.open).announce_pub.clone();
         put(&announce_pub, &Message::Announce(announce)).await?;
-        {
-            // Nobody to wait for (every patient due is busy, or nobody is
-            // due): the step is decided at once.
-            let mut open = lock(&self.open);
-            if open.machine.is_complete() {
-                open.advance()?;
-            }
-        }
+        // Nobody to wait for (every patient due is busy, or nobody is
+        // due): the step is decided at once.
+        lock(&self.open).advance_if_complete()?;
         loop {
-            let (deadline, round) = {
+            let (round_ends, round, away) = {
                 let mut open = lock(&self.open);
                 if let Some(outcome) = open.outcome.take() {
                     return Ok(outcome);
                 }
-                let opened = tokio::time::Instant::from_std(open.round_opened);
-                (opened + self.config.round_timeout, open.machine.round())
+                (
+                    open.round_opened + self.config.round_timeout,
+                    open.machine.round(),
+                    open.away.clone(),
+                )
             };
-            let inbound = match tokio::time::timeout_at(deadline, self.rx.recv()).await {
-                Ok(Some(inbound)) => inbound,
-                Ok(None) => {
+            let allowance_ends = away
+                .iter()
+                .filter_map(|&p| self.roster.absent_since[p as usize])
+                .map(|since| since + self.config.round_timeout)
+                .min();
+            let deadline = allowance_ends.map_or(round_ends, |a| a.min(round_ends));
+            let inbound = match self
+                .next(Some(tokio::time::Instant::from_std(deadline)))
+                .await
+            {
+                Wake::Event(inbound) => inbound,
+                Wake::Moved => continue,
+                Wake::Closed => {
                     return Err(AuctioneerError::Zenoh(anyhow::anyhow!(
                         "the subscribers closed during step {t}"
                     )))
                 }
-                Err(_) => {
-                    let silent = {
-                        let mut open = lock(&self.open);
-                        // The callback may have moved on to another round.
-                        if !open.machine.is_open() || open.machine.round() != round {
-                            continue;
-                        }
-                        let silent = open.machine.waiting();
-                        for &p in &silent {
-                            open.machine.give_up(p);
-                            open.participation.silent.push([p, round]);
-                        }
-                        open.advance()?;
-                        silent
-                    };
-                    for p in silent {
-                        tracing::warn!(
-                            "patient {p} silent past the deadline of step {t} round {round}: resigned for the round"
-                        );
-                    }
+                Wake::Deadline => {
+                    self.deadline_passed(t, round, &away)?;
                     continue;
                 }
             };
@@ -409,6 +537,63 @@ impl RunState<'_> {
                 other => self.note(&other)?,
             }
         }
+    }
+
+    /// A deadline of step `t`'s round `round` passed: patients of `away`
+    /// whose allowance is over are withdrawn from the step, and if the
+    /// round's own deadline passed, the patients there that it still
+    /// waits for are resigned for the round.
+    fn deadline_passed(
+        &mut self,
+        t: u32,
+        round: u32,
+        away: &BTreeSet<PatientId>,
+    ) -> Result<(), AuctioneerError> {
+        for &p in away {
+            if self.within_allowance(p as usize) {
+                continue;
+            }
+            let withdrawn_at = {
+                let mut open = lock(&self.open);
+                // Back or withdrawn meanwhile, by the callback's round.
+                if !open.away.contains(&p) {
+                    continue;
+                }
+                open.withdraw(p)?
+            };
+            tracing::warn!(
+                "patient {p} did not come back within a round deadline ({:?}): withdrawn from step {t} at round {withdrawn_at}",
+                self.config.round_timeout
+            );
+        }
+        let silent = {
+            let mut open = lock(&self.open);
+            // The callback may have moved on to another round.
+            if !open.machine.is_open()
+                || open.machine.round() != round
+                || Instant::now() < open.round_opened + self.config.round_timeout
+            {
+                return Ok(());
+            }
+            let silent: Vec<PatientId> = open
+                .machine
+                .waiting()
+                .into_iter()
+                .filter(|p| !open.away.contains(p))
+                .collect();
+            for &p in &silent {
+                open.machine.give_up(p);
+                open.participation.silent.push([p, round]);
+            }
+            open.advance_if_complete()?;
+            silent
+        };
+        for p in silent {
+            tracing::warn!(
+                "patient {p} silent past the deadline of step {t} round {round}: resigned for the round"
+            );
+        }
+        Ok(())
     }
 
     /// A report that arrived outside its step's collection still counts
@@ -471,11 +656,13 @@ impl RunState<'_> {
         for (p, report) in std::mem::take(&mut self.early_reports) {
             self.take_report(t, &mut expected, p, report)?;
         }
-        let deadline = tokio::time::Instant::now() + self.config.report_timeout;
+        let (start, offline) = (Instant::now(), self.offline);
         while !expected.is_empty() {
-            let inbound = match tokio::time::timeout_at(deadline, self.rx.recv()).await {
-                Ok(Some(inbound)) => inbound,
-                Err(_) | Ok(None) => {
+            let deadline = self.deadline(start, offline, self.config.report_timeout);
+            let inbound = match self.next(Some(deadline)).await {
+                Wake::Event(inbound) => inbound,
+                Wake::Moved => continue,
+                Wake::Deadline | Wake::Closed => {
                     for &p in &expected {
                         tracing::warn!("no report of patient {p} for step {t}");
                         self.record(Record::NoReport {
@@ -517,7 +704,9 @@ impl RunState<'_> {
                 self.discharge(p, t)?;
             }
         } else {
-            self.drops.ignore(&key, "a duplicate report");
+            // Not waited for (it went away before the allocation) or a
+            // copy: its discharge still counts.
+            return self.late_report(p, report);
         }
         Ok(())
     }
