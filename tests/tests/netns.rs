@@ -778,9 +778,9 @@ fn delay_and_stalls_change_nothing() {
 
 /// The `agent` and `auctioneer` a launch starts, through wrapper scripts in
 /// a directory of their own (`AUCMDP_BIN_DIR`): the auctioneer in the
-/// router's namespace (with `--report-timeout-ms 500`), the agents of
-/// `moved` in host `b`'s, the others where the launch is.
-fn wrappers(dir: &Path, r: &Host, b: &Host, moved: &[u32]) -> PathBuf {
+/// router's namespace (with `--report-timeout-ms REPORT_MS`), the agents
+/// of `moved` in host `b`'s, the others where the launch is.
+fn wrappers(dir: &Path, r: &Host, b: &Host, moved: &[u32], report_ms: u128) -> PathBuf {
     use std::os::unix::fs::PermissionsExt;
     let out = dir.join("bin");
     std::fs::create_dir_all(&out).expect("wrapper dir");
@@ -802,7 +802,7 @@ fn wrappers(dir: &Path, r: &Host, b: &Host, moved: &[u32]) -> PathBuf {
         (
             "auctioneer",
             format!(
-                "#!/bin/sh\nexec ip netns exec {} {auctioneer} \"$@\" --report-timeout-ms 500\n",
+                "#!/bin/sh\nexec ip netns exec {} {auctioneer} \"$@\" --report-timeout-ms {report_ms}\n",
                 r.ns
             ),
         ),
@@ -819,6 +819,10 @@ fn wrappers(dir: &Path, r: &Host, b: &Host, moved: &[u32]) -> PathBuf {
 /// zenoh's link lease: a link silent for longer is closed.
 const LEASE: Duration = Duration::from_secs(10);
 
+/// The round and report deadlines of the partition tests that outlast
+/// them.
+const SHORT: Duration = Duration::from_millis(500);
+
 /// The router and the auctioneer on host `r`, the launch (its collector)
 /// and agents 0..3 on host `a`, agents 3..6 on host `b`, all through the
 /// root's forwarding; with `cut`, once three steps are logged, that host's
@@ -832,7 +836,8 @@ const LEASE: Duration = Duration::from_secs(10);
 /// partition, it is `simulate`'s document, byte for byte.
 /// `cut`: the host whose link goes down, for how long, once the log holds
 /// how many steps.
-fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>) {
+/// `deadline`: the round and report deadlines.
+fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>, deadline: Duration) {
     let net = Net::new(name, &["r", "a", "b"], true);
     let started = Instant::now();
     let (r, a, b) = (
@@ -844,9 +849,10 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>) {
     let _router = router(&dep, &r);
     let dir = tempfile::tempdir().expect("temp dir");
     let on_b = [3, 4, 5];
-    let bin_dir = wrappers(dir.path(), &r, &b, &on_b);
+    let bin_dir = wrappers(dir.path(), &r, &b, &on_b, deadline.as_millis());
     let log = dir.path().join("alloc.jsonl");
     let endpoint = format!("tcp/{}:{ROUTER_PORT}", r.addr);
+    let deadline_ms = deadline.as_millis().to_string();
     let launched = launch(
         &a,
         &dep,
@@ -854,7 +860,7 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>) {
         &log,
         &[
             "--round-timeout-ms",
-            "500",
+            &deadline_ms,
             "--pace-ms",
             "100",
             "--grace-ms",
@@ -906,6 +912,22 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>) {
         );
         return;
     };
+    if down < deadline {
+        // A blip: every round and report wait outlasted it, and nobody
+        // lost anything.
+        assert_eq!(text(&out.stdout), expected, "launch against simulate");
+        assert!(
+            silent.is_empty() && absent.is_empty() && no_report.is_empty(),
+            "silent {silent:?}, absent {absent:?}, no report {no_report:?}"
+        );
+        eprintln!(
+            "netns: ran {name} in {:.1} s: {role}'s link down {down:?} from step {from} to step \
+             {to} of {}; equal to simulate",
+            started.elapsed().as_secs_f64(),
+            j.logged(),
+        );
+        return;
+    }
     let cut_off: Vec<u32> = if role == "b" {
         on_b.to_vec()
     } else {
@@ -969,17 +991,32 @@ fn three_hosts(name: &str, cut: Option<(&str, Duration, usize)>) {
 #[test]
 #[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn three_hosts_give_the_simulators_answer() {
-    three_hosts("three_hosts_give_the_simulators_answer", None);
+    three_hosts("three_hosts_give_the_simulators_answer", None, SHORT);
 }
 
-/// A partition shorter than zenoh's link lease: TCP stalls and resumes, the
-/// cut-off agents are merely silent at the round deadlines.
+/// A partition shorter than a round deadline (3 s against 10 s): TCP
+/// stalls and resumes, every round and report wait outlasts it, and the
+/// run is exactly `simulate`'s.
+#[test]
+#[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
+fn a_partition_shorter_than_a_round_deadline_changes_nothing() {
+    three_hosts(
+        "a_partition_shorter_than_a_round_deadline_changes_nothing",
+        Some(("b", Duration::from_secs(3), 3)),
+        Duration::from_secs(10),
+    );
+}
+
+/// A partition shorter than zenoh's link lease but longer than a round
+/// deadline: TCP stalls and resumes, the cut-off agents are merely silent
+/// at the round deadlines.
 #[test]
 #[ignore = "needs root and network namespaces: cargo test -p tests netns -- --ignored (CI runs them)"]
 fn a_partition_costs_steps_not_the_run() {
     three_hosts(
         "a_partition_costs_steps_not_the_run",
         Some(("b", Duration::from_secs(3), 3)),
+        SHORT,
     );
 }
 
@@ -991,6 +1028,7 @@ fn a_partition_past_the_lease_costs_steps_not_the_run() {
     three_hosts(
         "a_partition_past_the_lease_costs_steps_not_the_run",
         Some(("b", Duration::from_secs(12), 3)),
+        SHORT,
     );
 }
 
@@ -1007,6 +1045,7 @@ fn a_partition_of_the_collectors_host_past_the_lease_loses_no_report() {
     three_hosts(
         "a_partition_of_the_collectors_host_past_the_lease_loses_no_report",
         Some(("a", Duration::from_secs(12), 3)),
+        SHORT,
     );
 }
 
@@ -1022,5 +1061,6 @@ fn a_partition_over_the_last_steps_past_the_lease_loses_no_report() {
     three_hosts(
         "a_partition_over_the_last_steps_past_the_lease_loses_no_report",
         Some(("b", Duration::from_secs(12), 34)),
+        SHORT,
     );
 }

@@ -6,13 +6,15 @@
 //!
 //! A round waits for an answer from every agent it expects, until the
 //! round's deadline: an agent still silent then is taken as resigned for the
-//! round. An agent whose liveliness token goes away is absent: withdrawn
-//! from the step under way and resigned for the steps until it comes back,
-//! and out for good only once it has been away for the grace period. While
-//! every patient is absent (the router restarting, this process's own link
-//! down) no step starts. With `--log`, each step's allocation is synced to
-//! the log before it is published, and a restarted auctioneer resumes from
-//! the log.
+//! round. An agent whose liveliness token goes away keeps its place in the
+//! step under way for one round deadline (the step is not allocated while
+//! it is away, and it hears the open round again when it is back); after
+//! that it is absent: withdrawn from the step and resigned for the steps
+//! until it comes back, and out for good only once it has been away for
+//! the grace period. While this process has no router (a client), no
+//! deadline runs against the patients ([`outage`]). With `--log`, each
+//! step's allocation is synced to the log before it is published, and a
+//! restarted auctioneer resumes from the log.
 //!
 //! The bookkeeping is pure and tested without zenoh: [`Registry`] and the
 //! rounds ([`StepMachine`], `RoundBook`, `validate_answer`) live in the
@@ -23,6 +25,8 @@
 //! - [`registration`]: the registration queryable;
 //! - [`open_step`]: the step under way, shared with the bid callback;
 //! - [`steps`]: the main task's loop: join, rounds, reports, linger;
+//! - [`outage`]: this process's own link to its router, and the patients'
+//!   clock that stands still while it is down;
 //! - [`log`]: the write-ahead log on disk (its records: `crate::journal`);
 //! - [`status`]: the status document and its queryable.
 
