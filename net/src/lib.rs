@@ -204,6 +204,26 @@ impl ZenohArgs {
             "transport/unicast/max_sessions",
             "100000".to_string(),
         )?;
+        // A client whose router went tries again every 250 ms at first and
+        // every second at most (zenoh's default: 1 s, doubling up to 4 s),
+        // so that it is back within a second of its router, well inside a
+        // round deadline: a router restart is then a blip (docs/network.md
+        // "Failures"). A configuration file's own `connect/retry` stays.
+        let retry_unset = config
+            .get_json("connect/retry")
+            .map(|j| j.trim() == "null")
+            .unwrap_or(true);
+        if retry_unset {
+            config
+                .insert_json5(
+                    "connect/retry",
+                    "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}",
+                )
+                .map_err(|e| FlagError {
+                    flag: "--connect".to_string(),
+                    message: format!("setting connect/retry: {e}"),
+                })?;
+        }
         let no_endpoint = config
             .get_json("connect/endpoints")
             .map(|j| j.replace(char::is_whitespace, "") == "[]")
@@ -521,5 +541,30 @@ mod tests {
         assert!(ZenohArgs::client("tcp/127.0.0.1:7447")
             .config(Mode::Client)
             .is_ok());
+    }
+
+    #[test]
+    fn a_client_tries_its_router_again_quickly_unless_its_file_says_otherwise() {
+        let retry = |args: &ZenohArgs| {
+            args.config(Mode::Client)
+                .expect("a client's configuration")
+                .get_json("connect/retry")
+                .expect("connect/retry")
+                .replace(char::is_whitespace, "")
+        };
+        let quick = retry(&ZenohArgs::client("tcp/127.0.0.1:7447"));
+        assert!(
+            quick.contains("\"period_init_ms\":250") && quick.contains("\"period_max_ms\":1000"),
+            "{quick}"
+        );
+        let dir = tempfile::tempdir().expect("temp dir");
+        let file = dir.path().join("z.json5");
+        std::fs::write(
+            &file,
+            "{mode: \"client\", connect: {endpoints: [\"tcp/127.0.0.1:7447\"], retry: {period_init_ms: 3000, period_max_ms: 9000, period_increase_factor: 3}}}",
+        )
+        .expect("write");
+        let own = retry(&ZenohArgs::default().with_config(&file));
+        assert!(own.contains("\"period_init_ms\":3000"), "{own}");
     }
 }

@@ -841,6 +841,10 @@ struct SoakArgs {
     /// Seconds one run may take before it is abandoned (a failed check).
     #[arg(long, value_name = "SECONDS", default_value_t = 900)]
     run_timeout: u64,
+    /// The auctioneer's round and report deadlines, in milliseconds. A run
+    /// whose every fault was shorter is checked against `simulate` too.
+    #[arg(long, value_name = "MS", default_value_t = scenario::soak::ROUND_TIMEOUT_MS)]
+    round_timeout_ms: u64,
     /// Print exactly one JSON document on stdout instead of a summary.
     #[arg(long)]
     json: bool,
@@ -1143,6 +1147,11 @@ fn soak(args: &SoakArgs) -> Result<()> {
             args.minutes
         )));
     }
+    if args.round_timeout_ms == 0 {
+        bail!(input(
+            "--round-timeout-ms: expected a positive number of milliseconds, found 0".to_string()
+        ));
+    }
     // Every ward (arrivals, copies, durations, partial orders, named
     // conditions) and every belief mode where it is defined: the soak starts
     // a later patient's process at its arrival, as `scenario launch` does.
@@ -1187,6 +1196,7 @@ fn soak(args: &SoakArgs) -> Result<()> {
         fault_every: (args.fault_every_ms > 0)
             .then(|| std::time::Duration::from_millis(args.fault_every_ms)),
         run_timeout: std::time::Duration::from_secs(args.run_timeout),
+        round_timeout: std::time::Duration::from_millis(args.round_timeout_ms),
         bin_dir: scenario::launch::default_bin_dir()?,
     };
     let report = soak::run(&config, &mut |r| {
@@ -1194,12 +1204,17 @@ fn soak(args: &SoakArgs) -> Result<()> {
             .map(|k| format!("{} {}", k.name(), r.faults.get(&k).unwrap_or(&0)))
             .join(", ");
         eprintln!(
-            "soak: run {} ({}, trial {}): {} steps in {:.1} s, faults: {faults}: {}",
+            "soak: run {} ({}, trial {}): {} steps in {:.1} s, faults: {faults}{}: {}",
             r.index,
             r.run,
             r.trial,
             r.steps,
             r.seconds,
+            if r.simulate_checked {
+                " (checked against simulate)"
+            } else {
+                ""
+            },
             if r.failures.is_empty() {
                 "ok".to_string()
             } else {

@@ -18,8 +18,8 @@
 //! enforces that deployment's router.json5 on a free loopback port (a new
 //! router per run: the users file changes with every deployment), with the
 //! auctioneer as its client (`--log` in the run's directory,
-//! `--wait-collector`, one-second round and report timeouts, a 20 s grace
-//! period), N agents (20 s grace period) and this process's [`Collector`].
+//! `--wait-collector`, round and report deadlines of `--round-timeout-ms`,
+//! 5 s by default, a 20 s grace period), N agents (20 s grace period) and this process's [`Collector`].
 //!
 //! Every ward runs, the paper's and those beyond it (copies, durations,
 //! partial orders, named conditions, arrivals), and on the paper's ward
@@ -51,10 +51,9 @@
 //! rejoins). A fault's recovery time runs from the kill until the log holds
 //! one more `allocation` record than it held at the kill (the log file is
 //! polled every 20 ms), or until the run finishes. Only a record in which
-//! some patient took part (an `active` patient not `withdrawn`) counts: when
-//! the router goes, the auctioneer closes the step under way at once with
-//! every patient withdrawn (their tokens went with the link), which is the
-//! fault itself, not its recovery.
+//! some patient took part (an `active` patient not `withdrawn`) counts: a
+//! step closed with every patient withdrawn (a router away for longer than
+//! a round deadline) is the fault itself, not its recovery.
 //!
 //! At the end of each run three checks, any failure naming the run, the
 //! check and the values: (1) the log parses with [`Journal::parse`] (every
@@ -63,8 +62,13 @@
 //! totals (each patient's rewards summed from its reports from its arrival
 //! on, as `launch` sums them) and the log's allocations equal
 //! [`replay::replay`]'s outcome, the rewards bit for bit; (3) every process
-//! exited 0 (a killed process's restarted copy in its place). A failed
-//! run's directory is kept for inspection.
+//! exited 0 (a killed process's restarted copy in its place); (4) for a run
+//! whose every fault's downtime was shorter than the round deadline (with
+//! the default 5 s deadline, every run: the downtimes are at most 1 s), the
+//! collector's totals and the log's allocations equal the simulator's
+//! outcome of the same trial, bit for bit: a blip changes no patient's
+//! outcome (docs/network.md "Failures"). The report says how many runs
+//! check (4) covered. A failed run's directory is kept for inspection.
 //!
 //! Memory: every process's resident set (`VmRSS`) is sampled about every
 //! 500 ms, and each process life (from its start to its exit or kill)
@@ -78,7 +82,10 @@
 use crate::collect::Collector;
 use crate::deploy::{self, TrustOptions};
 use crate::launch::{binary, free_port, rss_kib};
+use crate::method::Method;
+use crate::population::Population;
 use crate::replay;
+use crate::simulate::{Simulator, TrialOutcome};
 use crate::trial::{FlagError, Sizes, Trial};
 use crate::trust::Role;
 use crate::Scenario;
@@ -99,8 +106,11 @@ use std::time::{Duration, Instant};
 
 /// The grace period of the auctioneer and the agents.
 pub const GRACE_MS: u64 = 20_000;
-/// The auctioneer's round and report timeouts.
-pub const TIMEOUT_MS: u64 = 1_000;
+/// The auctioneer's round and report timeouts, by default: longer than
+/// every fault's downtime and its recovery, so that every run is checked
+/// against the simulator (a fault shorter than a round deadline changes no
+/// patient's outcome).
+pub const ROUND_TIMEOUT_MS: u64 = 5_000;
 /// A fault's downtime, in milliseconds: well within the grace period.
 pub const DOWNTIME_MS: std::ops::RangeInclusive<u64> = 200..=1_000;
 /// How often each process's resident set is sampled.
@@ -136,6 +146,9 @@ pub struct SoakConfig {
     pub fault_every: Option<Duration>,
     /// The longest one run may take before it is abandoned (a failure).
     pub run_timeout: Duration,
+    /// The auctioneer's round and report deadlines. A run whose faults
+    /// were all shorter is checked against the simulator too.
+    pub round_timeout: Duration,
     /// The directory holding the `scenario`, `agent` and `auctioneer`
     /// binaries.
     pub bin_dir: PathBuf,
@@ -203,6 +216,11 @@ pub struct RunSummary {
     /// Where a failed run's directory (deployment, log, every process's
     /// stderr) was kept.
     pub kept: Option<PathBuf>,
+    /// The longest downtime of the run's faults.
+    pub longest_fault_ms: Option<u64>,
+    /// Whether every fault was shorter than a round deadline, so that the
+    /// run was checked against the simulator (check 4).
+    pub simulate_checked: bool,
 }
 
 /// What a soak found.
@@ -232,9 +250,16 @@ pub struct SoakReport {
     pub memory_checked: bool,
     /// Every failed check.
     pub failures: Vec<String>,
+    /// The round deadline the runs had.
+    pub round_timeout_ms: u64,
 }
 
 impl SoakReport {
+    /// How many runs were checked against the simulator.
+    pub fn simulate_checked(&self) -> usize {
+        self.runs.iter().filter(|r| r.simulate_checked).count()
+    }
+
     pub fn recovery(&self, kind: Kind) -> Option<Recovery> {
         let times = self.recovery_ms.get(&kind)?;
         let mut sorted = times.clone();
@@ -267,6 +292,8 @@ impl SoakReport {
             "fault_every_ms": self.fault_every_ms,
             "minutes": self.minutes,
             "runs": self.runs.len(),
+            "round_timeout_ms": self.round_timeout_ms,
+            "checked_against_simulate": self.simulate_checked(),
             "steps": self.steps,
             "faults": by_kind(&|k| json!(self.faults.get(&k).copied().unwrap_or(0))),
             "late_patients": self.late_patients,
@@ -302,6 +329,8 @@ impl SoakReport {
                 "faults": by_kind(&|k| json!(r.faults.get(&k).copied().unwrap_or(0))),
                 "late_patients": r.late_patients,
                 "late_joined": r.late_joined,
+                "longest_fault_ms": r.longest_fault_ms,
+                "checked_against_simulate": r.simulate_checked,
                 "failures": r.failures,
                 "kept": r.kept.as_ref().map(|p| p.display().to_string()),
             })).collect::<Vec<_>>(),
@@ -373,6 +402,12 @@ impl SoakReport {
         if !self.memory_checked {
             line("memory: not checked (the soak is shorter than 3 minutes)".to_string());
         }
+        line(format!(
+            "checked against simulate: {} of {} runs (those whose every fault was shorter than the {} ms round deadline)",
+            self.simulate_checked(),
+            self.runs.len(),
+            self.round_timeout_ms
+        ));
         if self.failures.is_empty() {
             line("checks: every run passed".to_string());
         } else {
@@ -724,6 +759,8 @@ struct Nemesis {
     pending: Option<Fault>,
     faults: BTreeMap<Kind, u32>,
     recovery_ms: BTreeMap<Kind, Vec<u64>>,
+    /// The downtimes of the faults of the run under way.
+    run_downs: Vec<Duration>,
 }
 
 impl Nemesis {
@@ -736,6 +773,7 @@ impl Nemesis {
             pending: None,
             faults: BTreeMap::new(),
             recovery_ms: BTreeMap::new(),
+            run_downs: Vec::new(),
         };
         nemesis.next_due = Instant::now() + nemesis.interval();
         nemesis
@@ -850,6 +888,7 @@ impl Nemesis {
         );
         *self.faults.entry(kind).or_default() += 1;
         *run_faults.entry(kind).or_default() += 1;
+        self.run_downs.push(down);
         self.pending = Some(Fault {
             kind,
             member,
@@ -903,6 +942,8 @@ struct Soak<'a> {
     ledger: Ledger,
     /// No new fault from then on: the soak is over, the last run finishes.
     stop_faults: Instant,
+    /// The simulator's outcome of each trial index, for check (4).
+    simulated: BTreeMap<u32, TrialOutcome>,
 }
 
 /// Runs the soak; `progress` is told of every run as it ends.
@@ -927,6 +968,7 @@ pub fn run(
             lives: Vec::new(),
         },
         stop_faults: start + config.duration,
+        simulated: BTreeMap::new(),
     };
     let mut runs = Vec::new();
     let mut index = 0;
@@ -982,6 +1024,7 @@ pub fn run(
         memory,
         memory_checked,
         failures,
+        round_timeout_ms: config.round_timeout.as_millis() as u64,
     })
 }
 
@@ -1024,7 +1067,8 @@ impl Soak<'_> {
             v.iter().map(|a| a.as_ref().to_os_string()).collect()
         };
         let grace = GRACE_MS.to_string();
-        let timeout = TIMEOUT_MS.to_string();
+        let timeout = config.round_timeout.as_millis().to_string();
+        self.nemesis.run_downs.clear();
         let n = config.sizes.patients as usize;
         let mut members = Members(Vec::with_capacity(n + 2));
         members.0.push(Member::new(
@@ -1236,6 +1280,20 @@ impl Soak<'_> {
             );
         }
 
+        // (4) Every fault shorter than a round deadline: the run is the
+        // simulator's, grants and rewards bit for bit.
+        let longest = self.nemesis.run_downs.iter().max().copied();
+        let simulate_checked =
+            journal.is_some() && longest.is_none_or(|d| d < config.round_timeout);
+        if let (true, Some(j)) = (simulate_checked, &journal) {
+            let expected = self.simulated(&trial, trial_index)?;
+            failures.extend(check_simulate(j, &totals, expected).into_iter().map(|f| {
+                format!(
+                    "run {run_name}: check 4 (faults shorter than a round deadline: equal to simulate): {f}"
+                )
+            }));
+        }
+
         // (3) Every process exited 0; the router is stopped last.
         if let Some(life) = members.0[ROUTER].lives.last() {
             std::thread::sleep(ROUTER_SETTLE.saturating_sub(life.started.elapsed()));
@@ -1266,8 +1324,66 @@ impl Soak<'_> {
             late_joined,
             failures,
             kept,
+            longest_fault_ms: longest.map(|d| d.as_millis() as u64),
+            simulate_checked,
         })
     }
+
+    /// The simulator's outcome of the trial (draw 0, as every run of the
+    /// soak), computed once per trial index.
+    fn simulated(&mut self, trial: &Trial, index: u32) -> anyhow::Result<&TrialOutcome> {
+        if !self.simulated.contains_key(&index) {
+            let scenario = &trial.scenario;
+            let population =
+                Population::draw_in(scenario.seed, trial.point, &scenario.ward, trial.draw)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", self.config.file.display()))?;
+            let outcome = Simulator::with_uct(scenario.uct).run(
+                &population,
+                Method::Auction(self.config.mechanism),
+                index,
+                true,
+            )?;
+            self.simulated.insert(index, outcome);
+        }
+        Ok(&self.simulated[&index])
+    }
+}
+
+/// Check (4): the collector's rewards and the log's allocations against
+/// the simulator's outcome of the same trial.
+fn check_simulate(
+    journal: &Journal,
+    totals: &crate::collect::Totals,
+    expected: &TrialOutcome,
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    if expected.rewards.len() != totals.rewards.len() {
+        failures.push(format!(
+            "{} rewards collected, {} simulated",
+            totals.rewards.len(),
+            expected.rewards.len()
+        ));
+    }
+    for (p, (got, want)) in totals.rewards.iter().zip(&expected.rewards).enumerate() {
+        if got.to_bits() != want.to_bits() {
+            failures.push(format!(
+                "patient {p}: collected reward {got:?}, simulated {want:?}"
+            ));
+        }
+    }
+    let allocations = journal.allocations();
+    if allocations != expected.allocations {
+        let first = allocations
+            .iter()
+            .zip(&expected.allocations)
+            .position(|(a, b)| a != b);
+        failures.push(format!(
+            "the log's {} grants differ from the simulator's {} (first difference at grant {first:?})",
+            allocations.len(),
+            expected.allocations.len()
+        ));
+    }
+    failures
 }
 
 /// Check (2): the collector's rewards and the log's allocations against

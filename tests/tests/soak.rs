@@ -25,6 +25,9 @@ fn a_one_minute_soak_survives_every_kind_of_fault() {
         .unwrap_or_else(|e| panic!("stdout is not one JSON document ({e}): {stdout}"));
     assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
     assert!(doc["runs"].as_u64().is_some_and(|r| r >= 2), "{doc}");
+    // Every downtime (at most 1 s) is shorter than the 5 s round deadline:
+    // every run was checked against the simulator too.
+    assert_eq!(doc["checked_against_simulate"], doc["runs"], "{doc}");
     assert!(doc["steps"].as_u64().is_some_and(|s| s > 0), "{doc}");
     assert!(doc["minutes"].as_f64().is_some_and(|m| m >= 1.0), "{doc}");
     for kind in ["agent", "auctioneer", "router"] {
@@ -89,6 +92,9 @@ fn a_soak_of_a_ward_beyond_the_papers_starts_later_patients_mid_run() {
         assert!(r["steps"].as_u64().is_some_and(|s| s > 0), "{r}");
         // Every later patient registered mid-run and took part.
         assert_eq!(r["late_joined"], r["late_patients"], "{r}");
+        // Every downtime is shorter than the round deadline: the run is
+        // the simulator's too.
+        assert_eq!(r["checked_against_simulate"], true, "{r}");
     }
     assert!(
         doc["late_joined"].as_u64().is_some_and(|n| n >= 1),

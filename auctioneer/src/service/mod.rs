@@ -12,7 +12,7 @@
 //! that it is absent: withdrawn from the step and resigned for the steps
 //! until it comes back, and out for good only once it has been away for
 //! the grace period. While this process has no router (a client), no
-//! deadline runs against the patients ([`outage`]). With `--log`, each
+//! deadline runs against the patients (`outage`). With `--log`, each
 //! step's allocation is synced to the log before it is published, and a
 //! restarted auctioneer resumes from the log.
 //!
