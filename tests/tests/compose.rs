@@ -745,11 +745,11 @@ fn paced_demo(name: &str) -> Project {
 
 /// A patient's container
 /// killed (`docker kill`, SIGKILL to the whole container) and started
-/// again mid-run. The auctioneer takes the patient as absent, the new
-/// agent registers again, catches up from the registration's history and
-/// is back; the run completes, every container ends with 0, and `scenario
-/// replay` recomputes the logged run (its rounds, with the absence) from
-/// the log and the cards alone.
+/// again mid-run, within a round deadline. The step under way waits for
+/// the patient, the new agent registers again, catches up from the
+/// registration's history, hears the open round again and is back; the
+/// run completes, every container ends with 0, and the log's replay is
+/// `scenario simulate`'s, byte for byte: the fault cost nobody anything.
 #[test]
 #[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
 fn compose_a_patient_container_killed_and_started_again_rejoins() {
@@ -769,7 +769,12 @@ fn compose_a_patient_container_killed_and_started_again_rejoins() {
     project.wait_run(10);
     let journal = project.assert_finished();
     assert!(journal.departed().is_empty(), "{:?}", journal.departed());
-    project.replay();
+    assert_eq!(
+        project.replay(),
+        simulate("scenarios/demo.toml"),
+        "replay vs simulate"
+    );
+    eprintln!("compose: patient-3 killed and started again: equal to simulate");
 }
 
 /// The auctioneer's container killed and started again mid-run.
@@ -807,11 +812,12 @@ fn compose_the_auctioneer_container_killed_and_started_again_resumes() {
     );
 }
 
-/// The router's container killed and started again mid-run,
-/// within the grace period. Every link drops: the auctioneer takes the
-/// patients as absent, zenoh's clients reconnect to the restarted router
-/// by themselves, and they are back; no patient is out, the run
-/// completes, and `scenario replay` recomputes it from the log.
+/// The router's container killed and started again mid-run, 2 s
+/// later. Every link drops: every token goes, the auctioneer's deadlines
+/// stand still while it has no router, zenoh's clients reconnect to the
+/// restarted router by themselves, and the patients are back and hear the
+/// open round again; no patient is out, the run completes, and the log's
+/// replay is `scenario simulate`'s, byte for byte.
 #[test]
 #[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
 fn compose_the_router_container_killed_and_started_again_costs_no_patient() {
@@ -835,7 +841,12 @@ fn compose_the_router_container_killed_and_started_again_costs_no_patient() {
         project.events("absent", None),
         project.events("back", None)
     );
-    project.replay();
+    assert_eq!(
+        project.replay(),
+        simulate("scenarios/demo.toml"),
+        "replay vs simulate"
+    );
+    eprintln!("compose: the router killed and started again: equal to simulate");
 }
 
 /// A patient's container paused (`docker pause`, the cgroup
