@@ -126,8 +126,9 @@ pub enum Record {
         step: u32,
         round: u32,
     },
-    /// An absent patient's token came back: it takes part again from the
-    /// next step it is announced.
+    /// An absent patient's token came back: it takes part again in the
+    /// step under way if that step still waits for it (back within a round
+    /// deadline of going), else from the next step it is announced.
     Back {
         patient: PatientId,
         step: u32,

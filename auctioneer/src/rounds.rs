@@ -696,6 +696,9 @@ mod tests {
         let mut machine = StepMachine::new(Mechanism::RegretIterative, 3, 2);
         let a0 = machine.start(0, [0, 1, 2].into_iter().collect());
         assert_eq!(a0.free, vec![0, 1]);
+        // A patient back in time hears the open round as it was announced.
+        assert_eq!(machine.announcement().as_ref(), Some(&a0));
+        assert!(machine.waits_for(2));
         for p in 0..3 {
             let a = honest_answer(p, &held[p as usize], &a0);
             machine.offer(p, a).expect("a valid answer");
@@ -712,6 +715,8 @@ mod tests {
             }]
         );
         assert_eq!(machine.waiting(), vec![1]);
+        assert_eq!(machine.announcement().as_ref(), Some(&a1));
+        assert!(machine.waits_for(1) && !machine.waits_for(0));
         // An answer to round 0 now is late; one to round 1 is taken.
         let stale = honest_answer(1, &held[1], &a0);
         assert_eq!(machine.offer(1, stale), Ok(Offer::Late));
@@ -734,11 +739,14 @@ mod tests {
                 }
             ]
         );
-        // After the allocation every answer is late.
+        // After the allocation every answer is late, and no round is
+        // announced again.
         assert_eq!(
             machine.offer(1, honest_answer(1, &held[1], &a1)),
             Ok(Offer::Late)
         );
+        assert_eq!(machine.announcement(), None);
+        assert!(!machine.waits_for(1));
     }
 
     #[test]

@@ -373,6 +373,7 @@ pub async fn run(
         ledger: ledger.clone(),
         participation: Default::default(),
         away: BTreeSet::new(),
+        heard_again: Default::default(),
     }));
     let (d, k, g) = (drops.clone(), keys.clone(), open.clone());
     let _bids = session

@@ -11,7 +11,7 @@ use net::{put_now, Drops};
 use protocol::market::{MarketStep, MarketTotals};
 use protocol::wire::{Answer, History, Market, Message};
 use protocol::{Grant, PatientId};
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -121,6 +121,9 @@ pub(super) struct OpenStep {
     /// step is not allocated while one of them is away, so that a blip
     /// costs nobody the step.
     pub(super) away: BTreeSet<PatientId>,
+    /// Patients of the open round that came back and heard it again, with
+    /// when: each has a round deadline from then to answer.
+    pub(super) heard_again: BTreeMap<PatientId, Instant>,
 }
 
 /// A step whose allocation has been logged and published.
@@ -170,6 +173,7 @@ impl OpenStep {
         }
         if self.machine.waits_for(patient) {
             if let Some(announce) = self.machine.announcement() {
+                self.heard_again.insert(patient, Instant::now());
                 put_now(&self.announce_pub, &Message::Announce(announce))?;
             }
         }
@@ -200,6 +204,7 @@ impl OpenStep {
             ..Participation::default()
         };
         self.away = away;
+        self.heard_again.clear();
         let announce = self.machine.start_with(t, active, free);
         let now = Instant::now();
         self.started = now;
@@ -260,6 +265,7 @@ impl OpenStep {
         match next {
             Next::Round(announce) => {
                 self.round_opened = Instant::now();
+                self.heard_again.clear();
                 self.round.store(announce.round, Ordering::Relaxed);
                 put_now(&self.announce_pub, &Message::Announce(announce))?;
             }

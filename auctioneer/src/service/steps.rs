@@ -413,7 +413,9 @@ impl RunState<'_> {
         loop {
             self.expire()?;
             self.join_by(t, true).await?;
-            if !self.stepping(t).is_empty() || !self.away_in_time(t).is_empty() {
+            // A step starts with someone there; those away in time join
+            // it (`run_step`), so a blip delays nothing it would not.
+            if !self.stepping(t).is_empty() {
                 return Ok(true);
             }
             let absent: Vec<PatientId> = self
@@ -483,7 +485,7 @@ impl RunState<'_> {
         // due): the step is decided at once.
         lock(&self.open).advance_if_complete()?;
         loop {
-            let (round_ends, round, away) = {
+            let (round_ends, round, away, heard_again) = {
                 let mut open = lock(&self.open);
                 if let Some(outcome) = open.outcome.take() {
                     return Ok(outcome);
@@ -492,6 +494,7 @@ impl RunState<'_> {
                     open.round_opened + self.config.round_timeout,
                     open.machine.round(),
                     open.away.clone(),
+                    open.heard_again.values().max().copied(),
                 )
             };
             let allowance_ends = away
@@ -499,7 +502,16 @@ impl RunState<'_> {
                 .filter_map(|&p| self.roster.absent_since[p as usize])
                 .map(|since| since + self.config.round_timeout)
                 .min();
-            let deadline = allowance_ends.map_or(round_ends, |a| a.min(round_ends));
+            // Past the round's own deadline (and that of the patients who
+            // heard it again), only the allowances are left to wait out.
+            let answers_due = heard_again.map_or(round_ends, |at| {
+                round_ends.max(at + self.config.round_timeout)
+            });
+            let deadline = match allowance_ends {
+                Some(a) if Instant::now() >= answers_due => a,
+                Some(a) => a.min(answers_due),
+                None => answers_due,
+            };
             let inbound = match self
                 .next(Some(tokio::time::Instant::from_std(deadline)))
                 .await
@@ -575,11 +587,21 @@ impl RunState<'_> {
             {
                 return Ok(());
             }
+            // A patient that heard the round again has a round deadline
+            // from then.
+            let now = Instant::now();
+            let timeout = self.config.round_timeout;
             let silent: Vec<PatientId> = open
                 .machine
                 .waiting()
                 .into_iter()
-                .filter(|p| !open.away.contains(p))
+                .filter(|p| {
+                    !open.away.contains(p)
+                        && open
+                            .heard_again
+                            .get(p)
+                            .is_none_or(|&at| now >= at + timeout)
+                })
                 .collect();
             for &p in &silent {
                 open.machine.give_up(p);
