@@ -12,11 +12,13 @@
 //! how many of that patient's reports it holds) and leaves only once the
 //! answer says all of them.
 
+use crate::simulate::{PatientStep, TrialOutcome};
+use agent::StepOutcome;
 use net::{decode_payload, decode_sample, Drops};
 use protocol::keys::{Family, Keys};
 use protocol::ward::Ward;
 use protocol::wire::{Collected, Message, Report};
-use protocol::PatientId;
+use protocol::{Grant, PatientId};
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use zenoh::{Session, Wait};
@@ -238,5 +240,34 @@ impl Collector {
 
     pub fn dropped(&self) -> u64 {
         self.drops.dropped()
+    }
+}
+
+impl Totals {
+    /// The trial these totals and the log's `allocations` make: each
+    /// patient's rewards, every grant, and every reported step, marked
+    /// granted where the log granted that patient in that step.
+    pub fn outcome(self, allocations: Vec<(u32, Grant)>) -> TrialOutcome {
+        let trace = self
+            .reports
+            .iter()
+            .map(|r| PatientStep {
+                step: r.step,
+                patient: r.patient,
+                granted: allocations
+                    .iter()
+                    .any(|(t, g)| *t == r.step && g.patient == r.patient),
+                outcome: StepOutcome {
+                    reward: r.reward,
+                    health: r.health,
+                    discharged: r.discharged,
+                },
+            })
+            .collect();
+        TrialOutcome {
+            rewards: self.rewards,
+            allocations,
+            trace,
+        }
     }
 }

@@ -13,10 +13,9 @@
 
 use crate::collect::Collector;
 use crate::deploy::{self, ModelOverride, TrustOptions};
-use crate::simulate::{PatientStep, TrialOutcome};
+use crate::simulate::TrialOutcome;
 use crate::trial::{FlagError, Trial};
 use crate::trust::Role;
-use agent::StepOutcome;
 use auctioneer::journal::Journal;
 use auctioneer::Mechanism;
 use net::{Mode, ZenohArgs};
@@ -415,31 +414,10 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     if !parsed.finished && failures.is_empty() {
         failures.push(format!("the log {} has no finish line", log.display()));
     }
-    let trace = totals
-        .reports
-        .iter()
-        .map(|r| PatientStep {
-            step: r.step,
-            patient: r.patient,
-            granted: parsed
-                .allocations
-                .iter()
-                .any(|(t, g)| *t == r.step && g.patient == r.patient),
-            outcome: StepOutcome {
-                reward: r.reward,
-                health: r.health,
-                discharged: r.discharged,
-            },
-        })
-        .collect();
     let mut agent_rss_kib: Vec<u64> = procs.0[1..].iter().map(|p| p.rss_kib).collect();
     agent_rss_kib.resize(n, 0);
     Ok(LaunchOutcome {
-        outcome: TrialOutcome {
-            rewards: totals.rewards,
-            allocations: parsed.allocations,
-            trace,
-        },
+        outcome: totals.outcome(parsed.allocations),
         steps: parsed.steps,
         finished: parsed.finished,
         failures,

@@ -37,6 +37,8 @@
 //! - [`trust`]: the run's users and passwords, each process's zenoh
 //!   configuration, the router's access control, the TLS authority.
 //! - [`collect`]: the statistics collector that gathers the agents' reports.
+//! - [`gather`]: `scenario collect`, that collector as a process of its
+//!   own, until the auctioneer's log finishes and the reports are whole.
 //! - [`launch`]: `scenario launch`, one trial as real processes started
 //!   from a deployment.
 //! - [`router`]: `scenario router`, a plain zenoh router.
@@ -54,6 +56,7 @@ pub mod collect;
 pub mod config;
 pub mod deploy;
 pub mod experiment;
+pub mod gather;
 pub mod launch;
 pub mod method;
 pub mod mmdp;

@@ -125,6 +125,13 @@ enum Command {
         #[command(flatten)]
         zenoh: net::ZenohArgs,
     },
+    /// Collect a deployed run's reports, as the deployment's `collector`
+    /// (`scenario deploy --collector`), reading the auctioneer's log as it
+    /// grows; once the log finishes and every report is in, print the
+    /// trial (with --json, exactly `scenario simulate --json`'s document
+    /// when nothing was lost). Killed and started again mid-run, it still
+    /// gets every report: the agents hand theirs over at the end.
+    Collect(CollectArgs),
     /// Exact optimum and exact mechanism values by dynamic programming over
     /// the joint state, for each size and draw of a small scenario.
     Optimum {
@@ -258,6 +265,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
         } => replay(&log, &deployment, json),
         Command::Router { zenoh } => router(&zenoh),
+        Command::Collect(args) => collect(&args),
         Command::Soak(args) => soak(&args),
         Command::Optimum { file, json, plot } => optimum(&file, json, plot.as_deref()),
         Command::Allocate {
@@ -817,6 +825,31 @@ struct LaunchArgs {
     deployment: Option<PathBuf>,
 }
 
+/// `scenario collect`'s flags.
+#[derive(clap::Args, Debug)]
+struct CollectArgs {
+    /// The deployment (`scenario deploy --collector --out DIR`): its
+    /// DIR/ward.json, and DIR/zenoh/collector.json5 unless --zenoh-config
+    /// names other credentials.
+    #[arg(long = "deploy", value_name = "DIR")]
+    deployment: PathBuf,
+    /// The auctioneer's log (`auctioneer --log FILE`), read as it grows.
+    #[arg(long, value_name = "FILE")]
+    log: PathBuf,
+    /// Print exactly one JSON document (`simulate`'s).
+    #[arg(long)]
+    json: bool,
+    /// Seconds the whole run may take.
+    #[arg(long, value_name = "SECONDS", default_value_t = 1800)]
+    timeout: u64,
+    /// Milliseconds to wait, after the log's finish record, for reports
+    /// still missing (the agents' handovers).
+    #[arg(long, value_name = "MS", default_value_t = 30_000)]
+    grace_ms: u64,
+    #[command(flatten)]
+    zenoh: net::ZenohArgs,
+}
+
 /// `scenario soak`'s flags.
 #[derive(clap::Args, Debug)]
 struct SoakArgs {
@@ -1255,6 +1288,75 @@ fn router(zenoh: &net::ZenohArgs) -> Result<()> {
         .map_err(|e| input(e.to_string()))?;
     let runtime = net::runtime(2).context("starting the runtime")?;
     runtime.block_on(scenario::router::run(zenoh))
+}
+
+fn collect(args: &CollectArgs) -> Result<()> {
+    let dir = &args.deployment;
+    let ward_file = dir.join("ward.json");
+    let ward =
+        net::read_input(&ward_file).and_then(|t| protocol::ward::Ward::parse(&t, &ward_file))?;
+    let method = method(&ward.mechanism).map_err(|_| {
+        input(format!(
+            "{}: unknown mechanism \"{}\"",
+            ward_file.display(),
+            ward.mechanism
+        ))
+    })?;
+    let mut zenoh = args.zenoh.clone();
+    if zenoh.zenoh_config.is_none() {
+        let own = scenario::deploy::zenoh_config_path(dir, &scenario::trust::Role::Collector);
+        if !own.is_file() {
+            bail!(input(format!(
+                "--deploy: {} is missing: deploy with --collector, or give --zenoh-config FILE",
+                own.display()
+            )));
+        }
+        zenoh = zenoh.with_config(own);
+    }
+    zenoh
+        .config(net::Mode::Client)
+        .map_err(|e| input(e.to_string()))?;
+    let config = scenario::gather::GatherConfig {
+        ward: ward.clone(),
+        log: args.log.clone(),
+        zenoh,
+        timeout: std::time::Duration::from_secs(args.timeout),
+        patience: std::time::Duration::from_millis(args.grace_ms),
+    };
+    let gathered = scenario::gather::gather(&config)?;
+    if args.json {
+        print_json(&report::simulate_json(
+            ward.patients,
+            method,
+            ward.draw,
+            ward.trial,
+            &gathered.outcome,
+        ))?;
+    } else {
+        print!(
+            "{}",
+            report::trial_text(
+                ward.patients,
+                method,
+                ward.draw,
+                ward.trial,
+                &gathered.outcome
+            )
+        );
+    }
+    if gathered.dropped > 0 {
+        eprintln!(
+            "note: the collector dropped {} bad messages",
+            gathered.dropped
+        );
+    }
+    if !gathered.failures.is_empty() {
+        bail!(
+            "the collected run is not whole: {}",
+            gathered.failures.join("; ")
+        );
+    }
+    Ok(())
 }
 
 fn replay(log: &Path, dir: &Path, json: bool) -> Result<()> {

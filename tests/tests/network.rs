@@ -2706,6 +2706,97 @@ async fn a_router_restart_within_the_grace_period_loses_no_patient() {
     }
 }
 
+/// `scenario collect`, the statistics collector as a process of its own,
+/// for a run deployed by hand.
+fn collector(dep: &Deployed, log: &Path, endpoint: &str) -> Spawned {
+    Spawned::new(
+        "scenario collect",
+        Command::new(bin("scenario"))
+            .arg("collect")
+            .args(["--deploy", &dep.path()])
+            .arg("--log")
+            .arg(log)
+            .args(["--connect", endpoint, "--json"]),
+    )
+}
+
+/// The statistics collector killed (SIGKILL) mid-run and started again:
+/// its book died with it, the auctioneer's rounds never waited for it, and
+/// at the end every agent hands its reports over until the collector that
+/// answers holds them all. The restarted collector prints exactly
+/// `simulate`'s document; a run without the fault prints the same.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_collector_killed_and_restarted_loses_no_report() {
+    let dep = deploy("collector-restart", 5, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
+    let ep = router.endpoint.as_str();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let session = client(ep, &dep, "observer").await;
+    let first = collector(&dep, &log, ep);
+    let auctioneer = auctioneer(
+        &dep,
+        &log,
+        &["--connect", ep],
+        &["--wait-collector", "--pace-ms", "100"],
+    );
+    let agents: Vec<Spawned> = (0..5).map(|p| agent(&dep, p, ep)).collect();
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 3
+    })
+    .await;
+    let killed = first.kill();
+    assert!(!killed.status.success(), "the collector was killed");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let second = collector(&dep, &log, ep);
+    wait_ok(auctioneer).await;
+    for a in agents {
+        wait_ok(a).await;
+    }
+    let out = wait_ok(second).await;
+    assert_eq!(
+        text(&out.stdout),
+        simulate(5, "regret-iterative", 0, 0),
+        "the restarted collector against simulate: {}",
+        text(&out.stderr)
+    );
+    assert_eq!(
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("json"),
+        replay(&log, &dep)
+    );
+}
+
+/// `scenario collect` refuses a deployment without collector credentials,
+/// naming the file, with exit 2, and a missing ward likewise.
+#[test]
+fn scenario_collect_names_what_it_is_missing() {
+    let dep = deploy("collector-missing", 3, "fcfs", 0, 0);
+    let own = dep.dir.path().join("zenoh").join("collector.json5");
+    std::fs::remove_file(&own).expect("remove the collector's credentials");
+    let out = Command::new(bin("scenario"))
+        .args(["collect", "--deploy", &dep.path(), "--log", "/nonexistent"])
+        .args(["--connect", "tcp/127.0.0.1:1"])
+        .output()
+        .expect("scenario collect runs");
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("collector.json5") && err.contains("--collector"),
+        "{err}"
+    );
+    let empty = tempfile::tempdir().expect("temp dir");
+    let out = Command::new(bin("scenario"))
+        .arg("collect")
+        .arg("--deploy")
+        .arg(empty.path())
+        .args(["--log", "/nonexistent", "--connect", "tcp/127.0.0.1:1"])
+        .output()
+        .expect("scenario collect runs");
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("ward.json"), "{err}");
+}
+
 /// An agent frozen (SIGSTOP) for less than a round deadline, then thawed
 /// (SIGCONT): its token stays, the round waits for it, it answers once
 /// thawed, and the run is exactly `simulate`'s.
