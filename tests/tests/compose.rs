@@ -311,6 +311,17 @@ impl Project {
         }
     }
 
+    /// Whether `service`'s container has already exited 0 (its part of
+    /// the run is over); panics if it exited otherwise.
+    fn assert_running_or_done(&self, service: &str) -> bool {
+        let s = self.state(service);
+        if s.status == "exited" {
+            assert_eq!(s.exit_code, 0, "{service}: {s:?}\n{}", self.logs(service));
+            return true;
+        }
+        false
+    }
+
     /// Waits until `service`'s container has exited for good (not
     /// restarting), for at most `limit`; its last state.
     fn wait_exited(&self, service: &str, limit: Duration) -> State {
@@ -877,6 +888,153 @@ fn compose_a_patient_container_paused_past_the_link_lease_comes_back() {
     let journal = project.assert_finished();
     assert!(journal.departed().is_empty(), "{:?}", journal.departed());
     project.replay();
+}
+
+/// `service`'s container taken off the compose network (`docker network
+/// disconnect`) for `secs` once 4 steps are logged, then put back on it
+/// (`docker network connect`, the same address): the run completes, every
+/// container ends with 0, and the log's replay is what `scenario replay`
+/// recomputes; `equal` says it must also be `scenario simulate`'s (a
+/// disconnection shorter than the 10 s round deadline, which TCP and every
+/// wait outlast). Returns whether it was.
+fn disconnected(name: &str, service: &str, secs: u64, equal: bool) -> bool {
+    let project = paced_demo(name);
+    let network = project.network();
+    let id = project.id(service);
+    let ip = project.inspect(service)["NetworkSettings"]["Networks"][&network]["IPAddress"]
+        .as_str()
+        .unwrap_or("")
+        .to_string();
+    let fault = Instant::now();
+    docker_ok(&["network", "disconnect", &network, &id]);
+    std::thread::sleep(Duration::from_secs(secs));
+    let mut connect = vec!["network", "connect"];
+    // The same address where the engine allows choosing it: a link that
+    // comes back on another address is a dead link until the lease ends.
+    let same_ip = !ip.is_empty()
+        && docker(&["network", "connect", "--ip", &ip, &network, &id])
+            .status
+            .success();
+    if !same_ip {
+        connect.extend([network.as_str(), id.as_str()]);
+        docker_ok(&connect);
+    }
+    let back = project.inspect(service)["NetworkSettings"]["Networks"][&network]["IPAddress"]
+        .as_str()
+        .unwrap_or("")
+        .to_string();
+    project.wait_run(10);
+    let journal = project.assert_finished();
+    assert!(journal.departed().is_empty(), "{:?}", journal.departed());
+    let replayed = project.replay();
+    let is_simulate = replayed == simulate("scenarios/demo.toml");
+    let silent: usize = journal.steps.iter().map(|s| s.silent.len()).sum();
+    eprintln!(
+        "compose: {service} off the network for {secs} s (address {ip}, back on {back}): \
+         run over {:.1} s after the fault, {silent} silent, {} absent, {} back: {}",
+        fault.elapsed().as_secs_f64(),
+        project.events("absent", None),
+        project.events("back", None),
+        if is_simulate {
+            "equal to simulate"
+        } else {
+            "equal to replay, not to simulate"
+        }
+    );
+    if equal {
+        assert!(is_simulate, "replay vs simulate:\n{replayed}");
+    }
+    is_simulate
+}
+
+/// A patient's container off the network for 3 s: within the round
+/// deadline and zenoh's lease, nothing is lost.
+#[test]
+#[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
+fn compose_a_patient_off_the_network_for_3_s_changes_nothing() {
+    disconnected("net-patient-3s", "patient-3", 3, true);
+}
+
+/// A patient's container off the network for 12 s, past the lease: its
+/// rounds give up on it, its token goes, and it is back once connected.
+#[test]
+#[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
+fn compose_a_patient_off_the_network_for_12_s_comes_back() {
+    disconnected("net-patient-12s", "patient-3", 12, false);
+}
+
+/// The auctioneer's container off the network for 3 s: nothing is lost.
+#[test]
+#[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
+fn compose_the_auctioneer_off_the_network_for_3_s_changes_nothing() {
+    disconnected("net-auctioneer-3s", "auctioneer", 3, true);
+}
+
+/// The auctioneer's container off the network for 12 s, past the lease:
+/// the rounds under way give up on the patients before the auctioneer
+/// learns it has no router; then its clock stands still until it is back.
+#[test]
+#[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
+fn compose_the_auctioneer_off_the_network_for_12_s_comes_back() {
+    disconnected("net-auctioneer-12s", "auctioneer", 12, false);
+}
+
+/// A rolling restart during one run: every service's container, the
+/// router, the auctioneer and each patient still running, killed and
+/// started again (`docker restart --time 0`) one after another, each once
+/// the one before is back. Every restart is shorter than a round
+/// deadline: the run completes, and its replay is `scenario simulate`'s.
+#[test]
+#[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
+fn compose_a_rolling_restart_of_every_service_changes_nothing() {
+    let mut project = Project::deploy("rolling", "scenarios/demo.toml");
+    // Slow enough for twelve restarts within the run.
+    project.pace(1500);
+    project.up();
+    project.wait_logged(2, Duration::from_secs(120));
+    let started = Instant::now();
+    let mut restarted = Vec::new();
+    let services: Vec<String> = ["router", "auctioneer"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain((0..10).map(|p| format!("patient-{p}")))
+        .collect();
+    for service in &services {
+        if project.assert_running_or_done(service) {
+            continue;
+        }
+        let before = project.events("allocation", None);
+        docker_ok(&["restart", "--time", "0", &project.id(service)]);
+        restarted.push(service.clone());
+        // Back: the run moves on by a step (or has finished).
+        let limit = Instant::now() + Duration::from_secs(60);
+        while project.events("allocation", None) <= before && project.events("finish", None) == 0 {
+            assert!(
+                Instant::now() < limit,
+                "the run did not move on after {service}'s restart"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    eprintln!(
+        "compose: a rolling restart of {} services ({}) over {:.1} s",
+        restarted.len(),
+        restarted.join(", "),
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        restarted.len() >= 4,
+        "the run ended before the restart went round: {restarted:?}"
+    );
+    project.wait_run(10);
+    let journal = project.assert_finished();
+    assert!(journal.departed().is_empty(), "{:?}", journal.departed());
+    assert_eq!(
+        project.replay(),
+        simulate("scenarios/demo.toml"),
+        "replay vs simulate"
+    );
+    eprintln!("compose: the rolling restart: equal to simulate");
 }
 
 /// The override's arrival gates and hardening, as text (no engine needed:
