@@ -38,8 +38,8 @@ pub struct LaunchConfig {
     /// instead of deploying into a private temporary directory: its ward
     /// and cards must be the trial's, and its credentials are used.
     pub deployment: Option<PathBuf>,
-    /// Benchmarks only: no credentials and no access control, as before
-    /// issue 10, to measure what the secure default costs.
+    /// Benchmarks only: no credentials and no access control (the
+    /// processes' `--insecure`), to measure what the secure default costs.
     pub plain: bool,
     pub run: RunId,
     /// Where to keep the auctioneer's log; by default a temporary file,

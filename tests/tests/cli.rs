@@ -722,7 +722,7 @@ fn optimum_json_bounds_every_mechanism() {
     assert!(stdout(&table).contains("gap"), "{}", stdout(&table));
 }
 
-/// Issue 13: every belief mode beside the optimum. The modes share the
+/// Every belief mode beside the optimum. The modes share the
 /// draws (one optimum per draw), the stationary ones are exact, the learned
 /// one a Monte Carlo mean with its standard error, and the heuristics read
 /// no belief (the same exact value in every mode).
@@ -799,7 +799,7 @@ fn optimum_reports_every_belief_mode_beside_the_optimum() {
     );
 }
 
-/// Issue 13: `scenario run` sweeps the belief modes on the same draws and
+/// `scenario run` sweeps the belief modes on the same draws and
 /// trials, and every row (JSON and CSV) names its mode.
 #[test]
 fn run_sweeps_belief_modes_and_names_them_in_every_row() {

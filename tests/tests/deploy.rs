@@ -35,7 +35,7 @@ fn mode(path: &Path) -> u32 {
         & 0o777
 }
 
-/// Issue 9, items 1 to 3: the ward, one card per patient (mode 0600, in a
+/// The ward, one card per patient (mode 0600, in a
 /// directory of mode 0700) and the compose override, and a line for each.
 #[test]
 fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
@@ -196,7 +196,7 @@ fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
         .contains("PRIVATE KEY"));
 }
 
-/// Issue 9, standing requirement: an agent given card `p` cannot produce
+/// An agent given card `p` cannot produce
 /// any other patient's model or health draw from what it was given. Two
 /// deployments that differ only in patient 3's model give every other
 /// patient byte-identical cards, and a card holds nothing of another
@@ -245,7 +245,7 @@ fn a_card_reveals_nothing_of_any_other_patient() {
     }
 }
 
-/// Issue 9, item 4: the agent is started from its card alone; the flags
+/// The agent is started from its card alone; the flags
 /// that let it rebuild any patient are gone.
 #[test]
 fn the_agent_takes_a_card_and_no_scenario() {

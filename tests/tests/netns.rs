@@ -1,4 +1,4 @@
-//! Hosts, latency and partitions on one machine (issue 11, item 7). Each
+//! Hosts, latency and partitions on one machine. Each
 //! test makes its own network namespaces, one per "host", each joined to
 //! the root namespace (the hub) by a veth pair with a /30 of 10.213.X.0/24,
 //! X a slot no other test holds (slot files in `/run/aucmdp-netns`, taken

@@ -321,7 +321,7 @@ fn keys(run: &str) -> Keys {
     Keys::new(&RunId::new(run).expect("valid run id"))
 }
 
-/// Issue 3, item 5: the same scenario, N, draw, trial and mechanism give the
+/// The same scenario, N, draw, trial and mechanism give the
 /// same document in process and on the wire, with 8 agent processes.
 #[test]
 fn launch_prints_what_simulate_prints_for_every_mechanism() {
@@ -339,7 +339,7 @@ fn launch_prints_what_simulate_prints_for_every_mechanism() {
 /// say what it holds.
 const WARD_SCENARIO: &str = include_str!("../data/ward-beyond.toml");
 
-/// Issue 12, item 5: on a ward with arrivals, copies, durations and
+/// On a ward with arrivals, copies, durations and
 /// partial-order pathways, `launch` prints what `simulate` prints, for
 /// every mechanism. The launch starts each later patient's process only
 /// when the run reaches the step before its arrival, so that it registers
@@ -580,7 +580,7 @@ fn launch_plot_draws_the_timeline_simulate_draws() {
     assert!(refused.stdout.is_empty() && !gif.exists());
 }
 
-/// Issue 13: with learned beliefs (each agent learns from the market
+/// With learned beliefs (each agent learns from the market
 /// statistics on `aucmdp/<run>/market`) and calibrated ones (the
 /// experimenter's fixed point, carried on the cards), the run on the wire
 /// is the one in process, for every mechanism.
@@ -612,7 +612,7 @@ fn launch_prints_what_simulate_prints_with_learned_and_calibrated_beliefs() {
     );
 }
 
-/// Issue 13: a learning run through a real router, checked against
+/// A learning run through a real router, checked against
 /// `scenario replay`, which recomputes every step's market statistics and
 /// every learner's belief from the log and the cards alone.
 #[test]
@@ -659,7 +659,7 @@ fn a_learned_run_through_a_router_is_its_replay() {
     );
 }
 
-/// Issue 3, item 6, and issue 10: a real router enforcing the deployment's
+/// A real router enforcing the deployment's
 /// router.json5, the auctioneer and the agents as its clients, each with
 /// its own credentials, as in the compose file.
 #[test]
@@ -819,7 +819,7 @@ fn agent(dep: &Deployed, patient: u32, endpoint: &str) -> Spawned {
     )
 }
 
-/// Issue 9: the auctioneer and the agents run from a deployment alone
+/// The auctioneer and the agents run from a deployment alone
 /// (the scenario file it came from is gone by then); a second agent with a
 /// card already registered is refused, and so is an agent whose card is of
 /// another ward; the status queryable answers an outside client.
@@ -978,7 +978,7 @@ fn compose_list(compose: &str, service: &str, key: &str) -> Vec<String> {
     out
 }
 
-/// Issue 9, item 7, and issue 10, item 5: the compose deployment with real
+/// The compose deployment with real
 /// processes on localhost. The router enforces the router.json5 mounted
 /// into it (as `zenohd -c` would), and the auctioneer's and each patient
 /// service's commands come from the override `scenario deploy` writes,
@@ -1094,7 +1094,7 @@ async fn the_compose_deployment_runs_on_localhost() {
     assert!(compose.contains("\"127.0.0.1:7447:7447\""), "{compose}");
 }
 
-/// Issue 3, item 3: an auctioneer whose agents never come ends with a clear
+/// An auctioneer whose agents never come ends with a clear
 /// error naming who is missing.
 #[test]
 fn the_join_timeout_names_the_missing_agents() {
@@ -1146,7 +1146,7 @@ fn agent_pid(run: &str, patient: u32) -> Option<u32> {
     None
 }
 
-/// Issue 3, item 8: an agent killed with SIGKILL mid-run and not restarted:
+/// An agent killed with SIGKILL mid-run and not restarted:
 /// once away for longer than the grace period it is out for good. The run finishes,
 /// that patient takes no more resources, the log records when it left, and
 /// the launch reports the failed process with a non-zero exit.
@@ -1465,7 +1465,7 @@ fn finish_line(log: &str) -> serde_json::Value {
         .expect("a finish line")
 }
 
-/// Issue 3, item 8: malformed, truncated, oversized, wrong-version and
+/// Malformed, truncated, oversized, wrong-version and
 /// wrong-kind payloads on every key the auctioneer and the agents read are
 /// logged, counted and dropped; no process crashes and the result is the
 /// in-process one.
@@ -1489,7 +1489,7 @@ async fn bad_payloads_on_every_key_are_dropped_and_change_nothing() {
     }
 }
 
-/// Issue 3, item 8: registration replies are read by the agents too. An
+/// Registration replies are read by the agents too. An
 /// agent that only ever hears a bogus registrar drops every reply, keeps
 /// asking, and gives up at its join timeout with a clear error.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -1548,7 +1548,7 @@ async fn an_agent_drops_bogus_registration_replies() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// Issue 3, item 8: a duplicate bid, and a bid for an earlier round, are
+/// A duplicate bid, and a bid for an earlier round, are
 /// ignored and change nothing.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn duplicate_and_late_bids_are_ignored() {
@@ -1808,7 +1808,7 @@ fn bad_launch_and_agent_flags_are_named() {
     }
 }
 
-/// Issue 9: a patient's model can be given as a file (`--model P=FILE`,
+/// A patient's model can be given as a file (`--model P=FILE`,
 /// for `deploy` and `launch`) instead of the one the scenario draws; given
 /// the drawn one (a card's `model` field), the run is the in-process one,
 /// and a model that does not fit the run is refused, naming the field.
@@ -1853,7 +1853,7 @@ fn a_patient_can_be_given_a_model_file() {
     }
 }
 
-/// Issue 3, item 3: an agent that is frozen (SIGSTOP) keeps its liveliness
+/// An agent that is frozen (SIGSTOP) keeps its liveliness
 /// token for the link lease, so it is not gone: each round waits for it
 /// until the round's deadline, then takes it as resigned. Once thawed it
 /// catches up, its late answers are ignored, and the run finishes.
@@ -1953,7 +1953,7 @@ async fn replies(session: &Session, key: String, payload: Option<Vec<u8>>) -> us
     n
 }
 
-/// Issue 10, item 6: a real router enforcing the deployment's
+/// A real router enforcing the deployment's
 /// router.json5. A client with no credentials, or a wrong password, cannot
 /// open a session. A client holding patient 3's credentials cannot put on
 /// another patient's keys, forge an announcement, an allocation or a
@@ -2186,7 +2186,7 @@ async fn the_router_holds_every_user_to_its_own_keys() {
     }
 }
 
-/// Issue 10, item 3: `deploy --tls`: the run crosses a TLS router (its
+/// `deploy --tls`: the run crosses a TLS router (its
 /// certificate signed by the run's own authority) and equals the in-process
 /// run; a plain TCP client cannot connect to the TLS endpoint, nor can a
 /// TLS client that trusts another authority.
@@ -2265,7 +2265,7 @@ async fn tls_links_carry_the_run_and_refuse_plain_tcp() {
     );
 }
 
-// Issue 11: nothing lost when a process or the router fails. Each test
+// Nothing lost when a process or the router fails. Each test
 // asserts that what the launch printed is what `scenario replay` recomputes
 // from the log and the cards alone (the checker: it also re-runs every
 // logged step's rounds with the logged participation), that the log holds

@@ -1,4 +1,4 @@
-//! `netbench`: the networked system's benchmark (issue 3, item 9).
+//! `netbench`: the networked system's benchmark.
 //!
 //! In one run it measures zenoh's raw round trip between two processes on
 //! this machine (a client pinging a router process that echoes), then the
@@ -190,7 +190,7 @@ fn main() -> Result<()> {
 
     println!("\n## The secure default against the plain configuration\n");
     println!(
-        "Interleaved launches of the same trials: plain (no credentials, no access control, as before issue 10) and the secure default (every process authenticated by user and password, the auctioneer as the router enforcing access control, deny by default).\n"
+        "Interleaved launches of the same trials: plain (no credentials, no access control: `--insecure`) and the secure default (every process authenticated by user and password, the auctioneer as the router enforcing access control, deny by default).\n"
     );
     println!("| N agents | configuration | launches | steps | step p50 | step p99 | agent RSS median | auctioneer RSS | secure / plain step p50 |");
     println!("|---|---|---|---|---|---|---|---|---|");
