@@ -1,6 +1,6 @@
 //! Solving one patient's MDP by backward induction.
 
-use agent::belief::Learner;
+use agent::learner::Learner;
 use agent::prior::{draw_conditions, draw_patient};
 use agent::Policy;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -150,7 +150,7 @@ fn bids(c: &mut Criterion) {
     group.finish();
 }
 
-/// A learning patient's step (`agent::belief::Learner::observe`): the
+/// A learning patient's step (`agent::learner::Learner::observe`): the
 /// learned table from the market totals, and a solve when it moved.
 fn observe(c: &mut Criterion) {
     let mut group = c.benchmark_group("learner_observe");

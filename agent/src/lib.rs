@@ -15,8 +15,10 @@
 //! - [`seed`]: how every random stream is derived from the scenario seed.
 //! - [`solver`]: backward induction, `V`, regret and `Q`, and the bid rule.
 //! - [`belief`]: how a patient's belief that a bid wins is formed (the
-//!   paper's, calibrated, or learned from the market statistics), and
-//!   [`belief::Learner`], which solves the MDP again when it moves.
+//!   paper's, calibrated, or learned from the market statistics): the
+//!   belief table the solver plans with.
+//! - [`learner`]: a learning patient: [`learner::Learner`] follows the
+//!   market totals and solves the MDP again when its belief moves.
 //! - [`patient`]: one patient moving through a run: what it bids, and how it
 //!   advances given its allocation and its health uniform.
 //! - [`card`]: the patient card, the one file a patient's process is
@@ -35,6 +37,7 @@ pub mod answer;
 pub mod belief;
 pub mod card;
 pub mod handover;
+pub mod learner;
 pub mod machine;
 pub mod model;
 pub mod patient;

@@ -4,8 +4,9 @@
 //! publishes what it returns, and the tests drive it directly.
 
 use crate::answer::answer;
-use crate::belief::{BeliefMode, Learner};
+use crate::belief::BeliefMode;
 use crate::card::PatientCard;
+use crate::learner::Learner;
 use crate::model::PatientModel;
 use crate::patient::Patient;
 use crate::solver::Policy;

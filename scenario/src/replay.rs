@@ -19,8 +19,9 @@
 
 use crate::method::Method;
 use crate::simulate::{PatientStep, TrialOutcome};
-use agent::belief::{BeliefMode, Learner};
+use agent::belief::BeliefMode;
 use agent::card::PatientCard;
+use agent::learner::Learner;
 use agent::machine::Reply;
 use agent::{Patient, Policy};
 use auctioneer::journal::{Journal, Standing, StepRecord};

@@ -10,7 +10,8 @@
 use crate::method::Method;
 use crate::population::Population;
 use crate::uct::UctConfig;
-use agent::belief::{BeliefMode, Learner};
+use agent::belief::BeliefMode;
+use agent::learner::Learner;
 use agent::seed::{health_rng, planner_seed};
 use agent::{Patient, Policy, Request, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
