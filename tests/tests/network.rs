@@ -2797,6 +2797,59 @@ fn scenario_collect_names_what_it_is_missing() {
     assert!(err.contains("ward.json"), "{err}");
 }
 
+/// A discharged patient's agent killed before the run's end and started
+/// again only after it: the lingering auctioneer waits for it (it has its
+/// reports to hand over and its farewell to say), the new agent registers,
+/// hears the finish, and every process exits 0. (Patient 4 of this trial
+/// is discharged after step 5 of 12.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_discharged_agent_started_again_after_the_finish_hears_it() {
+    let dep = deploy("discharged-restart", 5, "regret-iterative", 0, 0);
+    let router = Router::start(&dep.router_config());
+    let ep = router.endpoint.as_str();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let auctioneer = auctioneer(
+        &dep,
+        &log,
+        &["--connect", ep],
+        &["--pace-ms", "200", "--grace-ms", "30000"],
+    );
+    let mut agents: Vec<Option<Spawned>> = (0..5).map(|p| Some(agent(&dep, p, ep))).collect();
+    // The log as it stands (none yet before the auctioneer writes it).
+    let logged = |event: &str| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(&log)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter(|v| v["event"] == event)
+            .collect()
+    };
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !logged("discharged").iter().any(|r| r["patient"] == 4) {
+        assert!(Instant::now() < deadline, "patient 4 was never discharged");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(logged("finish").is_empty(), "the run ended already");
+    let killed = agents[4].take().expect("agent 4").kill();
+    assert!(!killed.status.success(), "agent 4 was killed");
+    while logged("finish").is_empty() {
+        assert!(Instant::now() < deadline, "the run did not finish");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let again = wait(agent(&dep, 4, ep)).await;
+    assert!(again.status.success(), "{}", text(&again.stderr));
+    for a in agents.into_iter().flatten() {
+        wait_ok(a).await;
+    }
+    // The new agent exited 0: it registered with the lingering auctioneer
+    // and heard the finish (with no auctioneer it fails after its join
+    // timeout, naming its registration key).
+    wait_ok(auctioneer).await;
+    assert!(journal(&log).finish.is_some_and(|f| f.complete));
+}
+
 /// An agent frozen (SIGSTOP) for less than a round deadline, then thawed
 /// (SIGCONT): its token stays, the round waits for it, it answers once
 /// thawed, and the run is exactly `simulate`'s.

@@ -78,6 +78,12 @@ impl RunState<'_> {
                             step: self.step,
                             round,
                         })?;
+                    } else if self.roster.departed[pi].is_none() {
+                        // Discharged: it takes part in nothing more, but
+                        // its agent still has to hear the finish, hand its
+                        // reports over and say its farewell: the linger
+                        // waits for it for its grace period.
+                        self.roster.absent_since[pi] = Some(self.clock());
                     }
                 }
             }
@@ -663,7 +669,10 @@ impl RunState<'_> {
         }
         if !self.roster.discharged[pi] {
             self.roster.discharged[pi] = true;
-            self.roster.absent_since[pi] = None;
+            // One away stays so for the linger (`note`); one there is not.
+            if self.roster.present[pi] {
+                self.roster.absent_since[pi] = None;
+            }
             self.record(Record::Discharged { patient: p, step })?;
         }
         Ok(())
