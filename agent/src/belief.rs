@@ -151,11 +151,12 @@ impl ObtentionTable {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::model::{HealthModel, ObtentionModel};
 
-    fn model() -> PatientModel {
+    /// A two-position patient the belief and learner tests share.
+    pub(crate) fn model() -> PatientModel {
         PatientModel {
             condition: 0,
             criticality: 1.5,

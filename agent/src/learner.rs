@@ -61,30 +61,9 @@ impl Learner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{HealthModel, ObtentionModel, ResourceState};
+    use crate::belief::tests::model;
+    use crate::model::ResourceState;
     use protocol::{BidKind, Health};
-
-    fn model() -> PatientModel {
-        PatientModel {
-            condition: 0,
-            criticality: 1.5,
-            pathway: vec![2, 0],
-            health: HealthModel {
-                weights: [
-                    [0.6, 0.3, 0.1],
-                    [0.5, 0.3, 0.2],
-                    [0.2, 0.3, 0.5],
-                    [0.3, 0.3, 0.4],
-                ],
-            },
-            obtention: ObtentionModel {
-                p: [[0.2, 0.7], [0.3, 0.8], [0.4, 0.9]],
-            },
-            after: Vec::new(),
-            durations: Vec::new(),
-            copies: Vec::new(),
-        }
-    }
 
     #[test]
     fn the_models_table_gives_the_models_policy_bit_for_bit() {

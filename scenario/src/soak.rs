@@ -1356,10 +1356,23 @@ fn check_simulate(
     totals: &crate::collect::Totals,
     expected: &TrialOutcome,
 ) -> Vec<String> {
+    differences(journal, totals, expected, "simulated", "simulator's")
+}
+
+/// Where the collector's rewards and the log's allocations differ from
+/// `expected` (the rewards bit for bit); `verb` and `whose` name where
+/// `expected` came from in the messages.
+fn differences(
+    journal: &Journal,
+    totals: &crate::collect::Totals,
+    expected: &TrialOutcome,
+    verb: &str,
+    whose: &str,
+) -> Vec<String> {
     let mut failures = Vec::new();
     if expected.rewards.len() != totals.rewards.len() {
         failures.push(format!(
-            "{} rewards collected, {} simulated",
+            "{} rewards collected, {} {verb}",
             totals.rewards.len(),
             expected.rewards.len()
         ));
@@ -1367,7 +1380,7 @@ fn check_simulate(
     for (p, (got, want)) in totals.rewards.iter().zip(&expected.rewards).enumerate() {
         if got.to_bits() != want.to_bits() {
             failures.push(format!(
-                "patient {p}: collected reward {got:?}, simulated {want:?}"
+                "patient {p}: collected reward {got:?}, {verb} {want:?}"
             ));
         }
     }
@@ -1378,7 +1391,7 @@ fn check_simulate(
             .zip(&expected.allocations)
             .position(|(a, b)| a != b);
         failures.push(format!(
-            "the log's {} grants differ from the simulator's {} (first difference at grant {first:?})",
+            "the log's {} grants differ from the {whose} {} (first difference at grant {first:?})",
             allocations.len(),
             expected.allocations.len()
         ));
@@ -1404,33 +1417,13 @@ fn check_replay(
             failures.push(format!("no report of patient {p} for step {t}"));
         }
     }
-    let expected = &replayed.outcome.rewards;
-    if expected.len() != totals.rewards.len() {
-        failures.push(format!(
-            "{} rewards collected, {} replayed",
-            totals.rewards.len(),
-            expected.len()
-        ));
-    }
-    for (p, (got, want)) in totals.rewards.iter().zip(expected).enumerate() {
-        if got.to_bits() != want.to_bits() {
-            failures.push(format!(
-                "patient {p}: collected reward {got:?}, replayed {want:?}"
-            ));
-        }
-    }
-    let allocations = journal.allocations();
-    if allocations != replayed.outcome.allocations {
-        let first = allocations
-            .iter()
-            .zip(&replayed.outcome.allocations)
-            .position(|(a, b)| a != b);
-        failures.push(format!(
-            "the log's {} grants differ from the replay's {} (first difference at grant {first:?})",
-            allocations.len(),
-            replayed.outcome.allocations.len()
-        ));
-    }
+    failures.extend(differences(
+        journal,
+        totals,
+        &replayed.outcome,
+        "replayed",
+        "replay's",
+    ));
     failures
 }
 

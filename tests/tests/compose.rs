@@ -901,10 +901,13 @@ fn disconnected(name: &str, service: &str, secs: u64, equal: bool) -> bool {
     let project = paced_demo(name);
     let network = project.network();
     let id = project.id(service);
-    let ip = project.inspect(service)["NetworkSettings"]["Networks"][&network]["IPAddress"]
-        .as_str()
-        .unwrap_or("")
-        .to_string();
+    let address = || {
+        project.inspect(service)["NetworkSettings"]["Networks"][&network]["IPAddress"]
+            .as_str()
+            .unwrap_or("")
+            .to_string()
+    };
+    let ip = address();
     let fault = Instant::now();
     docker_ok(&["network", "disconnect", &network, &id]);
     std::thread::sleep(Duration::from_secs(secs));
@@ -919,10 +922,7 @@ fn disconnected(name: &str, service: &str, secs: u64, equal: bool) -> bool {
         connect.extend([network.as_str(), id.as_str()]);
         docker_ok(&connect);
     }
-    let back = project.inspect(service)["NetworkSettings"]["Networks"][&network]["IPAddress"]
-        .as_str()
-        .unwrap_or("")
-        .to_string();
+    let back = address();
     project.wait_run(10);
     let journal = project.assert_finished();
     assert!(journal.departed().is_empty(), "{:?}", journal.departed());

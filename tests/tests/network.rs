@@ -2336,8 +2336,15 @@ fn journal(log: &Path) -> auctioneer::journal::Journal {
 }
 
 fn records(log: &Path, event: &str) -> Vec<serde_json::Value> {
+    assert!(log.is_file(), "no log at {}", log.display());
+    records_so_far(log, event)
+}
+
+/// The log's records of `event` as it stands: none before the
+/// auctioneer has written it.
+fn records_so_far(log: &Path, event: &str) -> Vec<serde_json::Value> {
     std::fs::read_to_string(log)
-        .expect("the log")
+        .unwrap_or_default()
         .lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter(|v| v["event"] == event)
@@ -2816,15 +2823,7 @@ async fn a_discharged_agent_started_again_after_the_finish_hears_it() {
         &["--pace-ms", "200", "--grace-ms", "30000"],
     );
     let mut agents: Vec<Option<Spawned>> = (0..5).map(|p| Some(agent(&dep, p, ep))).collect();
-    // The log as it stands (none yet before the auctioneer writes it).
-    let logged = |event: &str| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(&log)
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .filter(|v| v["event"] == event)
-            .collect()
-    };
+    let logged = |event: &str| records_so_far(&log, event);
     let deadline = Instant::now() + Duration::from_secs(120);
     while !logged("discharged").iter().any(|r| r["patient"] == 4) {
         assert!(Instant::now() < deadline, "patient 4 was never discharged");

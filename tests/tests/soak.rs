@@ -5,24 +5,41 @@
 use crate::support::{bin, root};
 use std::process::Command;
 
-#[test]
-fn a_one_minute_soak_survives_every_kind_of_fault() {
+/// `scenario soak ARGS --json`, which must exit 0: its document and its
+/// stderr.
+fn soak(args: &[&str]) -> (serde_json::Value, String) {
     let out = Command::new(bin("scenario"))
-        .args(["soak", "scenarios/soak.toml", "--patients", "10"])
-        .args(["--minutes", "1", "--fault-every-ms", "2500", "--seed", "1"])
+        .arg("soak")
+        .args(args)
         .arg("--json")
         .current_dir(root())
         .output()
         .expect("scenario soak runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
         "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
         out.status
     );
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout)
+    let doc = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("stdout is not one JSON document ({e}): {stdout}"));
+    (doc, stderr)
+}
+
+#[test]
+fn a_one_minute_soak_survives_every_kind_of_fault() {
+    let (doc, stderr) = soak(&[
+        "scenarios/soak.toml",
+        "--patients",
+        "10",
+        "--minutes",
+        "1",
+        "--fault-every-ms",
+        "2500",
+        "--seed",
+        "1",
+    ]);
     assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
     assert!(doc["runs"].as_u64().is_some_and(|r| r >= 2), "{doc}");
     // Every downtime (at most 1 s) is shorter than the 5 s round deadline:
@@ -59,29 +76,17 @@ fn a_one_minute_soak_survives_every_kind_of_fault() {
 /// to fit CI.
 #[test]
 fn a_soak_of_a_ward_beyond_the_papers_starts_later_patients_mid_run() {
-    let out = Command::new(bin("scenario"))
-        .args(["soak", "scenarios/setup-j.toml", "--patients", "10"])
-        .args([
-            "--minutes",
-            "0.5",
-            "--fault-every-ms",
-            "2000",
-            "--seed",
-            "1",
-        ])
-        .arg("--json")
-        .current_dir(root())
-        .output()
-        .expect("scenario soak runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
-        out.status
-    );
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("stdout is not one JSON document ({e}): {stdout}"));
+    let (doc, stderr) = soak(&[
+        "scenarios/setup-j.toml",
+        "--patients",
+        "10",
+        "--minutes",
+        "0.5",
+        "--fault-every-ms",
+        "2000",
+        "--seed",
+        "1",
+    ]);
     assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
     assert_eq!(doc["scenario"], "setup-j", "{doc}");
     assert_eq!(doc["beliefs"], "paper", "{doc}");
