@@ -24,7 +24,7 @@ fn solve(c: &mut Criterion) {
     group.finish();
 }
 
-/// Pathways beyond SPEC's (docs/model.md "Wards beyond the paper"): the
+/// Pathways beyond the paper's chain (docs/model.md §10.2): the
 /// same K = 10, tau = 500 patient on a partial order drawn with precedence
 /// q (0: the empty order, every position eligible from the start, the
 /// most states a K = 10 pathway can have, whose positions are all twins

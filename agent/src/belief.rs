@@ -1,7 +1,7 @@
 //! The patient's belief that a bid wins, and how it is formed
 //! (docs/model.md, "Obtention beliefs").
 //!
-//! - `paper`: SPEC section 3's `p(h, case)`, drawn once from the prior and
+//! - `paper`: docs/model.md §3.4's `p(h, case)`, drawn once from the prior and
 //!   fixed for the run (the default, the paper's model bit for bit).
 //! - `calibrated`: the same table, replaced before the run by the fixed
 //!   point of the experimenter's calibration (`scenario::calibrate`); fixed
@@ -94,8 +94,8 @@ pub struct ObtentionTable {
 }
 
 impl ObtentionTable {
-    /// The model's own table (SPEC section 3: by health and case).
-    /// On a pathway beyond SPEC's, the table is over its [`Space`], each
+    /// The model's own table (docs/model.md §3.4: by health and case).
+    /// On a pathway beyond the paper's chain, the table is over its [`Space`], each
     /// state's belief for one copy by its case (the solver applies the
     /// copies).
     pub fn of_model(model: &PatientModel) -> ObtentionTable {

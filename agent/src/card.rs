@@ -8,8 +8,8 @@
 //! - `patient`: its index in the run;
 //! - `model`: its private model (pathway, criticality, health model,
 //!   obtention beliefs), exactly as the simulator draws it;
-//! - `rewards`: the reward table `Phi` it plans with, which must be SPEC's
-//!   (this build implements no other);
+//! - `rewards`: the reward table `Phi` it plans with, which must be the
+//!   paper's (docs/model.md §2.5; this build implements no other);
 //! - `health_uniforms`: one uniform in `[0, 1)` per step of the horizon, the
 //!   numbers the simulator's health stream gives this patient in this trial;
 //! - `beliefs`: how the patient forms its obtention belief
@@ -177,7 +177,7 @@ impl PatientCard {
                 file,
                 "rewards",
                 format!(
-                    "{:?} is not SPEC's reward table {REWARD:?}, the only one this build plans with",
+                    "{:?} is not the paper's reward table {REWARD:?}, the only one this build plans with",
                     raw.rewards
                 ),
             ));
@@ -209,7 +209,7 @@ impl PatientCard {
             return Err(InputError::field(
                 file,
                 "calibrated",
-                "a calibrated table on a pathway beyond SPEC's (a partial order or uses of several steps): calibration covers SPEC's chain only".to_string(),
+                "a calibrated table on a pathway beyond the paper's (a partial order or uses of several steps): calibration covers the paper's chain only".to_string(),
             ));
         }
         let horizon = self.ward.horizon as usize;
@@ -299,9 +299,10 @@ impl PatientCard {
 pub const MAX_CARD_STATES: u128 = 4_000_000;
 
 /// Checks the model's ward facts against the ward: its precedence (a bit
-/// set of earlier positions per position, or empty for SPEC's chain), and
-/// per position its resource's duration and copies, exactly as the ward
-/// has them (empty when the ward has SPEC's one and one).
+/// set of earlier positions per position, or empty for the paper's chain,
+/// docs/model.md §10.2), and per position its resource's duration and
+/// copies, exactly as the ward has them (empty when the ward has the
+/// paper's one and one, docs/model.md §10.1).
 pub fn check_ward_fit(model: &PatientModel, ward: &Ward) -> Result<(), (String, String)> {
     let err = |field: &str, message: String| Err((field.to_string(), message));
     let k = model.pathway.len();
@@ -492,9 +493,10 @@ mod tests {
                 .to_string();
             assert!(err.starts_with("c.json: ") && err.contains(word), "{err}");
         }
-        // SPEC's ward: a model with copies or durations does not fit it.
+        // The paper's ward (docs/model.md §1.3): a model with copies or
+        // durations does not fit it.
         let err = PatientCard::new(c.ward.clone(), 1, model, c.health_uniforms.clone(), f)
-            .expect_err("SPEC's ward")
+            .expect_err("the paper's ward")
             .to_string();
         assert!(err.contains("field `model.durations`"), "{err}");
     }

@@ -65,7 +65,8 @@ pub struct AgentMachine {
     totals: MarketTotals,
     held: Option<Announce>,
     /// The patient's own horizon, and the steps of the whole run (its
-    /// last arrival plus the horizon: the horizon on SPEC's ward).
+    /// last arrival plus the horizon: the horizon on the paper's ward,
+    /// docs/model.md §10.6).
     horizon: u32,
     run_steps: u32,
 }

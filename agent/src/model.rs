@@ -1,4 +1,4 @@
-//! A patient's private model and its true dynamics (SPEC sections 2 and 3).
+//! A patient's private model and its true dynamics (docs/model.md §2, §3).
 //!
 //! Everything here is shared by the patient's own planner (the solver), the
 //! ground-truth simulator and the full multiagent MDP, so that the dynamics
@@ -25,7 +25,8 @@ pub fn reward(from: Health, to: Health) -> f64 {
 
 /// A pathway position being used: its index and the steps of use it has
 /// left after the current one (`Have(left)`, docs/model.md "Wards beyond the
-/// paper"). With SPEC's durations of one step, `left` is always 0.
+/// paper", §10.1). With the paper's durations of one step, `left` is
+/// always 0.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Hold {
     pub position: u8,
@@ -34,7 +35,8 @@ pub struct Hold {
 
 /// A patient's resource state: which pathway positions are `Had` (one bit
 /// each, bit `j` for position `j`) and the position it holds (`Have`), if
-/// any. On SPEC's linear pathway the `Had` positions are a prefix and the
+/// any. On the paper's linear pathway (docs/model.md §2.2) the `Had`
+/// positions are a prefix and the
 /// held one comes next, so the reachable states are the `2K + 1` pairs
 /// `(had, have)` of [`ResourceState::chain`], indexed by
 /// [`ResourceState::index`]; a partial-order pathway or a use of several
@@ -52,7 +54,7 @@ pub struct ResourceState {
 pub struct Shape<'a> {
     pub k: u32,
     /// `after[j]`: the positions (a bit set) that must be `Had` or `Have`
-    /// before position `j` is eligible. Empty: SPEC's chain (position
+    /// before position `j` is eligible. Empty: the paper's chain (position
     /// `j - 1` before `j`).
     pub after: &'a [u64],
     /// The steps a use of each position takes. Empty: one each.
@@ -60,7 +62,8 @@ pub struct Shape<'a> {
 }
 
 impl<'a> Shape<'a> {
-    /// SPEC's linear pathway of `k` positions, one step per use.
+    /// The paper's linear pathway of `k` positions, one step per use
+    /// (docs/model.md §2.2).
     pub fn chain(k: u32) -> Shape<'static> {
         Shape {
             k,
@@ -69,7 +72,8 @@ impl<'a> Shape<'a> {
         }
     }
 
-    /// True for SPEC's pathway: a chain whose every use takes one step.
+    /// True for the paper's pathway (docs/model.md §1.3): a chain whose
+    /// every use takes one step.
     pub fn is_spec(&self) -> bool {
         self.after.is_empty() && self.durations.iter().all(|&d| d == 1)
     }
@@ -362,13 +366,14 @@ impl ResourceState {
 }
 
 /// The resource states a pathway can reach from [`ResourceState::START`],
-/// densely indexed. On SPEC's pathway ([`Shape::is_spec`]) they are the
+/// densely indexed. On the paper's pathway ([`Shape::is_spec`],
+/// docs/model.md §2.2) they are the
 /// chain's `2K + 1` states in [`ResourceState::index`] order; otherwise
 /// every state reachable by [`ResourceState::advance_in`], sorted.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Space {
     states: Vec<ResourceState>,
-    /// `Some(k)` for SPEC's chain, whose index is arithmetic.
+    /// `Some(k)` for the paper's chain, whose index is arithmetic.
     chain: Option<u32>,
 }
 
@@ -418,7 +423,7 @@ impl Space {
 
     /// An upper bound on the states of a pathway of `k` positions whose
     /// longest use takes `longest` steps: `2^k (1 + k longest)`, or the
-    /// chain's `2k + 1` on SPEC's pathway.
+    /// chain's `2k + 1` on the paper's pathway (docs/model.md §2.2).
     pub fn bound(k: u32, longest: u32, spec: bool) -> u128 {
         if spec {
             return ResourceState::count(k) as u128;
@@ -486,7 +491,7 @@ impl Twins {
     pub fn of(shape: Shape, resources: &[ResourceId], copies: &[u32]) -> Twins {
         let k = shape.k.min(64) as usize;
         if shape.after.is_empty() || k < 2 || resources.len() < k {
-            // SPEC's chain: every position has its own predecessor.
+            // The paper's chain: every position has its own predecessor.
             return Twins::none();
         }
         let copies_of = |j: usize| copies.get(j).copied().unwrap_or(1);
@@ -669,7 +674,8 @@ pub struct PatientModel {
     pub health: HealthModel,
     pub obtention: ObtentionModel,
     /// Per pathway position, the positions that must be `Had` or `Have`
-    /// before it (a bit set). Empty: SPEC's chain.
+    /// before it (a bit set). Empty: the paper's chain (docs/model.md
+    /// §10.2).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub after: Vec<u64>,
     /// Per pathway position, the steps a use of its resource takes. Empty:
@@ -697,8 +703,8 @@ impl PatientModel {
         }
     }
 
-    /// True when the pathway is SPEC's: a chain, one step per use, one copy
-    /// of every resource.
+    /// True when the pathway is the paper's (docs/model.md §1.3): a chain,
+    /// one step per use, one copy of every resource.
     pub fn is_spec(&self) -> bool {
         self.shape().is_spec() && self.copies.iter().all(|&c| c == 1)
     }
@@ -795,7 +801,8 @@ mod tests {
         let s = ResourceState::chain(1, true);
         assert_eq!(s.advance(false), ResourceState::chain(2, false));
         assert_eq!(s.advance(true), ResourceState::chain(2, true));
-        // The general step is the chain's on SPEC's pathway.
+        // The general step is the chain's on the paper's pathway
+        // (docs/model.md §10.1).
         let chain = Shape::chain(3);
         for s in ResourceState::all(3) {
             let grant = s.eligible_position(3);
@@ -911,7 +918,7 @@ mod tests {
                 assert_eq!(space.state(i), s);
             }
             // The same chain with durations of one written out explicitly is
-            // still SPEC's.
+            // still the paper's (docs/model.md §11.1).
             let ones = vec![1; k as usize];
             let shape = Shape {
                 k,
@@ -959,7 +966,8 @@ mod tests {
         // (after, durations, resources, copies, the classes)
         type Case<'a> = (&'a [u64], &'a [u32], &'a [ResourceId], &'a [u32], &'a [u64]);
         let cases: Vec<Case> = vec![
-            // SPEC's chain, and a chain written as an order: no twins.
+            // The paper's chain, and a chain written as an order: no twins
+            // (docs/model.md §10.5).
             (&[], &[], &[0, 1, 2], &[], none),
             (&[0, 0b1, 0b10], &[], &[0, 1, 2], &[], none),
             // The empty order: all of them.

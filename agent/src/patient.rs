@@ -17,7 +17,7 @@ pub struct Patient {
     pub discharged: bool,
     /// The step it arrives at (docs/model.md "Arrivals over time"): its own
     /// time, which its policy and health stream are indexed by, is
-    /// `t - arrival`. Zero in SPEC's model.
+    /// `t - arrival`. Zero in the paper's model (docs/model.md §1.1).
     #[serde(default)]
     pub arrival: u32,
 }
@@ -175,7 +175,7 @@ impl Patient {
         }
     }
 
-    /// Advances one step (SPEC section 2, steps 2 to 4): health moves by the
+    /// Advances one step (docs/model.md §2.4, steps 2 to 4): health moves by the
     /// category of the resource state before this step's allocation, the
     /// reward is earned, resources advance, and a healthy patient with every
     /// position `Had` is discharged. `u` is this step's health uniform.

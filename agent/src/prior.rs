@@ -1,4 +1,4 @@
-//! The paper's priors (SPEC sections 1 and 3): condition profiles and each
+//! The paper's priors (docs/model.md §3): condition profiles and each
 //! patient's private model, drawn from a caller's generator.
 //!
 //! The order of draws is part of the reproducibility contract:
@@ -32,12 +32,13 @@ pub struct ConditionProfile {
     /// partial order, a linear extension of it).
     pub pathway: Vec<ResourceId>,
     /// Per position, the positions that must precede it (a bit set), on a
-    /// partial-order pathway ([`draw_precedence`]). Empty: SPEC's chain.
+    /// partial-order pathway ([`draw_precedence`]). Empty: the paper's
+    /// chain (docs/model.md §10.2).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub after: Vec<u64>,
     /// The weight of this condition in a patient's draw, when the scenario
     /// gives one (every condition of a draw has one or none has). `None`:
-    /// SPEC's uniform `phi_d = 1/D`.
+    /// the paper's uniform `phi_d = 1/D` (docs/model.md §3.2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub share: Option<f64>,
 }
@@ -110,7 +111,8 @@ pub fn draw_criticality<R: Rng>(rng: &mut R) -> f64 {
     rng.random_range(1.0..=2.0)
 }
 
-/// A patient's condition: `Uniform{0..D}` (SPEC), or, when the conditions
+/// A patient's condition: `Uniform{0..D}` (docs/model.md §3.2), or, when
+/// the conditions (docs/model.md §10.3)
 /// carry shares, the first `d` whose cumulative share exceeds `u S`, with
 /// `u` one uniform in `[0, 1)` and `S` the sum of the shares (a condition
 /// without a share among ones with has weight 0).
@@ -140,7 +142,7 @@ fn draw_condition<R: Rng>(rng: &mut R, conditions: &[ConditionProfile]) -> usize
 /// (docs/model.md "Pathways as partial orders"): for each pair `i < j`, in
 /// the order `(0, 1), (0, 2), .., (1, 2), ..`, position `i` must precede `j`
 /// when one uniform from `rng` is below `q`. Returns `after[j]`, the bit set
-/// of `j`'s predecessors. With `q >= 1` it is SPEC's chain and draws
+/// of `j`'s predecessors. With `q >= 1` it is the paper's chain and draws
 /// nothing (an empty list).
 pub fn draw_precedence<R: Rng>(rng: &mut R, k: u32, q: f64) -> Vec<u64> {
     if q >= 1.0 {
@@ -158,7 +160,7 @@ pub fn draw_precedence<R: Rng>(rng: &mut R, k: u32, q: f64) -> Vec<u64> {
     after
 }
 
-/// `alpha_H` for a category and criticality `c` (SPEC section 3).
+/// `alpha_H` for a category and criticality `c` (docs/model.md §3.3).
 pub fn health_alpha(category: Category, c: f64) -> [f64; 3] {
     match category {
         Category::AllHad => [12.0, 4.0 * c, 2.0 * c],
@@ -259,7 +261,7 @@ mod tests {
     #[test]
     fn precedence_is_a_partial_order_of_the_drawn_order() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        assert!(draw_precedence(&mut rng, 5, 1.0).is_empty(), "SPEC's chain");
+        assert!(draw_precedence(&mut rng, 5, 1.0).is_empty(), "the paper's chain");
         let none = draw_precedence(&mut rng, 5, 0.0);
         assert_eq!(none, vec![0; 5], "no order at all");
         let mut some = 0;

@@ -1,5 +1,5 @@
-//! Backward induction over a patient's `(t, h, had, have)` states (SPEC
-//! section 4), and the regret and value bids read off the solution.
+//! Backward induction over a patient's `(t, h, had, have)` states
+//! (docs/model.md §4.2), and the regret and value bids read off the solution.
 
 use crate::belief::ObtentionTable;
 use crate::model::{
@@ -12,7 +12,8 @@ use protocol::{BidKind, Health, ResourceId};
 /// is asked for.
 ///
 /// `V` is flat, indexed `((tau - t) * 3 + h) * S + s` with `S` resource
-/// states in the pathway's [`Space`] order (on SPEC's pathway `S = 2K + 1`
+/// states in the pathway's [`Space`] order (on the paper's pathway,
+/// docs/model.md §2.2, `S = 2K + 1`
 /// in [`ResourceState::index`] order). The steps run backwards so that the
 /// backward induction writes the table from the first byte to the last:
 /// fresh memory is faulted in one page after the other, which is markedly
@@ -188,7 +189,8 @@ fn sort_ranked(order: &mut [u8], keys: &[(u64, ResourceId)]) {
 }
 
 impl Policy {
-    /// The bytes of a solved policy's table for SPEC's pathways of length
+    /// The bytes of a solved policy's table for the paper's pathways
+    /// (docs/model.md §2.2) of length
     /// `k` over `horizon` steps: `V` for `horizon + 1` steps over `3 (2k +
     /// 1)` states, each an `f64` (the regret and `Q` are not stored). What
     /// a run's memory is made of (`scenario::budget`); the per-state and
@@ -201,7 +203,8 @@ impl Policy {
 
     /// The bytes of a solved policy's table on any pathway, from its
     /// shape and twins: `V` for `horizon + 1` steps over 3 x the states
-    /// solved ([`Space::of_twins`]). [`Policy::bytes`] on SPEC's pathway,
+    /// solved ([`Space::of_twins`]). [`Policy::bytes`] on the paper's
+    /// pathway,
     /// and what [`Policy::table_bytes`] of the policy [`Policy::solve`]
     /// solves is.
     pub fn bytes_in(shape: Shape, twins: &Twins, horizon: u32) -> u64 {
@@ -348,7 +351,8 @@ impl Policy {
                         None => tables.p[e][h],
                     };
                     now[h * n_states + s] = if to - from == 1 {
-                        // One eligible resource: SPEC's E_resign + p regret.
+                        // One eligible resource: docs/model.md §4.2's
+                        // E_resign + p regret.
                         let bid = resign + p(from) * regrets[0][h];
                         bid.max(resign)
                     } else {
@@ -401,7 +405,8 @@ impl Policy {
     }
 
     /// The bytes of this policy's table: `V`, each an `f64`
-    /// ([`Policy::bytes`] on SPEC's pathway, [`Policy::bytes_in`] on any).
+    /// ([`Policy::bytes`] on the paper's pathway, docs/model.md §2.2,
+    /// [`Policy::bytes_in`] on any).
     pub fn table_bytes(&self) -> u64 {
         8 * self.value.len() as u64
     }
@@ -725,7 +730,8 @@ mod tests {
                         ranked.push((reg, opt.resource, with_copies(p, opt.copies)));
                     }
                     now[idx] = if let [(reg, _, p)] = ranked[..] {
-                        // One eligible resource: SPEC's E_resign + p regret.
+                        // One eligible resource: docs/model.md §4.2's
+                        // E_resign + p regret.
                         let bid = resign + p * reg;
                         bid.max(resign)
                     } else {
@@ -877,7 +883,7 @@ mod tests {
             })
     }
 
-    /// `E_resign` straight from SPEC section 4, from `V_{t+1}`.
+    /// `E_resign` straight from docs/model.md §4.2, from `V_{t+1}`.
     fn resign_value(
         policy: &Policy,
         model: &PatientModel,
@@ -896,7 +902,8 @@ mod tests {
             .sum()
     }
 
-    /// SPEC's chain written as a general partial order (every position
+    /// The paper's chain (docs/model.md §2.2) written as a general partial
+    /// order (every position
     /// after the one before) takes the general path through the solver:
     /// the values and bids must be the chain path's to the bit.
     #[test]
@@ -1082,7 +1089,8 @@ mod tests {
     }
 
     /// The bytes the budget counts for a pathway are the solved policy's,
-    /// on SPEC's chain (where they are [`Policy::bytes`]) and beyond it.
+    /// on the paper's chain (where they are [`Policy::bytes`]) and beyond
+    /// it (docs/model.md §10.2).
     #[test]
     fn the_bytes_of_a_pathway_are_its_solved_tables() {
         use proptest::strategy::{Strategy, ValueTree};
@@ -1181,7 +1189,8 @@ mod tests {
     }
 
     /// The solver arranged for speed is the plain recursion to the bit, on
-    /// SPEC's pathway and beyond it. Guards the determinism standard: a
+    /// the paper's pathway and beyond it (docs/model.md §10.4). Guards the
+    /// determinism standard: a
     /// reordered sum or a changed tie would move every figure.
     #[test]
     fn the_solver_is_the_plain_recursion_bit_for_bit() {

@@ -1,4 +1,4 @@
-//! The iterative auction (SPEC section 5, `regret-iterative` and
+//! The iterative auction (docs/model.md §5.2, `regret-iterative` and
 //! `value-iterative`) as rounds: every unassigned bidder bids its highest
 //! amount on a still-free resource, each resource goes to its highest bidder,
 //! and losers bid again on what is left, until a round has no bids.

@@ -37,7 +37,7 @@ pub struct StartRecord {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub run_steps: Option<u32>,
     /// Per resource its copies, when some resource has more than one;
-    /// absent, and not written, on SPEC's ward.
+    /// absent, and not written, on the paper's ward (docs/model.md §1.3).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub copies: Vec<u32>,
 }

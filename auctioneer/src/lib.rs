@@ -28,10 +28,11 @@
 //!   queryable, driving the pure parts; `src/main.rs` is the `auctioneer`
 //!   binary.
 //!
-//! Every rule gives each resource to at most its free copies (one on SPEC's
-//! ward) and each patient at most one resource, only on resources the patient bid on (for the
-//! heuristics: declared eligible), and breaks every tie toward the earlier
-//! arrival (the smaller patient id).
+//! Every rule (docs/model.md §5) gives each resource to at most its free
+//! copies (one on the paper's ward) and each patient at most one resource,
+//! only on resources the patient bid on (for the heuristics: declared
+//! eligible), and breaks every tie toward the earlier arrival (the smaller
+//! patient id).
 
 pub mod iterative;
 pub mod journal;

@@ -6,7 +6,7 @@ use protocol::{Bid, BidKind, Grant, PatientId, PublicAttributes, ResourceId};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 
-/// An allocation mechanism that works from bids (SPEC section 5).
+/// An allocation mechanism that works from bids (docs/model.md §5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mechanism {

@@ -15,7 +15,8 @@
 //!   or whose horizon has ended, holds nothing; a discharged patient holds
 //!   nothing because discharge needs every use over).
 //!
-//! On SPEC's ward (one copy, one step, everyone at 0) every patient is due
+//! On the paper's ward (docs/model.md §1.3: one copy, one step, everyone
+//! at 0) every patient is due
 //! in every step of the horizon, nobody is ever busy and every resource
 //! has its one copy: the service's behaviour is the paper's.
 

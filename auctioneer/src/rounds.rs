@@ -209,7 +209,7 @@ pub struct StepMachine {
     round: u32,
     free: Vec<ResourceId>,
     /// The step's free copies of each resource (docs/model.md "Mechanisms
-    /// with copies"): all ones on SPEC's ward.
+    /// with copies"): all ones on the paper's ward (docs/model.md §1.3).
     copies: Vec<u32>,
     /// The most eligible resources an attributes round takes from one
     /// patient.
@@ -785,7 +785,7 @@ mod tests {
     }
 
     /// An attributes round takes one eligible resource per patient on
-    /// SPEC's ward and up to the pathway length on a ward that declares
+    /// the paper's ward (docs/model.md §5.4) and up to the pathway length on a ward that declares
     /// it (`declaring`); a resource with no free copy is not announced.
     #[test]
     fn declarations_and_free_copies_bound_what_a_round_takes() {

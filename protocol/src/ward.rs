@@ -52,8 +52,8 @@ pub struct Ward {
     pub mechanism: String,
     /// Beyond the paper (docs/model.md "Wards beyond the paper"): per
     /// resource its copies and the steps a use takes, and per patient its
-    /// arrival step. Empty: SPEC's (one copy, one step, everyone at step
-    /// 0); a list of all ones (all zeros) is stored empty, so that a ward
+    /// arrival step. Empty: the paper's (docs/model.md §1.3: one copy, one
+    /// step, everyone at step 0); a list of all ones (all zeros) is stored empty, so that a ward
     /// has one form and one digest.
     pub copies: Vec<u32>,
     pub durations: Vec<u32>,
@@ -77,7 +77,8 @@ pub struct WardFile {
     pub pathway_length: u32,
     pub horizon: u32,
     pub mechanism: String,
-    /// Absent (and not written) on SPEC's ward, so that its file, and its
+    /// Absent (and not written) on the paper's ward (docs/model.md §1.3),
+    /// so that its file, and its
     /// digest, read as before.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub copies: Vec<u32>,
@@ -179,7 +180,8 @@ impl Ward {
     }
 
     /// The same ward with resources of several copies and uses of several
-    /// steps (one value per resource; empty: SPEC's one and one) and
+    /// steps (one value per resource; empty: the paper's one and one,
+    /// docs/model.md §10.1) and
     /// patients arriving at the given steps (one per patient,
     /// nondecreasing; empty: all at step 0). Errors name the field.
     pub fn with_ward(
@@ -258,7 +260,8 @@ impl Ward {
         Ok(self)
     }
 
-    /// Whether this is SPEC's ward: one copy, one step, everyone at 0.
+    /// Whether this is the paper's ward (docs/model.md §1.3): one copy, one
+    /// step, everyone at 0.
     pub fn is_spec(&self) -> bool {
         self.copies.is_empty() && self.durations.is_empty() && self.arrivals.is_empty()
     }
@@ -284,13 +287,14 @@ impl Ward {
         p < self.patients && is_due_at(self.arrival_of(p), self.horizon, t)
     }
 
-    /// Every resource's copies (all ones on SPEC's ward).
+    /// Every resource's copies (all ones on the paper's ward,
+    /// docs/model.md §10.1).
     pub fn all_copies(&self) -> Vec<u32> {
         (0..self.resources).map(|r| self.copies_of(r)).collect()
     }
 
     /// The steps of the run: the last arrival plus the horizon, each
-    /// patient's own (the horizon on SPEC's ward).
+    /// patient's own (the horizon on the paper's ward, docs/model.md §10.6).
     pub fn run_steps(&self) -> u32 {
         self.arrivals.last().copied().unwrap_or(0) + self.horizon
     }
@@ -320,7 +324,8 @@ impl Ward {
 
     /// SHA-256 over every field but the digest, as `sha256:<hex>`. The
     /// lists beyond the paper's ward add a line each (`copies=2,1`) only
-    /// when they are not empty, so that SPEC's ward keeps its digest.
+    /// when they are not empty, so that the paper's ward (docs/model.md
+    /// §1.3) keeps its digest.
     pub fn compute_digest(&self) -> String {
         let mut text = format!(
             "{WARD_FORMAT}/1\nrun={}\nscenario={}\ndraw={}\ntrial={}\npatients={}\nresources={}\npathway_length={}\nhorizon={}\nmechanism={}\n",
@@ -517,8 +522,9 @@ mod tests {
     }
 
     /// A ward beyond the paper's writes its lists, reads back, and binds
-    /// each of them in its digest; SPEC's ward writes none of them, and a
-    /// list of defaults is SPEC's ward, digest and all.
+    /// each of them in its digest; the paper's ward (docs/model.md §1.3)
+    /// writes none of them, and a list of defaults is the paper's ward,
+    /// digest and all.
     #[test]
     fn a_ward_beyond_the_papers_round_trips_and_binds_its_lists() {
         let f = Path::new("ward.json");

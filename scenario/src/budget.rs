@@ -40,7 +40,8 @@ pub const PROCESS_BYTES: u64 = 16 << 20;
 /// about 12 MiB with zenoh's buffers).
 pub const AGENT_PROCESS_BYTES: u64 = 14 << 20;
 
-/// One population of `point` on SPEC's ward: every patient's policy and
+/// One population of `point` on the paper's ward (docs/model.md §1.3):
+/// every patient's policy and
 /// model.
 pub fn population_bytes(point: SweepPoint) -> u64 {
     let p = point.point;
@@ -62,7 +63,8 @@ pub struct Policies {
     pub largest_states: u64,
 }
 
-/// The policies of `point` in `scenario`'s ward. On SPEC's pathways every
+/// The policies of `point` in `scenario`'s ward. On the paper's pathways
+/// (docs/model.md §2.2) every
 /// patient's is [`Policy::bytes`], drawn or not. Beyond them (`[ward]`
 /// precedence or durations), every draw's conditions and patients are
 /// drawn as `scenario run` draws them (`population::conditions_in`,
@@ -185,7 +187,7 @@ fn per_patient<T: Copy>(
 }
 
 /// One population of `point` in `scenario`'s ward: every patient's policy
-/// ([`policies`]) and model. [`population_bytes`] on SPEC's ward.
+/// ([`policies`]) and model. [`population_bytes`] on the paper's ward.
 pub fn population_bytes_in(scenario: &Scenario, point: SweepPoint) -> u64 {
     policies(scenario, point)
         .total
@@ -333,7 +335,7 @@ pub fn check_launch(file: &Path, scenario: &Scenario, point: SweepPoint) -> Resu
 }
 
 /// `scenario optimum` at `point`: the exact solver's values and successor
-/// lists, the draw's population and the process. On SPEC's ward
+/// lists, the draw's population and the process. On the paper's ward
 /// [`optimum::memory_bytes`] (every resource state counted: the solver's
 /// largest case); beyond it the draw with the most joint states, each
 /// patient's pathway counted with [`Space::of`] ([`optimum::ward_memory`]),
@@ -449,7 +451,8 @@ mod tests {
         // layers (the regret and Q are computed from V when bidding).
         assert_eq!(Policy::bytes(4, 100), 8 * 27 * 101);
         let point = SweepPoint::new(3000, 4, 4, 4, 30_000);
-        // The example: about 19.4 GB of policy tables (50 GB when
+        // A ward too large for most machines, 3,000 patients over 30,000
+        // steps: about 19.4 GB of policy tables (50 GB when
         // the regret and Q of the states with a bid were stored too, 58 GB
         // when those of every state were).
         let gb = population_bytes(point) as f64 / 1e9;
@@ -534,7 +537,8 @@ mod tests {
         }
     }
 
-    /// On SPEC's ward the estimate is the chain's formula, without a draw.
+    /// On the paper's ward (docs/model.md §1.3) the estimate is the chain's
+    /// formula, without a draw.
     #[test]
     fn specs_ward_is_estimated_by_the_chain() {
         let scenario = load("name = \"s\"\npatients = [10, 20]\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = 100\ndraws = 1000000\ntrials = 1\nmechanisms = [\"fcfs\"]\nseed = 1\n");

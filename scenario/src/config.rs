@@ -76,7 +76,8 @@ pub struct Scenario {
     /// when absent).
     pub beliefs: Vec<BeliefMode>,
     /// The ward beyond the paper (`[ward]`, `[arrivals]`; docs/model.md
-    /// "Wards beyond the paper"): SPEC's when both tables are absent.
+    /// §10, "Wards beyond the paper"): the paper's ward when both tables
+    /// are absent.
     pub ward: Ward,
 }
 
@@ -120,7 +121,7 @@ impl PerResource {
 /// When patients arrive (`[arrivals]`).
 #[derive(Clone, Debug, PartialEq, Default)]
 pub enum Arrivals {
-    /// Everybody at step 0 (SPEC).
+    /// Everybody at step 0 (the paper's model, docs/model.md §1.1).
     #[default]
     Together,
     /// Patient `i` at `steps[i]` (nondecreasing).
@@ -132,7 +133,8 @@ pub enum Arrivals {
     Poisson(Vec<f64>),
 }
 
-/// The ward's resources and patients beyond SPEC's: copies and durations of
+/// The ward's resources and patients beyond the paper's (docs/model.md
+/// §10): copies and durations of
 /// resources, partial-order pathways, arrivals over time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ward {
@@ -141,11 +143,11 @@ pub struct Ward {
     /// Resource labels (`r0`, `r1`, ... when empty).
     pub names: Vec<String>,
     /// The chance that an earlier pathway position must precede a later
-    /// one; 1 is SPEC's chain.
+    /// one; 1 is the paper's chain (docs/model.md §10.2).
     pub precedence: f64,
     pub arrivals: Arrivals,
     /// The conditions the file names (`[[ward.condition]]`), in file order;
-    /// empty: SPEC's `D` random conditions.
+    /// empty: the `D` random conditions of docs/model.md §3.1.
     pub conditions: Vec<NamedCondition>,
 }
 
@@ -160,12 +162,14 @@ pub struct NamedCondition {
     /// topologically (an earlier listed resource first among those free).
     pub pathway: Vec<u32>,
     /// `after[j]`: the positions (a bit set) that must precede position `j`
-    /// (the file's `after`). Empty: a chain in `pathway` order, SPEC's.
+    /// (the file's `after`). Empty: a chain in `pathway` order, the
+    /// paper's (docs/model.md §10.3).
     pub after: Vec<u64>,
-    /// `c_d`; drawn as SPEC draws it when `None`.
+    /// `c_d`; drawn as docs/model.md §3.1 draws it when `None`.
     pub criticality: Option<f64>,
     /// The weight of this condition in a patient's draw (every condition
-    /// has one or none has; none: uniform, SPEC's `phi_d = 1/D`).
+    /// has one or none has; none: uniform, the paper's `phi_d = 1/D`,
+    /// docs/model.md §3.2).
     pub share: Option<f64>,
 }
 
@@ -192,7 +196,8 @@ pub const MAX_PATIENT_STATES: u128 = agent::card::MAX_CARD_STATES;
 pub const MAX_ARRIVAL_STEP: u32 = protocol::ward::MAX_RUN_STEPS / 2;
 
 impl Ward {
-    /// True for SPEC's ward: one copy and one step per resource, chains,
+    /// True for the paper's ward (docs/model.md §1.3): one copy and one
+    /// step per resource, chains,
     /// everybody at step 0. Labels change nothing.
     pub fn is_spec(&self) -> bool {
         self.copies.is_one()
@@ -1006,7 +1011,7 @@ fn named_conditions(
         if let Some(c) = criticality.filter(|c| !(1.0..=2.0).contains(c)) {
             return Err((
                 at("criticality"),
-                format!("condition \"{name}\": expected a criticality in [1, 2] (SPEC's range), found {c}"),
+                format!("condition \"{name}\": expected a criticality in [1, 2] (the paper's range), found {c}"),
             ));
         }
         let share = number("share")?;
@@ -1485,7 +1490,7 @@ seed = 7
         assert_eq!(s.ward.feature(), Some("[arrivals]"));
         let s = parse(&format!("{GOOD}\n[arrivals]\nrate = 0.25\n")).expect("valid");
         assert_eq!(s.ward.arrivals, Arrivals::Poisson(vec![0.25]));
-        // Only labels: still SPEC's ward.
+        // Only labels: still the paper's ward (docs/model.md §1.3).
         let s = parse(&format!(
             "{GOOD}\n[ward]\nnames = [\"a\", \"b\", \"c\", \"d\"]\ncopies = 1\n"
         ))

@@ -1,4 +1,4 @@
-//! The full multiagent MDP (SPEC section 6) as a generative model: the joint
+//! The full multiagent MDP (docs/model.md §6) as a generative model: the joint
 //! state is every patient's [`Patient`] state, a joint action is any feasible
 //! allocation (including giving nothing), the transition is the product of
 //! the patients' true dynamics (`Patient::step_in`, the simulator's own code)
@@ -34,8 +34,8 @@ pub struct Mmdp<'a> {
 }
 
 impl<'a> Mmdp<'a> {
-    /// SPEC's ward: one copy of each of `n_resources` resources, everybody
-    /// from step 0 for `horizon` steps.
+    /// The paper's ward (docs/model.md §1.3): one copy of each of
+    /// `n_resources` resources, everybody from step 0 for `horizon` steps.
     pub fn spec(models: &'a [PatientModel], n_resources: usize, horizon: u32) -> Mmdp<'a> {
         Mmdp {
             models,
@@ -59,7 +59,8 @@ impl<'a> Mmdp<'a> {
         self.copies.len()
     }
 
-    /// True when this is SPEC's ward for `patients`: one copy of every
+    /// True when this is the paper's ward (docs/model.md §1.3) for
+    /// `patients`: one copy of every
     /// resource, chains of one-step uses, everybody at step 0.
     pub fn is_spec(&self, patients: &[Patient]) -> bool {
         self.steps == self.horizon
@@ -146,7 +147,8 @@ impl<'a> Mmdp<'a> {
 /// lexicographic order with the *last* candidate most significant and
 /// "nothing" before the resources (by pathway position). With a linear
 /// pathway and one copy each, a part is one resource and its digit is `0`
-/// (nobody) or `1 + i` (its `i`-th candidate): SPEC's enumeration. There are
+/// (nobody) or `1 + i` (its `i`-th candidate): docs/model.md §6.2's
+/// enumeration. There are
 /// far too many actions to list at `N = 30`, so none is built until asked
 /// for.
 #[derive(Clone, Debug, Default)]
@@ -172,8 +174,8 @@ struct Part {
 }
 
 impl ActionSpace {
-    /// SPEC's ward: one copy of each of `n_resources` resources, every
-    /// patient not discharged taking part.
+    /// The paper's ward (docs/model.md §1.3): one copy of each of
+    /// `n_resources` resources, every patient not discharged taking part.
     pub fn new(patients: &[Patient], models: &[PatientModel], n_resources: usize) -> ActionSpace {
         ActionSpace::build(patients, models, &vec![1; n_resources], |p| !p.discharged)
     }
@@ -271,7 +273,7 @@ impl ActionSpace {
     }
 
     /// Action `index` (below [`ActionSpace::count`]) as grants, part by
-    /// part (on SPEC's ward: in resource order).
+    /// part (on the paper's ward: in resource order, docs/model.md §6.2).
     pub fn decode(&self, mut index: u128, out: &mut Vec<Grant>) {
         out.clear();
         for part in &self.parts {
@@ -287,7 +289,8 @@ impl ActionSpace {
         out.clear();
         for part in &self.parts {
             if part.is_one_of_one() {
-                // SPEC's draw: nobody or one of the candidates.
+                // docs/model.md §6.2's draw: nobody or one of the
+                // candidates.
                 let digit = rng.random_range(0..=part.candidates.len());
                 if digit > 0 {
                     out.push(Grant {
@@ -316,7 +319,7 @@ fn subsets_up_to(n: usize, f: u32) -> u128 {
 }
 
 impl Part {
-    /// One resource with one copy: SPEC's part.
+    /// One resource with one copy: the paper's part (docs/model.md §6.2).
     fn is_one_of_one(&self) -> bool {
         self.resources.len() == 1 && self.copies[0] == 1
     }
@@ -398,7 +401,8 @@ impl Part {
     }
 }
 
-/// One step of the joint true dynamics on SPEC's ward: `grants` applied,
+/// One step of the joint true dynamics on the paper's ward (docs/model.md
+/// §6.1): `grants` applied,
 /// each patient's health moved by the uniform `uniform(i)`. Returns the
 /// summed reward.
 pub fn joint_step(
@@ -592,7 +596,8 @@ mod tests {
         }
     }
 
-    /// On SPEC's ward the general space is SPEC's, index by index.
+    /// On the paper's ward the general space is docs/model.md §6.2's,
+    /// index by index.
     #[test]
     fn the_general_space_is_specs_on_the_papers_ward() {
         let pop = population(6);

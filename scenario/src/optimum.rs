@@ -1,12 +1,13 @@
 //! Exact finite-horizon dynamic programming over the joint state of a draw
-//! (SPEC section 6): the optimal policy's expected average reward per patient,
+//! (docs/model.md §6.4): the optimal policy's expected average reward per patient,
 //! and the exact expected value of each mechanism's policy by policy
 //! evaluation over the same joint state.
 //!
 //! The joint state at step `t` is every patient's `(h, resource state)` (a
 //! discharged patient is the healthy, all-`Had` state, which is absorbing and
 //! earns nothing). A patient's resource states are its pathway's
-//! (`agent::model::Space`: SPEC's `2K + 1` on a chain, more with partial
+//! (`agent::model::Space`: the `2K + 1` of docs/model.md §2.2 on a chain,
+//! more with partial
 //! orders or uses of several steps). Values are stored per resource
 //! combination (a mixed-radix number over each patient's resource-state
 //! classes, patient 0 the lowest digit) as a block of `3^N` health
@@ -21,8 +22,8 @@
 //! ([`Mmdp::actions`]: at most one eligible resource per patient taking
 //! part, resource `r` at most its free copies), so they depend on the
 //! resource states and on who takes part at `t`, and are listed again
-//! whenever that changes. On SPEC's ward everybody takes part throughout and
-//! every step is SPEC's.
+//! whenever that changes. On the paper's ward (docs/model.md §1.3)
+//! everybody takes part throughout and every step is docs/model.md §6.1's.
 //!
 //! Four facts make this fast enough for `N = 5`, `K = 4`, `tau = 50`
 //! (14,348,907 joint states per step):
@@ -185,7 +186,7 @@ fn population_bytes(states: u128, spaces: &[usize], ks: &[u32]) -> u64 {
 
 /// The memory of a ward's joint states whose patients have `spaces`
 /// resource states and pathways of lengths `ks`, at most (as
-/// [`memory_bytes`] on SPEC's ward): two steps of values and the optimum's
+/// [`memory_bytes`] on the paper's ward): two steps of values and the optimum's
 /// successor lists. Returns the joint states and the bytes.
 pub fn ward_memory(spaces: &[usize], ks: &[u32]) -> (u128, u64) {
     let states = spaces
@@ -248,7 +249,8 @@ pub fn check_spaces(draw: u32, spaces: &[usize], ks: &[u32]) -> Result<u128, Opt
 }
 
 /// Refuses a draw whose joint state space is over [`MAX_JOINT_STATES`]: on
-/// SPEC's ward [`check_size`], elsewhere the draw's own resource states
+/// the paper's ward (docs/model.md §6.4) [`check_size`], elsewhere the
+/// draw's own resource states
 /// ([`population_states`]). Returns the number of joint states.
 pub fn check_population(population: &Population) -> Result<u128, OptimumError> {
     let n = population.n_patients();
@@ -303,7 +305,8 @@ struct Classes {
     representative: Vec<usize>,
 }
 
-/// Per resource state index of SPEC's pathway of length `k`: its class
+/// Per resource state index of the paper's pathway (docs/model.md §2.2)
+/// of length `k`: its class
 /// (states the model cannot tell apart, [`Classes`]). The calibration pools
 /// its counts over a class, so that calibrated beliefs keep the classes
 /// alike and the exact evaluation keeps its speed.
@@ -1766,7 +1769,8 @@ mod tests {
     }
 
     /// A ward draw too large is refused naming its resource states, the
-    /// joint count and the limit; SPEC's ward keeps its message.
+    /// joint count and the limit; the paper's ward keeps its message
+    /// (docs/model.md §10.9).
     #[test]
     fn too_large_ward_draws_are_refused_naming_their_states() {
         let ward = Ward {
@@ -1795,7 +1799,8 @@ mod tests {
         assert_eq!(check_population(&pop), Ok(12u128.pow(4) * 81));
     }
 
-    /// The recursion as it was written for SPEC's chain alone, before the
+    /// The recursion as it was written for the paper's chain alone
+    /// (docs/model.md §6.4), before the
     /// wards: chain states by `ResourceState::index`, `advance(granted)`,
     /// the mechanism's grants from `Allocator::allocate` with one copy
     /// each, the feasible actions a bit per patient, every resource state
@@ -1915,7 +1920,8 @@ mod tests {
         next[start] / n as f64
     }
 
-    /// On SPEC's ward the general solver (each patient's `Space`, the
+    /// On the paper's ward (docs/model.md §11.1) the general solver (each
+    /// patient's `Space`, the
     /// general classes, `Mmdp`'s actions and free copies, the presence
     /// test) gives, bit for bit, the chain-only recursion it replaced, for
     /// the optimum and every mechanism.

@@ -27,17 +27,19 @@ pub struct Population {
     /// policy is solved with.
     pub calibration: Option<Calibration>,
     pub tables: Vec<agent::belief::ObtentionTable>,
-    /// The ward beyond SPEC's (docs/model.md "Wards beyond the paper").
+    /// The ward beyond the paper's (docs/model.md §10, "Wards beyond the
+    /// paper").
     pub ward: Ward,
     /// Per resource, its copies and the steps a use takes.
     pub copies: Vec<u32>,
     pub durations: Vec<u32>,
-    /// `arrivals[i]`: the step patient `i` arrives at (all 0 in SPEC's
-    /// model).
+    /// `arrivals[i]`: the step patient `i` arrives at (all 0 in the
+    /// paper's model, docs/model.md §10.6).
     pub arrivals: Vec<u32>,
 }
 
-/// The condition profiles of a draw on SPEC's ward.
+/// The condition profiles of a draw on the paper's ward (docs/model.md
+/// §3.1).
 pub fn conditions(
     seed: u64,
     point: SweepPoint,
@@ -46,7 +48,7 @@ pub fn conditions(
     conditions_in(seed, point, &Ward::default(), draw)
 }
 
-/// The condition profiles of a draw in `ward`: SPEC's, with
+/// The condition profiles of a draw in `ward`: docs/model.md §3.1's, with
 /// `precedence < 1` each pathway's partial order from its own stream, and
 /// with named conditions the file's (docs/model.md "Named conditions").
 pub fn conditions_in(
@@ -157,7 +159,8 @@ pub fn patient(
 }
 
 /// Gives `model` its pathway's copies and durations by position, from the
-/// ward's per resource (none when every resource has SPEC's one).
+/// ward's per resource (none when every resource has the paper's one,
+/// docs/model.md §10.1).
 pub fn fit_to_ward(model: &mut PatientModel, copies: &[u32], durations: &[u32]) {
     let by_position = |values: &[u32]| -> Vec<u32> {
         if values.iter().all(|&v| v == 1) {
@@ -235,8 +238,8 @@ impl Population {
         self.point.horizon
     }
 
-    /// The steps of the run: the last arrival plus `tau` (`tau` in SPEC's
-    /// model).
+    /// The steps of the run: the last arrival plus `tau` (`tau` in the
+    /// paper's model, docs/model.md §10.6).
     pub fn run_steps(&self) -> u32 {
         self.arrivals
             .iter()
@@ -360,7 +363,8 @@ rate = 1
                 "condition {d}: {share} ({counts:?})"
             );
         }
-        // Without shares, SPEC's uniform draw: the same condition as
+        // Without shares, docs/model.md §3.2's uniform draw: the same
+        // condition as
         // `Uniform{0..D}` from the patient stream, patient by patient.
         let mut uniform = s.ward.clone();
         for c in &mut uniform.conditions {

@@ -266,7 +266,8 @@ fn inspect_doc(population: &Population, index: usize) -> Value {
     })
 }
 
-/// [`inspect_json`] of a patient beyond SPEC's model: its arrival, its
+/// [`inspect_json`] of a patient beyond the paper's model (docs/model.md
+/// §10): its arrival, its
 /// pathway's order, copies and durations, and per state (`t` its own time)
 /// the `Had` positions, the held one with its steps left, and one entry per
 /// eligible resource in `bids`.

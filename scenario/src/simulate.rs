@@ -1,4 +1,4 @@
-//! The ground-truth simulator (SPEC sections 2 and 7): one trial of one
+//! The ground-truth simulator (docs/model.md §2.4, §7, §8): one trial of one
 //! method on one population, with common random numbers.
 //!
 //! Every patient's health moves by one uniform per step from its own stream
@@ -579,10 +579,12 @@ mod tests {
             .collect()
     }
 
-    /// SPEC's ward taken through every general path: chain pathways written
+    /// The paper's ward (docs/model.md §1.3) taken through every general
+    /// path: chain pathways written
     /// as partial orders (the general solver, `Patient::step_in`), fixed
     /// arrivals all at step 0 and copies counted (`allocate_with`,
-    /// `free_copies`). Every trial must be SPEC's to the bit.
+    /// `free_copies`). Every trial must be the paper's model's to the bit
+    /// (docs/model.md §11.1).
     #[test]
     fn the_general_simulator_is_specs_on_the_papers_ward() {
         let mut sim = Simulator::new();

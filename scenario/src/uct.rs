@@ -1,4 +1,4 @@
-//! UCT (SPEC sections 5 and 6): UCB1 tree search over the joint allocations of
+//! UCT (docs/model.md §6.3): UCB1 tree search over the joint allocations of
 //! the full multiagent MDP, with uniformly random feasible rollouts to the
 //! horizon, planning with the patients' true health models. It is the
 //! paper's centralised baseline: it sees every patient's model and state.
@@ -28,8 +28,8 @@
 //!
 //! In a ward beyond the paper's ([`Mmdp`]: copies, durations, partial
 //! orders, arrivals) the search is the same over that ward's feasible joint
-//! actions, to the end of the run (`max a_i + tau`). On SPEC's ward the
-//! rollouts draw exactly as before (one reservoir draw per candidate);
+//! actions, to the end of the run (`max a_i + tau`; docs/model.md §10.8).
+//! On the paper's ward the rollouts draw exactly as before (one reservoir draw per candidate);
 //! elsewhere each rollout step samples the ward's [`ActionSpace`].
 
 // The `[uct]` table's types live with the scenario file's other settings,
@@ -53,7 +53,8 @@ pub struct SearchStats {
 }
 
 /// One decision: the joint action UCT picks in `patients`' joint state at step
-/// `t` of `horizon`, on SPEC's ward (one copy of each of `n_resources`
+/// `t` of `horizon`, on the paper's ward (docs/model.md §1.3: one copy of
+/// each of `n_resources`
 /// resources, everybody from step 0).
 pub fn decide(
     config: &UctConfig,
@@ -181,7 +182,7 @@ struct Edge {
 struct Tree<'a> {
     mmdp: &'a Mmdp<'a>,
     models: &'a [PatientModel],
-    /// SPEC's ward: the rollouts draw as the paper's search always did.
+    /// The paper's ward: the rollouts draw as docs/model.md §6.3 says.
     spec: bool,
     horizon: u32,
     exploration: f64,

@@ -247,8 +247,8 @@ impl RunState<'_> {
         Ok(())
     }
 
-    /// The first join: every patient arriving at step 0 (on SPEC's ward,
-    /// every patient) registers and declares its token before step 0.
+    /// The first join: every patient arriving at step 0 (on the paper's
+    /// ward, docs/model.md §1.3, every patient) registers and declares its token before step 0.
     pub(super) async fn join(&mut self) -> Result<(), AuctioneerError> {
         self.join_by(0, false).await?;
         tracing::info!(
