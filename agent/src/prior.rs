@@ -261,7 +261,10 @@ mod tests {
     #[test]
     fn precedence_is_a_partial_order_of_the_drawn_order() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        assert!(draw_precedence(&mut rng, 5, 1.0).is_empty(), "the paper's chain");
+        assert!(
+            draw_precedence(&mut rng, 5, 1.0).is_empty(),
+            "the paper's chain"
+        );
         let none = draw_precedence(&mut rng, 5, 0.0);
         assert_eq!(none, vec![0; 5], "no order at all");
         let mut some = 0;

@@ -19,6 +19,11 @@
 //!   default with a rule set per user (see `trust`), TLS with `--tls`.
 //! - `DIR/tls/` with `--tls`: the run's authority (`ca.pem`) and the
 //!   router's certificate and key.
+//! - With `--second-router FROM`, for the patients from `FROM` on behind a
+//!   second router on another host: `DIR/router-b.json5` (0600, with its
+//!   own credentials to join the first router over TLS), its dictionary
+//!   of those patients alone `DIR/users-b.txt` (0600), and its
+//!   certificate and key in `DIR/tls/`.
 //! - `DIR/compose.yml`: a compose override with one agent service per
 //!   patient, each given its own card and credentials by read-only volumes,
 //!   the ward and its credentials for the auctioneer, and the router's
@@ -32,7 +37,7 @@
 
 use crate::population::{self, Population};
 use crate::trial::Trial;
-use crate::trust::{self, Credentials, Role, Tls};
+use crate::trust::{self, Credentials, Role, Tls, SECOND_ROUTER};
 use agent::belief::BeliefMode;
 use agent::card::{check_model, PatientCard};
 use agent::seed::health_uniforms;
@@ -98,7 +103,55 @@ pub struct TrustOptions {
     /// Encrypt the links with TLS; the router's certificate is valid for
     /// these host names and addresses.
     pub tls_hosts: Option<Vec<String>>,
+    /// A second router, for patients on another host (needs TLS).
+    pub second_router: Option<SecondRouterOptions>,
 }
+
+/// A second router (`deploy --second-router FROM`): the patients from
+/// `from` on connect to it, on their own network, and it joins the first
+/// router over TLS as one client that may do what they may.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SecondRouterOptions {
+    pub from: PatientId,
+    /// The names its certificate is valid for (never the first router's).
+    pub hosts: Vec<String>,
+}
+
+impl SecondRouterOptions {
+    /// Whether the second router can serve a run of `patients` with the
+    /// first router's certificate for `tls_hosts` (`None`: no TLS): the
+    /// flag's error otherwise.
+    pub fn check(&self, patients: u32, tls_hosts: Option<&[String]>) -> Result<(), String> {
+        let Some(first) = tls_hosts else {
+            return Err(
+                "--second-router: the link between the routers crosses hosts: deploy with --tls"
+                    .to_string(),
+            );
+        };
+        if self.from >= patients {
+            return Err(format!(
+                "--second-router: {} is not a patient index below --patients {patients}: the patients from it on connect to the second router",
+                self.from
+            ));
+        }
+        if let Some(h) = self.hosts.iter().find(|h| first.contains(h)) {
+            return Err(format!(
+                "--second-router-host: {h} is a name of the first router's certificate too: each router's certificate names that router alone"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The host names the second router's certificate covers by default: the
+/// compose service `router-b`.
+pub fn default_second_router_hosts() -> Vec<String> {
+    vec![trust::SECOND_ROUTER.to_string()]
+}
+
+/// Where the second router finds the first: the compose service `router`
+/// (a router's `--connect` flag replaces it).
+pub const FIRST_ROUTER: &str = "tls/router:7447";
 
 /// The host names a router certificate covers by default: this machine
 /// and the compose file's `router` service.
@@ -117,6 +170,8 @@ pub struct Deployment {
     pub cards: Vec<PatientCard>,
     pub credentials: Credentials,
     pub tls: Option<Tls>,
+    /// The patients the second router serves (none without one).
+    pub behind_second: Vec<PatientId>,
 }
 
 /// The ward and the cards of `trial` under `mechanism`, as run `run`, with
@@ -191,9 +246,18 @@ pub fn build(
             )?,
         );
     }
-    let credentials = Credentials::generate(p.patients, trust_options.collector)?;
+    let second = trust_options.second_router.as_ref();
+    if let Some(o) = second {
+        o.check(p.patients, trust_options.tls_hosts.as_deref())
+            .map_err(anyhow::Error::msg)?;
+    }
+    let credentials = Credentials::generate(p.patients, trust_options.collector, second.is_some())?;
     let tls = match &trust_options.tls_hosts {
-        Some(hosts) => Some(Tls::generate(ward.run.as_str(), hosts)?),
+        Some(hosts) => Some(Tls::generate(
+            ward.run.as_str(),
+            hosts,
+            second.map(|o| o.hosts.as_slice()),
+        )?),
         None => None,
     };
     Ok(Deployment {
@@ -201,6 +265,9 @@ pub fn build(
         cards,
         credentials,
         tls,
+        behind_second: second
+            .map(|o| (o.from..p.patients).collect())
+            .unwrap_or_default(),
     })
 }
 
@@ -223,6 +290,12 @@ pub fn router_endpoint(deployment: &Deployment) -> &'static str {
     }
 }
 
+/// The second router's configuration, dictionary, certificate and key.
+const SECOND_CONFIG: &str = "router-b.json5";
+const SECOND_USERS: &str = "users-b.txt";
+const SECOND_CERTIFICATE: &str = "router-b.pem";
+const SECOND_KEY: &str = "router-b-key.pem";
+
 /// `patient-<p>.json`.
 pub fn card_name(patient: PatientId) -> String {
     format!("patient-{patient}.json")
@@ -236,6 +309,8 @@ pub struct Written {
     pub cards: Vec<PathBuf>,
     pub users: PathBuf,
     pub router: PathBuf,
+    /// The second router's configuration, if there is one.
+    pub second_router: Option<PathBuf>,
     pub compose: PathBuf,
 }
 
@@ -279,10 +354,10 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         deployment.credentials.dictionary().as_bytes(),
         0o600,
     )?;
+    let tls_dir = dir.join("tls");
     let tls_paths = match &deployment.tls {
         None => None,
         Some(tls) => {
-            let tls_dir = dir.join("tls");
             make_dir(&tls_dir)?;
             let (ca, cert, key) = (
                 tls_dir.join("ca.pem"),
@@ -303,6 +378,10 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
     };
     make_dir(&dir.join("zenoh"))?;
     for (role, user) in &deployment.credentials.users {
+        // The second router's credentials are in its own configuration.
+        if *role == Role::SecondRouter {
+            continue;
+        }
         let config = trust::client_config(user, &paths);
         write_file(
             &zenoh_config_path(&dir, role),
@@ -316,8 +395,52 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         &deployment.credentials,
         &paths,
         router_endpoint(deployment),
+        &deployment.behind_second,
     );
     write_file(&router, pretty(&router_config).as_bytes(), 0o644)?;
+    let second_router = match (
+        &deployment.tls,
+        &tls_paths,
+        deployment.credentials.user(&Role::SecondRouter),
+    ) {
+        (
+            Some(Tls {
+                second: Some(cert), ..
+            }),
+            Some((ca, _, _)),
+            Some(user),
+        ) => {
+            let users_b = dir.join(SECOND_USERS);
+            let behind = &deployment.behind_second;
+            write_file(
+                &users_b,
+                deployment
+                    .credentials
+                    .dictionary_of(|r| matches!(r, Role::Patient(p) if behind.contains(p)))
+                    .as_bytes(),
+                0o600,
+            )?;
+            let (pem, key) = (tls_dir.join(SECOND_CERTIFICATE), tls_dir.join(SECOND_KEY));
+            write_file(&pem, cert.pem.as_bytes(), 0o644)?;
+            write_file(&key, cert.key_pem.as_bytes(), 0o600)?;
+            let config = trust::second_router_config(
+                &deployment.ward,
+                user,
+                &trust::Paths {
+                    users: &users_b,
+                    tls: Some((ca, &pem, &key)),
+                },
+                router_endpoint(deployment),
+                FIRST_ROUTER,
+                behind,
+            );
+            let path = dir.join(SECOND_CONFIG);
+            // It holds the second router's own password.
+            write_file(&path, pretty(&config).as_bytes(), 0o600)?;
+            Some(path)
+        }
+        _ => None,
+    };
     remove_stale(&dir, deployment)?;
     let compose = dir.join("compose.yml");
     let owner = std::fs::metadata(&ward)
@@ -334,6 +457,7 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
         cards,
         users,
         router,
+        second_router,
         compose,
     })
 }
@@ -375,12 +499,21 @@ fn remove_stale(dir: &Path, deployment: &Deployment) -> anyhow::Result<()> {
             }
         }
     }
+    let mut stale = Vec::new();
     if deployment.tls.is_none() {
-        for name in ["ca.pem", "router.pem", "router-key.pem"] {
-            let path = dir.join("tls").join(name);
-            if path.exists() {
-                remove(path)?;
-            }
+        stale.extend(["ca.pem", "router.pem", "router-key.pem"].map(|n| dir.join("tls").join(n)));
+    }
+    if deployment.behind_second.is_empty() {
+        stale.extend([
+            dir.join(SECOND_CONFIG),
+            dir.join(SECOND_USERS),
+            dir.join("tls").join(SECOND_CERTIFICATE),
+            dir.join("tls").join(SECOND_KEY),
+        ]);
+    }
+    for path in stale {
+        if path.exists() {
+            remove(path)?;
         }
     }
     Ok(())
@@ -452,6 +585,7 @@ pub fn open(dir: &Path, expected: &Deployment) -> anyhow::Result<Written> {
         cards,
         users: dir.join("users.txt"),
         router: dir.join("router.json5"),
+        second_router: Some(dir.join(SECOND_CONFIG)).filter(|p| p.is_file()),
         compose: dir.join("compose.yml"),
         dir,
     };
@@ -507,7 +641,10 @@ fn write_file(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
 /// arriving at step `a > 1` has its container wait for the arrival gate
 /// `arrival-<a>`, a service without network that exits once the
 /// auctioneer's log holds `a - 1` steps: its agent starts, and registers,
-/// in the middle of the run, when `scenario launch` would start it.
+/// in the middle of the run, when `scenario launch` would start it. With a
+/// second router, the override gives it its configuration, dictionary and
+/// certificate, and puts each patient on its own router's network, to go
+/// over docker-compose.hosts.yml.
 pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) -> String {
     let ward = &deployment.ward;
     let (uid, gid) = owner;
@@ -568,15 +705,35 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
             steps = a - 1,
         ));
     }
+    let apart = !deployment.behind_second.is_empty();
+    if apart {
+        out.push_str(&format!(
+            "\n  {SECOND_ROUTER}:\n    user: \"{uid}:{gid}\"\n    command:\n      - -c\n      - /etc/zenoh/router.json5\n    volumes:\n{config}{users}{ca}{cert}{key}",
+            config = ro(dir.join(SECOND_CONFIG), "/etc/zenoh/router.json5"),
+            users = same(dir.join(SECOND_USERS)),
+            ca = same(dir.join("tls/ca.pem")),
+            cert = same(dir.join("tls").join(SECOND_CERTIFICATE)),
+            key = same(dir.join("tls").join(SECOND_KEY)),
+        ));
+    }
     for card in &deployment.cards {
         let p = card.patient;
+        // With a second router, each patient is on its router's network
+        // alone (docker-compose.hosts.yml).
+        let (router, network) = if deployment.behind_second.contains(&p) {
+            (SECOND_ROUTER, "    networks:\n      - ward-b\n")
+        } else if apart {
+            ("router", "    networks:\n      - ward-a\n")
+        } else {
+            ("router", "")
+        };
         let gate = gated(p)
             .map(|a| {
                 format!("      arrival-{a}:\n        condition: service_completed_successfully\n")
             })
             .unwrap_or_default();
         out.push_str(&format!(
-            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: on-failure:5\n{hardened}    depends_on:\n      router:\n        condition: service_started\n      auctioneer:\n        condition: service_started\n{gate}    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/router:7447\n      - --connect-timeout-ms=120000\n",
+            "\n  patient-{p}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    restart: on-failure:5\n{hardened}    depends_on:\n      {router}:\n        condition: service_started\n      auctioneer:\n        condition: service_started\n{gate}{network}    environment:\n      RUST_LOG: warn\n    volumes:\n{card}{creds}{tls}    command:\n      - agent\n      - --card=/card/patient.json\n      - --zenoh-config=/zenoh/patient.json5\n      - --join-timeout=600\n      - --connect={scheme}/{router}:7447\n      - --connect-timeout-ms=120000\n",
             card = ro(dir.join(card_name(p)), "/card/patient.json"),
             creds = ro(zenoh_config_path(dir, &Role::Patient(p)), "/zenoh/patient.json5"),
             tls = tls_files(false),

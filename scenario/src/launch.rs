@@ -201,6 +201,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     let trust_options = TrustOptions {
         collector: true,
         tls_hosts: None,
+        second_router: None,
     };
     let deployment = deploy::build(
         &config.trial,

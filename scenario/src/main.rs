@@ -564,9 +564,9 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     // Refused before anything runs, point by point so that the first size
     // refused is the one named: a size the solver does not take on, or one
     // this machine cannot hold. Every pathway of K positions has at least
-    // the chain's states: on SPEC's ward and without named conditions
-    // every pathway has K positions; named ones may be shorter. Beyond
-    // SPEC's ward each draw's own states are then counted, before anything
+    // the chain's states: on the paper's ward (docs/model.md §1.3) and
+    // without named conditions every pathway has K positions; named ones
+    // may be shorter. Beyond the paper's ward each draw's own states are then counted, before anything
     // is solved.
     let mut counted = std::collections::HashSet::new();
     for point in &scenario.points() {
@@ -922,6 +922,19 @@ struct DeployArgs {
     /// besides localhost, 127.0.0.1 and router (repeatable). Needs --tls.
     #[arg(long = "tls-host", value_name = "HOST", requires = "tls")]
     tls_hosts: Vec<String>,
+    /// Put the patients from FROM on behind a second router, `router-b`,
+    /// on another host, which joins the first over TLS (DIR/router-b.json5,
+    /// and docker-compose.hosts.yml). Needs --tls.
+    #[arg(long = "second-router", value_name = "FROM", requires = "tls")]
+    second_router: Option<u32>,
+    /// Another host name or address the second router's certificate is
+    /// valid for, besides router-b (repeatable).
+    #[arg(
+        long = "second-router-host",
+        value_name = "HOST",
+        requires = "second_router"
+    )]
+    second_router_hosts: Vec<String>,
 }
 
 /// The bid mechanism a networked run uses: UCT reads every model, so it
@@ -989,7 +1002,23 @@ fn deploy(args: &DeployArgs) -> Result<()> {
             }
             hosts
         }),
+        second_router: args.second_router.map(|from| {
+            let mut hosts = scenario::deploy::default_second_router_hosts();
+            for h in &args.second_router_hosts {
+                if !hosts.contains(h) {
+                    hosts.push(h.clone());
+                }
+            }
+            scenario::deploy::SecondRouterOptions { from, hosts }
+        }),
     };
+    if let Some(o) = &trust_options.second_router {
+        o.check(
+            trial.point.point.patients,
+            trust_options.tls_hosts.as_deref(),
+        )
+        .map_err(input)?;
+    }
     let deployment = scenario::deploy::build(&trial, mechanism, run, &models, &trust_options)?;
     let written = scenario::deploy::write(&deployment, &args.out)?;
     let n = deployment.cards.len();
@@ -1028,6 +1057,24 @@ fn deploy(args: &DeployArgs) -> Result<()> {
             "wrote {} (the run's authority; its key was not kept) and the router's certificate for {}",
             written.dir.join("tls/ca.pem").display(),
             tls.hosts.join(", ")
+        );
+    }
+    if let (Some(path), Some(cert)) = (
+        &written.second_router,
+        deployment.tls.as_ref().and_then(|t| t.second.as_ref()),
+    ) {
+        let behind = &deployment.behind_second;
+        println!(
+            "wrote {} (the second router, mode 0600: patients {}..={} connect to it; it joins the first at {}, which its --connect replaces) and its certificate for {}",
+            path.display(),
+            behind[0],
+            behind[behind.len() - 1],
+            scenario::deploy::FIRST_ROUTER,
+            cert.hosts.join(", ")
+        );
+        println!(
+            "  docker compose -f docker-compose.yml -f docker-compose.hosts.yml -f {} up",
+            written.compose.display()
         );
     }
     println!(

@@ -1051,6 +1051,7 @@ impl Soak<'_> {
             &TrustOptions {
                 collector: true,
                 tls_hosts: None,
+                second_router: None,
             },
         )?;
         let dir = tempfile::Builder::new()

@@ -109,6 +109,9 @@ struct Project {
     /// Holds `deploy/` and `out/`.
     dir: tempfile::TempDir,
     router: String,
+    /// Compose files of the repository's between docker-compose.yml and
+    /// the deployment's override.
+    files: Vec<PathBuf>,
     /// Compose files of the test's own over the deployment's override.
     extra: Vec<PathBuf>,
     _one: std::sync::MutexGuard<'static, ()>,
@@ -118,6 +121,11 @@ impl Project {
     /// Deploys `scenario_file` (10 patients, regret-iterative, draw 0,
     /// trial 0) into a fresh directory, as a compose project `name`.
     fn deploy(name: &str, scenario_file: &str) -> Project {
+        Project::deploy_with(name, scenario_file, &[])
+    }
+
+    /// [`Project::deploy`] with more flags of `scenario deploy`.
+    fn deploy_with(name: &str, scenario_file: &str, flags: &[&str]) -> Project {
         let one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         engine_and_image();
         let dir = tempfile::Builder::new()
@@ -128,11 +136,13 @@ impl Project {
             name: format!("aucmdp-test-{name}-{}", std::process::id()),
             dir,
             router: router_kind(),
+            files: Vec::new(),
             extra: Vec::new(),
             _one: one,
         };
         let deploy = project.deploy_dir();
-        scenario_ok(&[
+        let deploy_arg = deploy.display().to_string();
+        let mut args = vec![
             "deploy",
             scenario_file,
             "--patients",
@@ -144,8 +154,10 @@ impl Project {
             "--trial",
             "0",
             "--out",
-            &deploy.display().to_string(),
-        ]);
+            &deploy_arg,
+        ];
+        args.extend_from_slice(flags);
+        scenario_ok(&args);
         std::fs::create_dir(project.out_dir()).expect("out dir");
         eprintln!(
             "compose: project {} with router {}",
@@ -182,9 +194,11 @@ impl Project {
             // The auctioneer says when each patient registered.
             .env("RUST_LOG", "info")
             .args(["--no-ansi", "--project-name", &self.name, "-f"])
-            .arg(root().join("docker-compose.yml"))
-            .arg("-f")
-            .arg(self.deploy_dir().join("compose.yml"));
+            .arg(root().join("docker-compose.yml"));
+        for file in &self.files {
+            c.arg("-f").arg(file);
+        }
+        c.arg("-f").arg(self.deploy_dir().join("compose.yml"));
         for file in &self.extra {
             c.arg("-f").arg(file);
         }
@@ -492,36 +506,58 @@ fn assert_hardened(service: &str, c: &serde_json::Value, user: &str) {
 /// (mounted), for at most a few seconds. Whether the session opened (the
 /// line `scenario router` prints once it is open), and what it printed.
 fn probe_session(network: &str, user: &str, config: &Path) -> (bool, String) {
+    probe_session_at(network, user, config, "tcp/router:7447", &[])
+}
+
+/// [`probe_session`] to `endpoint`, with `files` also mounted, each at its
+/// own path (a TLS configuration names the run's authority by its path).
+fn probe_session_at(
+    network: &str,
+    user: &str,
+    config: &Path,
+    endpoint: &str,
+    files: &[&Path],
+) -> (bool, String) {
     let mount = format!("{}:/probe.json5:ro", config.display());
-    let out = docker(&[
-        "run",
-        "--rm",
-        "--network",
-        network,
-        "--user",
-        user,
-        "--read-only",
-        "--cap-drop",
-        "ALL",
-        "--env",
-        "RUST_LOG=info",
-        "--volume",
-        &mount,
-        "--entrypoint",
-        "timeout",
-        IMAGE,
-        "8",
-        "scenario",
-        "router",
-        "--zenoh-config",
-        "/probe.json5",
-        "--mode",
-        "client",
-        "--connect",
-        "tcp/router:7447",
-        "--connect-timeout-ms",
-        "4000",
-    ]);
+    let mut volumes = vec!["--volume".to_string(), mount];
+    for f in files {
+        volumes.push("--volume".to_string());
+        volumes.push(format!("{}:{}:ro", f.display(), f.display()));
+    }
+    let volumes: Vec<&str> = volumes.iter().map(String::as_str).collect();
+    let out = docker(
+        &[
+            &["run"][..],
+            &volumes,
+            &[
+                "--rm",
+                "--network",
+                network,
+                "--user",
+                user,
+                "--read-only",
+                "--cap-drop",
+                "ALL",
+                "--env",
+                "RUST_LOG=info",
+                "--entrypoint",
+                "timeout",
+                IMAGE,
+                "8",
+                "scenario",
+                "router",
+                "--zenoh-config",
+                "/probe.json5",
+                "--mode",
+                "client",
+                "--connect",
+                endpoint,
+                "--connect-timeout-ms",
+                "4000",
+            ],
+        ]
+        .concat(),
+    );
     let said = text(&out.stdout) + &text(&out.stderr);
     (said.contains(" listening on "), said)
 }
@@ -742,6 +778,128 @@ fn compose_up_runs_setup_j_with_patients_walking_in() {
             "patient {p} (arrives at {a}) registered with {logged} steps logged"
         );
     }
+}
+
+/// Hosts apart (docker-compose.hosts.yml over a deployment made with
+/// `--tls --second-router 5`): patients 0 to 4 and the auctioneer on
+/// `ward-a` with the first router, patients 5 to 9 on `ward-b` with the
+/// second, and the two routers alone on `backbone`, joined over TLS. The
+/// run across both is `scenario simulate`, byte for byte. Each patient is
+/// on its own router's network only; the second router mounts its own
+/// configuration, a dictionary of its patients alone and its own
+/// certificate, never the first router's key nor the run's dictionary; it
+/// admits its own patients and no one else (patient 0's credentials get
+/// no session there), and from ward-b the first router cannot be reached.
+#[test]
+#[ignore = "starts real containers: .ci/compose runs it (cargo test -p tests compose:: -- --ignored)"]
+fn compose_hosts_apart_two_routers_joined_over_tls_run_as_simulate() {
+    let demo = "scenarios/demo.toml";
+    let mut project = Project::deploy_with("hosts", demo, &["--tls", "--second-router", "5"]);
+    project.files.push(root().join("docker-compose.hosts.yml"));
+    let up = project.up();
+    let started = Instant::now();
+    project.wait_run(10);
+    eprintln!(
+        "compose: hosts apart: up -d took {up:?}, the run {:?} after it",
+        started.elapsed()
+    );
+    let journal = project.assert_finished();
+    let silent: usize = journal.steps.iter().map(|s| s.silent.len()).sum();
+    assert_eq!(silent, 0, "a patient was silent across the routers");
+    assert_eq!(project.replay(), simulate(demo), "replay vs simulate");
+
+    let prefix = format!("{}_", project.name.replace('-', ""));
+    let networks = |service: &str| -> Vec<String> {
+        let c = project.inspect(service);
+        let mut v: Vec<String> = c["NetworkSettings"]["Networks"]
+            .as_object()
+            .expect("networks")
+            .keys()
+            .map(|k| {
+                k.strip_prefix(&prefix)
+                    .or_else(|| k.strip_prefix(&format!("{}_", project.name)))
+                    .unwrap_or(k)
+                    .to_string()
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(networks("router"), ["backbone", "ward-a"]);
+    assert_eq!(networks("router-b"), ["backbone", "ward-b"]);
+    assert_eq!(networks("auctioneer"), ["ward-a"]);
+    for p in 0..10 {
+        let ward = if p < 5 { "ward-a" } else { "ward-b" };
+        assert_eq!(networks(&format!("patient-{p}")), [ward], "patient-{p}");
+    }
+
+    let dep = project.deploy_dir().canonicalize().expect("deploy dir");
+    let d = |name: &str| dep.join(name).display().to_string();
+    let second = project.inspect("router-b");
+    assert_hardened("router-b", &second, &project.owner());
+    assert_eq!(
+        mounts(&second),
+        [
+            (
+                d("router-b.json5"),
+                "/etc/zenoh/router.json5".to_string(),
+                false
+            ),
+            (d("tls/ca.pem"), d("tls/ca.pem"), false),
+            (d("tls/router-b-key.pem"), d("tls/router-b-key.pem"), false),
+            (d("tls/router-b.pem"), d("tls/router-b.pem"), false),
+            (d("users-b.txt"), d("users-b.txt"), false),
+        ],
+        "the second router: its own configuration, dictionary and certificate"
+    );
+    assert!(
+        second["HostConfig"]["PortBindings"]
+            .as_object()
+            .is_none_or(|m| m.is_empty()),
+        "the second router publishes no port"
+    );
+    let users_b = std::fs::read_to_string(dep.join("users-b.txt")).expect("users-b");
+    let names: Vec<&str> = users_b
+        .lines()
+        .filter_map(|l| l.split(':').next())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "patient-5",
+            "patient-6",
+            "patient-7",
+            "patient-8",
+            "patient-9"
+        ]
+    );
+
+    // Who gets a session at the second router, and who reaches the first
+    // from ward-b.
+    let ward_b = format!("{prefix}ward-b");
+    let ward_b = if docker(&["network", "inspect", &ward_b]).status.success() {
+        ward_b
+    } else {
+        format!("{}_ward-b", project.name)
+    };
+    let ca = dep.join("tls/ca.pem");
+    let probe = |user: &str, endpoint: &str| {
+        probe_session_at(
+            &ward_b,
+            &project.owner(),
+            &dep.join(format!("zenoh/{user}.json5")),
+            endpoint,
+            &[&ca],
+        )
+    };
+    let (opened, said) = probe("patient-5", "tls/router-b:7447");
+    assert!(opened, "patient 5 got no session at router-b: {said}");
+    let (opened, said) = probe("patient-0", "tls/router-b:7447");
+    assert!(!opened, "router-b admitted patient 0: {said}");
+    let (opened, said) = probe("observer", "tls/router-b:7447");
+    assert!(!opened, "router-b admitted the observer: {said}");
+    let (opened, said) = probe("patient-5", "tls/router:7447");
+    assert!(!opened, "the first router was reached from ward-b: {said}");
 }
 
 /// The demo's trial, paced (600 ms a step, some 11 s in all) so that a

@@ -196,6 +196,79 @@ fn deploy_writes_a_ward_a_private_card_per_patient_and_a_compose_override() {
         .contains("PRIVATE KEY"));
 }
 
+/// `--tls --second-router 6`: patients 6 to 9 behind a second router.
+/// It has its own configuration (mode 0600: it holds its password), a
+/// dictionary of its patients alone (0600) and its own certificate and
+/// key; the first router's dictionary has its user; the override puts
+/// each patient on its router's network with that router's endpoint. A
+/// deployment without it into the same directory removes its files.
+#[test]
+fn a_second_router_serves_the_later_patients_with_its_own_files() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("dep");
+    let out = deploy(&dir, &["--tls", "--second-router", "6"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("patients 6..=9 connect to it"),
+        "{}",
+        stdout(&out)
+    );
+    assert_eq!(mode(&dir.join("router-b.json5")), 0o600);
+    assert_eq!(mode(&dir.join("users-b.txt")), 0o600);
+    assert_eq!(mode(&dir.join("tls/router-b-key.pem")), 0o600);
+    assert_eq!(mode(&dir.join("tls/router-b.pem")), 0o644);
+    let users_b = String::from_utf8(read(&dir.join("users-b.txt"))).expect("utf-8");
+    let names: Vec<&str> = users_b
+        .lines()
+        .filter_map(|l| l.split(':').next())
+        .collect();
+    assert_eq!(names, ["patient-6", "patient-7", "patient-8", "patient-9"]);
+    let users = String::from_utf8(read(&dir.join("users.txt"))).expect("utf-8");
+    assert!(users.lines().any(|l| l.starts_with("router-b:")));
+    assert!(
+        !dir.join("zenoh/router-b.json5").exists(),
+        "the second router's credentials are in its configuration only"
+    );
+    let config = json(&dir.join("router-b.json5"));
+    let tls = &config["transport"]["link"]["tls"];
+    assert_eq!(
+        tls["listen_private_key"],
+        dir.canonicalize()
+            .expect("dir")
+            .join("tls/router-b-key.pem")
+            .display()
+            .to_string()
+    );
+    let compose = String::from_utf8(read(&dir.join("compose.yml"))).expect("utf-8");
+    let service = |name: &str| -> String {
+        compose
+            .split("\n\n  ")
+            .find(|s| s.starts_with(&format!("{name}:\n")))
+            .unwrap_or_else(|| panic!("no service {name}"))
+            .to_string()
+    };
+    assert!(service("patient-5").contains("--connect=tls/router:7447"));
+    assert!(service("patient-5").contains("- ward-a"));
+    assert!(service("patient-6").contains("--connect=tls/router-b:7447"));
+    assert!(service("patient-6").contains("- ward-b"));
+    let second = service("router-b");
+    assert!(second.contains("router-b.json5:/etc/zenoh/router.json5:ro"));
+    assert!(!second.contains("router-key.pem") && !second.contains("users.txt"));
+
+    let again = deploy(&dir, &["--tls"]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    for gone in [
+        "router-b.json5",
+        "users-b.txt",
+        "tls/router-b.pem",
+        "tls/router-b-key.pem",
+    ] {
+        assert!(!dir.join(gone).exists(), "{gone} is stale");
+    }
+    let compose = String::from_utf8(read(&dir.join("compose.yml"))).expect("utf-8");
+    assert!(!compose.contains("router-b") && !compose.contains("ward-a"));
+}
+
 /// An agent given card `p` cannot produce
 /// any other patient's model or health draw from what it was given. Two
 /// deployments that differ only in patient 3's model give every other
@@ -303,6 +376,11 @@ fn bad_deploy_flags_are_named() {
     with_run.extend(["--run", "a b"]);
     let mut with_model = base("fcfs", "3", "0");
     with_model.extend(["--model", "7=x.json"]);
+    let with_flags = |flags: &[&'static str]| {
+        let mut v = base("fcfs", "3", "0");
+        v.extend_from_slice(flags);
+        v
+    };
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (base("uct", "3", "0"), "centralised planner"),
         (
@@ -315,6 +393,25 @@ fn bad_deploy_flags_are_named() {
         (
             with_model,
             "--model: patient \"7\" is not an index below --patients 3",
+        ),
+        (with_flags(&["--second-router", "1"]), "--tls"),
+        (
+            with_flags(&["--tls", "--second-router", "3"]),
+            "--second-router: 3 is not a patient index below --patients 3",
+        ),
+        (
+            with_flags(&[
+                "--tls",
+                "--second-router",
+                "1",
+                "--second-router-host",
+                "router",
+            ]),
+            "--second-router-host: router is a name of the first router's certificate too",
+        ),
+        (
+            with_flags(&["--tls", "--second-router-host", "b.example"]),
+            "--second-router",
         ),
     ];
     for (args, word) in cases {
