@@ -1,5 +1,5 @@
 //! Output documents: the JSON, CSV and tables the command line prints. Their
-//! shapes are contracts that other tools read; see README.md.
+//! shapes are contracts that other tools read; see docs/cli.md.
 
 use crate::experiment::ResultRow;
 use crate::method::Method;
