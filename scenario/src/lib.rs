@@ -50,6 +50,7 @@
 //!   against its replay, every process's memory watched.
 
 pub mod bids;
+pub mod bound;
 pub mod budget;
 pub mod calibrate;
 pub mod collect;

@@ -145,6 +145,14 @@ enum Command {
         #[arg(long, value_name = "FIG")]
         plot: Option<PathBuf>,
     },
+    /// The Lagrangian upper bound on the optimum, for each size and draw
+    /// of any scenario, and every bid mechanism's gap to it.
+    Bound {
+        /// The scenario file (TOML).
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// Allocate one step from an explicit bid matrix (JSON).
     Allocate {
         /// The mechanism, by name.
@@ -268,6 +276,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Collect(args) => collect(&args),
         Command::Soak(args) => soak(&args),
         Command::Optimum { file, json, plot } => optimum(&file, json, plot.as_deref()),
+        Command::Bound { file, json } => bound(&file, json),
         Command::Allocate {
             mechanism,
             file,
@@ -553,6 +562,79 @@ fn inspect(file: &Path, size: &SizeArgs, draw: u32, patient: u32, json: bool) ->
 /// allowed).
 const OPTIMUM_MC_ERROR: f64 = 0.02;
 const OPTIMUM_MC_TRIALS: u32 = 200_000;
+
+/// `scenario bound`: per size, draw and belief mode, the Lagrangian bound
+/// (solved once per size and draw: it reads the true models only) and
+/// each bid mechanism's Monte Carlo value over the scenario's trials.
+fn bound(file: &Path, json: bool) -> Result<()> {
+    let scenario = Scenario::load(file)?;
+    let mechanisms: Vec<Mechanism> = scenario
+        .mechanisms
+        .iter()
+        .filter_map(|m| match m {
+            Method::Auction(m) => Some(*m),
+            Method::Uct => None,
+        })
+        .collect();
+    let sizes: Vec<_> = scenario
+        .points()
+        .into_iter()
+        .filter(|p| p.beliefs == scenario.beliefs[0])
+        .collect();
+    let total = sizes.len() as u64 * u64::from(scenario.draws);
+    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    let mut rows = Vec::new();
+    for size in &sizes {
+        let mut by_mode: Vec<Vec<report::BoundRow>> = vec![Vec::new(); scenario.beliefs.len()];
+        for draw in 0..scenario.draws {
+            let mut solved = None;
+            for (mi, &mode) in scenario.beliefs.iter().enumerate() {
+                let population = Population::draw_in(
+                    scenario.seed,
+                    size.with_beliefs(mode),
+                    &scenario.ward,
+                    draw,
+                )
+                .map_err(|e| input(format!("{}: {e}", file.display())))?;
+                let bound = solved
+                    .get_or_insert_with(|| scenario::bound::lagrangian_bound(&population))
+                    .clone();
+                let mut values = serde_json::Map::new();
+                let mut errors = serde_json::Map::new();
+                for &m in &mechanisms {
+                    let e = experiment::monte_carlo(
+                        &population,
+                        Method::Auction(m),
+                        0.0,
+                        scenario.trials,
+                    )?;
+                    values.insert(m.name().to_string(), serde_json::json!(e.mean));
+                    errors.insert(m.name().to_string(), serde_json::json!(e.error));
+                }
+                by_mode[mi].push(report::BoundRow {
+                    patients: size.point.patients,
+                    rate: scenario.ward.rate_of(size),
+                    beliefs: mode.name().to_string(),
+                    draw,
+                    bound,
+                    values,
+                    errors,
+                });
+            }
+            bar.inc(1);
+        }
+        rows.extend(by_mode.into_iter().flatten());
+    }
+    bar.finish_and_clear();
+    if json {
+        return print_json(&report::bound_json(&rows));
+    }
+    print!("{}", report::bound_table(&scenario, &mechanisms, &rows));
+    Ok(())
+}
 
 fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     use scenario::optimum::{

@@ -512,6 +512,110 @@ pub fn optimum_table(
     out
 }
 
+/// One size, draw and belief mode of `scenario bound`: the Lagrangian
+/// bound (the same for every mode) and each mechanism's Monte Carlo value
+/// over the scenario's trials, with its standard error.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoundRow {
+    pub patients: u32,
+    pub rate: Option<f64>,
+    pub beliefs: String,
+    pub draw: u32,
+    pub bound: crate::bound::Bound,
+    pub values: Map<String, Value>,
+    pub errors: Map<String, Value>,
+}
+
+/// The share of the bound a value reaches is printed only where the bound
+/// is at least this (reward per patient): near zero or below, a ratio
+/// says nothing, and the gap alone is given.
+pub const BOUND_SHARE_FLOOR: f64 = 1.0;
+
+/// `scenario bound --json`.
+pub fn bound_json(rows: &[BoundRow]) -> Value {
+    let results: Vec<Value> = rows
+        .iter()
+        .map(|r| {
+            let gaps: Map<String, Value> = r
+                .values
+                .iter()
+                .map(|(m, v)| {
+                    (
+                        m.clone(),
+                        json!(r.bound.bound - v.as_f64().unwrap_or(f64::NAN)),
+                    )
+                })
+                .collect();
+            let mut doc = json!({"patients": r.patients, "beliefs": r.beliefs, "draw": r.draw,
+                "bound": r.bound.bound, "unpriced": r.bound.unpriced,
+                "iterations": r.bound.iterations, "delta": r.bound.delta, "exact": r.bound.exact,
+                "mechanisms": r.values, "standard_errors": r.errors, "gaps": gaps});
+            if let (Some(rate), Value::Object(map)) = (r.rate, &mut doc) {
+                map.insert("rate".to_string(), json!(rate));
+            }
+            doc
+        })
+        .collect();
+    json!({ "results": results })
+}
+
+/// `scenario bound`'s table: per size and belief mode, the mean bound over
+/// draws and each mechanism's mean gap to it, with the share of the bound
+/// its mean value reaches where the bound is at least
+/// [`BOUND_SHARE_FLOOR`].
+pub fn bound_table(
+    scenario: &crate::Scenario,
+    mechanisms: &[auctioneer::Mechanism],
+    rows: &[BoundRow],
+) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{}: Lagrangian upper bound on the optimal expected average reward per patient, mean over {} draws, and each mechanism's gap to it (bound - value, {} trials a draw; in parentheses value / bound where the bound is at least {BOUND_SHARE_FLOOR})",
+        scenario.name, scenario.draws, scenario.trials
+    );
+    let rated = rows.iter().any(|r| r.rate.is_some());
+    if rated {
+        let _ = write!(out, "{:>6} ", "rate");
+    }
+    let _ = write!(
+        out,
+        "{:>4} {:>10} {:>9} {:>6}",
+        "N", "beliefs", "bound", "iters"
+    );
+    for m in mechanisms {
+        let _ = write!(out, " {:>20}", m.name());
+    }
+    out.push('\n');
+    for chunk in rows.chunks(scenario.draws as usize) {
+        if rated {
+            let _ = write!(out, "{:>6} ", show_rate(chunk[0].rate));
+        }
+        let bound = chunk.iter().map(|r| r.bound.bound).sum::<f64>() / chunk.len() as f64;
+        let iters = chunk.iter().map(|r| r.bound.iterations).max().unwrap_or(0);
+        let _ = write!(
+            out,
+            "{:>4} {:>10} {bound:>9.3} {iters:>6}",
+            chunk[0].patients, chunk[0].beliefs
+        );
+        for m in mechanisms {
+            let value = chunk
+                .iter()
+                .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / chunk.len() as f64;
+            let cell = if bound >= BOUND_SHARE_FLOOR {
+                format!("{:.3} ({:.1}%)", bound - value, 100.0 * value / bound)
+            } else {
+                format!("{:.3}", bound - value)
+            };
+            let _ = write!(out, " {cell:>20}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -722,6 +722,57 @@ fn optimum_json_bounds_every_mechanism() {
     assert!(stdout(&table).contains("gap"), "{}", stdout(&table));
 }
 
+/// `scenario bound`: per size and draw the Lagrangian bound, at least the
+/// exact optimum of the same draw, with every bid mechanism's gap to it
+/// (UCT is not listed); the table names the bound; a bad file is one line.
+#[test]
+fn bound_is_at_least_the_optimum_and_gives_each_mechanisms_gap() {
+    let dir = temp();
+    let file = scenario_file(&dir, "tiny.toml", TINY_UCT);
+    let f = file.to_str().expect("utf-8");
+    let bound = json(&scenario(&["bound", f, "--json"]));
+    let optimum = json(&scenario(&["optimum", f, "--json"]));
+    let results = bound["results"].as_array().expect("results");
+    assert_eq!(results.len(), 2);
+    for (d, (r, o)) in results
+        .iter()
+        .zip(optimum["results"].as_array().expect("results"))
+        .enumerate()
+    {
+        assert_eq!(
+            (r["patients"].as_u64(), r["draw"].as_u64()),
+            (Some(2), Some(d as u64))
+        );
+        let b = r["bound"].as_f64().expect("bound");
+        let opt = o["optimal"].as_f64().expect("optimal");
+        assert!(
+            b >= opt - 1e-9,
+            "draw {d}: bound {b} below the optimum {opt}"
+        );
+        assert!(b <= r["unpriced"].as_f64().expect("unpriced") + 1e-12);
+        assert!(r["iterations"].as_u64().expect("iterations") >= 1);
+        let mechs = r["mechanisms"].as_object().expect("mechanisms");
+        assert_eq!(
+            mechs.keys().map(String::as_str).collect::<Vec<_>>(),
+            vec!["fcfs", "regret-iterative", "regret-matching"]
+        );
+        for (m, v) in mechs {
+            let gap = r["gaps"][m].as_f64().expect("gap");
+            assert!(
+                (gap - (b - v.as_f64().expect("value"))).abs() < 1e-12,
+                "{m}"
+            );
+        }
+    }
+    let table = stdout(&scenario(&["bound", f]));
+    assert!(table.contains("Lagrangian upper bound"), "{table}");
+    let missing = dir.path().join("missing.toml");
+    check_error(
+        &scenario(&["bound", missing.to_str().expect("utf-8")]),
+        &["missing.toml"],
+    );
+}
+
 /// Every belief mode beside the optimum. The modes share the
 /// draws (one optimum per draw), the stationary ones are exact, the learned
 /// one a Monte Carlo mean with its standard error, and the heuristics read
