@@ -39,7 +39,7 @@ use serde::Serialize;
 /// The method stops once its target gap `delta` is below this fraction of
 /// `max(1, |D|)` (in total reward), or after [`MAX_ITERATIONS`].
 pub const TOLERANCE: f64 = 1e-6;
-pub const MAX_ITERATIONS: u32 = 3000;
+pub const MAX_ITERATIONS: u32 = 20_000;
 /// The rounding of a sum of probabilities: an excess use below it is none.
 const ROUNDING: f64 = 1e-9;
 /// Steps without improvement before the target gap is halved.
