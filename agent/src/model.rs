@@ -714,6 +714,26 @@ impl PatientModel {
         self.copies.get(j as usize).copied().unwrap_or(1)
     }
 
+    /// The resource state after one step from `state` with `grant` (the
+    /// resource granted this step, if any): a grant of a resource the
+    /// patient is not eligible for now is ignored. The one statement of
+    /// which grant takes effect: the simulator's patients and the exact
+    /// solver both step by it.
+    pub fn advance(&self, state: ResourceState, grant: Option<ResourceId>) -> ResourceState {
+        let shape = self.shape();
+        let position = grant
+            .and_then(|r| self.position_of(r))
+            .filter(|&j| state.eligible(shape) & (1 << j) != 0);
+        state.advance_in(shape, position)
+    }
+
+    /// The resource a patient in `state` holds a copy of through this step:
+    /// a use with steps left.
+    pub fn held(&self, state: ResourceState) -> Option<ResourceId> {
+        let hold = state.have.filter(|h| h.left > 0)?;
+        self.pathway.get(usize::from(hold.position)).copied()
+    }
+
     /// The position of `resource` on the pathway, if it is on it.
     pub fn position_of(&self, resource: ResourceId) -> Option<u32> {
         self.pathway

@@ -74,7 +74,18 @@ impl Patient {
     /// each have `horizon` steps of their own: arrived, within its horizon,
     /// not discharged.
     pub fn present(&self, t: u32, horizon: u32) -> bool {
-        !self.discharged && self.own_time(t).is_some_and(|own| own < horizon)
+        !self.discharged && self.is_due(t, horizon)
+    }
+
+    /// Whether step `t` is within the patient's own horizon (arrived, not
+    /// yet gone), discharged or not: `protocol::ward::is_due_at`.
+    pub fn is_due(&self, t: u32, horizon: u32) -> bool {
+        protocol::ward::is_due_at(self.arrival, horizon, t)
+    }
+
+    /// Whether the patient's own horizon ended before step `t`.
+    pub fn has_ended(&self, t: u32, horizon: u32) -> bool {
+        protocol::ward::has_ended_at(self.arrival, horizon, t)
     }
 
     /// The first resource this patient can receive now, if it is active:
@@ -138,13 +149,14 @@ impl Patient {
         t: u32,
     ) -> impl Iterator<Item = Bid> + 'a {
         let (id, arrival, horizon) = (self.id, self.arrival, policy.horizon());
+        let due = move |t| protocol::ward::is_due_at(arrival, horizon, t);
         let (bids, declared) = match request {
             Request::Bid(kind) => (Some(self.bids(model, policy, kind, t)), None),
             Request::Eligibility => (
                 None,
                 Some(
                     self.eligible_all(model)
-                        .filter(move |_| t >= arrival && t - arrival < horizon)
+                        .filter(move |_| due(t))
                         .map(move |resource| Bid {
                             patient: id,
                             resource,
@@ -162,8 +174,7 @@ impl Patient {
     /// is busy (a use with steps left; docs/model.md "Resources: copies and
     /// durations").
     pub fn holding(&self, model: &PatientModel) -> Option<ResourceId> {
-        let hold = self.resources.have.filter(|h| h.left > 0)?;
-        model.pathway.get(usize::from(hold.position)).copied()
+        model.held(self.resources)
     }
 
     /// What the heuristic baselines see of this patient.
@@ -205,11 +216,7 @@ impl Patient {
         let k = model.k();
         let next = model.next_health(self.health, self.resources, u);
         let earned = reward(self.health, next);
-        let shape = model.shape();
-        let position = grant
-            .and_then(|r| model.position_of(r))
-            .filter(|&j| self.resources.eligible(shape) & (1 << j) != 0);
-        self.resources = self.resources.advance_in(shape, position);
+        self.resources = model.advance(self.resources, grant);
         self.health = next;
         self.discharged = is_discharge(next, self.resources, k);
         StepOutcome {

@@ -52,11 +52,6 @@ pub enum PriorError {
     Zero { what: &'static str },
     #[error("Dirichlet parameters {alpha:?} are not valid")]
     Dirichlet { alpha: [f64; 3] },
-    /// The experimenter's calibration of the beliefs (`beliefs =
-    /// "calibrated"`) failed: a mechanism refused the calibration trials'
-    /// bids.
-    #[error("calibrating the obtention beliefs: {0}")]
-    Calibration(String),
     /// A sweep point whose sizes are not those of the scenario's named
     /// conditions (`[[ward.condition]]`), which fix them.
     #[error("resources = {resources} and conditions = {conditions}, but the named conditions fix them to {names} and {named}")]

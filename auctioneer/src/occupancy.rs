@@ -71,8 +71,7 @@ impl Occupancy {
 
     /// Whether `p`'s own horizon ended before step `t`.
     pub fn has_ended(&self, p: PatientId, t: u32) -> bool {
-        let a = self.arrival(p);
-        t >= a && t - a >= self.horizon
+        protocol::ward::has_ended_at(self.arrival(p), self.horizon, t)
     }
 
     /// Whether `p` is using a resource through step `t` (a use granted

@@ -103,12 +103,18 @@ pub struct ZenohArgs {
     pub insecure: bool,
 }
 
-/// A connection flag (or `--zenoh-config` file) that could not be used.
-#[derive(Debug, thiserror::Error)]
-#[error("{flag}: {message}")]
-pub struct FlagError {
-    pub flag: String,
-    pub message: String,
+/// A flag (or a file or variable it names) that could not be used: one
+/// line, most often `--flag: message`, exit status 2. Every binary's flag
+/// errors are this one type.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct FlagError(pub String);
+
+impl FlagError {
+    /// `flag: message`.
+    pub fn of(flag: impl std::fmt::Display, message: impl std::fmt::Display) -> FlagError {
+        FlagError(format!("{flag}: {message}"))
+    }
 }
 
 impl ZenohArgs {
@@ -128,9 +134,9 @@ impl ZenohArgs {
     /// without it they refuse to start unless `--insecure` says so.
     pub fn require_credentials(&self, what: &str) -> Result<(), FlagError> {
         if self.zenoh_config.is_none() && !self.insecure {
-            return Err(FlagError {
-                flag: "--zenoh-config".to_string(),
-                message: format!(
+            return Err(FlagError::of(
+                "--zenoh-config".to_string(),
+                format!(
                     "the {what} needs its credentials: give the FILE `scenario deploy` wrote for it ({}), or --insecure to run with none",
                     if what == "agent" {
                         "DIR/zenoh/patient-<p>.json5"
@@ -138,7 +144,7 @@ impl ZenohArgs {
                         "DIR/zenoh/auctioneer.json5, or DIR/router.json5 when it is the router"
                     }
                 ),
-            });
+            ));
         }
         Ok(())
     }
@@ -155,16 +161,17 @@ impl ZenohArgs {
         let mode = self.mode.unwrap_or(default_mode);
         let mut config = match &self.zenoh_config {
             None => zenoh::Config::default(),
-            Some(file) => zenoh::Config::from_file(file).map_err(|e| FlagError {
-                flag: "--zenoh-config".to_string(),
-                message: format!("{}: {}", file.display(), one_line(&e.to_string())),
+            Some(file) => zenoh::Config::from_file(file).map_err(|e| {
+                FlagError::of(
+                    "--zenoh-config".to_string(),
+                    format!("{}: {}", file.display(), one_line(&e.to_string())),
+                )
             })?,
         };
         let mut set = |flag: &str, key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| FlagError {
-                flag: flag.to_string(),
-                message: format!("invalid value {value}: {e}"),
-            })
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| FlagError::of(flag.to_string(), format!("invalid value {value}: {e}")))
         };
         set("--mode", "mode", format!("\"{}\"", mode.name()))?;
         for endpoint in &self.connect {
@@ -219,9 +226,11 @@ impl ZenohArgs {
                     "connect/retry",
                     "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}",
                 )
-                .map_err(|e| FlagError {
-                    flag: "--connect".to_string(),
-                    message: format!("setting connect/retry: {e}"),
+                .map_err(|e| {
+                    FlagError::of(
+                        "--connect".to_string(),
+                        format!("setting connect/retry: {e}"),
+                    )
                 })?;
         }
         let no_endpoint = config
@@ -229,11 +238,10 @@ impl ZenohArgs {
             .map(|j| j.replace(char::is_whitespace, "") == "[]")
             .unwrap_or(true);
         if mode == Mode::Client && no_endpoint {
-            return Err(FlagError {
-                flag: "--connect".to_string(),
-                message: "a client needs an endpoint, such as --connect tcp/127.0.0.1:7447"
-                    .to_string(),
-            });
+            return Err(FlagError::of(
+                "--connect".to_string(),
+                "a client needs an endpoint, such as --connect tcp/127.0.0.1:7447".to_string(),
+            ));
         }
         Ok(config)
     }
@@ -259,12 +267,12 @@ fn json_list(items: &[String]) -> String {
 fn check_endpoint(flag: &str, endpoint: &str) -> Result<(), FlagError> {
     match endpoint.split_once('/') {
         Some((proto, addr)) if !proto.is_empty() && !addr.is_empty() => Ok(()),
-        _ => Err(FlagError {
-            flag: flag.to_string(),
-            message: format!(
+        _ => Err(FlagError::of(
+            flag.to_string(),
+            format!(
                 "invalid endpoint \"{endpoint}\": expected PROTOCOL/ADDRESS such as tcp/127.0.0.1:7447"
             ),
-        }),
+        )),
     }
 }
 

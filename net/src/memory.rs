@@ -135,13 +135,13 @@ const MOUNTINFO: &str = "/proc/self/mountinfo";
 
 /// A file not as the kernel writes it: the error names it and the line.
 fn unreadable(file: &Path, line: &str, why: &str) -> FlagError {
-    FlagError {
-        flag: file.display().to_string(),
-        message: format!(
+    FlagError::of(
+        file.display().to_string(),
+        format!(
             "cannot read this process's memory limit from `{}`: {why}; set {MEMORY_LIMIT_VAR} (such as {MEMORY_LIMIT_VAR}=16G) to give the limit instead",
             one_line(line)
         ),
-    }
+    )
 }
 
 /// A `Key:   123 kB` line of /proc/meminfo or /proc/self/status, in bytes;
@@ -421,9 +421,11 @@ impl MemoryLimit {
                     bytes,
                     source: format!("{MEMORY_LIMIT_VAR}={value}"),
                 })
-                .ok_or_else(|| FlagError {
-                    flag: MEMORY_LIMIT_VAR.to_string(),
-                    message: format!("\"{value}\" is not a size such as 64G, 512M or 1048576"),
+                .ok_or_else(|| {
+                    FlagError::of(
+                        MEMORY_LIMIT_VAR.to_string(),
+                        format!("\"{value}\" is not a size such as 64G, 512M or 1048576"),
+                    )
                 });
         }
         // The first of the smallest: MemAvailable before an equal limit.
@@ -478,15 +480,15 @@ impl MemoryLimit {
         if need <= self.bytes {
             return Ok(());
         }
-        Err(FlagError {
-            flag: what.to_string(),
-            message: format!(
+        Err(FlagError::of(
+            what.to_string(),
+            format!(
                 "needs about {} of memory ({detail}), more than the {} of {}; to run it, give it more memory (a bigger machine, a higher limit); to plan for another machine, set {MEMORY_LIMIT_VAR} (such as {MEMORY_LIMIT_VAR}=256G), which replaces the measured limits",
                 human(need),
                 human(self.bytes),
                 self.source
             ),
-        })
+        ))
     }
 }
 

@@ -103,10 +103,17 @@ pub const MAX_RUN_STEPS: u32 = 10_000_000;
 
 /// Whether a patient arriving at step `arrival` is due at run step `t`:
 /// `arrival <= t < arrival + horizon` (docs/model.md "Arrivals over time").
-/// The one statement of the rule, for the auctioneer, the collector and
-/// replay.
+/// The one statement of the rule: the auctioneer, the collector, replay,
+/// the patients (`agent::Patient::is_due`), the simulator and the planners
+/// all call it.
 pub fn is_due_at(arrival: u32, horizon: u32, t: u32) -> bool {
     t >= arrival && t - arrival < horizon
+}
+
+/// Whether that patient's own horizon ended before run step `t`: arrived,
+/// and no longer due. Before its arrival a patient has not ended.
+pub fn has_ended_at(arrival: u32, horizon: u32, t: u32) -> bool {
+    t >= arrival && !is_due_at(arrival, horizon, t)
 }
 
 impl Ward {

@@ -111,12 +111,7 @@ impl Relaxed {
             r.trans.push(trans);
             r.reward.push(reward);
             r.discharged.push(discharged);
-            r.hold.push(
-                s.have
-                    .filter(|h| h.left > 0)
-                    .and_then(|h| model.pathway.get(usize::from(h.position)))
-                    .map(|&res| res as usize),
-            );
+            r.hold.push(model.held(s).map(|res| res as usize));
             r.idle.push(index(s.advance_in(shape, None)));
             r.grants.push(
                 model

@@ -20,10 +20,13 @@
 //! Deterministic: every count is an integer summed over trials, and the
 //! trials' outcomes do not depend on the thread count.
 
+use crate::config::{SweepPoint, Ward};
 use crate::method::Method;
 use crate::population::Population;
 use crate::simulate::Simulator;
+use agent::belief::BeliefMode;
 use agent::belief::{ObtentionTable, PRIOR_WEIGHT};
+use agent::prior::PriorError;
 use agent::{Policy, ResourceState};
 use auctioneer::{Mechanism, MechanismError};
 use rayon::prelude::*;
@@ -39,13 +42,28 @@ pub const MAX_ITERATIONS: u32 = 40;
 /// How far an iteration moves a belief towards its measured rate.
 pub const STEP: f64 = 0.5;
 
-/// How a calibration ended.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Calibration {
-    pub iterations: u32,
-    /// The largest move of a belief in the last iteration.
-    pub last_move: f64,
-    pub converged: bool,
+pub use crate::population::Calibration;
+
+/// Why a run's population could not be drawn: its prior, or the
+/// calibration of its beliefs.
+#[derive(Debug, thiserror::Error)]
+pub enum DrawError {
+    #[error(transparent)]
+    Prior(#[from] PriorError),
+    /// A mechanism refused the calibration trials' bids.
+    #[error("calibrating the obtention beliefs: {0}")]
+    Calibration(MechanismError),
+}
+
+/// A run's population: drawn (`Population::draw_in`) and then, with
+/// `beliefs = "calibrated"`, its beliefs calibrated, a step of its own.
+pub fn draw(seed: u64, point: SweepPoint, ward: &Ward, draw: u32) -> Result<Population, DrawError> {
+    let mut population = Population::draw_in(seed, point, ward, draw)?;
+    if point.beliefs == BeliefMode::Calibrated {
+        let c = calibrate(&mut population).map_err(DrawError::Calibration)?;
+        population.calibration = Some(c);
+    }
+    Ok(population)
 }
 
 /// Replaces every patient's belief by the calibrated fixed point (a table
@@ -57,7 +75,7 @@ pub fn calibrate(population: &mut Population) -> Result<Calibration, MechanismEr
     let states = ResourceState::count(k);
     let cells = horizon * 3 * states;
     let method = Method::Auction(Mechanism::RegretIterative);
-    let classes = crate::optimum::resource_classes(k);
+    let classes = crate::classes::resource_classes(k);
     // Per class: its member of lowest index.
     let representative: Vec<usize> = (0..states)
         .map(|c| classes.iter().position(|&x| x == c).unwrap_or(0))
@@ -194,7 +212,7 @@ mod tests {
             .num_threads(threads)
             .build()
             .expect("pool")
-            .install(|| Population::draw(7, point, 1).expect("draws"))
+            .install(|| super::draw(7, point, &crate::config::Ward::default(), 1).expect("draws"))
     }
 
     #[test]

@@ -35,7 +35,7 @@
 //! `scenario launch` deploys into a private temporary directory through the
 //! same code.
 
-use crate::population::{self, Population};
+use crate::population;
 use crate::trial::Trial;
 use crate::trust::{self, Credentials, Role, Tls, SECOND_ROUTER};
 use agent::belief::BeliefMode;
@@ -219,7 +219,15 @@ pub fn build(
     // experimenter computes them before writing any card (with the drawn
     // models: `--model` overrides do not take part in the calibration).
     let calibrated = match trial.point.beliefs {
-        BeliefMode::Calibrated => Some(Population::draw(seed, trial.point, trial.draw)?.tables),
+        BeliefMode::Calibrated => Some(
+            crate::calibrate::draw(
+                seed,
+                trial.point,
+                &crate::config::Ward::default(),
+                trial.draw,
+            )?
+            .tables,
+        ),
         BeliefMode::Paper | BeliefMode::Learned => None,
     };
     let mut cards = Vec::with_capacity(p.patients as usize);

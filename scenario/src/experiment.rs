@@ -3,12 +3,12 @@
 //! threads (every trial's outcome lands in its own slot and sums are taken in
 //! a fixed order).
 
+use crate::calibrate::DrawError;
 use crate::config::{Scenario, SweepPoint};
 use crate::method::Method;
 use crate::paired::{self, PairedDifference};
 use crate::population::Population;
 use crate::simulate::Simulator;
-use agent::prior::PriorError;
 use auctioneer::MechanismError;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -70,7 +70,7 @@ pub enum RunError {
     Prior {
         patients: u32,
         draw: u32,
-        source: PriorError,
+        source: DrawError,
     },
     #[error("{method} at N = {patients}, draw {draw}, trial {trial}: {source}")]
     Mechanism {
@@ -119,7 +119,7 @@ fn run_draw(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<DrawResult, RunError> {
     let population =
-        Population::draw_in(scenario.seed, point, &scenario.ward, draw).map_err(|source| {
+        crate::calibrate::draw(scenario.seed, point, &scenario.ward, draw).map_err(|source| {
             RunError::Prior {
                 patients: point.point.patients,
                 draw,
@@ -222,16 +222,7 @@ pub fn monte_carlo(
     }
 }
 
-/// Mean and sample standard deviation.
-pub fn mean_std(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    if values.len() < 2 {
-        return (mean, 0.0);
-    }
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, var.sqrt())
-}
+pub use crate::paired::mean_std;
 
 /// Runs the whole scenario, with paired differences from
 /// [`paired::default_reference`]. `progress(k)` is called as `k` more trials
@@ -383,6 +374,40 @@ rate = {rate}
     /// A swept rate changes no stream: at each rate the sweep's rows are,
     /// bit for bit and in order, those of a file of that rate alone (with
     /// another name: the name enters no stream).
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let s = crate::simulate::tests::scenario(vec![2, 5, 8], 3, 7);
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool")
+                .install(|| super::run(&s, &|_| {}).expect("runs"))
+        };
+        let one = run(1);
+        let three = run(3);
+        assert_eq!(one.len(), three.len());
+        for (a, b) in one.iter().zip(&three) {
+            assert_eq!(
+                a.mean.to_bits(),
+                b.mean.to_bits(),
+                "{} N={}",
+                a.mechanism,
+                a.patients
+            );
+            assert_eq!(a.std.to_bits(), b.std.to_bits());
+            // The paired bootstrap too: its picks come from the point's
+            // stream, not from whichever thread ran the row.
+            for (x, y) in [
+                (a.diff, b.diff),
+                (a.diff_low, b.diff_low),
+                (a.diff_high, b.diff_high),
+            ] {
+                assert_eq!(x.to_bits(), y.to_bits(), "{} N={}", a.mechanism, a.patients);
+            }
+        }
+    }
+
     #[test]
     fn a_swept_rate_gives_each_rate_the_rows_of_its_own_file() {
         let sweep = run(&scenario("sweep", "[0.3, 1.5, 4]"), &|_| {}).expect("runs");

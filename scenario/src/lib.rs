@@ -53,6 +53,7 @@ pub mod bids;
 pub mod bound;
 pub mod budget;
 pub mod calibrate;
+pub mod classes;
 pub mod collect;
 pub mod config;
 pub mod deploy;

@@ -228,7 +228,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             let is_input = e
                 .chain()
-                .any(|c| c.is::<InputError>() || c.is::<FlagError>() || c.is::<net::FlagError>());
+                .any(|c| c.is::<InputError>() || c.is::<FlagError>());
             ExitCode::from(if is_input { 2 } else { 1 })
         }
     }
@@ -447,7 +447,7 @@ fn population(file: &Path, scenario: &Scenario, size: &SizeArgs, draw: u32) -> R
     let point = trial::point(file, scenario, size.sizes()?)?;
     trial::check_draw(file, scenario, draw)?;
     scenario::budget::check_trial(file, scenario, point, true)?;
-    Population::draw_in(scenario.seed, point, &scenario.ward, draw)
+    scenario::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
 
@@ -592,7 +592,7 @@ fn bound(file: &Path, json: bool) -> Result<()> {
         for draw in 0..scenario.draws {
             let mut solved = None;
             for (mi, &mode) in scenario.beliefs.iter().enumerate() {
-                let population = Population::draw_in(
+                let population = scenario::calibrate::draw(
                     scenario.seed,
                     size.with_beliefs(mode),
                     &scenario.ward,
@@ -681,7 +681,7 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
                     }
                     // A draw that cannot be made is drawn as the run draws
                     // it, for its error.
-                    None => Population::draw_in(scenario.seed, *point, &scenario.ward, draw)
+                    None => scenario::calibrate::draw(scenario.seed, *point, &scenario.ward, draw)
                         .map_err(|e| e.to_string())
                         .and_then(|p| check_population(&p).map_err(|e| e.to_string())),
                 };
@@ -715,7 +715,7 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
         for draw in 0..scenario.draws {
             let mut optimal = None;
             for (mi, &mode) in scenario.beliefs.iter().enumerate() {
-                let population = Population::draw_in(
+                let population = scenario::calibrate::draw(
                     scenario.seed,
                     size.with_beliefs(mode),
                     &scenario.ward,

@@ -73,7 +73,7 @@ impl<'a> Mmdp<'a> {
     /// arrival to the end of its own horizon, whether or not it is still
     /// active (the simulator's rule).
     pub fn steps_at(&self, p: &Patient, t: u32) -> bool {
-        p.own_time(t).is_some_and(|own| own < self.horizon)
+        p.is_due(t, self.horizon)
     }
 
     /// Whether every patient is discharged or has left by step `t`, or the
@@ -82,7 +82,7 @@ impl<'a> Mmdp<'a> {
         t >= self.steps
             || patients
                 .iter()
-                .all(|p| p.discharged || p.own_time(t).is_some_and(|own| own >= self.horizon))
+                .all(|p| p.discharged || p.has_ended(t, self.horizon))
     }
 
     /// The free copies of every resource at step `t`: its copies, less

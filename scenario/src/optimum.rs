@@ -64,6 +64,7 @@
 //! arithmetic in a fixed order, so the result does not depend on the thread
 //! count.
 
+use crate::classes::Classes;
 use crate::mmdp::Mmdp;
 use crate::population::Population;
 use crate::simulate::collect_bids;
@@ -288,85 +289,6 @@ pub enum Objective {
     Policy(Mechanism),
 }
 
-/// One patient's resource states (indices into its [`Space`]) grouped into
-/// classes of states that no part of the model tells apart: the same
-/// category (so the same health rows and expected rewards), the same
-/// eligible positions (so the same eligible resources and obtention case),
-/// the same discharge test, the same copy held through the step, and the
-/// same successor with no grant and with each eligible grant. Two joint
-/// states whose resource states are class by class alike therefore have the
-/// same value, for the optimum and (when their bids are alike too) for a
-/// mechanism.
-#[derive(Clone, Debug)]
-struct Classes {
-    /// Per resource state index: its class.
-    of: Vec<usize>,
-    /// Per class: its member of lowest index, which stands for it.
-    representative: Vec<usize>,
-}
-
-/// Per resource state index of the paper's pathway (docs/model.md §2.2)
-/// of length `k`: its class
-/// (states the model cannot tell apart, [`Classes`]). The calibration pools
-/// its counts over a class, so that calibrated beliefs keep the classes
-/// alike and the exact evaluation keeps its speed.
-pub(crate) fn resource_classes(k: u32) -> Vec<usize> {
-    let shape = Shape::chain(k);
-    Classes::of_model(&Space::of(shape), shape).of
-}
-
-impl Classes {
-    /// The classes of the model's own structure.
-    fn of_model(space: &Space, shape: Shape) -> Classes {
-        let k = shape.k;
-        let index = |s: ResourceState| space.index(s).expect("a successor is reachable");
-        let features = |s: ResourceState| {
-            let eligible = s.eligible(shape);
-            let grants: Vec<usize> = agent::model::positions(eligible)
-                .map(|j| index(s.advance_in(shape, Some(j))))
-                .collect();
-            (
-                s.category(k),
-                eligible,
-                s.complete(k),
-                s.have.filter(|h| h.left > 0).map(|h| h.position),
-                index(s.advance_in(shape, None)),
-                grants,
-            )
-        };
-        let mut keys = Vec::new();
-        let mut classes = Classes {
-            of: Vec::with_capacity(space.len()),
-            representative: Vec::new(),
-        };
-        for (i, &s) in space.states().iter().enumerate() {
-            let key = features(s);
-            let class = match keys.iter().position(|known| *known == key) {
-                Some(class) => class,
-                None => {
-                    keys.push(key);
-                    classes.representative.push(i);
-                    keys.len() - 1
-                }
-            };
-            classes.of.push(class);
-        }
-        classes
-    }
-
-    /// Every resource state a class of its own.
-    fn identity(states: usize) -> Classes {
-        Classes {
-            of: (0..states).collect(),
-            representative: (0..states).collect(),
-        }
-    }
-
-    fn count(&self) -> usize {
-        self.representative.len()
-    }
-}
-
 /// One patient as the joint recursion sees it: its resource states and
 /// their classes, and per resource state the 3x3 health transition (rows
 /// current `h`, columns next `h'`) and the expected one-step reward per `h`.
@@ -488,8 +410,7 @@ impl<'a> Joint<'a> {
     /// Whether patient `i` takes part at step `t` (arrived, within its own
     /// horizon; a discharged patient is absorbing in its tables).
     fn present(&self, i: usize, t: u32) -> bool {
-        t.checked_sub(self.members[i].arrival)
-            .is_some_and(|own| own < self.mmdp.horizon)
+        protocol::ward::is_due_at(self.members[i].arrival, self.mmdp.horizon, t)
     }
 
     /// Who takes part at step `t`.
@@ -551,15 +472,12 @@ impl<'a> Joint<'a> {
         for (i, (&s, m)) in states.iter().zip(&self.members).enumerate() {
             let next = if self.present(i, t) {
                 let model = &self.population.patients[i];
-                let shape = model.shape();
-                let state = m.space.state(s);
-                let position = grants
+                let grant = grants
                     .iter()
                     .find(|g| g.patient as usize == i)
-                    .and_then(|g| model.position_of(g.resource))
-                    .filter(|&j| state.eligible(shape) & (1 << j) != 0);
+                    .map(|g| g.resource);
                 m.space
-                    .index(state.advance_in(shape, position))
+                    .index(model.advance(m.space.state(s), grant))
                     .expect("a successor is reachable")
             } else {
                 s
@@ -1124,7 +1042,7 @@ mod tests {
                     .average_reward()
             })
             .collect();
-        let (mean, std) = crate::experiment::mean_std(&xs);
+        let (mean, std) = crate::paired::mean_std(&xs);
         (mean, std / f64::from(trials).sqrt())
     }
 
@@ -1349,7 +1267,7 @@ mod tests {
         let calibrated = |n, tau, draw| {
             let point = crate::SweepPoint::new(n, 4, 4, 4, tau)
                 .with_beliefs(agent::belief::BeliefMode::Calibrated);
-            Population::draw(17, point, draw).expect("valid")
+            crate::calibrate::draw(17, point, &Ward::default(), draw).expect("valid")
         };
         let cases = [
             population(1, 7, 0),

@@ -140,6 +140,17 @@ pub fn paired_difference(
     }
 }
 
+/// Mean and sample standard deviation.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,7 +273,7 @@ mod tests {
         let b = vec![vec![0.0]; n_draws];
         let p = paired_difference(&slices(&a), &slices(&b), rng());
         let values: Vec<f64> = a.iter().map(|d| d[0]).collect();
-        let (mean, std) = crate::experiment::mean_std(&values);
+        let (mean, std) = mean_std(&values);
         assert_eq!(p.diff, mean);
         let half = (p.high - p.low) / 2.0;
         let expected = 1.96 * std / (n_draws as f64).sqrt();

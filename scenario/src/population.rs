@@ -2,15 +2,22 @@
 //! model for one draw of one sweep point, each from its own seeded stream
 //! (see `agent::seed`), and their solved MDPs.
 
-use crate::calibrate::{calibrate, Calibration};
 use crate::config::{Arrivals, SweepPoint, Ward};
-use agent::belief::BeliefMode;
 use agent::prior::{
     draw_conditions, draw_criticality, draw_patient, draw_precedence, ConditionProfile, PriorError,
 };
 use agent::seed::{arrivals_rng, conditions_rng, patient_rng, precedence_rng};
 use agent::{PatientModel, Policy};
 use rand::Rng;
+
+/// How a calibration of the beliefs ended (`calibrate`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Calibration {
+    pub iterations: u32,
+    /// The largest move of a belief in the last iteration.
+    pub last_move: f64,
+    pub converged: bool,
+}
 
 /// One draw of one sweep point: what the simulator needs to run trials.
 #[derive(Clone, Debug)]
@@ -174,9 +181,11 @@ pub fn fit_to_ward(model: &mut PatientModel, copies: &[u32], durations: &[u32]) 
 }
 
 impl Population {
-    /// Draws the population and solves every patient's MDP; with
-    /// `beliefs = "calibrated"`, calibrates the beliefs first
-    /// (`scenario::calibrate`).
+    /// Draws the population and solves every patient's MDP with the
+    /// beliefs its models give. Drawing never runs a simulation: with
+    /// `beliefs = "calibrated"` the calibration is a step of its own
+    /// (`calibrate::draw` draws and calibrates, as every run does), and
+    /// until it is made `calibration` is `None`.
     pub fn draw(seed: u64, point: SweepPoint, draw: u32) -> Result<Population, PriorError> {
         Population::draw_in(seed, point, &Ward::default(), draw)
     }
@@ -203,7 +212,7 @@ impl Population {
             .iter()
             .map(|m| Policy::solve(m, point.horizon))
             .collect();
-        let mut population = Population {
+        Ok(Population {
             point,
             seed,
             draw,
@@ -216,13 +225,7 @@ impl Population {
             copies,
             durations,
             arrivals: arrivals(seed, point, ward, draw),
-        };
-        if point.beliefs == BeliefMode::Calibrated {
-            let c =
-                calibrate(&mut population).map_err(|e| PriorError::Calibration(e.to_string()))?;
-            population.calibration = Some(c);
-        }
-        Ok(population)
+        })
     }
 
     pub fn n_patients(&self) -> usize {

@@ -645,6 +645,23 @@ mod tests {
     }
 
     /// A star exactly where the interval leaves out 0.
+    /// `inspect` describes every patient of named conditions of different
+    /// lengths: its pathway, its condition's name and its states.
+    #[test]
+    fn inspect_describes_every_patient_of_named_conditions() {
+        let s = crate::population::tests::named();
+        for draw in 0..s.draws {
+            let pop = Population::draw_in(s.seed, s.points()[0], &s.ward, draw).expect("valid");
+            for i in 0..pop.n_patients() {
+                let doc = inspect_json(&pop, i);
+                assert_eq!(doc["pathway"], serde_json::json!(pop.patients[i].pathway));
+                let named = &s.ward.conditions[pop.patients[i].condition];
+                assert_eq!(doc["condition"], serde_json::json!(named.name));
+                assert!(doc["states"].as_array().is_some_and(|a| !a.is_empty()));
+            }
+        }
+    }
+
     #[test]
     fn paired_cells_mark_intervals_that_exclude_zero() {
         let cases: &[(ResultRow, &str)] = &[

@@ -169,7 +169,7 @@ impl Simulator {
             if self
                 .patients
                 .iter()
-                .all(|p| p.discharged || t >= p.arrival + tau)
+                .all(|p| p.discharged || p.has_ended(t, tau))
             {
                 break;
             }
@@ -269,7 +269,7 @@ impl Simulator {
             {
                 // One uniform per own step, from arrival to the end of the
                 // patient's own horizon, whether or not it is still active.
-                if p.own_time(t).is_none_or(|own| own >= tau) {
+                if !p.is_due(t, tau) {
                     continue;
                 }
                 let u: f64 = self.streams[i].random();
@@ -350,13 +350,13 @@ pub fn collect_bids_with<'a>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::config::{Horizon, Scenario};
     use agent::model::{REWARD_MAX, REWARD_MIN};
     use auctioneer::Mechanism;
 
-    fn scenario(patients: Vec<u32>, draws: u32, trials: u32) -> Scenario {
+    pub(crate) fn scenario(patients: Vec<u32>, draws: u32, trials: u32) -> Scenario {
         Scenario {
             name: "t".into(),
             patients,
@@ -377,40 +377,6 @@ mod tests {
     fn population(n: u32, draw: u32) -> Population {
         let s = scenario(vec![n], 1, 1);
         Population::draw(s.seed, s.points()[0], draw).expect("valid")
-    }
-
-    #[test]
-    fn results_do_not_depend_on_the_thread_count() {
-        let s = scenario(vec![2, 5, 8], 3, 7);
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("pool")
-                .install(|| crate::experiment::run(&s, &|_| {}).expect("runs"))
-        };
-        let one = run(1);
-        let three = run(3);
-        assert_eq!(one.len(), three.len());
-        for (a, b) in one.iter().zip(&three) {
-            assert_eq!(
-                a.mean.to_bits(),
-                b.mean.to_bits(),
-                "{} N={}",
-                a.mechanism,
-                a.patients
-            );
-            assert_eq!(a.std.to_bits(), b.std.to_bits());
-            // The paired bootstrap too: its picks come from the point's
-            // stream, not from whichever thread ran the row.
-            for (x, y) in [
-                (a.diff, b.diff),
-                (a.diff_low, b.diff_low),
-                (a.diff_high, b.diff_high),
-            ] {
-                assert_eq!(x.to_bits(), y.to_bits(), "{} N={}", a.mechanism, a.patients);
-            }
-        }
     }
 
     /// Common random numbers: wherever two mechanisms make the same
@@ -627,8 +593,7 @@ mod tests {
     /// Named conditions of different lengths (1, 2 and 4 positions, one a
     /// partial order) in one ward: every mechanism grants a patient only
     /// resources of its own pathway, each at most once and only when
-    /// eligible; a discharged patient has had its whole pathway; and
-    /// `inspect` describes every patient.
+    /// eligible; a discharged patient has had its whole pathway.
     #[test]
     fn conditions_of_different_lengths_run_together() {
         let s = crate::population::tests::named();
@@ -638,13 +603,6 @@ mod tests {
             let pop = Population::draw_in(s.seed, s.points()[0], &s.ward, draw).expect("valid");
             for model in &pop.patients {
                 lengths.insert(model.k());
-            }
-            for i in 0..pop.n_patients() {
-                let doc = crate::report::inspect_json(&pop, i);
-                assert_eq!(doc["pathway"], serde_json::json!(pop.patients[i].pathway));
-                let named = &s.ward.conditions[pop.patients[i].condition];
-                assert_eq!(doc["condition"], serde_json::json!(named.name));
-                assert!(doc["states"].as_array().is_some_and(|a| !a.is_empty()));
             }
             for method in auctions() {
                 for trial in 0..s.trials {

@@ -83,7 +83,6 @@ use crate::collect::Collector;
 use crate::deploy::{self, TrustOptions};
 use crate::launch::{binary, free_port, rss_kib};
 use crate::method::Method;
-use crate::population::Population;
 use crate::replay;
 use crate::simulate::{Simulator, TrialOutcome};
 use crate::trial::{FlagError, Sizes, Trial};
@@ -1336,7 +1335,7 @@ impl Soak<'_> {
         if !self.simulated.contains_key(&index) {
             let scenario = &trial.scenario;
             let population =
-                Population::draw_in(scenario.seed, trial.point, &scenario.ward, trial.draw)
+                crate::calibrate::draw(scenario.seed, trial.point, &scenario.ward, trial.draw)
                     .map_err(|e| anyhow::anyhow!("{}: {e}", self.config.file.display()))?;
             let outcome = Simulator::with_uct(scenario.uct).run(
                 &population,

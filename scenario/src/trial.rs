@@ -20,10 +20,9 @@ pub struct Sizes {
     pub rate: Option<f64>,
 }
 
-/// A bad flag: `--flag: message`, exit status 2.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct FlagError(pub String);
+/// A bad flag: `--flag: message`, exit status 2 (the one flag error of
+/// every binary).
+pub use net::FlagError;
 
 /// The sweep point for `sizes`: a size given on the command line, or the
 /// scenario's only value; a swept size must be given. Like `--patients`,

@@ -12,6 +12,9 @@ mod cli;
 /// `scenario deploy`: the ward, the patient cards, and what a card holds.
 mod deploy;
 
+/// The code's layout: no import circles between a crate's modules.
+mod layout;
+
 /// Work that cannot fit this machine is refused before it starts.
 mod budget;
 
