@@ -41,8 +41,6 @@ pub mod learner;
 pub mod machine;
 pub mod model;
 pub mod patient;
-pub mod prior;
-pub mod seed;
 pub mod service;
 pub mod solver;
 

@@ -24,9 +24,9 @@
 use crate::config::{Scenario, SweepPoint};
 use crate::optimum;
 use crate::population;
+use crate::prior::ConditionProfile;
 use crate::simulate::PatientStep;
 use agent::model::{Shape, Space, Twins};
-use agent::prior::ConditionProfile;
 use agent::{Policy, ResourceState};
 use net::{FlagError, MemoryLimit};
 use std::path::Path;

@@ -23,10 +23,10 @@
 use crate::config::{SweepPoint, Ward};
 use crate::method::Method;
 use crate::population::Population;
+use crate::prior::PriorError;
 use crate::simulate::Simulator;
 use agent::belief::BeliefMode;
 use agent::belief::{ObtentionTable, PRIOR_WEIGHT};
-use agent::prior::PriorError;
 use agent::{Policy, ResourceState};
 use auctioneer::{Mechanism, MechanismError};
 use rayon::prelude::*;

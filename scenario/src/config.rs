@@ -26,8 +26,8 @@
 //! ```
 
 use crate::method::Method;
+use crate::seed::Point;
 use agent::belief::BeliefMode;
-use agent::seed::Point;
 use protocol::input::{one_line, InputError};
 use std::fmt;
 use std::path::Path;
@@ -252,7 +252,7 @@ impl Ward {
 /// One point of a scenario's sweep, with its horizon.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SweepPoint {
-    /// The sizes: every random stream's coordinates (`agent::seed`). The
+    /// The sizes: every random stream's coordinates (`scenario::seed`). The
     /// belief mode and the arrival rate are not among them, so every mode
     /// and every rate of a point sees the same draws and the same health
     /// randomness (and, at each rate, the same arrival stream's uniforms:

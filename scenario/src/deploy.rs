@@ -36,11 +36,11 @@
 //! same code.
 
 use crate::population;
+use crate::seed::health_uniforms;
 use crate::trial::Trial;
 use crate::trust::{self, Credentials, Role, Tls, SECOND_ROUTER};
 use agent::belief::BeliefMode;
 use agent::card::{check_model, PatientCard};
-use agent::seed::health_uniforms;
 use agent::PatientModel;
 use auctioneer::Mechanism;
 use protocol::input::{from_json, InputError};

@@ -275,7 +275,7 @@ pub fn run_against(
             paired::paired_difference(
                 &trials_of(mi),
                 &trials_of(reference),
-                agent::seed::bootstrap_rng(scenario.seed, points[p].point),
+                crate::seed::bootstrap_rng(scenario.seed, points[p].point),
             )
         })
         .collect();

@@ -31,7 +31,7 @@
 //! is the trials' alone.
 //!
 //! The resamples come from one stream per sweep point,
-//! `agent::seed::bootstrap_rng(seed, point)`, started afresh for every
+//! `crate::seed::bootstrap_rng(seed, point)`, started afresh for every
 //! method: every method at a point is resampled with the same picks, and the
 //! result is the same whatever the thread count.
 //!
@@ -93,7 +93,7 @@ pub struct PairedDifference {
 /// The paired difference `method - reference` and its bootstrap interval
 /// (see the module's documentation). `method[j]` and `reference[j]` are
 /// draw `j`'s per-trial rewards, trial `t` at index `t`; `rng` must be the
-/// sweep point's fresh [`agent::seed::bootstrap_rng`] stream.
+/// sweep point's fresh [`crate::seed::bootstrap_rng`] stream.
 ///
 /// # Panics
 ///
@@ -154,7 +154,7 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agent::seed::{bootstrap_rng, Point};
+    use crate::seed::{bootstrap_rng, Point};
 
     const POINT: Point = Point {
         patients: 4,

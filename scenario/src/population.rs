@@ -1,12 +1,12 @@
 //! Population draws: the condition profiles and every patient's private
 //! model for one draw of one sweep point, each from its own seeded stream
-//! (see `agent::seed`), and their solved MDPs.
+//! (see `scenario::seed`), and their solved MDPs.
 
 use crate::config::{Arrivals, SweepPoint, Ward};
-use agent::prior::{
+use crate::prior::{
     draw_conditions, draw_criticality, draw_patient, draw_precedence, ConditionProfile, PriorError,
 };
-use agent::seed::{arrivals_rng, conditions_rng, patient_rng, precedence_rng};
+use crate::seed::{arrivals_rng, conditions_rng, patient_rng, precedence_rng};
 use agent::{PatientModel, Policy};
 use rand::Rng;
 

@@ -2,17 +2,17 @@
 //! method on one population, with common random numbers.
 //!
 //! Every patient's health moves by one uniform per step from its own stream
-//! `agent::seed::health_rng(seed, point, draw, trial, patient)`, consumed
+//! `crate::seed::health_rng(seed, point, draw, trial, patient)`, consumed
 //! whether or not the patient is still active, so the same trial of every
 //! method sees the same health randomness and a patient's own process can
 //! replay its stream alone.
 
 use crate::method::Method;
 use crate::population::Population;
+use crate::seed::{health_rng, planner_seed};
 use crate::uct::UctConfig;
 use agent::belief::BeliefMode;
 use agent::learner::Learner;
-use agent::seed::{health_rng, planner_seed};
 use agent::{Patient, Policy, Request, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
 use protocol::market::{MarketStep, MarketTotals};

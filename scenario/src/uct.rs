@@ -36,7 +36,7 @@
 // so that reading a scenario does not depend on the search.
 pub use crate::config::{check_patients, Budget, UctConfig, MAX_PATIENTS};
 use crate::mmdp::{ActionSpace, Mmdp};
-use agent::seed::mix64;
+use crate::seed::mix64;
 use agent::{Patient, PatientModel};
 use protocol::{Grant, PatientId};
 use rand::{Rng, SeedableRng};

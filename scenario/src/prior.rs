@@ -16,7 +16,7 @@
 //! share from one uniform in `[0, 1)` ([`draw_patient`]); the rest is the
 //! same.
 
-use crate::model::{Category, HealthModel, ObtentionModel, PatientModel};
+use agent::model::{Category, HealthModel, ObtentionModel, PatientModel};
 use protocol::{Health, ResourceId};
 use rand::seq::SliceRandom;
 use rand::Rng;
@@ -314,10 +314,10 @@ mod tests {
             let m = draw_patient(&mut rng, &conditions, 4).expect("valid");
             first += m
                 .obtention
-                .p(Health::Sick, crate::model::ObtentionCase::First);
+                .p(Health::Sick, agent::model::ObtentionCase::First);
             next += m
                 .obtention
-                .p(Health::Sick, crate::model::ObtentionCase::Next);
+                .p(Health::Sick, agent::model::ObtentionCase::Next);
         }
         // Means: First 5/14 = 0.357, Next 50/59 = 0.847.
         assert!((first / 2000.0 - 5.0 / 14.0).abs() < 0.02, "{first}");
