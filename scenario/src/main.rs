@@ -152,6 +152,11 @@ enum Command {
         file: PathBuf,
         #[arg(long)]
         json: bool,
+        /// Also draw each mechanism's mean value against N with the bound
+        /// as a line above them (a panel per belief mode and Poisson rate),
+        /// SVG or PNG.
+        #[arg(long, value_name = "FIG")]
+        plot: Option<PathBuf>,
     },
     /// Allocate one step from an explicit bid matrix (JSON).
     Allocate {
@@ -276,7 +281,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Collect(args) => collect(&args),
         Command::Soak(args) => soak(&args),
         Command::Optimum { file, json, plot } => optimum(&file, json, plot.as_deref()),
-        Command::Bound { file, json } => bound(&file, json),
+        Command::Bound { file, json, plot } => bound(&file, json, plot.as_deref()),
         Command::Allocate {
             mechanism,
             file,
@@ -566,8 +571,9 @@ const OPTIMUM_MC_TRIALS: u32 = 200_000;
 /// `scenario bound`: per size, draw and belief mode, the Lagrangian bound
 /// (solved once per size and draw: it reads the true models only) and
 /// each bid mechanism's Monte Carlo value over the scenario's trials.
-fn bound(file: &Path, json: bool) -> Result<()> {
+fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     let scenario = Scenario::load(file)?;
+    check_figure("--plot", plot)?;
     let mechanisms: Vec<Mechanism> = scenario
         .mechanisms
         .iter()
@@ -629,6 +635,9 @@ fn bound(file: &Path, json: bool) -> Result<()> {
         rows.extend(by_mode.into_iter().flatten());
     }
     bar.finish_and_clear();
+    if let Some(fig) = plot {
+        scenario::plot::plot_bound(&scenario, &rows, fig)?;
+    }
     if json {
         return print_json(&report::bound_json(&rows));
     }

@@ -14,7 +14,7 @@
 use crate::config::Scenario;
 use crate::experiment::ResultRow;
 use crate::method::Method;
-use crate::report::OptimumPercentage;
+use crate::report::{BoundRow, OptimumPercentage};
 use crate::uct::Budget;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -249,6 +249,64 @@ pub fn plot_optimum_percent(
         &panels,
         ("patients N", Ticks::Integer),
         label,
+        Scale::Linear,
+        PANEL_WIDTH,
+    )
+}
+
+/// `scenario bound --plot`: per rate and belief mode, each mechanism's mean
+/// value over draws against `N`, and the mean Lagrangian bound as a line of
+/// its own above them. `rows` come in chunks of the scenario's draws.
+pub fn plot_bound(scenario: &Scenario, rows: &[BoundRow], path: &Path) -> Result<(), PlotError> {
+    let draws = scenario.draws.max(1) as usize;
+    let mut groups: Vec<(Option<f64>, &str)> = Vec::new();
+    for r in rows {
+        if !groups.contains(&(r.rate, r.beliefs.as_str())) {
+            groups.push((r.rate, &r.beliefs));
+        }
+    }
+    let mean = |chunk: &[BoundRow], f: &dyn Fn(&BoundRow) -> f64| {
+        chunk.iter().map(f).sum::<f64>() / chunk.len() as f64
+    };
+    let panels: Vec<(String, Series)> = groups
+        .iter()
+        .map(|&(rate, mode)| {
+            let chunks: Vec<&[BoundRow]> = rows
+                .chunks(draws)
+                .filter(|c| c[0].rate == rate && c[0].beliefs == mode)
+                .collect();
+            let names: Vec<String> = chunks
+                .first()
+                .map(|c| c[0].values.keys().cloned().collect())
+                .unwrap_or_default();
+            let line = |f: &dyn Fn(&BoundRow) -> f64| -> Vec<(f64, f64, f64, f64)> {
+                chunks
+                    .iter()
+                    .map(|c| {
+                        let y = mean(c, f);
+                        (f64::from(c[0].patients), y, y, y)
+                    })
+                    .collect()
+            };
+            let mut data: Series = vec![(
+                "Lagrangian bound".to_string(),
+                line(&|r: &BoundRow| r.bound.bound),
+            )];
+            for name in &names {
+                data.push((
+                    name.clone(),
+                    line(&|r: &BoundRow| r.values[name].as_f64().unwrap_or(f64::NAN)),
+                ));
+            }
+            let rate = rate.map(|r| format!(" | rate = {r}")).unwrap_or_default();
+            (format!("{}{rate} | beliefs = {mode}", scenario.name), data)
+        })
+        .collect();
+    render_panels(
+        path,
+        &panels,
+        ("patients N", Ticks::Integer),
+        "average reward per patient (mean over draws)",
         Scale::Linear,
         PANEL_WIDTH,
     )

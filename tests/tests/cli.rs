@@ -764,8 +764,16 @@ fn bound_is_at_least_the_optimum_and_gives_each_mechanisms_gap() {
             );
         }
     }
-    let table = stdout(&scenario(&["bound", f]));
+    let fig = dir.path().join("bound.svg");
+    let table = stdout(&scenario(&[
+        "bound",
+        f,
+        "--plot",
+        fig.to_str().expect("utf-8"),
+    ]));
     assert!(table.contains("Lagrangian upper bound"), "{table}");
+    let svg = std::fs::read_to_string(&fig).expect("the figure");
+    assert!(svg.contains("Lagrangian bound") && svg.contains("regret-iterative"));
     let missing = dir.path().join("missing.toml");
     check_error(
         &scenario(&["bound", missing.to_str().expect("utf-8")]),
