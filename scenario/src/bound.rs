@@ -55,8 +55,10 @@ pub struct Bound {
     pub unpriced: f64,
     /// Dual evaluations made (each solves every patient's problem once).
     pub iterations: u32,
-    /// The target gap when the method stopped, per patient: the bound is
-    /// within about this of the relaxation's exact minimum.
+    /// The target gap when the method stopped, per patient. It shrinks by
+    /// halves whether or not the method is near the minimum, so it is no
+    /// guarantee of how close the bound is to the relaxation's minimum;
+    /// the bound itself is valid whatever it is.
     pub delta: f64,
     /// Whether the projected subgradient was zero: the exact minimum.
     pub exact: bool,
@@ -112,14 +114,11 @@ impl Relaxed {
             r.reward.push(reward);
             r.discharged.push(discharged);
             r.hold.push(model.held(s).map(|res| res as usize));
-            r.idle.push(index(s.advance_in(shape, None)));
+            r.idle.push(index(model.advance(s, None)));
             r.grants.push(
                 model
                     .eligible_resources(s)
-                    .filter_map(|res| {
-                        let j = model.position_of(res)?;
-                        Some((res as usize, index(s.advance_in(shape, Some(j)))))
-                    })
+                    .map(|res| (res as usize, index(model.advance(s, Some(res)))))
                     .collect(),
             );
         }
@@ -299,7 +298,7 @@ pub fn lagrangian_bound(population: &Population) -> Bound {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{PerResource, Ward};
+    use crate::config::{Arrivals, PerResource, Ward};
     use crate::optimum::{expected_average_reward, Objective};
     use auctioneer::Mechanism;
 
@@ -326,6 +325,58 @@ mod tests {
                 for m in Mechanism::ALL {
                     let v = expected_average_reward(&pop, Objective::Policy(m)).expect("solved");
                     assert!(v <= b.bound + 1e-9, "{m:?}: {v} above {}", b.bound);
+                }
+            }
+        }
+    }
+
+    /// Beyond the paper's ward: copies, uses of several steps, partial
+    /// orders and arrivals over time, each alone and together. The bound
+    /// is at least the exact optimum and every mechanism's exact value on
+    /// every draw, so its charges for held copies and its horizons are the
+    /// full MMDP's.
+    #[test]
+    fn the_bound_holds_in_wards_beyond_the_papers() {
+        let list = |v: &[u32]| PerResource::List(v.to_vec());
+        let wards = [
+            Ward {
+                copies: list(&[2, 1, 1, 1]),
+                ..Ward::default()
+            },
+            Ward {
+                durations: list(&[1, 3, 2, 1]),
+                ..Ward::default()
+            },
+            Ward {
+                precedence: 0.5,
+                ..Ward::default()
+            },
+            Ward {
+                arrivals: Arrivals::Fixed(vec![0, 2, 5]),
+                ..Ward::default()
+            },
+            Ward {
+                copies: list(&[1, 2, 1, 1]),
+                durations: list(&[2, 1, 1, 3]),
+                precedence: 0.5,
+                arrivals: Arrivals::Fixed(vec![0, 1, 3]),
+                ..Ward::default()
+            },
+        ];
+        for (w, ward) in wards.iter().enumerate() {
+            for draw in 0..3 {
+                let point = crate::SweepPoint::new(3, 4, 4, 4, 9);
+                let pop = Population::draw_in(2026, point, ward, draw).expect("valid");
+                let b = lagrangian_bound(&pop);
+                let optimal = expected_average_reward(&pop, Objective::Optimal).expect("solved");
+                assert!(
+                    b.bound >= optimal - 1e-9,
+                    "ward {w}, draw {draw}: bound {} below the optimum {optimal}",
+                    b.bound
+                );
+                for m in Mechanism::ALL {
+                    let v = expected_average_reward(&pop, Objective::Policy(m)).expect("solved");
+                    assert!(v <= b.bound + 1e-9, "ward {w} {m:?}: {v} above {}", b.bound);
                 }
             }
         }

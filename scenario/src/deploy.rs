@@ -134,7 +134,19 @@ impl SecondRouterOptions {
                 self.from
             ));
         }
-        if let Some(h) = self.hosts.iter().find(|h| first.contains(h)) {
+        // Certificates match names without case and a final dot; a
+        // wildcard could cover the first router's names.
+        let norm = |h: &str| h.trim_end_matches('.').to_ascii_lowercase();
+        if let Some(h) = self.hosts.iter().find(|h| h.contains('*')) {
+            return Err(format!(
+                "--second-router-host: {h}: a wildcard could cover the first router's names; name each host"
+            ));
+        }
+        if let Some(h) = self
+            .hosts
+            .iter()
+            .find(|h| first.iter().any(|f| norm(f) == norm(h)))
+        {
             return Err(format!(
                 "--second-router-host: {h} is a name of the first router's certificate too: each router's certificate names that router alone"
             ));
@@ -472,7 +484,8 @@ pub fn write(deployment: &Deployment, dir: &Path) -> anyhow::Result<Written> {
 
 /// Removes what an earlier deployment into the same directory left and this
 /// one does not have: cards and credentials of patients past this run's,
-/// and the TLS files of a deployment with TLS when this one has none.
+/// the TLS files of a deployment with TLS when this one has none, and the
+/// second router's files when this one has no second router.
 fn remove_stale(dir: &Path, deployment: &Deployment) -> anyhow::Result<()> {
     let cards: Vec<String> = deployment
         .cards

@@ -371,9 +371,6 @@ rate = {rate}
         Scenario::parse(&text, Path::new("r.toml")).expect("valid")
     }
 
-    /// A swept rate changes no stream: at each rate the sweep's rows are,
-    /// bit for bit and in order, those of a file of that rate alone (with
-    /// another name: the name enters no stream).
     #[test]
     fn results_do_not_depend_on_the_thread_count() {
         let s = crate::simulate::tests::scenario(vec![2, 5, 8], 3, 7);
@@ -408,6 +405,9 @@ rate = {rate}
         }
     }
 
+    /// A swept rate changes no stream: at each rate the sweep's rows are,
+    /// bit for bit and in order, those of a file of that rate alone (with
+    /// another name: the name enters no stream).
     #[test]
     fn a_swept_rate_gives_each_rate_the_rows_of_its_own_file() {
         let sweep = run(&scenario("sweep", "[0.3, 1.5, 4]"), &|_| {}).expect("runs");

@@ -574,6 +574,9 @@ const OPTIMUM_MC_TRIALS: u32 = 200_000;
 fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     let scenario = Scenario::load(file)?;
     check_figure("--plot", plot)?;
+    // One draw's population at a time (the bound's tables are the size of
+    // one more policy per patient): refused up front if it cannot fit.
+    scenario::budget::check_run(file, &scenario, 1)?;
     let mechanisms: Vec<Mechanism> = scenario
         .mechanisms
         .iter()
@@ -622,6 +625,9 @@ fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
                 }
                 by_mode[mi].push(report::BoundRow {
                     patients: size.point.patients,
+                    resources: size.point.resources,
+                    pathway_length: size.point.pathway_length,
+                    horizon: size.horizon,
                     rate: scenario.ward.rate_of(size),
                     beliefs: mode.name().to_string(),
                     draw,

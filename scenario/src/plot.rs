@@ -259,21 +259,28 @@ pub fn plot_optimum_percent(
 /// its own above them. `rows` come in chunks of the scenario's draws.
 pub fn plot_bound(scenario: &Scenario, rows: &[BoundRow], path: &Path) -> Result<(), PlotError> {
     let draws = scenario.draws.max(1) as usize;
-    let mut groups: Vec<(Option<f64>, &str)> = Vec::new();
+    // One panel per rate, belief mode and the point's other sizes (M, K),
+    // which a scenario may sweep beside N.
+    let key = |r: &BoundRow| (r.rate, r.beliefs.clone(), r.resources, r.pathway_length);
+    let mut groups: Vec<(Option<f64>, String, u32, u32)> = Vec::new();
     for r in rows {
-        if !groups.contains(&(r.rate, r.beliefs.as_str())) {
-            groups.push((r.rate, &r.beliefs));
+        if !groups.contains(&key(r)) {
+            groups.push(key(r));
         }
     }
+    let sizes_swept = groups
+        .iter()
+        .any(|g| (g.2, g.3) != (groups[0].2, groups[0].3));
     let mean = |chunk: &[BoundRow], f: &dyn Fn(&BoundRow) -> f64| {
         chunk.iter().map(f).sum::<f64>() / chunk.len() as f64
     };
     let panels: Vec<(String, Series)> = groups
         .iter()
-        .map(|&(rate, mode)| {
+        .map(|group| {
+            let (rate, mode, m, k) = group.clone();
             let chunks: Vec<&[BoundRow]> = rows
                 .chunks(draws)
-                .filter(|c| c[0].rate == rate && c[0].beliefs == mode)
+                .filter(|c| key(&c[0]) == *group)
                 .collect();
             let names: Vec<String> = chunks
                 .first()
@@ -299,7 +306,15 @@ pub fn plot_bound(scenario: &Scenario, rows: &[BoundRow], path: &Path) -> Result
                 ));
             }
             let rate = rate.map(|r| format!(" | rate = {r}")).unwrap_or_default();
-            (format!("{}{rate} | beliefs = {mode}", scenario.name), data)
+            let sizes = if sizes_swept {
+                format!(" | M = {m}, K = {k}")
+            } else {
+                String::new()
+            };
+            (
+                format!("{}{rate}{sizes} | beliefs = {mode}", scenario.name),
+                data,
+            )
         })
         .collect();
     render_panels(

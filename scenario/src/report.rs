@@ -518,6 +518,10 @@ pub fn optimum_table(
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoundRow {
     pub patients: u32,
+    /// The point's other sizes, which a scenario may sweep too.
+    pub resources: u32,
+    pub pathway_length: u32,
+    pub horizon: u32,
     pub rate: Option<f64>,
     pub beliefs: String,
     pub draw: u32,
@@ -527,8 +531,8 @@ pub struct BoundRow {
 }
 
 /// The share of the bound a value reaches is printed only where the bound
-/// is at least this (reward per patient): near zero or below, a ratio
-/// says nothing, and the gap alone is given.
+/// is at least this (reward per patient) and the value is not negative:
+/// otherwise a ratio says nothing, and the gap alone is given.
 pub const BOUND_SHARE_FLOOR: f64 = 1.0;
 
 /// `scenario bound --json`.
@@ -546,8 +550,9 @@ pub fn bound_json(rows: &[BoundRow]) -> Value {
                     )
                 })
                 .collect();
-            let mut doc = json!({"patients": r.patients, "beliefs": r.beliefs, "draw": r.draw,
-                "bound": r.bound.bound, "unpriced": r.bound.unpriced,
+            let mut doc = json!({"patients": r.patients, "resources": r.resources,
+                "pathway_length": r.pathway_length, "horizon": r.horizon,
+                "beliefs": r.beliefs, "draw": r.draw, "bound": r.bound.bound, "unpriced": r.bound.unpriced,
                 "iterations": r.bound.iterations, "delta": r.bound.delta, "exact": r.bound.exact,
                 "mechanisms": r.values, "standard_errors": r.errors, "gaps": gaps});
             if let (Some(rate), Value::Object(map)) = (r.rate, &mut doc) {
@@ -562,7 +567,7 @@ pub fn bound_json(rows: &[BoundRow]) -> Value {
 /// `scenario bound`'s table: per size and belief mode, the mean bound over
 /// draws and each mechanism's mean gap to it, with the share of the bound
 /// its mean value reaches where the bound is at least
-/// [`BOUND_SHARE_FLOOR`].
+/// [`BOUND_SHARE_FLOOR`] and the value is not negative.
 pub fn bound_table(
     scenario: &crate::Scenario,
     mechanisms: &[auctioneer::Mechanism],
@@ -571,12 +576,21 @@ pub fn bound_table(
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{}: Lagrangian upper bound on the optimal expected average reward per patient, mean over {} draws, and each mechanism's gap to it (bound - value, {} trials a draw; in parentheses value / bound where the bound is at least {BOUND_SHARE_FLOOR})",
+        "{}: Lagrangian upper bound on the optimal expected average reward per patient, mean over {} draws, and each mechanism's gap to it (bound - value, {} trials a draw; in parentheses value / bound where the bound is at least {BOUND_SHARE_FLOOR} and the value not negative)",
         scenario.name, scenario.draws, scenario.trials
     );
     let rated = rows.iter().any(|r| r.rate.is_some());
+    // A swept M or K gets a column, so that no two rows look alike.
+    let swept = |f: fn(&BoundRow) -> u32| rows.iter().any(|r| f(r) != f(&rows[0]));
+    let (m_col, k_col) = (swept(|r| r.resources), swept(|r| r.pathway_length));
     if rated {
         let _ = write!(out, "{:>6} ", "rate");
+    }
+    if m_col {
+        let _ = write!(out, "{:>4} ", "M");
+    }
+    if k_col {
+        let _ = write!(out, "{:>4} ", "K");
     }
     let _ = write!(
         out,
@@ -591,6 +605,12 @@ pub fn bound_table(
         if rated {
             let _ = write!(out, "{:>6} ", show_rate(chunk[0].rate));
         }
+        if m_col {
+            let _ = write!(out, "{:>4} ", chunk[0].resources);
+        }
+        if k_col {
+            let _ = write!(out, "{:>4} ", chunk[0].pathway_length);
+        }
         let bound = chunk.iter().map(|r| r.bound.bound).sum::<f64>() / chunk.len() as f64;
         let iters = chunk.iter().map(|r| r.bound.iterations).max().unwrap_or(0);
         let _ = write!(
@@ -604,7 +624,7 @@ pub fn bound_table(
                 .map(|r| r.values[m.name()].as_f64().unwrap_or(f64::NAN))
                 .sum::<f64>()
                 / chunk.len() as f64;
-            let cell = if bound >= BOUND_SHARE_FLOOR {
+            let cell = if bound >= BOUND_SHARE_FLOOR && value >= 0.0 {
                 format!("{:.3} ({:.1}%)", bound - value, 100.0 * value / bound)
             } else {
                 format!("{:.3}", bound - value)
@@ -644,7 +664,6 @@ mod tests {
         }
     }
 
-    /// A star exactly where the interval leaves out 0.
     /// `inspect` describes every patient of named conditions of different
     /// lengths: its pathway, its condition's name and its states.
     #[test]
@@ -662,6 +681,7 @@ mod tests {
         }
     }
 
+    /// A star exactly where the interval leaves out 0.
     #[test]
     fn paired_cells_mark_intervals_that_exclude_zero() {
         let cases: &[(ResultRow, &str)] = &[

@@ -3,11 +3,13 @@
 //! Each stream is a ChaCha8 generator whose 64-bit seed is derived from the
 //! scenario seed, a [`Domain`] tag and the stream's coordinates by folding
 //! them through the SplitMix64 finaliser (see [`derive`]). Because a stream
-//! depends only on its coordinates, any process can rebuild any stream alone:
-//! a patient's process rebuilds its own model from `(seed, point, draw,
-//! patient)` and its own health stream from `(seed, point, draw, trial,
-//! patient)` without seeing anybody else's. The order in which streams are
-//! created or consumed, and the number of threads, change nothing.
+//! depends only on its coordinates, each stream can be rebuilt alone: a
+//! patient's model from `(seed, point, draw, patient)` and its health stream
+//! from `(seed, point, draw, trial, patient)`, without anybody else's. Only
+//! the experimenter's side derives them (`scenario deploy` writes their
+//! outputs into each patient's card, never a seed). The order in which
+//! streams are created or consumed, and the number of threads, change
+//! nothing.
 //!
 //! The coordinates of a sweep point ([`Point`]) are part of every key, so two
 //! points of a sweep (say `N = 3` and `N = 4`) draw independent populations.

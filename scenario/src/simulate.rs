@@ -383,6 +383,37 @@ pub(crate) mod tests {
     /// allocations in a trial, every patient's reward is the same to the bit.
     /// With one patient, every auction grants exactly when the regret is
     /// positive, so the three auctions must agree entirely.
+    /// A whole simulated run of UCT in a ward is the same twice over, and
+    /// its grants respect every resource's copies.
+    #[test]
+    fn uct_trials_in_wards_are_reproducible() {
+        for (name, ward) in crate::uct::tests::wards() {
+            let point = crate::SweepPoint::new(4, 4, 4, 4, 8);
+            let pop = Population::draw_in(3, point, &ward, 0).expect("valid");
+            let mut sim = Simulator::with_uct(crate::uct::tests::config(100, 1));
+            let a = sim.run(&pop, Method::Uct, 0, true).expect("runs");
+            let b = sim.run(&pop, Method::Uct, 0, true).expect("runs");
+            assert_eq!(a, b, "{name}");
+            for &(t, g) in &a.allocations {
+                let holders = a
+                    .allocations
+                    .iter()
+                    .filter(|&&(u, h)| {
+                        // A patient that has left frees its copy.
+                        h.resource == g.resource
+                            && u <= t
+                            && t < u + pop.durations[h.resource as usize]
+                            && t < pop.arrivals[h.patient as usize] + pop.horizon()
+                    })
+                    .count();
+                assert!(
+                    holders as u32 <= pop.copies[g.resource as usize],
+                    "{name} at {t}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn same_allocations_give_the_same_rewards() {
         let mut sim = Simulator::new();

@@ -483,7 +483,7 @@ impl<'a> Tree<'a> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::Population;
 
@@ -496,7 +496,7 @@ mod tests {
         Population::draw(3, point, 0).expect("valid")
     }
 
-    fn config(rollouts: u64, threads: u32) -> UctConfig {
+    pub(crate) fn config(rollouts: u64, threads: u32) -> UctConfig {
         UctConfig {
             budget: Budget::Rollouts(rollouts),
             exploration: 1.0,
@@ -573,9 +573,8 @@ mod tests {
     }
 
     use crate::config::{Arrivals, PerResource, Ward};
-    use crate::{Method, Simulator};
 
-    fn wards() -> Vec<(&'static str, Ward)> {
+    pub(crate) fn wards() -> Vec<(&'static str, Ward)> {
         let list = |v: &[u32]| PerResource::List(v.to_vec());
         vec![
             (
@@ -701,36 +700,5 @@ mod tests {
             decisions > 100 && granted > 20,
             "{decisions} decisions, {granted} grants"
         );
-    }
-
-    /// A whole simulated run of UCT in a ward is the same twice over, and
-    /// its grants respect every resource's copies.
-    #[test]
-    fn uct_trials_in_wards_are_reproducible() {
-        for (name, ward) in wards() {
-            let point = crate::SweepPoint::new(4, 4, 4, 4, 8);
-            let pop = Population::draw_in(3, point, &ward, 0).expect("valid");
-            let mut sim = Simulator::with_uct(config(100, 1));
-            let a = sim.run(&pop, Method::Uct, 0, true).expect("runs");
-            let b = sim.run(&pop, Method::Uct, 0, true).expect("runs");
-            assert_eq!(a, b, "{name}");
-            for &(t, g) in &a.allocations {
-                let holders = a
-                    .allocations
-                    .iter()
-                    .filter(|&&(u, h)| {
-                        // A patient that has left frees its copy.
-                        h.resource == g.resource
-                            && u <= t
-                            && t < u + pop.durations[h.resource as usize]
-                            && t < pop.arrivals[h.patient as usize] + pop.horizon()
-                    })
-                    .count();
-                assert!(
-                    holders as u32 <= pop.copies[g.resource as usize],
-                    "{name} at {t}"
-                );
-            }
-        }
     }
 }

@@ -413,6 +413,26 @@ fn bad_deploy_flags_are_named() {
             with_flags(&["--tls", "--second-router-host", "b.example"]),
             "--second-router",
         ),
+        (
+            with_flags(&[
+                "--tls",
+                "--second-router",
+                "1",
+                "--second-router-host",
+                "ROUTER.",
+            ]),
+            "--second-router-host: ROUTER. is a name of the first router's certificate too",
+        ),
+        (
+            with_flags(&[
+                "--tls",
+                "--second-router",
+                "1",
+                "--second-router-host",
+                "*.example",
+            ]),
+            "--second-router-host: *.example: a wildcard",
+        ),
     ];
     for (args, word) in cases {
         let out = Command::new(bin("scenario"))

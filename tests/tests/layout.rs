@@ -9,8 +9,14 @@ use std::path::Path;
 
 const CRATES: [&str; 5] = ["protocol", "net", "agent", "auctioneer", "scenario"];
 
-/// The top-level module names a `crate::` path in `code` names.
-fn named(code: &str, modules: &BTreeSet<String>) -> BTreeSet<String> {
+/// The top-level module names a `crate::` path in `code` names: a module
+/// by its name, an item the crate's root re-exports (`pub use m::{A, B}`
+/// in `lib.rs`, `reexports`: item to module) by its module.
+fn named(
+    code: &str,
+    modules: &BTreeSet<String>,
+    reexports: &BTreeMap<String, String>,
+) -> BTreeSet<String> {
     let mut out = BTreeSet::new();
     let mut rest = code;
     while let Some(at) = rest.find("crate::") {
@@ -33,7 +39,39 @@ fn named(code: &str, modules: &BTreeSet<String>) -> BTreeSet<String> {
                 .unwrap_or(rest.len());
             vec![rest[..end].to_string()]
         };
-        out.extend(names.into_iter().filter(|n| modules.contains(n)));
+        for n in names {
+            if modules.contains(&n) {
+                out.insert(n);
+            } else if let Some(m) = reexports.get(&n) {
+                out.insert(m.clone());
+            }
+        }
+    }
+    out
+}
+
+/// What a crate root re-exports: each item of a `pub use m::...` line
+/// (`pub use m::A;` or `pub use m::{A, B};`, on one line or several) and
+/// its module `m`.
+fn reexported(lib: &str, modules: &BTreeSet<String>) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    for statement in lib.split(';') {
+        let Some(rest) = statement.trim().strip_prefix("pub use ") else {
+            continue;
+        };
+        let Some((module, items)) = rest.split_once("::") else {
+            continue;
+        };
+        if !modules.contains(module.trim()) {
+            continue;
+        }
+        let items = items.trim().trim_start_matches('{').trim_end_matches('}');
+        for item in items.split(',') {
+            let name = item.rsplit("::").next().unwrap_or("").trim();
+            if !name.is_empty() {
+                out.insert(name.to_string(), module.trim().to_string());
+            }
+        }
     }
     out
 }
@@ -69,6 +107,9 @@ fn graph(krate: &str) -> BTreeMap<String, BTreeSet<String>> {
     for root_file in ["lib", "main"] {
         modules.remove(root_file);
     }
+    let reexports = std::fs::read_to_string(src.join("lib.rs"))
+        .map(|lib| reexported(&lib, &modules))
+        .unwrap_or_default();
     let mut edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for module in &modules {
         let mut files = Vec::new();
@@ -90,7 +131,11 @@ fn graph(krate: &str) -> BTreeMap<String, BTreeSet<String>> {
                 .map(|line| line.split("//").next().unwrap_or(""))
                 .collect::<Vec<_>>()
                 .join("\n");
-            to.extend(named(&code, &modules).into_iter().filter(|m| m != module));
+            to.extend(
+                named(&code, &modules, &reexports)
+                    .into_iter()
+                    .filter(|m| m != module),
+            );
         }
     }
     edges
@@ -127,11 +172,19 @@ fn cycle_from(edges: &BTreeMap<String, BTreeSet<String>>, start: &str) -> Option
 
 #[test]
 fn the_checker_finds_a_cycle_and_reads_grouped_paths() {
-    let modules: BTreeSet<String> = ["a", "b", "c"].map(String::from).into();
+    let modules: BTreeSet<String> = ["a", "b", "c", "d"].map(String::from).into();
+    let reexports = reexported("pub use d::{Thing, other::Deep};\n", &modules);
+    assert_eq!(reexports.get("Thing").map(String::as_str), Some("d"));
+    assert_eq!(reexports.get("Deep").map(String::as_str), Some("d"));
+    assert_eq!(
+        named("use crate::{Thing, a};", &modules, &reexports),
+        ["a", "d"].map(String::from).into()
+    );
     assert_eq!(
         named(
             "use crate::{\n    a::X,\n    b,\n}; let y = crate::c::f(); scenario::crate::a",
-            &modules
+            &modules,
+            &BTreeMap::new()
         ),
         ["a", "b", "c"].map(String::from).into()
     );
@@ -153,6 +206,13 @@ fn no_two_modules_of_a_crate_import_each_other() {
     for krate in CRATES {
         let edges = graph(krate);
         assert!(!edges.is_empty(), "{krate}: no modules found");
+        if krate == "scenario" {
+            // A known edge, so that the test cannot pass reading nothing.
+            assert!(
+                edges["simulate"].contains("population"),
+                "scenario: simulate -> population not found"
+            );
+        }
         for module in edges.keys() {
             if let Some(c) = cycle_from(&edges, module) {
                 cycles.push(format!("{krate}: {}", c.join(" -> ")));
