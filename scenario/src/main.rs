@@ -568,23 +568,30 @@ fn inspect(file: &Path, size: &SizeArgs, draw: u32, patient: u32, json: bool) ->
 const OPTIMUM_MC_ERROR: f64 = 0.02;
 const OPTIMUM_MC_TRIALS: u32 = 200_000;
 
-/// `scenario bound`: per size, draw and belief mode, the Lagrangian bound
-/// (solved once per size and draw: it reads the true models only) and
-/// each bid mechanism's Monte Carlo value over the scenario's trials.
-fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
-    let scenario = Scenario::load(file)?;
-    check_figure("--plot", plot)?;
-    // One draw's population at a time (the bound's tables are the size of
-    // one more policy per patient): refused up front if it cannot fit.
-    scenario::budget::check_run(file, &scenario, 1)?;
-    let mechanisms: Vec<Mechanism> = scenario
+/// The bid mechanisms a scenario lists (UCT's policy is randomised: it has
+/// no exact value and no place beside a bound).
+fn bid_mechanisms(scenario: &Scenario) -> Vec<Mechanism> {
+    scenario
         .mechanisms
         .iter()
         .filter_map(|m| match m {
             Method::Auction(m) => Some(*m),
             Method::Uct => None,
         })
-        .collect();
+        .collect()
+}
+
+/// `row(size, draw, first, population)` for each size (once, whatever the
+/// belief modes), draw and belief mode, in the order the reports read:
+/// by size, then mode, then draw. Within a draw the modes come in file
+/// order, and `first` is true for the first, so that what does not depend
+/// on the mode is computed once per size and draw. A progress bar counts
+/// sizes x draws on a terminal.
+fn per_size_draw_mode<R>(
+    file: &Path,
+    scenario: &Scenario,
+    mut row: impl FnMut(scenario::SweepPoint, u32, bool, &Population) -> Result<R>,
+) -> Result<Vec<R>> {
     let sizes: Vec<_> = scenario
         .points()
         .into_iter()
@@ -597,9 +604,8 @@ fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
     }
     let mut rows = Vec::new();
     for size in &sizes {
-        let mut by_mode: Vec<Vec<report::BoundRow>> = vec![Vec::new(); scenario.beliefs.len()];
+        let mut by_mode: Vec<Vec<R>> = (0..scenario.beliefs.len()).map(|_| Vec::new()).collect();
         for draw in 0..scenario.draws {
-            let mut solved = None;
             for (mi, &mode) in scenario.beliefs.iter().enumerate() {
                 let population = scenario::calibrate::draw(
                     scenario.seed,
@@ -608,39 +614,54 @@ fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
                     draw,
                 )
                 .map_err(|e| input(format!("{}: {e}", file.display())))?;
-                let bound = solved
-                    .get_or_insert_with(|| scenario::bound::lagrangian_bound(&population))
-                    .clone();
-                let mut values = serde_json::Map::new();
-                let mut errors = serde_json::Map::new();
-                for &m in &mechanisms {
-                    let e = experiment::monte_carlo(
-                        &population,
-                        Method::Auction(m),
-                        0.0,
-                        scenario.trials,
-                    )?;
-                    values.insert(m.name().to_string(), serde_json::json!(e.mean));
-                    errors.insert(m.name().to_string(), serde_json::json!(e.error));
-                }
-                by_mode[mi].push(report::BoundRow {
-                    patients: size.point.patients,
-                    resources: size.point.resources,
-                    pathway_length: size.point.pathway_length,
-                    horizon: size.horizon,
-                    rate: scenario.ward.rate_of(size),
-                    beliefs: mode.name().to_string(),
-                    draw,
-                    bound,
-                    values,
-                    errors,
-                });
+                by_mode[mi].push(row(*size, draw, mi == 0, &population)?);
             }
             bar.inc(1);
         }
         rows.extend(by_mode.into_iter().flatten());
     }
     bar.finish_and_clear();
+    Ok(rows)
+}
+
+/// `scenario bound`: per size, draw and belief mode, the Lagrangian bound
+/// (solved once per size and draw: it reads the true models only) and
+/// each bid mechanism's Monte Carlo value over the scenario's trials.
+fn bound(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
+    let scenario = Scenario::load(file)?;
+    check_figure("--plot", plot)?;
+    // One draw's population at a time (the bound's tables are the size of
+    // one more policy per patient): refused up front if it cannot fit.
+    scenario::budget::check_run(file, &scenario, 1)?;
+    let mechanisms = bid_mechanisms(&scenario);
+    // The bound reads the true models alone: solved once per size and
+    // draw, beside every mode's mechanisms.
+    let mut solved = None;
+    let rows = per_size_draw_mode(file, &scenario, |size, draw, first, population| {
+        if first {
+            solved = Some(scenario::bound::lagrangian_bound(population));
+        }
+        let bound = solved.clone().expect("the first mode solves it");
+        let mut values = serde_json::Map::new();
+        let mut errors = serde_json::Map::new();
+        for &m in &mechanisms {
+            let e = experiment::monte_carlo(population, Method::Auction(m), 0.0, scenario.trials)?;
+            values.insert(m.name().to_string(), serde_json::json!(e.mean));
+            errors.insert(m.name().to_string(), serde_json::json!(e.error));
+        }
+        Ok(report::BoundRow {
+            patients: size.point.patients,
+            resources: size.point.resources,
+            pathway_length: size.point.pathway_length,
+            horizon: size.horizon,
+            rate: scenario.ward.rate_of(&size),
+            beliefs: population.point.beliefs.name().to_string(),
+            draw,
+            bound,
+            values,
+            errors,
+        })
+    })?;
     if let Some(fig) = plot {
         scenario::plot::plot_bound(&scenario, &rows, fig)?;
     }
@@ -704,86 +725,49 @@ fn optimum(file: &Path, json: bool, plot: Option<&Path>) -> Result<()> {
         }
     }
     scenario::budget::check_optimum(file, &scenario)?;
-    let mechanisms: Vec<Mechanism> = scenario
-        .mechanisms
-        .iter()
-        .filter_map(|m| match m {
-            Method::Auction(m) => Some(*m),
-            Method::Uct => None,
-        })
-        .collect();
+    let mechanisms = bid_mechanisms(&scenario);
     // The optimum does not depend on the belief mode: solve it once per
     // size and draw, and evaluate every mode's policies beside it.
-    let sizes: Vec<_> = scenario
-        .points()
-        .into_iter()
-        .filter(|p| p.beliefs == scenario.beliefs[0])
-        .collect();
-    let total = sizes.len() as u64 * u64::from(scenario.draws);
-    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-    if !std::io::stderr().is_terminal() {
-        bar.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    let mut rows = Vec::new();
-    for size in &sizes {
-        let mut by_mode: Vec<Vec<report::OptimumRow>> = vec![Vec::new(); scenario.beliefs.len()];
-        for draw in 0..scenario.draws {
-            let mut optimal = None;
-            for (mi, &mode) in scenario.beliefs.iter().enumerate() {
-                let population = scenario::calibrate::draw(
-                    scenario.seed,
-                    size.with_beliefs(mode),
-                    &scenario.ward,
-                    draw,
-                )
+    let mut optimal = f64::NAN;
+    let rows = per_size_draw_mode(file, &scenario, |size, draw, first, population| {
+        if first {
+            optimal = expected_average_reward(population, Objective::Optimal)
                 .map_err(|e| input(format!("{}: {e}", file.display())))?;
-                let optimal = match optimal {
-                    Some(v) => v,
-                    None => {
-                        let v = expected_average_reward(&population, Objective::Optimal)
-                            .map_err(|e| input(format!("{}: {e}", file.display())))?;
-                        optimal = Some(v);
-                        v
-                    }
-                };
-                let mut values = serde_json::Map::new();
-                let mut errors = serde_json::Map::new();
-                let per_draw_error = OPTIMUM_MC_ERROR * f64::from(scenario.draws).sqrt();
-                for &m in &mechanisms {
-                    // The heuristics never read a policy: every mode is
-                    // theirs exactly.
-                    if mode.stationary() || m.uses_attributes() {
-                        let v = expected_average_reward(&population, Objective::Policy(m))?;
-                        values.insert(m.name().to_string(), serde_json::json!(v));
-                    } else {
-                        let e = experiment::monte_carlo(
-                            &population,
-                            Method::Auction(m),
-                            per_draw_error,
-                            OPTIMUM_MC_TRIALS,
-                        )?;
-                        values.insert(m.name().to_string(), serde_json::json!(e.mean));
-                        errors.insert(
-                            m.name().to_string(),
-                            serde_json::json!({"error": e.error, "trials": e.trials}),
-                        );
-                    }
-                }
-                by_mode[mi].push(report::OptimumRow {
-                    patients: size.point.patients,
-                    rate: scenario.ward.rate_of(size),
-                    beliefs: mode.name().to_string(),
-                    draw,
-                    optimal,
-                    values,
-                    errors,
-                });
-            }
-            bar.inc(1);
         }
-        rows.extend(by_mode.into_iter().flatten());
-    }
-    bar.finish_and_clear();
+        let mode = population.point.beliefs;
+        let mut values = serde_json::Map::new();
+        let mut errors = serde_json::Map::new();
+        let per_draw_error = OPTIMUM_MC_ERROR * f64::from(scenario.draws).sqrt();
+        for &m in &mechanisms {
+            // The heuristics never read a policy: every mode is
+            // theirs exactly.
+            if mode.stationary() || m.uses_attributes() {
+                let v = expected_average_reward(population, Objective::Policy(m))?;
+                values.insert(m.name().to_string(), serde_json::json!(v));
+            } else {
+                let e = experiment::monte_carlo(
+                    population,
+                    Method::Auction(m),
+                    per_draw_error,
+                    OPTIMUM_MC_TRIALS,
+                )?;
+                values.insert(m.name().to_string(), serde_json::json!(e.mean));
+                errors.insert(
+                    m.name().to_string(),
+                    serde_json::json!({"error": e.error, "trials": e.trials}),
+                );
+            }
+        }
+        Ok(report::OptimumRow {
+            patients: size.point.patients,
+            rate: scenario.ward.rate_of(&size),
+            beliefs: mode.name().to_string(),
+            draw,
+            optimal,
+            values,
+            errors,
+        })
+    })?;
     if let Some(fig) = plot {
         let points = report::optimum_percentages(&scenario, &mechanisms, &rows);
         scenario::plot::plot_optimum_percent(&scenario, &points, fig)?;
