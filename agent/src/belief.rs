@@ -4,7 +4,7 @@
 //! - `paper`: docs/model.md §3.4's `p(h, case)`, drawn once from the prior and
 //!   fixed for the run (the default, the paper's model bit for bit).
 //! - `calibrated`: the same table, replaced before the run by the fixed
-//!   point of the experimenter's calibration (`scenario::calibrate`); fixed
+//!   point of the experimenter's calibration (`scenario::sim::calibrate`); fixed
 //!   during the run, so a patient plans with it exactly as with `paper`.
 //! - `learned`: learned during the run from the public market statistics
 //!   (`protocol::market`): for a state whose eligible resource is `r`, a

@@ -193,7 +193,7 @@ impl Policy {
     /// (docs/model.md §2.2) of length
     /// `k` over `horizon` steps: `V` for `horizon + 1` steps over `3 (2k +
     /// 1)` states, each an `f64` (the regret and `Q` are not stored). What
-    /// a run's memory is made of (`scenario::budget`); the per-state and
+    /// a run's memory is made of (`scenario::sim::budget`); the per-state and
     /// per-pair lookups beside it do not grow with the horizon and are
     /// small.
     pub fn bytes(k: u32, horizon: u32) -> u64 {

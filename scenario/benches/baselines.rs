@@ -7,8 +7,8 @@
 
 use agent::Patient;
 use scenario::config::{Horizon, SweepPoint};
-use scenario::optimum::{expected_average_reward, Objective};
-use scenario::uct::{decide, Budget, UctConfig};
+use scenario::planners::optimum::{expected_average_reward, Objective};
+use scenario::planners::uct::{decide, Budget, UctConfig};
 use scenario::Population;
 use std::time::Instant;
 

@@ -2,7 +2,7 @@
 //! `scenarios/paper-a.toml` (9 sizes x 10 draws x 100 trials x 5 mechanisms).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use scenario::{experiment, Method, Population, Scenario, Simulator};
+use scenario::{sim::experiment, Method, Population, Scenario, Simulator};
 use std::hint::black_box;
 use std::path::Path;
 

@@ -6,7 +6,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use protocol::market::MarketTotals;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use scenario::prior::{draw_conditions, draw_patient};
+use scenario::world::prior::{draw_conditions, draw_patient};
 use std::hint::black_box;
 
 fn solve(c: &mut Criterion) {
@@ -31,7 +31,7 @@ fn solve(c: &mut Criterion) {
 /// and solved as 21 classes), the chain with uses of 1 to 3 steps, and the
 /// empty order with positions told apart by durations or by copies.
 fn solve_general(c: &mut Criterion) {
-    use scenario::prior::draw_precedence;
+    use scenario::world::prior::draw_precedence;
     let mut group = c.benchmark_group("solve_patient_general");
     let (k, tau) = (10u32, 500u32);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -102,7 +102,7 @@ fn solve_general(c: &mut Criterion) {
 /// on the chain and on precedence 0.2; the time is per call.
 fn bids(c: &mut Criterion) {
     use protocol::{BidKind, Health};
-    use scenario::prior::draw_precedence;
+    use scenario::world::prior::draw_precedence;
     let mut group = c.benchmark_group("bids");
     let (k, tau) = (10u32, 500u32);
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -10,7 +10,7 @@
 //! reported; the run then resumes from the first step the log does not
 //! hold.
 
-use super::AuctioneerError;
+use super::error::AuctioneerError;
 use crate::journal::{Journal, Record, StartRecord};
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -20,8 +20,15 @@
 //! rounds ([`StepMachine`], `RoundBook`, `validate_answer`) live in the
 //! crate's pure modules. Here, by job:
 //!
-//! - this file: the configuration, the errors, [`run`] (which declares
-//!   every subscriber) and the main task's state, [`RunState`];
+//! - this file: [`run`] (which declares every subscriber) and
+//!   [`check_log`];
+//! - `config`: the configuration, [`AuctioneerConfig`];
+//! - `error`: the errors, [`AuctioneerError`], and the lock that
+//!   survives a panicked holder;
+//! - `summary`: how the run went, [`RunSummary`];
+//! - `inbound`: the events the subscribers pass to the main task;
+//! - `roster`: where each patient stands;
+//! - `state`: the main task's state, [`RunState`];
 //! - [`registration`]: the registration queryable;
 //! - [`open_step`]: the step under way, shared with the bid callback;
 //! - [`steps`]: the main task's loop: join, rounds, reports, linger;
@@ -30,227 +37,44 @@
 //! - [`log`]: the write-ahead log on disk (its records: `crate::journal`);
 //! - [`status`]: the status document and its queryable.
 
+mod config;
+mod error;
+mod inbound;
 mod log;
 mod open_step;
 mod outage;
 mod registration;
+mod roster;
+mod state;
 mod status;
 mod steps;
+mod summary;
 
-use crate::journal::{Journal, Record, Standing, StartRecord, JOURNAL_FORMAT};
+pub use config::AuctioneerConfig;
+pub use error::AuctioneerError;
+pub use summary::RunSummary;
+
+use crate::journal::{StartRecord, JOURNAL_FORMAT};
 use crate::occupancy::Occupancy;
 use crate::registry::Registry;
 use crate::rounds::StepMachine;
-use crate::Mechanism;
+use error::lock;
+use inbound::Inbound;
 use log::Log;
 use net::{decode_sample, publisher, put, Drops};
 use open_step::{Ledger, OpenStep};
 use outage::Outage;
 use protocol::keys::{Family, Keys};
-use protocol::ward::Ward;
-use protocol::wire::{Finish, Message, Report, Status};
-use protocol::{Grant, PatientId};
+use protocol::wire::{Finish, Message, Status};
+use roster::Roster;
+use state::RunState;
 use std::collections::BTreeSet;
-use std::path::PathBuf;
 use std::sync::atomic::AtomicU32;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use zenoh::sample::SampleKind;
 use zenoh::Session;
-
-/// What the auctioneer needs to know before it starts.
-#[derive(Clone, Debug)]
-pub struct AuctioneerConfig {
-    /// The run's public facts; agents whose card names another ward are
-    /// refused.
-    pub ward: Ward,
-    /// The ward's mechanism, resolved.
-    pub mechanism: Mechanism,
-    /// How long to wait for every agent to join.
-    pub join_timeout: Duration,
-    /// How long a round waits for its answers.
-    pub round_timeout: Duration,
-    /// How long a step waits for its reports.
-    pub report_timeout: Duration,
-    /// How long to wait, after the run, for the agents to leave.
-    pub linger: Duration,
-    /// A pause between steps, so that a person (or a test) can watch.
-    pub pace: Duration,
-    /// Wait for the statistics collector's token before starting.
-    pub wait_collector: bool,
-    /// The write-ahead log: every allocation is synced to it before it is
-    /// published; an existing log of this run is resumed.
-    pub log: Option<PathBuf>,
-    /// How long a patient (and, on a resume, every patient) may be away
-    /// before it is out for good.
-    pub grace: Duration,
-    /// Whether this process reaches the patients through a router (a
-    /// client): while it has none, no deadline runs against them.
-    pub through_router: bool,
-}
-
-/// How the run went.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RunSummary {
-    pub steps: u32,
-    /// Every grant, as `(step, grant)`, in step then patient order.
-    pub allocations: Vec<(u32, Grant)>,
-    /// Patients out for good (away for longer than the grace period), with
-    /// the step.
-    pub departed: Vec<(PatientId, u32)>,
-    pub dropped: u64,
-    pub ignored: u64,
-    /// Whether the run made every step it could; if not, why.
-    pub complete: bool,
-    pub reason: Option<String>,
-    /// The step this process started from (0, or where a resume began).
-    pub resumed_at: u32,
-}
-
-/// Why the auctioneer could not run.
-#[derive(Debug, thiserror::Error)]
-pub enum AuctioneerError {
-    #[error("join timeout: after {seconds} s, {missing} of {expected} agents had not joined (patients {patients:?}){collector}")]
-    JoinTimeout {
-        seconds: u64,
-        missing: usize,
-        expected: u32,
-        patients: Vec<PatientId>,
-        collector: &'static str,
-    },
-    #[error("writing the log {path}: {message}")]
-    Log { path: PathBuf, message: String },
-    #[error("--log: {path}: {message}")]
-    LogRefused { path: PathBuf, message: String },
-    #[error("step {step}: {message}")]
-    Mechanism { step: u32, message: String },
-    #[error("{0:#}")]
-    Zenoh(anyhow::Error),
-}
-
-impl From<anyhow::Error> for AuctioneerError {
-    fn from(e: anyhow::Error) -> AuctioneerError {
-        AuctioneerError::Zenoh(e)
-    }
-}
-
-/// What the subscribers pass to the main loop, in arrival order.
-#[derive(Debug)]
-pub(super) enum Inbound {
-    /// The step's allocation is published; its outcome is in the open.
-    StepDone,
-    /// Publishing from the bid subscriber's callback failed.
-    Failed(AuctioneerError),
-    Report(PatientId, Report),
-    Joined(PatientId),
-    /// A registration was accepted.
-    Registered(PatientId),
-    Left(PatientId),
-    /// After the finish: the patient's agent heard it and is leaving.
-    Farewell(PatientId),
-    CollectorJoined,
-    /// This process lost its router (it is a client), or has it again.
-    RouterLost,
-    RouterBack,
-}
-
-/// Where each patient stands.
-#[derive(Debug)]
-pub(super) struct Roster {
-    /// Registered and its token seen, by this process.
-    joined: Vec<bool>,
-    /// Its liveliness token is there, registered or not.
-    token: Vec<bool>,
-    /// Its token is there now.
-    present: Vec<bool>,
-    /// Its token went away at this instant, and has not come back.
-    absent_since: Vec<Option<Instant>>,
-    /// Out for good since this step.
-    departed: Vec<Option<u32>>,
-    discharged: Vec<bool>,
-    collector: bool,
-}
-
-impl Roster {
-    fn new(n: usize) -> Roster {
-        Roster {
-            joined: vec![false; n],
-            token: vec![false; n],
-            present: vec![false; n],
-            absent_since: vec![None; n],
-            departed: vec![None; n],
-            discharged: vec![false; n],
-            collector: false,
-        }
-    }
-
-    /// Whether `p` is still in the run: not out for good, not discharged.
-    fn is_in(&self, p: usize) -> bool {
-        self.departed[p].is_none() && !self.discharged[p]
-    }
-
-    fn is_active(&self, p: usize) -> bool {
-        self.present[p] && self.is_in(p)
-    }
-
-    fn active(&self) -> BTreeSet<PatientId> {
-        (0..self.joined.len())
-            .filter(|&p| self.is_active(p))
-            .map(|p| p as PatientId)
-            .collect()
-    }
-
-    /// Patients in the run whose token is away.
-    fn absent(&self) -> Vec<PatientId> {
-        (0..self.joined.len())
-            .filter(|&p| self.is_in(p) && !self.present[p])
-            .map(|p| p as PatientId)
-            .collect()
-    }
-
-    fn present(&self) -> usize {
-        self.present.iter().filter(|&&p| p).count()
-    }
-}
-
-pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// The running auctioneer's state.
-pub(super) struct RunState<'a> {
-    config: &'a AuctioneerConfig,
-    keys: Keys,
-    n: usize,
-    rx: mpsc::UnboundedReceiver<Inbound>,
-    open: Arc<Mutex<OpenStep>>,
-    roster: Roster,
-    registry: Arc<Mutex<Registry>>,
-    drops: Arc<Drops>,
-    status: Arc<Mutex<Status>>,
-    departed: Vec<(PatientId, u32)>,
-    step: u32,
-    /// The first step this process runs (after the steps of the log it
-    /// resumed).
-    first_step: u32,
-    /// Every grant logged so far, as `(step, grant)`.
-    allocations: Vec<(u32, Grant)>,
-    /// Reports of the step being allocated that came before the main task
-    /// learnt that its allocation was out (at most one per patient).
-    early_reports: Vec<(PatientId, Report)>,
-    /// The round under way (shared with the open and the status queryable).
-    round: Arc<AtomicU32>,
-    /// Who is due and who is busy in a step, and the free copies, from
-    /// the ward and the grants so far.
-    occupancy: Occupancy,
-    /// This process's own link to its router: while it is down, the
-    /// patients' clock stands still.
-    outage: Outage,
-    /// How far the patients' deadlines have moved on for outages so far:
-    /// a wait that began when it was `c` ends `offline - c` later.
-    offline: Duration,
-}
 
 /// The start record of `config`'s run.
 fn start_record(config: &AuctioneerConfig) -> StartRecord {
@@ -522,40 +346,5 @@ async fn watch_router(session: Session, tx: mpsc::UnboundedSender<Inbound>) {
                 return;
             }
         }
-    }
-}
-
-impl RunState<'_> {
-    /// Takes up where a log of this run left off: its steps, who is out
-    /// for good or discharged.
-    fn restore(&mut self, journal: &Journal) {
-        self.step = journal.logged();
-        self.first_step = journal.logged();
-        self.allocations = journal.allocations();
-        for s in &journal.steps {
-            self.occupancy.grant(s.step, s.grants());
-        }
-        for (p, standing) in journal.standing.iter().enumerate() {
-            match *standing {
-                Standing::Departed { step } => {
-                    self.roster.departed[p] = Some(step);
-                    lock(&self.registry).depart(p as PatientId, step);
-                    self.departed.push((p as PatientId, step));
-                }
-                Standing::Discharged { .. } => self.roster.discharged[p] = true,
-                Standing::In | Standing::Absent { .. } => {}
-            }
-        }
-        let mut s = lock(&self.status);
-        s.allocations = self
-            .allocations
-            .iter()
-            .map(|(t, g)| [*t, g.patient, g.resource])
-            .collect();
-    }
-
-    /// Appends a record to the log (flushed; synced with the next step).
-    fn record(&mut self, record: Record) -> Result<(), AuctioneerError> {
-        lock(&self.open).log.write(&record, false)
     }
 }

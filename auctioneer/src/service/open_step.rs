@@ -3,8 +3,9 @@
 //! write-ahead log every allocation is synced to before it goes out, the
 //! ledger registrations are answered from, and the step's timings.
 
+use super::error::{lock, AuctioneerError};
+use super::inbound::Inbound;
 use super::log::Log;
-use super::{lock, AuctioneerError, Inbound};
 use crate::journal::{Record, StepRecord};
 use crate::rounds::{Next, Offer, StepMachine};
 use net::{put_now, Drops};

@@ -6,8 +6,9 @@
 //! thousand). After the finish, an agent says its farewell on the same key
 //! ([`Farewell`](protocol::wire::Farewell)), and the answer echoes it.
 
+use super::error::{lock, AuctioneerError};
+use super::inbound::Inbound;
 use super::open_step::Ledger;
-use super::{lock, AuctioneerError, Inbound};
 use crate::registry::Registry;
 use net::{decode_payload, Drops};
 use protocol::keys::{Family, Keys};

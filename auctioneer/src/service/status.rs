@@ -3,7 +3,8 @@
 //! never takes the open step's lock (a put under that lock can wait on a
 //! congested link): it reads the live round from an atomic.
 
-use super::{lock, AuctioneerError, RunState};
+use super::error::{lock, AuctioneerError};
+use super::state::RunState;
 use net::Drops;
 use protocol::keys::Keys;
 use protocol::wire::Status;

@@ -5,8 +5,11 @@
 //!
 //! [`OpenStep`]: super::open_step::OpenStep
 
+use super::error::{lock, AuctioneerError};
+use super::inbound::Inbound;
 use super::open_step::StepOutcome;
-use super::{lock, AuctioneerError, Inbound, RunState, RunSummary};
+use super::state::RunState;
+use super::summary::RunSummary;
 use crate::journal::{FinishRecord, Record};
 use net::put;
 use protocol::wire::{Message, Report};

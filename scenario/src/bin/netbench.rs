@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use auctioneer::Mechanism;
 use clap::{Parser, Subcommand};
 use net::{Mode, ZenohArgs};
-use scenario::launch::{self, LaunchConfig};
+use scenario::live::launch::{self, LaunchConfig};
 use scenario::Scenario;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -266,7 +266,7 @@ fn run_launch(
     plain: bool,
 ) -> Result<launch::LaunchOutcome> {
     let config = LaunchConfig {
-        trial: scenario::trial::Trial {
+        trial: scenario::world::trial::Trial {
             scenario: scenario.clone(),
             point: scenario.point(n, 4, 4),
             draw,
