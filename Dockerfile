@@ -60,10 +60,10 @@ RUN groupadd --gid 10001 aucmdp \
     && mkdir -p /data && chown 10001:10001 /data
 COPY --from=binaries /out/scenario /out/agent /out/auctioneer /usr/local/bin/
 COPY --from=binaries /out/STAGED /usr/local/share/aucmdp/BUILD
-# The project's router with zenohd's command line, and the arrival gate
-# (docker-compose.yml, the override `scenario deploy` writes).
+# The project's router with zenohd's command line (docker-compose.yml).
+# The arrival gates of the override `scenario deploy` writes run
+# `scenario wait-step`.
 COPY docker/router.sh /usr/local/bin/aucmdp-router
-COPY docker/wait-step.sh /usr/local/bin/aucmdp-wait-step
 COPY scenarios /scenarios
 # A process of the run never needs root: it reads its read-only files and
 # talks to the router.

@@ -81,6 +81,13 @@ enum Command {
     Bound(cli::bound::Args),
     /// Allocate one step from an explicit bid matrix (JSON).
     Allocate(cli::allocate::Args),
+    /// Wait until the auctioneer's log LOG holds STEPS steps (allocation
+    /// records), reading it as it grows, then exit 0: the arrival gate of
+    /// the compose deployment, which starts a later patient's container
+    /// once the run is at the step before its arrival. A log not there yet
+    /// is waited for; a run that finishes first exits 1, saying that the
+    /// patient never arrives.
+    WaitStep(cli::wait_step::Args),
 }
 
 fn main() -> ExitCode {
@@ -118,5 +125,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Optimum(args) => cli::optimum::run(args),
         Command::Bound(args) => cli::bound::run(args),
         Command::Allocate(args) => cli::allocate::run(args),
+        Command::WaitStep(args) => cli::wait_step::run(args),
     }
 }

@@ -1278,7 +1278,8 @@ fn the_override_gates_later_patients_and_hardens_every_service() {
         assert_eq!(
             flat_list(&over, &name, "command"),
             [
-                "aucmdp-wait-step".to_string(),
+                "scenario".to_string(),
+                "wait-step".to_string(),
                 "/log/allocations.jsonl".to_string(),
                 (a - 1).to_string()
             ]

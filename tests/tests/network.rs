@@ -11,7 +11,8 @@ use protocol::wire::{
     Allocation, Announce, Answer, Ask, Finish, Message, Register, Report, Status,
 };
 use protocol::{Bid, BidKind, Health};
-use scenario::live::launch::{free_port, parse_log, ParsedLog};
+use scenario::live::launch::free_port;
+use scenario::live::log::{parse_log, ParsedLog};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

@@ -15,6 +15,7 @@ pub mod router;
 pub mod run;
 pub mod simulate;
 pub mod soak;
+pub mod wait_step;
 
 use agent::belief::BeliefMode;
 use anyhow::{bail, Result};

@@ -661,7 +661,9 @@ fn write_file(path: &Path, bytes: &[u8], mode: u32) -> anyhow::Result<()> {
 /// system, no capabilities and no way to gain privileges. A patient
 /// arriving at step `a > 1` has its container wait for the arrival gate
 /// `arrival-<a>`, a service without network that exits once the
-/// auctioneer's log holds `a - 1` steps: its agent starts, and registers,
+/// auctioneer's log holds `a - 1` steps (`scenario wait-step`, from the
+/// image: the reader `scenario launch` watches the log with): its agent
+/// starts, and registers,
 /// in the middle of the run, when `scenario launch` would start it. With a
 /// second router, the override gives it its configuration, dictionary and
 /// certificate, and puts each patient on its own router's network, to go
@@ -722,7 +724,7 @@ pub fn compose_override(deployment: &Deployment, dir: &Path, owner: (u32, u32)) 
         .collect();
     for a in gates {
         out.push_str(&format!(
-            "\n  arrival-{a}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    network_mode: none\n{hardened}    volumes:\n      - \"${{AUCMDP_OUT:-./out}}:/log:ro\"\n    command:\n      - aucmdp-wait-step\n      - /log/allocations.jsonl\n      - \"{steps}\"\n",
+            "\n  arrival-{a}:\n    image: aucmdp:latest\n    user: \"{uid}:{gid}\"\n    network_mode: none\n{hardened}    volumes:\n      - \"${{AUCMDP_OUT:-./out}}:/log:ro\"\n    command:\n      - scenario\n      - wait-step\n      - /log/allocations.jsonl\n      - \"{steps}\"\n",
             steps = a - 1,
         ));
     }

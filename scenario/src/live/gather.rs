@@ -15,7 +15,7 @@
 //! over at the end until the collector that answers holds them all.
 
 use crate::live::collect::Collector;
-use crate::live::launch::parse_log;
+use crate::live::log::parse_log;
 use crate::sim::simulate::TrialOutcome;
 use net::{Mode, ZenohArgs};
 use protocol::keys::Keys;

@@ -13,16 +13,16 @@
 
 use crate::live::collect::Collector;
 use crate::live::deploy::{self, ModelOverride, TrustOptions};
+use crate::live::log::{parse_log, LogTail};
+use crate::live::procs::{binary, Proc};
 use crate::live::trust::Role;
 use crate::sim::simulate::TrialOutcome;
 use crate::world::trial::{FlagError, Trial};
-use auctioneer::journal::Journal;
 use auctioneer::Mechanism;
 use net::{Mode, ZenohArgs};
 use protocol::keys::{Keys, RunId};
-use protocol::{Grant, PatientId};
+use protocol::PatientId;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// One launch.
@@ -107,90 +107,6 @@ pub fn fresh_run_id() -> RunId {
 pub fn free_port() -> anyhow::Result<u16> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
     Ok(listener.local_addr()?.port())
-}
-
-/// The `VmRSS` of a process, in KiB.
-pub fn rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
-struct Proc {
-    name: String,
-    child: Child,
-    status: Option<ExitStatus>,
-    rss_kib: u64,
-}
-
-impl Proc {
-    fn spawn(name: String, command: &mut Command) -> anyhow::Result<Proc> {
-        let child = command
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .spawn()
-            .map_err(|e| anyhow::anyhow!("starting {name} ({command:?}): {e}"))?;
-        Ok(Proc {
-            name,
-            child,
-            status: None,
-            rss_kib: 0,
-        })
-    }
-
-    fn poll(&mut self, sample_rss: bool) -> bool {
-        if self.status.is_none() {
-            if sample_rss {
-                if let Some(kib) = rss_kib(self.child.id()) {
-                    self.rss_kib = self.rss_kib.max(kib);
-                }
-            }
-            if let Ok(Some(status)) = self.child.try_wait() {
-                self.status = Some(status);
-            }
-        }
-        self.status.is_some()
-    }
-
-    fn kill(&mut self) {
-        if self.status.is_none() {
-            let _ = self.child.kill();
-            self.status = self.child.wait().ok();
-        }
-    }
-
-    fn failure(&self) -> Option<String> {
-        match self.status {
-            Some(s) if s.success() => None,
-            Some(s) => Some(format!("{} failed: {s}", self.name)),
-            None => Some(format!("{} did not finish", self.name)),
-        }
-    }
-}
-
-/// Kills what is still running when a launch is abandoned.
-struct Procs(Vec<Proc>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for p in &mut self.0 {
-            p.kill();
-        }
-    }
-}
-
-/// The path of the workspace binary `name` in `dir`, or an error saying how
-/// to build it.
-pub fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
-    let path = dir.join(name);
-    if path.is_file() {
-        Ok(path)
-    } else {
-        anyhow::bail!(
-            "cannot find the {name} binary at {}: build it with `cargo build --workspace --bins`",
-            path.display()
-        )
-    }
 }
 
 /// Runs the trial as processes and waits for all of them.
@@ -280,8 +196,10 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     }
     let runtime = net::runtime(1)?;
 
-    let mut procs = Procs(Vec::with_capacity(n + 1));
-    let mut auctioneer = Command::new(&auctioneer_bin);
+    // The auctioneer first, then agent 0, 1, ...; whatever still runs
+    // when the launch is abandoned is killed as `procs` is dropped.
+    let mut procs: Vec<Proc> = Vec::with_capacity(n + 1);
+    let mut auctioneer = Proc::new("the auctioneer", &auctioneer_bin);
     auctioneer
         .arg("--ward")
         .arg(&written.ward)
@@ -293,9 +211,8 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         .args(["--join-timeout", &config.join_timeout_s.to_string()])
         .args(["--grace-ms", &config.grace_ms.to_string()])
         .args(&auctioneer_zenoh);
-    procs
-        .0
-        .push(Proc::spawn("the auctioneer".to_string(), &mut auctioneer)?);
+    auctioneer.start()?;
+    procs.push(auctioneer);
 
     let keys = Keys::new(&config.run);
     let (session, collector) = runtime.block_on(async {
@@ -309,7 +226,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     })?;
 
     let spawn_agent = |i: usize| -> anyhow::Result<Proc> {
-        let mut agent = Command::new(&agent_bin);
+        let mut agent = Proc::new(format!("agent {i}"), &agent_bin);
         agent
             .arg("--card")
             .arg(&written.cards[i])
@@ -317,7 +234,8 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
             .args(["--join-timeout", &config.join_timeout_s.to_string()])
             .args(["--grace-ms", &config.grace_ms.to_string()])
             .args(["--connect", &endpoint]);
-        Proc::spawn(format!("agent {i}"), &mut agent)
+        agent.start()?;
+        Ok(agent)
     };
     // A patient's process starts when the patient arrives: those arriving
     // at step 0 now, each later one once the run is at the step before its
@@ -329,24 +247,27 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         .collect();
     let mut next_agent = 0;
     while next_agent < n && arrivals[next_agent] == 0 {
-        procs.0.push(spawn_agent(next_agent)?);
+        procs.push(spawn_agent(next_agent)?);
         next_agent += 1;
     }
-    let mut watch = LogWatch::default();
+    let mut tail = LogTail::new(&log);
 
     let started = Instant::now();
     let mut auctioneer_failed_at: Option<Instant> = None;
     loop {
         if next_agent < n {
-            let logged = watch.logged(&log);
+            let logged = tail.refresh().allocations();
             while next_agent < n && arrivals[next_agent] <= logged + 1 {
-                procs.0.push(spawn_agent(next_agent)?);
+                procs.push(spawn_agent(next_agent)?);
                 next_agent += 1;
             }
         }
         let mut all_done = true;
-        for p in &mut procs.0 {
-            all_done &= p.poll(config.sample_rss);
+        for p in &mut procs {
+            if config.sample_rss {
+                p.sample();
+            }
+            all_done &= p.poll().is_some();
         }
         if all_done {
             break;
@@ -355,7 +276,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         // (through a router apart, it may be restarted, and resume from its
         // log); as the router itself, it cannot come back to them: give them
         // a moment to notice, then stop them.
-        if procs.0[0].status.is_some_and(|s| !s.success()) {
+        if procs[0].status().is_some_and(|s| !s.success()) {
             let at = *auctioneer_failed_at.get_or_insert_with(Instant::now);
             let patience = if config.connect.is_some() {
                 Duration::from_millis(config.grace_ms) + Duration::from_secs(5)
@@ -376,10 +297,10 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         }));
     }
     let timed_out = started.elapsed() > config.timeout;
-    for p in &mut procs.0 {
+    for p in &mut procs {
         p.kill();
     }
-    let mut failures = summarize(procs.0.iter().filter_map(Proc::failure).collect());
+    let mut failures = summarize(procs.iter().filter_map(Proc::failure).collect());
     if next_agent < n {
         failures.push(format!(
             "agents {next_agent}..{n} were never started: the run did not reach step {}, the step before patient {next_agent}'s arrival",
@@ -415,7 +336,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     if !parsed.finished && failures.is_empty() {
         failures.push(format!("the log {} has no finish line", log.display()));
     }
-    let mut agent_rss_kib: Vec<u64> = procs.0[1..].iter().map(|p| p.rss_kib).collect();
+    let mut agent_rss_kib: Vec<u64> = procs[1..].iter().map(Proc::peak_kib).collect();
     agent_rss_kib.resize(n, 0);
     Ok(LaunchOutcome {
         outcome: totals.outcome(parsed.allocations),
@@ -425,7 +346,7 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
         departed: parsed.departed,
         step_micros: parsed.step_micros,
         agent_rss_kib,
-        auctioneer_rss_kib: procs.0[0].rss_kib,
+        auctioneer_rss_kib: procs[0].peak_kib(),
         dropped_by_collector,
         ward: deployment.ward.clone(),
     })
@@ -441,138 +362,4 @@ fn summarize(mut failures: Vec<String>) -> Vec<String> {
         failures.push(format!("and {more} more processes failed"));
     }
     failures
-}
-
-/// How many steps the auctioneer's log holds, read as it grows: only the
-/// new bytes at each look, complete lines only.
-#[derive(Debug, Default)]
-struct LogWatch {
-    offset: u64,
-    partial: Vec<u8>,
-    logged: u32,
-}
-
-impl LogWatch {
-    /// The steps logged so far (allocation records).
-    fn logged(&mut self, path: &Path) -> u32 {
-        use std::io::{Read, Seek, SeekFrom};
-        let Ok(mut file) = std::fs::File::open(path) else {
-            return self.logged;
-        };
-        let mut fresh = Vec::new();
-        if file.seek(SeekFrom::Start(self.offset)).is_ok() && file.read_to_end(&mut fresh).is_ok() {
-            self.offset += fresh.len() as u64;
-            self.partial.extend_from_slice(&fresh);
-            while let Some(end) = self.partial.iter().position(|&b| b == b'\n') {
-                let line: Vec<u8> = self.partial.drain(..=end).collect();
-                if line.starts_with(b"{\"event\":\"allocation\"") {
-                    self.logged += 1;
-                }
-            }
-        }
-        self.logged
-    }
-}
-
-/// What the auctioneer's log says.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct ParsedLog {
-    pub allocations: Vec<(u32, Grant)>,
-    pub step_micros: Vec<u64>,
-    /// Patients out for good, with the step.
-    pub departed: Vec<(PatientId, u32)>,
-    pub steps: u32,
-    pub finished: bool,
-    /// The finish record says the run could not complete, and why.
-    pub cut_short: Option<String>,
-    /// How many times the auctioneer resumed the run.
-    pub resumes: u32,
-    /// A log that cannot be read back ([`Journal::parse`]'s error).
-    pub error: Option<String>,
-}
-
-/// Reads the auctioneer's write-ahead log with the parser a restarted
-/// auctioneer and `scenario replay` use.
-pub fn parse_log(text: &str) -> ParsedLog {
-    match Journal::parse(text) {
-        Err(e) => ParsedLog {
-            error: Some(e.to_string()),
-            ..ParsedLog::default()
-        },
-        Ok(j) => ParsedLog {
-            allocations: j.allocations(),
-            step_micros: j.step_micros(),
-            departed: j.departed(),
-            steps: j.finish.as_ref().map_or(j.logged(), |f| f.steps),
-            finished: j.finish.is_some(),
-            cut_short: j
-                .finish
-                .as_ref()
-                .filter(|f| !f.complete)
-                .map(|f| f.reason.clone().unwrap_or_default()),
-            resumes: j.resumes,
-            error: None,
-        },
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_log_gives_allocations_departures_and_steps() {
-        use auctioneer::journal::{FinishRecord, Record, StartRecord, StepRecord};
-        let start = StartRecord {
-            format: auctioneer::journal::JOURNAL_FORMAT,
-            run: "r".to_string(),
-            mechanism: "fcfs".to_string(),
-            patients: 3,
-            resources: 4,
-            horizon: 10,
-            pathway_length: 4,
-            ward: "sha256:00".to_string(),
-            run_steps: None,
-            copies: Vec::new(),
-        };
-        let step = |t: u32, grants: Vec<[u32; 2]>, micros| {
-            Record::Allocation(StepRecord {
-                step: t,
-                grants,
-                micros,
-                ..StepRecord::default()
-            })
-        };
-        let records = [
-            Record::Start(start),
-            step(0, vec![[0, 3], [2, 1]], 120),
-            Record::Absent {
-                patient: 2,
-                step: 1,
-                round: 0,
-            },
-            Record::Departed {
-                patient: 2,
-                step: 1,
-            },
-            step(1, vec![], 80),
-            Record::Finish(FinishRecord {
-                steps: 2,
-                complete: false,
-                reason: Some("why".to_string()),
-                ..FinishRecord::default()
-            }),
-        ];
-        let text: String = records.iter().map(|r| r.to_line() + "\n").collect();
-        let parsed = parse_log(&text);
-        let g = |patient, resource| Grant { patient, resource };
-        assert_eq!(parsed.allocations, vec![(0, g(0, 3)), (0, g(2, 1))]);
-        assert_eq!(parsed.step_micros, vec![120, 80]);
-        assert_eq!(parsed.departed, vec![(2, 1)]);
-        assert_eq!(parsed.steps, 2);
-        assert!(parsed.finished);
-        assert_eq!(parsed.cut_short.as_deref(), Some("why"));
-        let bad = parse_log("not json\n");
-        assert!(bad.error.is_some_and(|e| e.contains("line 1")));
-    }
 }

@@ -9,6 +9,8 @@ pub mod collect;
 pub mod deploy;
 pub mod gather;
 pub mod launch;
+pub mod log;
+pub mod procs;
 pub mod replay;
 pub mod router;
 pub mod soak;

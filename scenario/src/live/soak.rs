@@ -82,13 +82,15 @@
 use crate::config::method::Method;
 use crate::live::collect::Collector;
 use crate::live::deploy::{self, TrustOptions};
-use crate::live::launch::{binary, free_port, rss_kib};
+use crate::live::launch::free_port;
+use crate::live::log::LogTail;
+use crate::live::procs::{binary, Proc};
 use crate::live::replay;
 use crate::live::trust::Role;
 use crate::sim::simulate::{Simulator, TrialOutcome};
 use crate::world::trial::{FlagError, Sizes, Trial};
 use crate::Scenario;
-use auctioneer::journal::{Journal, Record};
+use auctioneer::journal::Journal;
 use auctioneer::Mechanism;
 use net::{Mode, ZenohArgs};
 use protocol::keys::{Keys, RunId};
@@ -96,11 +98,9 @@ use protocol::PatientId;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::ffi::OsString;
-use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// The grace period of the auctioneer and the agents.
@@ -487,252 +487,56 @@ impl Ledger {
     }
 }
 
-/// One start of a process.
-#[derive(Debug)]
-struct Life {
-    child: Child,
-    started: Instant,
-    peak_kib: u64,
-    status: Option<ExitStatus>,
-    /// Killed by the nemesis (or abandoned at a timeout).
-    killed: bool,
-    stderr: PathBuf,
-}
-
-/// One process of a run, started again with the same arguments after
-/// each kill.
+/// One process of a run: the supervisor's [`Proc`] (started again with
+/// the same arguments after each kill), with the role its faults and its
+/// memory count under. Each life's peak resident set goes into the ledger
+/// when the life ends, however it ends.
 #[derive(Debug)]
 struct Member {
     kind: Kind,
-    name: String,
-    program: PathBuf,
-    args: Vec<OsString>,
-    logs: PathBuf,
-    lives: Vec<Life>,
+    proc: Proc,
 }
 
 impl Member {
+    /// Each life's stderr goes to a file in `logs`, for check (3)'s message
+    /// and a failed run's kept directory.
     fn new(kind: Kind, name: String, program: &Path, args: Vec<OsString>, logs: &Path) -> Member {
-        Member {
-            kind,
-            name,
-            program: program.to_path_buf(),
-            args,
-            logs: logs.to_path_buf(),
-            lives: Vec::new(),
+        let mut proc = Proc::new(name, program);
+        proc.args(args).stderr_in(logs);
+        Member { kind, proc }
+    }
+
+    /// `act` on the process; a life it ended goes into the ledger.
+    fn noting<T>(&mut self, ledger: &mut Ledger, act: impl FnOnce(&mut Proc) -> T) -> T {
+        let was_running = self.proc.running();
+        let out = act(&mut self.proc);
+        if was_running && !self.proc.running() {
+            ledger.ended(self.kind, self.proc.peak_kib());
         }
-    }
-
-    fn spawn(&mut self) -> anyhow::Result<()> {
-        let stderr = self.logs.join(format!(
-            "{}.{}.stderr",
-            self.name.replace(' ', "-"),
-            self.lives.len()
-        ));
-        let file = std::fs::File::create(&stderr)
-            .map_err(|e| anyhow::anyhow!("creating {}: {e}", stderr.display()))?;
-        let child = Command::new(&self.program)
-            .args(&self.args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(file)
-            .spawn()
-            .map_err(|e| {
-                anyhow::anyhow!("starting {} ({}): {e}", self.name, self.program.display())
-            })?;
-        self.lives.push(Life {
-            child,
-            started: Instant::now(),
-            peak_kib: 0,
-            status: None,
-            killed: false,
-            stderr,
-        });
-        Ok(())
-    }
-
-    fn alive(&self) -> bool {
-        self.lives.last().is_some_and(|l| l.status.is_none())
-    }
-
-    fn pid(&self) -> Option<u32> {
-        self.lives
-            .last()
-            .filter(|l| l.status.is_none())
-            .map(|l| l.child.id())
+        out
     }
 
     fn poll(&mut self, ledger: &mut Ledger) {
-        let kind = self.kind;
-        if let Some(life) = self.lives.last_mut().filter(|l| l.status.is_none()) {
-            if let Ok(Some(status)) = life.child.try_wait() {
-                life.status = Some(status);
-                ledger.ended(kind, life.peak_kib);
-            }
-        }
+        self.noting(ledger, |p| {
+            p.poll();
+        });
     }
 
-    fn sample(&mut self) {
-        if let Some(life) = self.lives.last_mut().filter(|l| l.status.is_none()) {
-            if let Some(kib) = rss_kib(life.child.id()) {
-                life.peak_kib = life.peak_kib.max(kib);
-            }
-        }
-    }
-
-    /// SIGKILL, and wait for it.
     fn kill(&mut self, ledger: &mut Ledger) {
-        let kind = self.kind;
-        if let Some(life) = self.lives.last_mut().filter(|l| l.status.is_none()) {
-            let _ = life.child.kill();
-            life.status = life.child.wait().ok();
-            life.killed = true;
-            ledger.ended(kind, life.peak_kib);
-        }
+        self.noting(ledger, Proc::kill);
     }
 
-    /// SIGTERM, then SIGKILL if it has not exited within `patience`;
-    /// whether it exited in time.
     fn terminate(&mut self, patience: Duration, ledger: &mut Ledger) -> bool {
-        let Some(pid) = self.pid() else {
-            return true;
-        };
-        let _ = Command::new("kill")
-            .args(["-TERM", &pid.to_string()])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
-        let until = Instant::now() + patience;
-        while self.alive() && Instant::now() < until {
-            self.poll(ledger);
-            std::thread::sleep(POLL);
-        }
-        let in_time = !self.alive();
-        self.kill(ledger);
-        in_time
-    }
-
-    /// Check (3) for this process: its last life exited 0.
-    fn failure(&self) -> Option<String> {
-        let life = self.lives.last()?;
-        let restarted = if self.lives.len() > 1 {
-            format!(" (restarted copy {})", self.lives.len() - 1)
-        } else {
-            String::new()
-        };
-        let why = match life.status {
-            Some(s) if s.success() && !life.killed => return None,
-            _ if life.killed => "did not finish (killed at the run's timeout)".to_string(),
-            Some(s) => format!("exited with {s}"),
-            None => "did not finish".to_string(),
-        };
-        Some(format!(
-            "{}{restarted} {why}; its stderr ends: {}",
-            self.name,
-            stderr_tail(&life.stderr)
-        ))
+        self.noting(ledger, |p| p.terminate(patience))
     }
 }
 
-/// The last few lines a process wrote on stderr, on one line.
-fn stderr_tail(file: &Path) -> String {
-    let text = std::fs::read_to_string(file).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    let tail = &lines[lines.len().saturating_sub(3)..];
-    if tail.is_empty() {
-        "(nothing)".to_string()
-    } else {
-        tail.join(" | ")
-    }
-}
-
-/// The run's processes: the router, the auctioneer, then agent 0, 1, ...
-/// Whatever still runs when they are dropped is killed.
-#[derive(Debug)]
-struct Members(Vec<Member>);
-
+/// The run's processes are a `Vec<Member>`: the router, the auctioneer,
+/// then agent 0, 1, ... Whatever still runs when it is dropped is killed
+/// (by each [`Proc`]).
 const ROUTER: usize = 0;
 const AUCTIONEER: usize = 1;
 const FIRST_AGENT: usize = 2;
-
-impl Drop for Members {
-    fn drop(&mut self) {
-        for m in &mut self.0 {
-            if let Some(life) = m.lives.last_mut().filter(|l| l.status.is_none()) {
-                let _ = life.child.kill();
-                let _ = life.child.wait();
-            }
-        }
-    }
-}
-
-/// What the log has said so far, read as it grows.
-#[derive(Debug)]
-struct LogTail {
-    path: PathBuf,
-    offset: u64,
-    allocations: u32,
-    /// Allocation records in which some patient took part (an `active`
-    /// patient not `withdrawn`).
-    taken_part: u32,
-    discharged: BTreeSet<PatientId>,
-    finished: bool,
-}
-
-impl LogTail {
-    fn new(path: &Path) -> LogTail {
-        LogTail {
-            path: path.to_path_buf(),
-            offset: 0,
-            allocations: 0,
-            taken_part: 0,
-            discharged: BTreeSet::new(),
-            finished: false,
-        }
-    }
-
-    /// Reads the complete lines appended since the last call. A log that
-    /// shrank below what was read (not expected: a resumed auctioneer only
-    /// drops a torn line, never read) is read again from its start.
-    fn refresh(&mut self) {
-        let Ok(mut file) = std::fs::File::open(&self.path) else {
-            return;
-        };
-        let len = file.metadata().map(|m| m.len()).unwrap_or(0);
-        if len < self.offset {
-            *self = LogTail::new(&self.path);
-        }
-        if len == self.offset || file.seek(SeekFrom::Start(self.offset)).is_err() {
-            return;
-        }
-        let mut bytes = Vec::new();
-        if file.read_to_end(&mut bytes).is_err() {
-            return;
-        }
-        let Some(end) = bytes.iter().rposition(|&b| b == b'\n') else {
-            return;
-        };
-        for line in bytes[..end].split(|&b| b == b'\n') {
-            match serde_json::from_slice::<Record>(line) {
-                Ok(Record::Allocation(s)) => {
-                    self.allocations += 1;
-                    if s.active
-                        .iter()
-                        .any(|p| !s.withdrawn.iter().any(|w| w[0] == *p))
-                    {
-                        self.taken_part += 1;
-                    }
-                }
-                Ok(Record::Discharged { patient, .. }) => {
-                    self.discharged.insert(patient);
-                }
-                Ok(Record::Finish(_)) => self.finished = true,
-                _ => {}
-            }
-        }
-        self.offset += end as u64 + 1;
-    }
-}
 
 /// A fault under way.
 #[derive(Debug)]
@@ -812,23 +616,24 @@ impl Nemesis {
     ) -> anyhow::Result<()> {
         let now = Instant::now();
         if let Some(f) = &mut self.pending {
-            if f.recovered_at.is_none() && (tail.taken_part > f.taken_part_at_kill || tail.finished)
+            if f.recovered_at.is_none()
+                && (tail.taken_part() > f.taken_part_at_kill || tail.finished())
             {
                 f.recovered_at = Some(now);
                 tracing::debug!(
                     "{} recovered after {:?}: {} allocations (finished: {})",
-                    members[f.member].name,
+                    members[f.member].proc.name(),
                     now - f.killed_at,
-                    tail.allocations,
-                    tail.finished
+                    tail.allocations(),
+                    tail.finished()
                 );
             }
             if !f.restarted && now >= f.restart_at {
-                members[f.member].spawn()?;
+                members[f.member].proc.start()?;
                 f.restarted = true;
                 tracing::debug!(
                     "{} restarted after {:?}",
-                    members[f.member].name,
+                    members[f.member].proc.name(),
                     now - f.killed_at
                 );
             }
@@ -842,9 +647,11 @@ impl Nemesis {
         if self.every.is_none()
             || !may_inject
             || now < self.next_due
-            || tail.allocations == 0
-            || tail.finished
-            || !members.iter().all(|m| m.lives.is_empty() || m.alive())
+            || tail.allocations() == 0
+            || tail.finished()
+            || !members
+                .iter()
+                .all(|m| m.proc.lives() == 0 || m.proc.running())
         {
             return Ok(());
         }
@@ -858,9 +665,9 @@ impl Nemesis {
                 let candidates: Vec<usize> = (FIRST_AGENT..members.len())
                     .filter(|&i| {
                         let p = (i - FIRST_AGENT) as PatientId;
-                        members[i].alive()
-                            && ward.is_due(p, tail.allocations)
-                            && !tail.discharged.contains(&p)
+                        members[i].proc.running()
+                            && ward.is_due(p, tail.allocations())
+                            && !tail.discharged().contains(&p)
                     })
                     .collect();
                 if candidates.is_empty() {
@@ -873,17 +680,17 @@ impl Nemesis {
         // The log as it stands at the kill; a run that has just finished
         // is not under way any more.
         tail.refresh();
-        if tail.finished {
+        if tail.finished() {
             self.cycle.push(kind);
             return Ok(());
         }
-        let (allocations_at_kill, taken_part_at_kill) = (tail.allocations, tail.taken_part);
+        let (allocations_at_kill, taken_part_at_kill) = (tail.allocations(), tail.taken_part());
         members[member].kill(ledger);
         let killed_at = Instant::now();
         let down = Duration::from_millis(self.rng.random_range(DOWNTIME_MS));
         tracing::debug!(
             "killed {} at {allocations_at_kill} allocations, down for {down:?}",
-            members[member].name
+            members[member].proc.name()
         );
         *self.faults.entry(kind).or_default() += 1;
         *run_faults.entry(kind).or_default() += 1;
@@ -911,7 +718,7 @@ impl Nemesis {
                 self.record(&f, at);
                 None
             }
-            _ if f.restarted && tail.finished => {
+            _ if f.restarted && tail.finished() => {
                 self.record(&f, Instant::now());
                 None
             }
@@ -919,7 +726,7 @@ impl Nemesis {
                 "run {run}: the {} fault at allocation {} never recovered ({} allocations logged, {})",
                 f.kind.name(),
                 f.allocations_at_kill,
-                tail.allocations,
+                tail.allocations(),
                 if f.restarted {
                     "restarted"
                 } else {
@@ -1070,8 +877,8 @@ impl Soak<'_> {
         let timeout = config.round_timeout.as_millis().to_string();
         self.nemesis.run_downs.clear();
         let n = config.sizes.patients as usize;
-        let mut members = Members(Vec::with_capacity(n + 2));
-        members.0.push(Member::new(
+        let mut members: Vec<Member> = Vec::with_capacity(n + 2);
+        members.push(Member::new(
             Kind::Router,
             "the router".to_string(),
             &self.scenario_bin,
@@ -1084,7 +891,7 @@ impl Soak<'_> {
             ]),
             &logs,
         ));
-        members.0.push(Member::new(
+        members.push(Member::new(
             Kind::Auctioneer,
             "the auctioneer".to_string(),
             &self.auctioneer_bin,
@@ -1108,7 +915,7 @@ impl Soak<'_> {
             &logs,
         ));
         for (i, card) in written.cards.iter().enumerate() {
-            members.0.push(Member::new(
+            members.push(Member::new(
                 Kind::Agent,
                 format!("agent {i}"),
                 &self.agent_bin,
@@ -1125,8 +932,8 @@ impl Soak<'_> {
                 &logs,
             ));
         }
-        members.0[ROUTER].spawn()?;
-        members.0[AUCTIONEER].spawn()?;
+        members[ROUTER].proc.start()?;
+        members[AUCTIONEER].proc.start()?;
         let keys = Keys::new(&run);
         let collector_config = written.zenoh_config(&Role::Collector);
         let (session, collector) = self.runtime.block_on(async {
@@ -1143,43 +950,43 @@ impl Soak<'_> {
         let arrivals: Vec<u32> = (0..n as u32).map(|p| ward.arrival_of(p)).collect();
         let mut next_agent = 0;
         while next_agent < n && arrivals[next_agent] == 0 {
-            members.0[FIRST_AGENT + next_agent].spawn()?;
+            members[FIRST_AGENT + next_agent].proc.start()?;
             next_agent += 1;
         }
 
         let mut tail = LogTail::new(&log);
         let mut run_faults = BTreeMap::new();
         let mut sampled = Instant::now();
-        for m in &mut members.0 {
-            m.sample();
+        for m in &mut members {
+            m.proc.sample();
         }
         let mut timed_out = false;
         loop {
-            for m in &mut members.0 {
+            for m in &mut members {
                 m.poll(&mut self.ledger);
             }
             if sampled.elapsed() >= RSS_EVERY {
                 sampled = Instant::now();
-                for m in &mut members.0 {
-                    m.sample();
+                for m in &mut members {
+                    m.proc.sample();
                 }
             }
             tail.refresh();
             // Not while a fault's process is down: a later patient's first
             // start meets a router and an auctioneer that are there.
             if self.nemesis.pending.as_ref().is_none_or(|f| f.restarted) {
-                while next_agent < n && arrivals[next_agent] <= tail.allocations + 1 {
-                    members.0[FIRST_AGENT + next_agent].spawn()?;
+                while next_agent < n && arrivals[next_agent] <= tail.allocations() + 1 {
+                    members[FIRST_AGENT + next_agent].proc.start()?;
                     tracing::debug!(
                         "agent {next_agent} started at {} allocations (arrival {})",
-                        tail.allocations,
+                        tail.allocations(),
                         arrivals[next_agent]
                     );
                     next_agent += 1;
                 }
             }
             self.nemesis.tick(
-                &mut members.0,
+                &mut members,
                 ward,
                 &mut tail,
                 &mut self.ledger,
@@ -1187,7 +994,7 @@ impl Soak<'_> {
                 Instant::now() < self.stop_faults,
             )?;
             let restart_due = self.nemesis.pending.as_ref().is_some_and(|f| !f.restarted);
-            if !restart_due && members.0[AUCTIONEER..].iter().all(|m| !m.alive()) {
+            if !restart_due && members[AUCTIONEER..].iter().all(|m| !m.proc.running()) {
                 break;
             }
             if started.elapsed() > config.run_timeout {
@@ -1205,9 +1012,9 @@ impl Soak<'_> {
             failures.push(format!(
                 "run {run_name}: did not finish within {} s ({} allocations logged)",
                 config.run_timeout.as_secs(),
-                tail.allocations
+                tail.allocations()
             ));
-            for m in &mut members.0[AUCTIONEER..] {
+            for m in &mut members[AUCTIONEER..] {
                 m.kill(&mut self.ledger);
             }
         }
@@ -1251,12 +1058,12 @@ impl Soak<'_> {
         if next_agent < n {
             failures.push(format!(
                 "run {run_name}: check 1 (every patient took part): agents {next_agent}..{n} were never started: the log holds {} steps, short of step {}, the step before patient {next_agent}'s arrival (step {})",
-                tail.allocations,
+                tail.allocations(),
                 arrivals[next_agent].saturating_sub(1),
                 arrivals[next_agent]
             ));
         }
-        let steps = journal.as_ref().map_or(tail.allocations, Journal::logged);
+        let steps = journal.as_ref().map_or(tail.allocations(), Journal::logged);
         let late: Vec<PatientId> = (0..n as PatientId)
             .filter(|&p| arrivals[p as usize] > 0)
             .collect();
@@ -1295,17 +1102,17 @@ impl Soak<'_> {
         }
 
         // (3) Every process exited 0; the router is stopped last.
-        if let Some(life) = members.0[ROUTER].lives.last() {
-            std::thread::sleep(ROUTER_SETTLE.saturating_sub(life.started.elapsed()));
+        if let Some(started) = members[ROUTER].proc.started_at() {
+            std::thread::sleep(ROUTER_SETTLE.saturating_sub(started.elapsed()));
         }
-        if !members.0[ROUTER].terminate(ROUTER_STOP, &mut self.ledger) {
+        if !members[ROUTER].terminate(ROUTER_STOP, &mut self.ledger) {
             failures.push(format!(
                 "run {run_name}: check 3 (every process exited 0): the router did not exit within {} s of SIGTERM",
                 ROUTER_STOP.as_secs()
             ));
         }
-        for m in &members.0 {
-            if let Some(f) = m.failure() {
+        for m in &members {
+            if let Some(f) = m.proc.failure() {
                 failures.push(format!(
                     "run {run_name}: check 3 (every process exited 0): {f}"
                 ));
@@ -1430,6 +1237,8 @@ fn check_replay(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use auctioneer::journal::Record;
+    use std::collections::BTreeSet;
 
     #[test]
     fn percentiles_are_nearest_rank() {
@@ -1453,39 +1262,6 @@ mod tests {
             (0..9).map(|_| n.next_kind()).collect()
         };
         assert_eq!(kinds, again, "seeded");
-    }
-
-    #[test]
-    fn the_log_tail_counts_allocations_and_waits_for_whole_lines() {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let path = dir.path().join("log.jsonl");
-        let mut tail = LogTail::new(&path);
-        tail.refresh();
-        assert_eq!(tail.allocations, 0);
-        let step = |t: u32| {
-            Record::Allocation(auctioneer::journal::StepRecord {
-                step: t,
-                ..Default::default()
-            })
-            .to_line()
-        };
-        let discharged = Record::Discharged {
-            patient: 3,
-            step: 0,
-        }
-        .to_line();
-        std::fs::write(
-            &path,
-            format!("{}\n{discharged}\n{}", step(0), &step(1)[..10]),
-        )
-        .expect("write");
-        tail.refresh();
-        assert_eq!(tail.allocations, 1);
-        assert!(tail.discharged.contains(&3));
-        std::fs::write(&path, format!("{}\n{discharged}\n{}\n", step(0), step(1))).expect("write");
-        tail.refresh();
-        assert_eq!(tail.allocations, 2);
-        assert!(!tail.finished);
     }
 
     /// A later patient's agent not yet started is never killed (nor
@@ -1528,17 +1304,17 @@ mod tests {
                 dir.path(),
             )
         };
-        let mut members = Members(vec![
+        let mut members = vec![
             sleep(Kind::Router, "the router"),
             sleep(Kind::Auctioneer, "the auctioneer"),
-        ]);
+        ];
         for i in 0..4 {
-            members.0.push(sleep(Kind::Agent, &format!("agent {i}")));
+            members.push(sleep(Kind::Agent, &format!("agent {i}")));
         }
         // Agents 0 and 1 arrived at step 0, agent 2 (arriving at step 3)
         // is started at step 2, agent 3 (step 5) not yet.
-        for m in &mut members.0[..FIRST_AGENT + 3] {
-            m.spawn().expect("sleep starts");
+        for m in &mut members[..FIRST_AGENT + 3] {
+            m.proc.start().expect("sleep starts");
         }
         let mut ledger = Ledger {
             start: Instant::now(),
@@ -1552,7 +1328,7 @@ mod tests {
             nemesis.next_due = Instant::now();
             nemesis
                 .tick(
-                    &mut members.0,
+                    &mut members,
                     &ward,
                     &mut tail,
                     &mut ledger,
@@ -1565,7 +1341,7 @@ mod tests {
             }
             nemesis
                 .tick(
-                    &mut members.0,
+                    &mut members,
                     &ward,
                     &mut tail,
                     &mut ledger,
@@ -1579,9 +1355,9 @@ mod tests {
         }
         let agents = run_faults.get(&Kind::Agent).copied().unwrap_or(0) as usize;
         assert!(agents >= 5, "{run_faults:?}");
-        let lives: Vec<usize> = members.0[FIRST_AGENT..]
+        let lives: Vec<usize> = members[FIRST_AGENT..]
             .iter()
-            .map(|m| m.lives.len())
+            .map(|m| m.proc.lives())
             .collect();
         assert_eq!(lives[2], 1, "agent 2 has not arrived: {lives:?}");
         assert_eq!(lives[3], 0, "agent 3 was never started: {lives:?}");
