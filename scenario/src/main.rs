@@ -81,6 +81,11 @@ enum Command {
     Bound(cli::bound::Args),
     /// Allocate one step from an explicit bid matrix (JSON).
     Allocate(cli::allocate::Args),
+    /// Merge the shards of `run`, `optimum` or `bound --shard K/N` into
+    /// exactly the whole run's document (table or JSON, CSV, figures).
+    /// Refused, with exit 2 and one line naming the file, unless every
+    /// shard from 0 to N - 1 is there once, all of one scenario and seed.
+    Merge(cli::merge::Args),
 }
 
 fn main() -> ExitCode {
@@ -118,5 +123,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Optimum(args) => cli::optimum::run(args),
         Command::Bound(args) => cli::bound::run(args),
         Command::Allocate(args) => cli::allocate::run(args),
+        Command::Merge(args) => cli::merge::run(args),
     }
 }

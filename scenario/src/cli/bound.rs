@@ -1,10 +1,16 @@
 //! `scenario bound`: the Lagrangian upper bound and every bid
 //! mechanism's gap to it.
 
-use super::{bid_mechanisms, check_figure, per_size_draw_mode, print_json};
+use super::{
+    bid_mechanisms, check_figure, input, load_with_text, per_size_draw_mode, print_json,
+    refuse_with_shard, shard_cells, write_shard, ShardArgs,
+};
+use anyhow::bail;
 use anyhow::Result;
+use scenario::output::partial::Results;
+use scenario::sim::shard::{in_report_order, Command};
 use scenario::{output::report, sim::experiment, Method, Scenario};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The command's flags.
 #[derive(clap::Args, Debug)]
@@ -18,6 +24,12 @@ pub struct Args {
     /// SVG or PNG.
     #[arg(long, value_name = "FIG")]
     pub plot: Option<PathBuf>,
+    /// With --shard: write the shard's rows to
+    /// DIR/<scenario name>.bound.<K>-of-<N>.shard.json for `scenario merge`.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub shard: ShardArgs,
 }
 
 /// `scenario bound`: per size, draw and belief mode, the Lagrangian bound
@@ -25,7 +37,24 @@ pub struct Args {
 /// each bid mechanism's Monte Carlo value over the scenario's trials.
 pub fn run(args: Args) -> Result<()> {
     let (file, json, plot) = (args.file.as_path(), args.json, args.plot.as_deref());
-    let scenario = Scenario::load(file)?;
+    let (scenario, text) = load_with_text(file)?;
+    let shard = args.shard.resolve()?;
+    match shard {
+        Some(_) => {
+            refuse_with_shard(&[("--json", json), ("--plot", plot.is_some())])?;
+            if args.out.is_none() {
+                bail!(input(
+                    "--shard: needs --out DIR, where the shard's file goes"
+                ));
+            }
+        }
+        None if args.out.is_some() => {
+            bail!(input(
+                "--out: only with --shard (the shard's file goes there)"
+            ))
+        }
+        None => {}
+    }
     check_figure("--plot", plot)?;
     // One draw's population at a time (the bound's tables are the size of
     // one more policy per patient): refused up front if it cannot fit.
@@ -34,7 +63,8 @@ pub fn run(args: Args) -> Result<()> {
     // The bound reads the true models alone: solved once per size and
     // draw, beside every mode's mechanisms.
     let mut solved = None;
-    let rows = per_size_draw_mode(file, &scenario, |size, draw, first, population| {
+    let cells = shard_cells(file, &scenario, Command::Bound, shard);
+    let tagged = per_size_draw_mode(file, &scenario, &cells, |size, draw, first, population| {
         if first {
             solved = Some(scenario::planners::bound::lagrangian_bound(population));
         }
@@ -59,12 +89,31 @@ pub fn run(args: Args) -> Result<()> {
             errors,
         })
     })?;
+    if let (Some(shard), Some(out)) = (shard, args.out.as_deref()) {
+        let results = Results::Bound(tagged);
+        return write_shard(file, &text, &scenario, shard, cells, results, out);
+    }
+    emit(&scenario, &in_report_order(tagged), json, plot)
+}
+
+/// The document of `scenario bound` from its rows, in the reports' order:
+/// the figure, then the JSON or the table. `scenario merge` prints a
+/// sharded run's with it.
+pub(crate) fn emit(
+    scenario: &Scenario,
+    rows: &[report::BoundRow],
+    json: bool,
+    plot: Option<&Path>,
+) -> Result<()> {
     if let Some(fig) = plot {
-        scenario::output::plot::plot_bound(&scenario, &rows, fig)?;
+        scenario::output::plot::plot_bound(scenario, rows, fig)?;
     }
     if json {
-        return print_json(&report::bound_json(&rows));
+        return print_json(&report::bound_json(rows));
     }
-    print!("{}", report::bound_table(&scenario, &mechanisms, &rows));
+    print!(
+        "{}",
+        report::bound_table(scenario, &bid_mechanisms(scenario), rows)
+    );
     Ok(())
 }

@@ -1,6 +1,6 @@
-//! What the commands share: the size flags, the one-line input error
-//! (exit status 2), the JSON printer and the checks of flags several
-//! commands take. Each command is a file of its own, with its flags
+//! What the commands share: the size flags, the shard flags, the one-line
+//! input error (exit status 2), the JSON printer and the checks of flags
+//! several commands take. Each command is a file of its own, with its flags
 //! (`Args`) and its `run`.
 
 pub mod allocate;
@@ -9,6 +9,7 @@ pub mod collect;
 pub mod deploy;
 pub mod inspect;
 pub mod launch;
+pub mod merge;
 pub mod optimum;
 pub mod replay;
 pub mod router;
@@ -17,9 +18,11 @@ pub mod simulate;
 pub mod soak;
 
 use agent::belief::BeliefMode;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use auctioneer::Mechanism;
 use indicatif::{ProgressBar, ProgressDrawTarget};
+use scenario::sim::experiment::Cell;
+use scenario::sim::shard::{Shard, Tagged};
 use scenario::world::trial::{self, FlagError, Sizes, Trial};
 use scenario::{Method, Population, Scenario};
 use std::io::{IsTerminal, Write};
@@ -129,44 +132,170 @@ pub(crate) fn bid_mechanisms(scenario: &Scenario) -> Vec<Mechanism> {
         .collect()
 }
 
-/// `row(size, draw, first, population)` for each size (once, whatever the
-/// belief modes), draw and belief mode, in the order the reports read:
-/// by size, then mode, then draw. Within a draw the modes come in file
-/// order, and `first` is true for the first, so that what does not depend
-/// on the mode is computed once per size and draw. A progress bar counts
-/// sizes x draws on a terminal.
+/// `--shard` and `--shards`: which share of a sweep's cells to run.
+#[derive(clap::Args, Debug)]
+pub(crate) struct ShardArgs {
+    /// Run only the K-th (from 0) of N disjoint shares of the cells (point
+    /// x draw), of about equal work, and write their raw results to
+    /// `--out DIR` for `scenario merge`. `slurm` takes K and N from the job
+    /// array (SLURM_ARRAY_TASK_ID less SLURM_ARRAY_TASK_MIN, and
+    /// SLURM_ARRAY_TASK_COUNT); `k8s` takes K from an Indexed Job's
+    /// JOB_COMPLETION_INDEX and N from --shards.
+    #[arg(long, value_name = "K/N|slurm|k8s")]
+    pub(crate) shard: Option<String>,
+    /// N, with --shard k8s: the Indexed Job's completions.
+    #[arg(long, value_name = "N")]
+    pub(crate) shards: Option<u32>,
+}
+
+impl ShardArgs {
+    /// The shard to run, or `None` for the whole sweep.
+    pub(crate) fn resolve(&self) -> Result<Option<Shard>> {
+        let env = |name: &str| std::env::var(name).ok();
+        let shard = match (self.shard.as_deref(), self.shards) {
+            (None, None) => return Ok(None),
+            (None, Some(_)) => bail!(input("--shards: only with --shard k8s")),
+            (Some("slurm"), None) => Shard::from_slurm(env),
+            (Some("k8s"), Some(n)) => Shard::from_k8s(env, n),
+            (Some("k8s"), None) => bail!(input(
+                "--shard k8s: needs --shards N, the Indexed Job's completions"
+            )),
+            (Some(other), Some(_)) => bail!(input(format!(
+                "--shards: only with --shard k8s, not --shard {other}"
+            ))),
+            (Some(text), None) => Shard::parse(text),
+        };
+        let shard = shard.map_err(|e| {
+            input(format!(
+                "--shard {}: {e}",
+                self.shard.as_deref().unwrap_or_default()
+            ))
+        })?;
+        Ok(Some(shard))
+    }
+}
+
+/// A scenario file parsed, with its bytes as text (a shard's file carries
+/// them, and their digest).
+pub(crate) fn load_with_text(file: &Path) -> Result<(Scenario, String)> {
+    let text = std::fs::read_to_string(file).map_err(|e| protocol::input::InputError {
+        file: file.to_path_buf(),
+        field: None,
+        message: format!("cannot read the file: {e}"),
+    })?;
+    Ok((Scenario::parse(&text, file)?, text))
+}
+
+/// Writes a shard's raw results to `--out DIR` and says where on stderr.
+pub(crate) fn write_shard(
+    file: &Path,
+    text: &str,
+    scenario: &Scenario,
+    shard: Shard,
+    cells: Vec<Cell>,
+    results: scenario::output::partial::Results,
+    out: &Path,
+) -> Result<()> {
+    let n_cells = cells.len();
+    let partial =
+        scenario::output::partial::Partial::new(file, text, scenario, shard, cells, results);
+    let path = partial
+        .write(out)
+        .with_context(|| format!("writing shard {shard} into {}", out.display()))?;
+    eprintln!(
+        "shard {shard}: {n_cells} cells written to {}",
+        path.display()
+    );
+    Ok(())
+}
+
+/// The flags a shard leaves to `scenario merge`, refused with --shard:
+/// (flag, whether given).
+pub(crate) fn refuse_with_shard(flags: &[(&str, bool)]) -> Result<()> {
+    if let Some((flag, _)) = flags.iter().find(|(_, given)| *given) {
+        bail!(input(format!(
+            "{flag}: a shard writes raw results only; give {flag} to `scenario merge`"
+        )));
+    }
+    Ok(())
+}
+
+/// The cells a sharded command runs, with a one-line estimate of their
+/// work on stderr: the whole sweep's, or the shard's share of it.
+pub(crate) fn shard_cells(
+    file: &Path,
+    scenario: &Scenario,
+    command: scenario::sim::shard::Command,
+    shard: Option<Shard>,
+) -> Vec<Cell> {
+    use scenario::sim::shard;
+    let all = shard::all_cells(scenario, command);
+    let Some(s) = shard else {
+        return all;
+    };
+    let total: f64 = shard::costs(scenario, command, &all).iter().sum();
+    let mine = shard::cells_of(scenario, command, s);
+    let work: f64 = mine.iter().map(|(_, c)| c).sum();
+    eprintln!(
+        "{}: shard {s}: {} of {} cells, about {} of work on one core (the whole sweep: about {})",
+        file.display(),
+        mine.len(),
+        all.len(),
+        human_seconds(work),
+        human_seconds(total)
+    );
+    mine.into_iter().map(|(c, _)| c).collect()
+}
+
+/// Seconds as a person reads them: `40 s`, `12.5 min`, `3.1 h`.
+pub(crate) fn human_seconds(s: f64) -> String {
+    if s < 10.0 {
+        format!("{s:.3} s")
+    } else if s < 120.0 {
+        format!("{s:.1} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
+}
+
+/// `row(size, draw, first, population)` for each of `cells` (a size and
+/// a draw, `scenario::sim::shard::size_cells`) and each belief mode of the
+/// scenario, in file order; `first` is true for the first, so that what
+/// does not depend on the mode is computed once per size and draw. Each
+/// row is tagged with its cell and mode, for
+/// `scenario::sim::shard::in_report_order` (the whole run) or a shard's
+/// file. A progress bar counts cells on a terminal.
 pub(crate) fn per_size_draw_mode<R>(
     file: &Path,
     scenario: &Scenario,
+    cells: &[Cell],
     mut row: impl FnMut(scenario::SweepPoint, u32, bool, &Population) -> Result<R>,
-) -> Result<Vec<R>> {
-    let sizes: Vec<_> = scenario
-        .points()
-        .into_iter()
-        .filter(|p| p.beliefs == scenario.beliefs[0])
-        .collect();
-    let total = sizes.len() as u64 * u64::from(scenario.draws);
-    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+) -> Result<Vec<Tagged<R>>> {
+    let points = scenario.points();
+    let bar = ProgressBar::with_draw_target(Some(cells.len() as u64), ProgressDrawTarget::stderr());
     if !std::io::stderr().is_terminal() {
         bar.set_draw_target(ProgressDrawTarget::hidden());
     }
     let mut rows = Vec::new();
-    for size in &sizes {
-        let mut by_mode: Vec<Vec<R>> = (0..scenario.beliefs.len()).map(|_| Vec::new()).collect();
-        for draw in 0..scenario.draws {
-            for (mi, &mode) in scenario.beliefs.iter().enumerate() {
-                let population = scenario::sim::calibrate::draw(
-                    scenario.seed,
-                    size.with_beliefs(mode),
-                    &scenario.ward,
-                    draw,
-                )
-                .map_err(|e| input(format!("{}: {e}", file.display())))?;
-                by_mode[mi].push(row(*size, draw, mi == 0, &population)?);
-            }
-            bar.inc(1);
+    for &cell in cells {
+        let size = points[cell.point];
+        for (mode, &beliefs) in scenario.beliefs.iter().enumerate() {
+            let population = scenario::sim::calibrate::draw(
+                scenario.seed,
+                size.with_beliefs(beliefs),
+                &scenario.ward,
+                cell.draw,
+            )
+            .map_err(|e| input(format!("{}: {e}", file.display())))?;
+            rows.push(Tagged {
+                cell,
+                mode,
+                row: row(size, cell.draw, mode == 0, &population)?,
+            });
         }
-        rows.extend(by_mode.into_iter().flatten());
+        bar.inc(1);
     }
     bar.finish_and_clear();
     Ok(rows)

@@ -1,10 +1,16 @@
 //! `scenario optimum`: the exact optimum and every mechanism's exact
 //! value, for each size and draw of a small scenario.
 
-use super::{bid_mechanisms, check_figure, input, per_size_draw_mode, print_json};
+use super::{
+    bid_mechanisms, check_figure, input, load_with_text, per_size_draw_mode, print_json,
+    refuse_with_shard, shard_cells, write_shard, ShardArgs,
+};
+use anyhow::bail;
 use anyhow::Result;
+use scenario::output::partial::Results;
+use scenario::sim::shard::{in_report_order, Command};
 use scenario::{output::report, sim::experiment, Method, Scenario};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The command's flags.
 #[derive(clap::Args, Debug)]
@@ -18,6 +24,12 @@ pub struct Args {
     /// (a panel per belief mode and Poisson rate), SVG or PNG.
     #[arg(long, value_name = "FIG")]
     pub plot: Option<PathBuf>,
+    /// With --shard: write the shard's rows to
+    /// DIR/<scenario name>.optimum.<K>-of-<N>.shard.json for `scenario merge`.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub shard: ShardArgs,
 }
 
 /// The standard error `scenario optimum` aims for, for the mean over a
@@ -34,7 +46,24 @@ pub fn run(args: Args) -> Result<()> {
         check_population, check_size, check_spaces, check_ward_size, expected_average_reward,
         Objective,
     };
-    let scenario = Scenario::load(file)?;
+    let (scenario, text) = load_with_text(file)?;
+    let shard = args.shard.resolve()?;
+    match shard {
+        Some(_) => {
+            refuse_with_shard(&[("--json", json), ("--plot", plot.is_some())])?;
+            if args.out.is_none() {
+                bail!(input(
+                    "--shard: needs --out DIR, where the shard's file goes"
+                ));
+            }
+        }
+        None if args.out.is_some() => {
+            bail!(input(
+                "--out: only with --shard (the shard's file goes there)"
+            ))
+        }
+        None => {}
+    }
     check_figure("--plot", plot)?;
     // Refused before anything runs, point by point so that the first size
     // refused is the one named: a size the solver does not take on, or one
@@ -88,7 +117,8 @@ pub fn run(args: Args) -> Result<()> {
     // The optimum does not depend on the belief mode: solve it once per
     // size and draw, and evaluate every mode's policies beside it.
     let mut optimal = f64::NAN;
-    let rows = per_size_draw_mode(file, &scenario, |size, draw, first, population| {
+    let cells = shard_cells(file, &scenario, Command::Optimum, shard);
+    let tagged = per_size_draw_mode(file, &scenario, &cells, |size, draw, first, population| {
         if first {
             optimal = expected_average_reward(population, Objective::Optimal)
                 .map_err(|e| input(format!("{}: {e}", file.display())))?;
@@ -127,13 +157,30 @@ pub fn run(args: Args) -> Result<()> {
             errors,
         })
     })?;
+    if let (Some(shard), Some(out)) = (shard, args.out.as_deref()) {
+        let results = Results::Optimum(tagged);
+        return write_shard(file, &text, &scenario, shard, cells, results, out);
+    }
+    emit(&scenario, &in_report_order(tagged), json, plot)
+}
+
+/// The document of `scenario optimum` from its rows, in the reports'
+/// order: the figure, then the JSON or the table. `scenario merge` prints
+/// a sharded run's with it.
+pub(crate) fn emit(
+    scenario: &Scenario,
+    rows: &[report::OptimumRow],
+    json: bool,
+    plot: Option<&Path>,
+) -> Result<()> {
+    let mechanisms = bid_mechanisms(scenario);
     if let Some(fig) = plot {
-        let points = report::optimum_percentages(&scenario, &mechanisms, &rows);
-        scenario::output::plot::plot_optimum_percent(&scenario, &points, fig)?;
+        let points = report::optimum_percentages(scenario, &mechanisms, rows);
+        scenario::output::plot::plot_optimum_percent(scenario, &points, fig)?;
     }
     if json {
-        return print_json(&report::optimum_json(&rows));
+        return print_json(&report::optimum_json(rows));
     }
-    print!("{}", report::optimum_table(&scenario, &mechanisms, &rows));
+    print!("{}", report::optimum_table(scenario, &mechanisms, rows));
     Ok(())
 }

@@ -7,6 +7,7 @@ use crate::sim::simulate::TrialOutcome;
 use crate::world::population::Population;
 use agent::model::{Category, ObtentionCase, ResourceState};
 use protocol::Health;
+use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
 
@@ -328,7 +329,7 @@ fn inspect_general_json(
 
 /// One size and draw of `scenario optimum`: the exact optimum and each
 /// mechanism's exact value (by name).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OptimumRow {
     pub patients: u32,
     /// The Poisson arrival rate (`[arrivals] rate`), if any.
@@ -515,7 +516,7 @@ pub fn optimum_table(
 /// One size, draw and belief mode of `scenario bound`: the Lagrangian
 /// bound (the same for every mode) and each mechanism's Monte Carlo value
 /// over the scenario's trials, with its standard error.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BoundRow {
     pub patients: u32,
     /// The point's other sizes, which a scenario may sweep too.

@@ -46,7 +46,7 @@ const ROUNDING: f64 = 1e-9;
 const PATIENCE: u32 = 10;
 
 /// The bound of one draw.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct Bound {
     /// The least `D(lambda) / N` found: an upper bound on the optimal
     /// expected average reward per patient.

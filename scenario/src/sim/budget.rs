@@ -250,29 +250,43 @@ pub fn check_run(file: &Path, scenario: &Scenario, threads: usize) -> Result<u64
 const SOLVE_NS_PER_CELL: f64 = 4.5;
 const TRIAL_NS_PER_PATIENT_STEP: f64 = 30.0;
 
+/// The work of one draw of `point` in `scenario run`, in seconds on one
+/// core of a machine like the benchmarks': the draw's population solved
+/// and every trial of every method simulated. It is a sharded run's cost
+/// of a cell (`crate::sim::shard`), so it must stay a function of the
+/// scenario alone. (UCT is budgeted by its own rollouts, not counted here.)
+pub fn cell_seconds(scenario: &Scenario, point: SweepPoint) -> f64 {
+    let p = point.point;
+    let policies = policies(scenario, point);
+    // Per patient, the cells of the draws' largest population.
+    let cells = (policies.total / u64::from(p.patients.max(1))) as f64 / 8.0;
+    let solve = f64::from(p.patients) * cells * SOLVE_NS_PER_CELL;
+    let trials = f64::from(scenario.trials) * scenario.mechanisms.len() as f64;
+    let simulate =
+        trials * f64::from(p.patients) * f64::from(point.horizon) * TRIAL_NS_PER_PATIENT_STEP;
+    (solve + simulate) / 1e9
+}
+
+/// The work of one draw of `point` in `scenario optimum`, in the same
+/// units as [`cell_seconds`] though not calibrated against a clock: the
+/// exact solver's joint states, each visited once per step. Only the
+/// ratios between cells matter (they balance the shards).
+pub fn optimum_cell_seconds(scenario: &Scenario, point: SweepPoint) -> f64 {
+    let (states, _) = optimum_need(scenario, point);
+    states as f64 * f64::from(point.horizon) * SOLVE_NS_PER_CELL / 1e9
+        + cell_seconds(scenario, point)
+}
+
 /// The work of `scenario run`, in seconds on `threads` cores of a machine
 /// like the benchmarks': every draw's population solved, and every trial
-/// of every method simulated. (UCT is budgeted by its own rollouts, not
-/// counted here.)
+/// of every method simulated ([`cell_seconds`] per point and draw).
 pub fn run_seconds(scenario: &Scenario, threads: usize) -> f64 {
     let per_draw: f64 = scenario
         .points()
         .iter()
-        .map(|point| {
-            let p = point.point;
-            let policies = policies(scenario, *point);
-            // Per patient, the cells of the draws' largest population.
-            let cells = (policies.total / u64::from(p.patients.max(1))) as f64 / 8.0;
-            let solve = f64::from(p.patients) * cells * SOLVE_NS_PER_CELL;
-            let trials = f64::from(scenario.trials) * scenario.mechanisms.len() as f64;
-            let simulate = trials
-                * f64::from(p.patients)
-                * f64::from(point.horizon)
-                * TRIAL_NS_PER_PATIENT_STEP;
-            solve + simulate
-        })
+        .map(|point| cell_seconds(scenario, *point))
         .sum();
-    per_draw * f64::from(scenario.draws) / 1e9 / threads.max(1) as f64
+    per_draw * f64::from(scenario.draws) / threads.max(1) as f64
 }
 
 /// A one-line note for a run whose work is huge (over ten minutes by

@@ -2,6 +2,13 @@
 //! scenario, in parallel, with results that do not depend on the number of
 //! threads (every trial's outcome lands in its own slot and sums are taken in
 //! a fixed order).
+//!
+//! A run goes in two stages, so that a sweep split across machines
+//! (`crate::sim::shard`) ends in the very same numbers: [`run_cells`] runs
+//! cells (a point and a draw) into raw per-trial results ([`CellResult`]),
+//! and [`statistics`] turns every cell's raw results into the rows. The
+//! whole run is both stages on every cell; `scenario merge` is the second
+//! stage on the cells the shards ran.
 
 use crate::config::method::Method;
 use crate::config::{Scenario, SweepPoint};
@@ -11,7 +18,7 @@ use crate::sim::simulate::Simulator;
 use crate::world::population::Population;
 use auctioneer::MechanismError;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// One row of a scenario's results: one sweep point and one method.
@@ -101,33 +108,56 @@ pub fn total_trials(scenario: &Scenario) -> u64 {
     scenario.points().len() as u64 * u64::from(scenario.draws) * per_draw
 }
 
-/// Per draw and method: the mean over trials of the average reward, and the
-/// seconds spent.
-struct DrawResult {
-    means: Vec<f64>,
-    seconds: Vec<f64>,
-    decisions: Vec<(u64, f64)>,
-    /// Each trial's average reward, trial `t` at index `t`, for the paired
-    /// differences.
-    rewards: Vec<Vec<f64>>,
+/// One cell of a sweep: a point (its index in [`Scenario::points`]) and a
+/// draw. The unit of work a shard takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Cell {
+    pub point: usize,
+    pub draw: u32,
+}
+
+/// Every cell of `scenario run`, in the order [`statistics`] reads them:
+/// by point, then draw.
+pub fn cells(scenario: &Scenario) -> Vec<Cell> {
+    (0..scenario.points().len())
+        .flat_map(|point| (0..scenario.draws).map(move |draw| Cell { point, draw }))
+        .collect()
+}
+
+/// One method's trials in one cell, raw: trial `t` at index `t` of each.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MethodTrials {
+    /// Each trial's average reward per patient.
+    pub rewards: Vec<f64>,
+    /// Each trial's compute seconds.
+    pub seconds: Vec<f64>,
+    /// Each trial's allocation decisions.
+    pub decisions: Vec<u64>,
+    /// Each trial's seconds spent in those decisions.
+    pub decision_seconds: Vec<f64>,
+}
+
+/// One cell's raw results: per method, in the scenario's order, its trials.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellResult {
+    pub cell: Cell,
+    pub methods: Vec<MethodTrials>,
 }
 
 fn run_draw(
     scenario: &Scenario,
     point: SweepPoint,
-    draw: u32,
+    cell: Cell,
     progress: &(dyn Fn(u64) + Sync),
-) -> Result<DrawResult, RunError> {
+) -> Result<CellResult, RunError> {
+    let draw = cell.draw;
     let population = crate::sim::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
         .map_err(|source| RunError::Prior {
             patients: point.point.patients,
             draw,
             source,
         })?;
-    let mut means = Vec::with_capacity(scenario.mechanisms.len());
-    let mut seconds = Vec::with_capacity(scenario.mechanisms.len());
-    let mut decisions = Vec::with_capacity(scenario.mechanisms.len());
-    let mut rewards = Vec::with_capacity(scenario.mechanisms.len());
+    let mut methods = Vec::with_capacity(scenario.mechanisms.len());
     for &method in &scenario.mechanisms {
         let n_trials = method_trials(scenario, method);
         let trials: Vec<(f64, f64, (u64, f64))> = (0..n_trials)
@@ -154,22 +184,55 @@ fn run_draw(
                 },
             )
             .collect::<Result<_, RunError>>()?;
-        let sum: f64 = trials.iter().map(|t| t.0).sum();
-        means.push(sum / f64::from(n_trials));
-        seconds.push(trials.iter().map(|t| t.1).sum());
-        decisions.push(
-            trials
-                .iter()
-                .fold((0, 0.0), |(n, s), t| (n + t.2 .0, s + t.2 .1)),
-        );
-        rewards.push(trials.iter().map(|t| t.0).collect());
+        methods.push(MethodTrials {
+            rewards: trials.iter().map(|t| t.0).collect(),
+            seconds: trials.iter().map(|t| t.1).collect(),
+            decisions: trials.iter().map(|t| t.2 .0).collect(),
+            decision_seconds: trials.iter().map(|t| t.2 .1).collect(),
+        });
     }
-    Ok(DrawResult {
-        means,
-        seconds,
-        decisions,
-        rewards,
-    })
+    Ok(CellResult { cell, methods })
+}
+
+/// Runs `cells` of the scenario, in parallel, into their raw results (in
+/// the order of `cells`). `progress(k)` is called as `k` more trials finish,
+/// from any thread.
+pub fn run_cells(
+    scenario: &Scenario,
+    cells: &[Cell],
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Vec<CellResult>, RunError> {
+    let points = scenario.points();
+    cells
+        .par_iter()
+        .map(|&cell| run_draw(scenario, points[cell.point], cell, progress))
+        .collect()
+}
+
+/// Whether `result` has the shape `scenario` gives its cell: one entry per
+/// method, each with the method's trials in every list. `None` if so, else
+/// what is wrong.
+pub fn misshapen(scenario: &Scenario, result: &CellResult) -> Option<String> {
+    if result.methods.len() != scenario.mechanisms.len() {
+        return Some(format!(
+            "{} methods, expected {}",
+            result.methods.len(),
+            scenario.mechanisms.len()
+        ));
+    }
+    for (m, &method) in result.methods.iter().zip(&scenario.mechanisms) {
+        let n = method_trials(scenario, method) as usize;
+        let lens = [
+            m.rewards.len(),
+            m.seconds.len(),
+            m.decisions.len(),
+            m.decision_seconds.len(),
+        ];
+        if lens.iter().any(|&l| l != n) {
+            return Some(format!("{method} has {lens:?} trials, expected {n}"));
+        }
+    }
+    None
 }
 
 /// A Monte Carlo estimate of a policy's value on one draw.
@@ -244,19 +307,33 @@ pub fn run_against(
     against: Method,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Vec<ResultRow>, RunError> {
+    let results = run_cells(scenario, &cells(scenario), progress)?;
+    Ok(statistics(scenario, against, &results))
+}
+
+/// The rows of a run from its raw results: `results` holds every cell of
+/// [`cells`], in that order, each of the shape the scenario gives it
+/// ([`misshapen`]). The one place a run's statistics are computed, whether
+/// the cells ran here or in shards.
+///
+/// # Panics
+///
+/// If the scenario does not list `against`, or `results` are not every
+/// cell in order.
+pub fn statistics(scenario: &Scenario, against: Method, results: &[CellResult]) -> Vec<ResultRow> {
     let reference = scenario
         .mechanisms
         .iter()
         .position(|&m| m == against)
         .unwrap_or_else(|| panic!("the scenario does not list {against}"));
     let points = scenario.points();
-    let jobs: Vec<(usize, u32)> = (0..points.len())
-        .flat_map(|p| (0..scenario.draws).map(move |d| (p, d)))
-        .collect();
-    let results: Vec<DrawResult> = jobs
-        .par_iter()
-        .map(|&(p, d)| run_draw(scenario, points[p], d, progress))
-        .collect::<Result<_, _>>()?;
+    let all = cells(scenario);
+    assert!(
+        results.len() == all.len() && results.iter().zip(&all).all(|(r, c)| r.cell == *c),
+        "the results are not every cell of the scenario in order"
+    );
+    let draws_of =
+        |p: usize| &results[p * scenario.draws as usize..(p + 1) * scenario.draws as usize];
     // Every (point, method)'s bootstrap is sequential from the point's own
     // stream, so the intervals do not depend on the thread count either.
     let n_methods = scenario.mechanisms.len();
@@ -266,9 +343,12 @@ pub fn run_against(
     let differences: Vec<PairedDifference> = paired_jobs
         .par_iter()
         .map(|&(p, mi)| {
-            let draws = &results[p * scenario.draws as usize..(p + 1) * scenario.draws as usize];
+            let draws = draws_of(p);
             let trials_of = |m: usize| -> Vec<&[f64]> {
-                draws.iter().map(|d| d.rewards[m].as_slice()).collect()
+                draws
+                    .iter()
+                    .map(|d| d.methods[m].rewards.as_slice())
+                    .collect()
             };
             paired::paired_difference(
                 &trials_of(mi),
@@ -279,14 +359,26 @@ pub fn run_against(
         .collect();
     let mut rows = Vec::new();
     for (p, point) in points.iter().enumerate() {
-        let draws = &results[p * scenario.draws as usize..(p + 1) * scenario.draws as usize];
+        let draws = draws_of(p);
         for (mi, method) in scenario.mechanisms.iter().enumerate() {
             let difference = differences[p * n_methods + mi];
-            let means: Vec<f64> = draws.iter().map(|d| d.means[mi]).collect();
+            let n_trials = method_trials(scenario, *method);
+            let means: Vec<f64> = draws
+                .iter()
+                .map(|d| d.methods[mi].rewards.iter().sum::<f64>() / f64::from(n_trials))
+                .collect();
             let (mean, std) = mean_std(&means);
-            let (n_decisions, decision_seconds) = draws.iter().fold((0, 0.0), |(n, s), d| {
-                (n + d.decisions[mi].0, s + d.decisions[mi].1)
-            });
+            // Per draw, then over draws, as the sums were always taken.
+            let (n_decisions, decision_seconds) = draws
+                .iter()
+                .map(|d| {
+                    let m = &d.methods[mi];
+                    m.decisions
+                        .iter()
+                        .zip(&m.decision_seconds)
+                        .fold((0, 0.0), |(n, s), (dn, ds)| (n + dn, s + ds))
+                })
+                .fold((0, 0.0), |(n, s), (dn, ds)| (n + dn, s + ds));
             rows.push(ResultRow {
                 patients: point.point.patients,
                 resources: point.point.resources,
@@ -298,8 +390,11 @@ pub fn run_against(
                 mean,
                 std,
                 draws: scenario.draws,
-                trials: method_trials(scenario, *method),
-                seconds: draws.iter().map(|d| d.seconds[mi]).sum(),
+                trials: n_trials,
+                seconds: draws
+                    .iter()
+                    .map(|d| d.methods[mi].seconds.iter().sum::<f64>())
+                    .sum(),
                 decisions: n_decisions,
                 step_seconds: if n_decisions > 0 {
                     decision_seconds / n_decisions as f64
@@ -314,7 +409,7 @@ pub fn run_against(
             });
         }
     }
-    Ok(rows)
+    rows
 }
 
 #[cfg(test)]
