@@ -26,6 +26,10 @@ mod network;
 /// budget), run end to end with its figures.
 mod experiments;
 
+/// Sharded sweeps: `--shard K/N` (or the cluster's own index) and
+/// `scenario merge`, against the whole run.
+mod shard;
+
 /// Hosts, latency and partitions on one machine: network namespaces joined
 /// by veth pairs, a delaying and stalling TCP proxy, links set down mid-run
 /// (ignored unless asked for with `--ignored`: they need root).
