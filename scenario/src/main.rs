@@ -88,6 +88,11 @@ enum Command {
     /// is waited for; a run that finishes first exits 1, saying that the
     /// patient never arrives.
     WaitStep(cli::wait_step::Args),
+    /// Merge the shards of `run`, `optimum` or `bound --shard K/N` into
+    /// exactly the whole run's document (table or JSON, CSV, figures).
+    /// Refused, with exit 2 and one line naming the file, unless every
+    /// shard from 0 to N - 1 is there once, all of one scenario and seed.
+    Merge(cli::merge::Args),
 }
 
 fn main() -> ExitCode {
@@ -126,5 +131,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bound(args) => cli::bound::run(args),
         Command::Allocate(args) => cli::allocate::run(args),
         Command::WaitStep(args) => cli::wait_step::run(args),
+        Command::Merge(args) => cli::merge::run(args),
     }
 }
