@@ -1,0 +1,26 @@
+//! `aucmdp._aucmdp`, the extension module of the `aucmdp` Python package:
+//! scenario files, population draws, patients' solved MDPs, the mechanisms,
+//! the simulator's documents and the ward a PettingZoo environment steps.
+//! The Python side (`python/aucmdp/`) adds the environment class and the
+//! policies over it.
+//!
+//! # Layout
+//!
+//! - [`commands`]: the `scenario` command's documents (`simulate`,
+//!   `inspect`, `allocate`, `optimum`, `bound`), with its checks and its
+//!   error messages.
+//! - [`solution`]: a patient's solved MDP as dense arrays.
+//! - [`ward`]: one trial step by step, the bids given from outside.
+//! - [`bindings`]: the Python classes and functions over them.
+
+mod bindings;
+mod commands;
+mod solution;
+mod ward;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _aucmdp(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    bindings::register(m)
+}
