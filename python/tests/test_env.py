@@ -1,0 +1,136 @@
+"""The PettingZoo ward: PettingZoo's own tests, and actors playing the
+paper's bid give `scenario simulate`'s rewards and allocations to the bit,
+for every bid mechanism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import aucmdp
+from aucmdp.env import WardEnv
+from aucmdp.policies import nobid, play, regret
+from conftest import DATA, rel
+from test_api import BIDS, bits
+
+DEMO = "scenarios/demo.toml"
+BEYOND = "tests/data/ward-beyond.toml"
+CALIBRATED = rel(DATA / "calibrated.toml")
+
+
+def run_by_hand(env, actor, trial):
+    """One trial stepped by hand: each agent's rewards summed in step
+    order, and the grants its infos report."""
+    obs, infos = env.reset(seed=trial)
+    assert set(obs) == set(env.agents) == set(infos)
+    totals = dict.fromkeys(env.possible_agents, 0.0)
+    grants = []
+    done = set()
+    while env.agents:
+        t = env.step_index
+        for a in env.agents:
+            assert env.observation_space(a).contains(obs[a]), (a, obs[a])
+        actions = {a: actor(a, obs[a]) for a in env.agents}
+        for a, act in actions.items():
+            assert env.action_space(a).contains(act)
+        acting = list(env.agents)
+        obs, rew, term, trunc, infos = env.step(actions)
+        for a in acting:
+            totals[a] += rew[a]
+            if infos[a]["granted"] is not None:
+                grants.append([t, env.possible_agents.index(a), infos[a]["granted"]])
+            if term[a] or trunc[a]:
+                done.add(a)
+                assert a not in env.agents
+        assert not done & set(env.agents)
+    assert env.finished
+    return [totals[a] for a in env.possible_agents], grants
+
+
+@pytest.mark.parametrize("mechanism", BIDS)
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (CALIBRATED, 4)])
+def test_the_papers_bid_gives_the_simulators_trial(cli, file, patients, mechanism):
+    for draw in [0, 1] if file == DEMO else [0]:
+        env = WardEnv(file, patients=patients, draw=draw, mechanism=mechanism)
+        actor = regret(env)
+        for trial in [0, 1]:
+            want = cli.json("simulate", file, "--patients", patients, "--mechanism", mechanism, "--draw", draw, "--trial", trial)
+            rewards, grants = run_by_hand(env, actor, trial)
+            assert [r.hex() for r in rewards] == [float(r).hex() for r in want["rewards"]]
+            assert grants == want["allocations"]
+            assert bits(env.document()) == bits(want)
+            # And once more through the helper, from the same env.
+            assert bits(play(env, actor, seed=trial)) == bits(want)
+
+
+def test_a_trial_past_the_files_count_is_a_trial_of_the_simulator():
+    pop = aucmdp.Scenario.load(DEMO).draw(0, patients=10)
+    env = WardEnv(population=pop, mechanism="regret-single")
+    assert bits(play(env, regret(env), seed=42)) == bits(pop.simulate("regret-single", 42))
+
+
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7)])
+@pytest.mark.parametrize("mechanism", ["regret-iterative", "sickest-first"])
+@pytest.mark.parametrize("model", [False, True])
+def test_pettingzoos_parallel_api_test(file, patients, mechanism, model):
+    env = WardEnv(file, patients=patients, mechanism=mechanism, model=model)
+    parallel_api_test(env, num_cycles=1000)
+
+
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7)])
+def test_pettingzoos_parallel_seed_test(file, patients):
+    parallel_seed_test(lambda: WardEnv(file, patients=patients, mechanism="regret-iterative"))
+
+
+def test_agents_arrive_and_leave_as_their_patients_do():
+    env = WardEnv(BEYOND, patients=7, mechanism="regret-iterative")
+    arrivals = env.population.arrivals
+    obs, _ = env.reset(seed=0)
+    seen = {}
+    actor = regret(env)
+    while env.agents:
+        for a in env.agents:
+            seen.setdefault(a, env.step_index)
+            # Its own step counts from its arrival.
+            assert obs[a][env.layout["step"]][0] == env.step_index - arrivals[env.possible_agents.index(a)]
+        obs, *_ = env.step({a: actor(a, obs[a]) for a in env.agents})
+    assert [seen[a] for a in env.possible_agents] == arrivals
+
+
+def test_the_model_in_the_observation_is_the_patients_own():
+    env = WardEnv(DEMO, patients=10, mechanism="fcfs", model=True)
+    obs, _ = env.reset(seed=0)
+    lay = env.layout
+    for i, a in enumerate(env.possible_agents):
+        model = env.population.model(i)
+        o = obs[a]
+        assert o[lay["pathway"]].tolist() == model["pathway"]
+        assert o[lay["criticality"]][0] == model["criticality"]
+        # agent::Category::ALL's order.
+        weights = [model["health_model"][c] for c in ["all_had", "all_had_or_have", "all_need", "partial"]]
+        assert o[lay["health_model"]].tolist() == [x for row in weights for x in row]
+
+
+def test_nobody_bidding_grants_nothing_in_the_auctions():
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    doc = play(env, nobid(env), seed=0)
+    assert doc["allocations"] == []
+
+
+def test_bad_actions_and_mechanisms_are_refused():
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    env.reset(seed=0)
+    m = env.n_resources
+    with pytest.raises(aucmdp.Error, match="no agent is named"):
+        env.step({"patient_99": None})
+    with pytest.raises(aucmdp.Error, match="one entry per resource"):
+        env.step({"patient_0": {"bid": np.ones(m + 1, np.int8), "amount": np.zeros(m + 1)}})
+    with pytest.raises(aucmdp.Error, match="not a finite number"):
+        env.step({"patient_0": {"bid": np.ones(m, np.int8), "amount": np.full(m, np.inf)}})
+    with pytest.raises(aucmdp.Error, match="centralised planner"):
+        WardEnv(DEMO, patients=10, mechanism="uct")
+    with pytest.raises(aucmdp.Error, match="unknown mechanism"):
+        WardEnv(DEMO, patients=10, mechanism="nope")
+    with pytest.raises(aucmdp.Error, match="learned"):
+        WardEnv("scenarios/beliefs-a.toml", patients=4, beliefs="learned")
