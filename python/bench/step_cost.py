@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""env.step's cost per agent beside the Rust simulator's per patient-step.
+
+For N = 10 and N = 100 on the demo ward (M = 4, K = 4, tau = 40), under
+one mechanism: whole trials of `WardEnv` with every agent playing the
+paper's regret bid, timing `env.step` alone (the actions are computed
+outside the timer), divided by the agents that took part; and the same
+trials run by the Rust simulator (`Simulator::run`, which also forms the
+bids), divided by its patient-steps. Prints both and their ratio.
+
+    python python/bench/step_cost.py [--trials 50] [--mechanism regret-iterative]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+from aucmdp import Scenario, _aucmdp
+from aucmdp.env import WardEnv
+from aucmdp.policies import regret
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
+
+
+def env_cost(env, actor, trials: int) -> tuple[float, int]:
+    """Seconds in env.step and agent-steps, over `trials` trials."""
+    seconds, agent_steps = 0.0, 0
+    for trial in range(trials):
+        obs, _ = env.reset(seed=trial)
+        while env.agents:
+            actions = {a: actor(a, obs[a]) for a in env.agents}
+            n = len(actions)
+            t0 = time.perf_counter()
+            obs, *_ = env.step(actions)
+            seconds += time.perf_counter() - t0
+            agent_steps += n
+    return seconds, agent_steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--mechanism", default="regret-iterative")
+    ap.add_argument("--sizes", default="10,100")
+    args = ap.parse_args()
+    sc = Scenario.load(DEMO)
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(f"{'N':>4} {'mechanism':>17} {'env.step/agent':>15} {'simulator/patient-step':>23} {'ratio':>6}")
+    for n in map(int, args.sizes.split(",")):
+        pop = sc.draw(0, patients=n)
+        env = WardEnv(population=pop, mechanism=args.mechanism)
+        actor = regret(env)
+        env_cost(env, actor, 2)  # warm up
+        s_env, steps_env = env_cost(env, actor, args.trials)
+        # The simulator's trials are short: repeat them to time them well.
+        reps = max(1, 20_000 // max(1, steps_env // args.trials))
+        _aucmdp.simulator_cost(pop, args.mechanism, args.trials)
+        s_sim, steps_sim = _aucmdp.simulator_cost(pop, args.mechanism, args.trials * reps)
+        per_env = s_env / steps_env
+        per_sim = s_sim / steps_sim
+        print(
+            f"{n:>4} {args.mechanism:>17} {per_env * 1e9:>12.0f} ns {per_sim * 1e9:>20.0f} ns {per_env / per_sim:>6.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
