@@ -6,7 +6,7 @@
 use crate::commands::{self, SizeArgs};
 use crate::solution;
 use crate::ward::{self, Layout, StepError, Ward};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
+use numpy::{PyArray1, PyArrayMethods};
 use protocol::{Bid, BidKind, Health};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -591,8 +591,16 @@ pub struct WardCore {
     ward: Ward,
     names: Vec<Py<PyString>>,
     granted_key: Py<PyString>,
+    /// Each name object's address to its patient (`names` keeps them
+    /// alive, so the addresses stay theirs).
+    by_ptr: std::collections::HashMap<usize, usize>,
+    /// The action's keys, interned: a lookup by them hashes nothing.
+    bid_key: Py<PyString>,
+    amount_key: Py<PyString>,
     /// Who took part in the step under way.
     acting: Vec<usize>,
+    /// Per patient, whether it took part in the last step.
+    acted: Vec<bool>,
     buf: Vec<f64>,
     amounts: Vec<f64>,
     flags: Vec<bool>,
@@ -613,27 +621,128 @@ type StepOut<'py> = (
     Agents,
 );
 
+type Matrix<'py, T> = Bound<'py, numpy::PyArray2<T>>;
+type Vector<'py, T> = Bound<'py, PyArray1<T>>;
+type BatchObs<'py> = (Matrix<'py, f64>, Vector<'py, bool>);
+type BatchBids<'py> = (Matrix<'py, i8>, Matrix<'py, f64>);
+type BatchOut<'py> = (
+    Matrix<'py, f64>,
+    Vector<'py, f64>,
+    Vector<'py, bool>,
+    Vector<'py, bool>,
+    Vector<'py, bool>,
+);
+
+/// An `N x M` matrix's shape, checked.
+fn check_shape(what: &str, shape: &[usize], n: usize, m: usize) -> PyResult<()> {
+    if shape != [n, m] {
+        return Err(msg(format!(
+            "{what}: expected a {n} x {m} array (patients by resources), found shape {shape:?}"
+        )));
+    }
+    Ok(())
+}
+
+/// An `N x M` flag matrix, flat.
+fn extract_matrix_flags(
+    v: &Bound<'_, PyAny>,
+    n: usize,
+    m: usize,
+    out: &mut Vec<bool>,
+) -> PyResult<()> {
+    use numpy::{PyArray2, PyUntypedArrayMethods};
+    out.clear();
+    let copied = if let Ok(a) = v.cast::<PyArray2<i8>>() {
+        check_shape("bid", a.shape(), n, m)?;
+        a.to_vec()
+            .map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
+            .is_ok()
+    } else if let Ok(a) = v.cast::<PyArray2<bool>>() {
+        check_shape("bid", a.shape(), n, m)?;
+        a.to_vec().map(|xs| out.extend(xs)).is_ok()
+    } else {
+        false
+    };
+    if !copied {
+        let rows: Vec<Vec<f64>> = v.extract()?;
+        let shape = [rows.len(), rows.first().map_or(0, Vec::len)];
+        check_shape("bid", &shape, n, m)?;
+        out.clear();
+        for row in &rows {
+            check_shape("bid", &[n, row.len()], n, m)?;
+            out.extend(row.iter().map(|&x| x != 0.0));
+        }
+    }
+    Ok(())
+}
+
+/// An `N x M` amount matrix, flat.
+fn extract_matrix_amounts(
+    v: &Bound<'_, PyAny>,
+    n: usize,
+    m: usize,
+    out: &mut Vec<f64>,
+) -> PyResult<()> {
+    use numpy::{PyArray2, PyUntypedArrayMethods};
+    out.clear();
+    if let Ok(a) = v.cast::<PyArray2<f64>>() {
+        check_shape("amount", a.shape(), n, m)?;
+        if let Ok(xs) = a.to_vec() {
+            out.extend(xs);
+            return Ok(());
+        }
+    }
+    let rows: Vec<Vec<f64>> = v.extract()?;
+    check_shape(
+        "amount",
+        &[rows.len(), rows.first().map_or(0, Vec::len)],
+        n,
+        m,
+    )?;
+    for row in &rows {
+        check_shape("amount", &[n, row.len()], n, m)?;
+        out.extend(row);
+    }
+    Ok(())
+}
+
 /// Patient `i`'s agent name.
 pub fn agent_name(i: usize) -> String {
     format!("patient_{i}")
 }
 
+/// The patient an agent's name names: `patient_<i>`, `i` below `n`
+/// written without leading zeros.
 fn agent_index(name: &str, n: usize) -> Option<usize> {
-    let i: usize = name.strip_prefix("patient_")?.parse().ok()?;
-    (i < n && agent_name(i) == name).then_some(i)
+    let digits = name.strip_prefix("patient_")?;
+    if digits.is_empty() || digits.len() > 1 && digits.starts_with('0') {
+        return None;
+    }
+    let i: usize = digits.parse().ok()?;
+    (i < n).then_some(i)
 }
 
-/// A flag vector (`MultiBinary`'s int8, or bools, ints, floats).
+/// A flag vector (`MultiBinary`'s int8, or bools, ints, floats). numpy
+/// arrays are read with `to_vec`, a copy taken at once, rather than
+/// through a readonly borrow, whose bookkeeping cost more than the rest of
+/// a step.
 fn extract_flags(v: &Bound<'_, PyAny>, out: &mut Vec<bool>) -> PyResult<()> {
     out.clear();
-    if let Ok(a) = v.extract::<PyReadonlyArray1<'_, i8>>() {
-        out.extend(a.as_array().iter().map(|&x| x != 0));
-    } else if let Ok(a) = v.extract::<PyReadonlyArray1<'_, bool>>() {
-        out.extend(a.as_array().iter().copied());
-    } else if let Ok(a) = v.extract::<PyReadonlyArray1<'_, i64>>() {
-        out.extend(a.as_array().iter().map(|&x| x != 0));
+    let copied = if let Ok(a) = v.cast::<PyArray1<i8>>() {
+        a.to_vec().map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
+    } else if let Ok(a) = v.cast::<PyArray1<bool>>() {
+        a.to_vec().map(|xs| out.extend(xs))
+    } else if let Ok(a) = v.cast::<PyArray1<i64>>() {
+        a.to_vec().map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
     } else {
         let xs: Vec<f64> = v.extract()?;
+        out.extend(xs.iter().map(|&x| x != 0.0));
+        Ok(())
+    };
+    if copied.is_err() {
+        // Not contiguous: read it element by element.
+        let xs: Vec<f64> = v.extract()?;
+        out.clear();
         out.extend(xs.iter().map(|&x| x != 0.0));
     }
     Ok(())
@@ -641,11 +750,9 @@ fn extract_flags(v: &Bound<'_, PyAny>, out: &mut Vec<bool>) -> PyResult<()> {
 
 fn extract_amounts(v: &Bound<'_, PyAny>, out: &mut Vec<f64>) -> PyResult<()> {
     out.clear();
-    if let Ok(a) = v.extract::<PyReadonlyArray1<'_, f64>>() {
-        out.extend(a.as_array().iter().copied());
-    } else {
-        let xs: Vec<f64> = v.extract()?;
-        out.extend(xs);
+    match v.cast::<PyArray1<f64>>().map(|a| a.to_vec()) {
+        Ok(Ok(xs)) => out.extend(xs),
+        _ => out.extend(v.extract::<Vec<f64>>()?),
     }
     Ok(())
 }
@@ -665,12 +772,21 @@ impl WardCore {
         let ward = Ward::new(pop, mechanism, model).map_err(msg)?;
         let n = ward.n_patients();
         let len = ward.layout().len();
+        let names: Vec<Py<PyString>> = (0..n)
+            .map(|i| PyString::intern(py, &agent_name(i)).unbind())
+            .collect();
         Ok(WardCore {
-            names: (0..n)
-                .map(|i| PyString::intern(py, &agent_name(i)).unbind())
+            by_ptr: names
+                .iter()
+                .enumerate()
+                .map(|(i, name)| (name.as_ptr() as usize, i))
                 .collect(),
+            names,
             granted_key: PyString::intern(py, "granted").unbind(),
+            bid_key: PyString::intern(py, "bid").unbind(),
+            amount_key: PyString::intern(py, "amount").unbind(),
             acting: Vec::new(),
+            acted: vec![false; n],
             buf: vec![0.0; len],
             amounts: Vec::new(),
             flags: Vec::new(),
@@ -798,35 +914,45 @@ impl WardCore {
             let name = key
                 .cast::<PyString>()
                 .map_err(|_| msg(format!("actions: the key {key} is not an agent's name")))?;
-            let name = name.to_str()?;
-            let i = agent_index(name, n)
-                .ok_or_else(|| msg(format!("actions: no agent is named {name:?}")))?;
+            // The env hands out its own name objects: most keys are them.
+            let i = match self.by_pointer(name) {
+                Some(i) => i,
+                None => {
+                    let name = name.to_str()?;
+                    agent_index(name, n)
+                        .ok_or_else(|| msg(format!("actions: no agent is named {name:?}")))?
+                }
+            };
             if action.is_none() {
                 continue;
             }
             if !self.ward.present(i) {
                 return Err(msg(format!(
-                    "actions: {name} is not in the ward at step {}",
+                    "actions: {} is not in the ward at step {}",
+                    agent_name(i),
                     self.ward.step_index()
                 )));
             }
+            let (bid_key, amount_key) = (self.bid_key.bind(py), self.amount_key.bind(py));
             let (flags, amounts) = match action.cast::<PyDict>() {
-                Ok(d) => (d.get_item("bid")?, d.get_item("amount")?),
+                Ok(d) => (d.get_item(bid_key)?, d.get_item(amount_key)?),
                 Err(_) => (
-                    Some(action.get_item("bid")?),
-                    Some(action.get_item("amount")?),
+                    Some(action.get_item(bid_key)?),
+                    Some(action.get_item(amount_key)?),
                 ),
             };
             let (Some(flags), Some(amounts)) = (flags, amounts) else {
                 return Err(msg(format!(
-                    "actions: {name}'s action needs \"bid\" and \"amount\""
+                    "actions: {}'s action needs \"bid\" and \"amount\"",
+                    agent_name(i)
                 )));
             };
             extract_flags(&flags, &mut self.flags)?;
             extract_amounts(&amounts, &mut self.amounts)?;
             if self.flags.len() != m || self.amounts.len() != m {
                 return Err(msg(format!(
-                    "actions: {name}'s \"bid\" and \"amount\" need one entry per resource ({m}), found {} and {}",
+                    "actions: {}'s \"bid\" and \"amount\" need one entry per resource ({m}), found {} and {}",
+                    agent_name(i),
                     self.flags.len(),
                     self.amounts.len()
                 )));
@@ -842,6 +968,9 @@ impl WardCore {
             }
         }
         let acting = std::mem::take(&mut self.acting);
+        for &i in &acting {
+            self.acted[i] = true;
+        }
         self.ward
             .step(&self.bids)
             .map_err(|e| msg(format!("actions: {e}")))?;
@@ -869,8 +998,8 @@ impl WardCore {
         for i in 0..n {
             if self.ward.present(i) {
                 self.acting.push(i);
-                let name = self.names[i].clone_ref(py).into_bound(py);
-                if !obs.contains(&name)? {
+                if !self.acted[i] {
+                    let name = self.names[i].clone_ref(py).into_bound(py);
                     let o = self.observation(py, i);
                     obs.set_item(&name, o)?;
                     rewards.set_item(&name, 0.0)?;
@@ -880,8 +1009,117 @@ impl WardCore {
                 }
             }
         }
+        self.acted.fill(false);
         let agents = self.present_names(py);
         Ok((obs, rewards, terms, truncs, infos, agents))
+    }
+
+    /// Every patient's observation (`N x L`, a row per patient) and who
+    /// takes part in the step under way (`N`).
+    fn observe_batch<'py>(&mut self, py: Python<'py>) -> PyResult<BatchObs<'py>> {
+        let n = self.ward.n_patients();
+        let l = self.ward.layout().len();
+        let mut obs = vec![0.0; n * l];
+        for (i, row) in obs.chunks_mut(l.max(1)).enumerate().take(n) {
+            self.ward.observe(i, row);
+        }
+        let present: Vec<bool> = (0..n).map(|i| self.ward.present(i)).collect();
+        Ok((
+            PyArray1::from_vec(py, obs).reshape([n, l])?,
+            PyArray1::from_vec(py, present),
+        ))
+    }
+
+    /// One step from arrays, for the whole ward at once: `bid` (`N x M`
+    /// flags) and `amount` (`N x M`), a row per patient; the rows of
+    /// patients not taking part are ignored. Returns `(observations,
+    /// rewards, terminated, truncated, present)`: a row or entry per
+    /// patient, the reward and ends of those that took part (0 and false
+    /// for the others), `present` those taking part in the next step.
+    fn step_batch<'py>(
+        &mut self,
+        py: Python<'py>,
+        bid: &Bound<'py, PyAny>,
+        amount: &Bound<'py, PyAny>,
+    ) -> PyResult<BatchOut<'py>> {
+        if self.ward.finished() {
+            return Err(msg(StepError::Finished.to_string()));
+        }
+        let n = self.ward.n_patients();
+        let m = self.ward.layout().m;
+        extract_matrix_flags(bid, n, m, &mut self.flags)?;
+        extract_matrix_amounts(amount, n, m, &mut self.amounts)?;
+        self.bids.clear();
+        let mut acted = vec![false; n];
+        for (i, was) in acted.iter_mut().enumerate() {
+            if !self.ward.present(i) {
+                continue;
+            }
+            *was = true;
+            for r in 0..m {
+                if self.flags[i * m + r] {
+                    self.bids.push(Bid {
+                        patient: i as u32,
+                        resource: r as u32,
+                        amount: self.amounts[i * m + r],
+                    });
+                }
+            }
+        }
+        self.ward
+            .step(&self.bids)
+            .map_err(|e| msg(format!("actions: {e}")))?;
+        let mut rewards = vec![0.0; n];
+        let mut terms = vec![false; n];
+        let mut truncs = vec![false; n];
+        for i in (0..n).filter(|&i| acted[i]) {
+            rewards[i] = self.ward.reward(i);
+            terms[i] = self.ward.discharged(i);
+            truncs[i] = !terms[i] && self.ward.ended(i);
+        }
+        self.acting.clear();
+        self.acting.extend((0..n).filter(|&i| self.ward.present(i)));
+        let (obs, present) = self.observe_batch(py)?;
+        Ok((
+            obs,
+            PyArray1::from_vec(py, rewards),
+            PyArray1::from_vec(py, terms),
+            PyArray1::from_vec(py, truncs),
+            present,
+        ))
+    }
+
+    /// What the simulator's agents would bid now, each from its own solved
+    /// MDP at its own state (`agent::Patient::request`, as
+    /// `scenario::simulate::collect_bids` asks it): `(bid, amount)` as
+    /// `step_batch` takes them. `kind` "regret" or "value" chooses the
+    /// amount; by default the mechanism's (a declaration of every eligible
+    /// resource under `fcfs` and `sickest-first`).
+    #[pyo3(signature = (kind=None))]
+    fn paper_bids<'py>(&self, py: Python<'py>, kind: Option<&str>) -> PyResult<BatchBids<'py>> {
+        let mechanism = self.ward.mechanism();
+        let request = match kind {
+            Some(k) => agent::Request::Bid(bid_kind(k)?),
+            None if mechanism.uses_attributes() => agent::Request::Eligibility,
+            None => agent::Request::Bid(mechanism.bid_kind()),
+        };
+        let pop = self.ward.population();
+        let n = self.ward.n_patients();
+        let m = self.ward.layout().m;
+        let mut flags = vec![0i8; n * m];
+        let mut amounts = vec![0.0; n * m];
+        let t = self.ward.step_index();
+        for i in (0..n).filter(|&i| self.ward.present(i)) {
+            let p = self.ward.patient(i);
+            for b in p.request(&pop.patients[i], &pop.policies[i], request, t) {
+                flags[i * m + b.resource as usize] = 1;
+                amounts[i * m + b.resource as usize] = b.amount;
+            }
+        }
+        Ok((
+            PyArray1::from_vec(py, flags).reshape([n, m])?,
+            PyArray1::from_vec(py, amounts).reshape([n, m])?,
+        ))
     }
 
     /// Patient `i`'s observation now.
@@ -945,6 +1183,11 @@ impl WardCore {
 }
 
 impl WardCore {
+    /// The patient whose name object `name` is, if it is one of ours.
+    fn by_pointer(&self, name: &Bound<'_, PyString>) -> Option<usize> {
+        self.by_ptr.get(&(name.as_ptr() as usize)).copied()
+    }
+
     fn observation<'py>(&mut self, py: Python<'py>, i: usize) -> Bound<'py, PyArray1<f64>> {
         self.ward.observe(i, &mut self.buf);
         PyArray1::from_slice(py, &self.buf)
