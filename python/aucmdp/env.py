@@ -135,6 +135,24 @@ class WardEnv(ParallelEnv):
         obs, rewards, terms, truncs, infos, self.agents = self._core.step(actions)
         return obs, rewards, terms, truncs, infos
 
+    # The whole ward at once, for vectorised bidders: arrays with a row per
+    # patient (``possible_agents`` order) instead of dicts per agent. The
+    # same trial as ``step``: the two may be mixed within a trial.
+
+    def reset_batch(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``reset``, returning ``(observations N x L, present N)``."""
+        self.reset(seed=seed)
+        return self._core.observe_batch()
+
+    def step_batch(self, bid, amount):
+        """One step from ``bid`` (N x M flags) and ``amount`` (N x M); rows
+        of patients not taking part are ignored. Returns ``(observations,
+        rewards, terminated, truncated, present)``, a row or entry per
+        patient (rewards and ends only for those that took part)."""
+        out = self._core.step_batch(bid, amount)
+        self.agents = self._core.agents()
+        return out
+
     @property
     def trial(self) -> int:
         return self._core.trial

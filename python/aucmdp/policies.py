@@ -15,7 +15,7 @@ import numpy as np
 
 from . import _aucmdp
 
-__all__ = ["regret", "nobid", "Actor"]
+__all__ = ["regret", "regret_batch", "nobid", "play", "Actor"]
 
 Actor = Callable[[str, np.ndarray], dict]
 
@@ -62,6 +62,18 @@ def regret(env, kind: str | None = None) -> Actor:
         return {"bid": bid, "amount": amount}
 
     return act
+
+
+def regret_batch(env, kind: str | None = None):
+    """``regret`` for the whole ward at once, for ``env.step_batch``:
+    ``bids() -> (bid N x M, amount N x M)``, each row from that patient's
+    own solved MDP at its own state (``agent::Patient::request`` in Rust,
+    the simulator's own call)."""
+
+    def bids():
+        return env._core.paper_bids(kind)
+
+    return bids
 
 
 def play(env, actor: Actor, seed: int | None = None) -> dict:

@@ -370,6 +370,10 @@ impl Ward {
         self.finished || p.has_ended(self.t, self.population.horizon())
     }
 
+    pub fn patient(&self, i: usize) -> &Patient {
+        &self.patients[i]
+    }
+
     /// Patient `i`'s observation at the step under way, into `out`
     /// (`layout().len()` numbers; see [`Layout`]).
     pub fn observe(&self, i: usize, out: &mut [f64]) {

@@ -10,7 +10,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import aucmdp
 from aucmdp.env import WardEnv
-from aucmdp.policies import nobid, play, regret
+from aucmdp.policies import nobid, play, regret, regret_batch
 from conftest import DATA, rel
 from test_api import BIDS, bits
 
@@ -134,3 +134,28 @@ def test_bad_actions_and_mechanisms_are_refused():
         WardEnv(DEMO, patients=10, mechanism="nope")
     with pytest.raises(aucmdp.Error, match="learned"):
         WardEnv("scenarios/beliefs-a.toml", patients=4, beliefs="learned")
+
+
+@pytest.mark.parametrize("mechanism", BIDS)
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7)])
+def test_the_batch_path_is_the_same_trial(cli, file, patients, mechanism):
+    env = WardEnv(file, patients=patients, mechanism=mechanism)
+    bids = regret_batch(env)
+    actor = regret(env)
+    for trial in [0, 1]:
+        want = cli.json("simulate", file, "--patients", patients, "--mechanism", mechanism, "--draw", 0, "--trial", trial)
+        obs, present = env.reset_batch(seed=trial)
+        totals = np.zeros(patients)
+        while env.agents:
+            assert [env.possible_agents[i] for i in np.flatnonzero(present)] == env.agents
+            bid, amount = bids()
+            # The batch bids are the per-agent actor's, from each agent's
+            # own observation.
+            for a in env.agents:
+                i = env.possible_agents.index(a)
+                act = actor(a, obs[i])
+                assert (act["bid"] == bid[i]).all() and (act["amount"] == amount[i]).all()
+            obs, rew, term, trunc, present = env.step_batch(bid, amount)
+            totals += rew
+        assert bits(env.document()) == bits(want)
+        assert [float(x).hex() for x in totals] == [float(r).hex() for r in want["rewards"]]
