@@ -4,9 +4,10 @@
 For N = 10 and N = 100 on the demo ward (M = 4, K = 4, tau = 40), under
 one mechanism: whole trials of `WardEnv` with every agent playing the
 paper's regret bid, timing `env.step` alone (the actions are computed
-outside the timer), divided by the agents that took part; and the same
-trials run by the Rust simulator (`Simulator::run`, which also forms the
-bids), divided by its patient-steps. Prints both and their ratio.
+outside the timer), divided by the agents that took part; the same with
+`env.step_batch` (arrays in and out, a row per patient); and the Rust
+simulator (`Simulator::run`, which also forms the bids), divided by its
+patient-steps. Prints each and the ratios to the simulator.
 
     python python/bench/step_cost.py [--trials 50] [--mechanism regret-iterative]
 """
@@ -15,12 +16,16 @@ from __future__ import annotations
 
 import argparse
 import os
+
+# numpy's BLAS threads spin on a 2-core machine and steal the timed
+# thread's core; nothing here multiplies matrices.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import platform
 import time
 
 from aucmdp import Scenario, _aucmdp
 from aucmdp.env import WardEnv
-from aucmdp.policies import regret
+from aucmdp.policies import regret, regret_batch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
@@ -41,6 +46,21 @@ def env_cost(env, actor, trials: int) -> tuple[float, int]:
     return seconds, agent_steps
 
 
+def batch_cost(env, bids, trials: int) -> tuple[float, int]:
+    """Seconds in env.step_batch and agent-steps, over `trials` trials."""
+    seconds, agent_steps = 0.0, 0
+    for trial in range(trials):
+        _, present = env.reset_batch(seed=trial)
+        while env.agents:
+            bid, amount = bids()
+            n = int(present.sum())
+            t0 = time.perf_counter()
+            _, _, _, _, present = env.step_batch(bid, amount)
+            seconds += time.perf_counter() - t0
+            agent_steps += n
+    return seconds, agent_steps
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=50)
@@ -49,21 +69,29 @@ def main() -> None:
     args = ap.parse_args()
     sc = Scenario.load(DEMO)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    print(f"{'N':>4} {'mechanism':>17} {'env.step/agent':>15} {'simulator/patient-step':>23} {'ratio':>6}")
+    print(
+        f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>10} {'ratio':>6}"
+        f" {'step_batch':>11} {'ratio':>6}   (ns per patient-step / agent-step)"
+    )
     for n in map(int, args.sizes.split(",")):
         pop = sc.draw(0, patients=n)
         env = WardEnv(population=pop, mechanism=args.mechanism)
         actor = regret(env)
         env_cost(env, actor, 2)  # warm up
         s_env, steps_env = env_cost(env, actor, args.trials)
+        bids = regret_batch(env)
+        batch_cost(env, bids, 2)
+        s_batch, steps_batch = batch_cost(env, bids, args.trials)
         # The simulator's trials are short: repeat them to time them well.
         reps = max(1, 20_000 // max(1, steps_env // args.trials))
         _aucmdp.simulator_cost(pop, args.mechanism, args.trials)
         s_sim, steps_sim = _aucmdp.simulator_cost(pop, args.mechanism, args.trials * reps)
         per_env = s_env / steps_env
+        per_batch = s_batch / steps_batch
         per_sim = s_sim / steps_sim
         print(
-            f"{n:>4} {args.mechanism:>17} {per_env * 1e9:>12.0f} ns {per_sim * 1e9:>20.0f} ns {per_env / per_sim:>6.2f}"
+            f"{n:>4} {args.mechanism:>17} {per_sim * 1e9:>10.0f} {per_env * 1e9:>10.0f} {per_env / per_sim:>6.2f}"
+            f" {per_batch * 1e9:>11.0f} {per_batch / per_sim:>6.2f}"
         )
 
 
