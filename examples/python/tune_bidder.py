@@ -10,7 +10,7 @@ over training trials; the best is then scored on other trials, beside the
 paper's regret bid on the same trials (common random numbers: the same
 trial is the same health randomness for both).
 
-    python examples/python/tune_bidder.py              # a minute or so
+    python examples/python/tune_bidder.py              # about 10 s
     python examples/python/tune_bidder.py --budget 4 --trials 2   # CI
 """
 
@@ -76,7 +76,7 @@ def main() -> int:
     ap.add_argument("--scenario", default=DEMO, help="scenario file (default: the demo ward)")
     ap.add_argument("--patients", type=int, default=6)
     ap.add_argument("--mechanism", default="regret-iterative")
-    ap.add_argument("--budget", type=int, default=60, help="candidate weight vectors to try")
+    ap.add_argument("--budget", type=int, default=200, help="candidate weight vectors to try")
     ap.add_argument("--trials", type=int, default=20, help="trials per score")
     ap.add_argument("--seed", type=int, default=0, help="the search's own seed")
     args = ap.parse_args()
