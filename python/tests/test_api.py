@@ -61,7 +61,7 @@ def test_simulate_refuses_what_the_command_line_refuses(cli, args):
 
 
 @pytest.mark.parametrize("mechanism", BIDS)
-@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (CALIBRATED, 4)])
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (CALIBRATED, 4), ("scenarios/setup-j.toml", 10)])
 def test_simulate_is_the_command_lines(cli, file, patients, mechanism):
     for draw, trial in [(0, 0), (0, 1)]:
         want = cli.json("simulate", file, "--patients", patients, "--mechanism", mechanism, "--draw", draw, "--trial", trial)

@@ -17,6 +17,8 @@ from test_api import BIDS, bits
 DEMO = "scenarios/demo.toml"
 BEYOND = "tests/data/ward-beyond.toml"
 CALIBRATED = rel(DATA / "calibrated.toml")
+# Named conditions of 2 to 5 resources, copies, durations, Poisson arrivals.
+EMERGENCY = "scenarios/setup-j.toml"
 
 
 def run_by_hand(env, actor, trial):
@@ -49,7 +51,7 @@ def run_by_hand(env, actor, trial):
 
 
 @pytest.mark.parametrize("mechanism", BIDS)
-@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (CALIBRATED, 4)])
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (CALIBRATED, 4), (EMERGENCY, 10)])
 def test_the_papers_bid_gives_the_simulators_trial(cli, file, patients, mechanism):
     for draw in [0, 1] if file == DEMO else [0]:
         env = WardEnv(file, patients=patients, draw=draw, mechanism=mechanism)
@@ -70,7 +72,7 @@ def test_a_trial_past_the_files_count_is_a_trial_of_the_simulator():
     assert bits(play(env, regret(env), seed=42)) == bits(pop.simulate("regret-single", 42))
 
 
-@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7)])
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (EMERGENCY, 10)])
 @pytest.mark.parametrize("mechanism", ["regret-iterative", "sickest-first"])
 @pytest.mark.parametrize("model", [False, True])
 def test_pettingzoos_parallel_api_test(file, patients, mechanism, model):
@@ -78,7 +80,7 @@ def test_pettingzoos_parallel_api_test(file, patients, mechanism, model):
     parallel_api_test(env, num_cycles=1000)
 
 
-@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7)])
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (EMERGENCY, 10)])
 def test_pettingzoos_parallel_seed_test(file, patients):
     parallel_seed_test(lambda: WardEnv(file, patients=patients, mechanism="regret-iterative"))
 
@@ -137,7 +139,7 @@ def test_bad_actions_and_mechanisms_are_refused():
 
 
 @pytest.mark.parametrize("mechanism", BIDS)
-@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7)])
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (EMERGENCY, 10)])
 def test_the_batch_path_is_the_same_trial(cli, file, patients, mechanism):
     env = WardEnv(file, patients=patients, mechanism=mechanism)
     bids = regret_batch(env)
