@@ -7,7 +7,9 @@ paper's regret bid, timing `env.step` alone (the actions are computed
 outside the timer), divided by the agents that took part; the same with
 `env.step_batch` (arrays in and out, a row per patient); and the Rust
 simulator (`Simulator::run`, which also forms the bids), divided by its
-patient-steps. Prints each and the ratios to the simulator.
+patient-steps. Prints each and the ratios to the simulator, in CPU time
+of the timing thread (so that other work on a shared machine does not
+count; --wall for wall-clock time).
 
     python python/bench/step_cost.py [--trials 50] [--mechanism regret-iterative]
 """
@@ -31,6 +33,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
 
 
+CLOCK = time.thread_time
+
+
 def env_cost(env, actor, trials: int) -> tuple[float, int]:
     """Seconds in env.step and agent-steps, over `trials` trials."""
     seconds, agent_steps = 0.0, 0
@@ -39,9 +44,9 @@ def env_cost(env, actor, trials: int) -> tuple[float, int]:
         while env.agents:
             actions = {a: actor(a, obs[a]) for a in env.agents}
             n = len(actions)
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             obs, *_ = env.step(actions)
-            seconds += time.perf_counter() - t0
+            seconds += CLOCK() - t0
             agent_steps += n
     return seconds, agent_steps
 
@@ -54,9 +59,9 @@ def batch_cost(env, bids, trials: int) -> tuple[float, int]:
         while env.agents:
             bid, amount = bids()
             n = int(present.sum())
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             _, _, _, _, present = env.step_batch(bid, amount)
-            seconds += time.perf_counter() - t0
+            seconds += CLOCK() - t0
             agent_steps += n
     return seconds, agent_steps
 
@@ -66,9 +71,14 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=50)
     ap.add_argument("--mechanism", default="regret-iterative")
     ap.add_argument("--sizes", default="10,100")
+    ap.add_argument("--wall", action="store_true", help="wall-clock time instead of CPU time")
     args = ap.parse_args()
+    global CLOCK
+    if args.wall:
+        CLOCK = time.perf_counter
     sc = Scenario.load(DEMO)
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    clock = "wall-clock" if args.wall else "CPU"
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; {clock} time")
     print(
         f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>10} {'ratio':>6}"
         f" {'step_batch':>11} {'ratio':>6}   (ns per patient-step / agent-step)"
@@ -85,7 +95,8 @@ def main() -> None:
         # The simulator's trials are short: repeat them to time them well.
         reps = max(1, 20_000 // max(1, steps_env // args.trials))
         _aucmdp.simulator_cost(pop, args.mechanism, args.trials)
-        s_sim, steps_sim = _aucmdp.simulator_cost(pop, args.mechanism, args.trials * reps)
+        wall, cpu, steps_sim = _aucmdp.simulator_cost(pop, args.mechanism, args.trials * reps)
+        s_sim = wall if args.wall else cpu
         per_env = s_env / steps_env
         per_batch = s_batch / steps_batch
         per_sim = s_sim / steps_sim

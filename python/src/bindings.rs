@@ -550,17 +550,33 @@ fn mechanisms() -> Vec<&'static str> {
     scenario::Method::names()
 }
 
+/// This thread's CPU time, in seconds: the benchmark's clock, which other
+/// processes on a shared machine do not move.
+fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec for the call's duration.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
 /// The Rust simulator's own cost, for the benchmark beside the ward:
 /// `trials` trials of `mechanism` on `population` (trials `0..trials`),
 /// and the patient-steps they took (patients taking part, summed over
-/// steps). Returns `(seconds, patient_steps)`.
+/// steps). Returns `(wall seconds, CPU seconds of this thread,
+/// patient_steps)`.
 #[pyfunction]
 fn simulator_cost(
     py: Python<'_>,
     population: &Bound<'_, Population>,
     mechanism: &str,
     trials: u32,
-) -> PyResult<(f64, u64)> {
+) -> PyResult<(f64, f64, u64)> {
     let method = commands::method(mechanism).map_err(err)?;
     let pop = Arc::clone(&population.get().inner);
     let uct = population.get().uct;
@@ -574,10 +590,12 @@ fn simulator_cost(
             steps += out.trace.len() as u64;
         }
         let started = std::time::Instant::now();
+        let cpu = thread_cpu_seconds();
         for trial in 0..trials {
             std::hint::black_box(sim.run(&pop, method, trial, false)?);
         }
-        Ok::<_, auctioneer::MechanismError>((started.elapsed().as_secs_f64(), steps))
+        let cpu = thread_cpu_seconds() - cpu;
+        Ok::<_, auctioneer::MechanismError>((started.elapsed().as_secs_f64(), cpu, steps))
     })
     .map_err(|e| err(e.into()))
 }
