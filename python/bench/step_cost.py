@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""env.step's cost per agent beside the Rust simulator's per patient-step.
+
+For N = 10 and N = 100 on the demo ward (M = 4, K = 4, tau = 40), under
+one mechanism: whole trials of `WardEnv` with every agent playing the
+paper's regret bid, timing `env.step` alone (the actions are computed
+outside the timer), divided by the agents that took part; the same with
+`env.step_batch` (arrays in and out, a row per patient); and the Rust
+simulator (`Simulator::run`, which also forms the bids), divided by its
+patient-steps. Prints each and the ratios to the simulator, in CPU time
+of the timing thread (so that other work on a shared machine does not
+count; --wall for wall-clock time).
+
+    python python/bench/step_cost.py [--trials 50] [--mechanism regret-iterative]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+# numpy's BLAS threads spin on a 2-core machine and steal the timed
+# thread's core; nothing here multiplies matrices.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import platform
+import time
+
+from aucmdp import Scenario, _aucmdp
+from aucmdp.env import WardEnv
+from aucmdp.policies import regret, regret_batch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
+
+
+CLOCK = time.thread_time
+
+
+def env_cost(env, actor, trials: int) -> tuple[float, int]:
+    """Seconds in env.step and agent-steps, over `trials` trials."""
+    seconds, agent_steps = 0.0, 0
+    for trial in range(trials):
+        obs, _ = env.reset(seed=trial)
+        while env.agents:
+            actions = {a: actor(a, obs[a]) for a in env.agents}
+            n = len(actions)
+            t0 = CLOCK()
+            obs, *_ = env.step(actions)
+            seconds += CLOCK() - t0
+            agent_steps += n
+    return seconds, agent_steps
+
+
+def batch_cost(env, bids, trials: int) -> tuple[float, int]:
+    """Seconds in env.step_batch and agent-steps, over `trials` trials."""
+    seconds, agent_steps = 0.0, 0
+    for trial in range(trials):
+        _, present = env.reset_batch(seed=trial)
+        while env.agents:
+            bid, amount = bids()
+            n = int(present.sum())
+            t0 = CLOCK()
+            _, _, _, _, present = env.step_batch(bid, amount)
+            seconds += CLOCK() - t0
+            agent_steps += n
+    return seconds, agent_steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--mechanism", default="regret-iterative")
+    ap.add_argument("--sizes", default="10,100")
+    ap.add_argument("--wall", action="store_true", help="wall-clock time instead of CPU time")
+    args = ap.parse_args()
+    global CLOCK
+    if args.wall:
+        CLOCK = time.perf_counter
+    sc = Scenario.load(DEMO)
+    clock = "wall-clock" if args.wall else "CPU"
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; {clock} time")
+    print(
+        f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>10} {'ratio':>6}"
+        f" {'step_batch':>11} {'ratio':>6}   (ns per patient-step / agent-step)"
+    )
+    for n in map(int, args.sizes.split(",")):
+        pop = sc.draw(0, patients=n)
+        env = WardEnv(population=pop, mechanism=args.mechanism)
+        actor = regret(env)
+        env_cost(env, actor, 2)  # warm up
+        s_env, steps_env = env_cost(env, actor, args.trials)
+        bids = regret_batch(env)
+        batch_cost(env, bids, 2)
+        s_batch, steps_batch = batch_cost(env, bids, args.trials)
+        # The simulator's trials are short: repeat them to time them well.
+        reps = max(1, 20_000 // max(1, steps_env // args.trials))
+        _aucmdp.simulator_cost(pop, args.mechanism, args.trials)
+        wall, cpu, steps_sim = _aucmdp.simulator_cost(pop, args.mechanism, args.trials * reps)
+        s_sim = wall if args.wall else cpu
+        per_env = s_env / steps_env
+        per_batch = s_batch / steps_batch
+        per_sim = s_sim / steps_sim
+        print(
+            f"{n:>4} {args.mechanism:>17} {per_sim * 1e9:>10.0f} {per_env * 1e9:>10.0f} {per_env / per_sim:>6.2f}"
+            f" {per_batch * 1e9:>11.0f} {per_batch / per_sim:>6.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
