@@ -168,7 +168,7 @@ impl Scenario {
 #[derive(Debug)]
 pub struct Population {
     inner: Arc<scenario::Population>,
-    uct: scenario::uct::UctConfig,
+    uct: scenario::planners::uct::UctConfig,
     names: Vec<String>,
 }
 
@@ -229,13 +229,13 @@ impl Population {
     /// `scenario inspect --json`'s document for one patient.
     fn inspect<'py>(&self, py: Python<'py>, patient: usize) -> PyResult<Bound<'py, PyAny>> {
         self.check(patient)?;
-        to_py(py, &scenario::report::inspect_json(&self.inner, patient))
+        to_py(py, &scenario::output::report::inspect_json(&self.inner, patient))
     }
 
     /// One patient's model: inspect's document without its `states`.
     fn model<'py>(&self, py: Python<'py>, patient: usize) -> PyResult<Bound<'py, PyAny>> {
         self.check(patient)?;
-        let mut doc = scenario::report::inspect_json(&self.inner, patient);
+        let mut doc = scenario::output::report::inspect_json(&self.inner, patient);
         if let serde_json::Value::Object(map) = &mut doc {
             map.remove("states");
         }
@@ -509,7 +509,7 @@ fn allocate_file<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     // The command line checks the mechanism before it reads the file.
     commands::method(mechanism).map_err(err)?;
-    let matrix = scenario::bids::BidMatrix::load(&file).map_err(|e| err(e.into()))?;
+    let matrix = scenario::config::bids::BidMatrix::load(&file).map_err(|e| err(e.into()))?;
     let doc = commands::allocate(mechanism, &file, &matrix).map_err(err)?;
     to_py(py, &doc)
 }
@@ -524,7 +524,7 @@ fn allocate_text<'py>(
     name: PathBuf,
 ) -> PyResult<Bound<'py, PyAny>> {
     commands::method(mechanism).map_err(err)?;
-    let matrix = scenario::bids::BidMatrix::parse(text, &name).map_err(|e| err(e.into()))?;
+    let matrix = scenario::config::bids::BidMatrix::parse(text, &name).map_err(|e| err(e.into()))?;
     let doc = commands::allocate(mechanism, &name, &matrix).map_err(err)?;
     to_py(py, &doc)
 }
@@ -1109,7 +1109,7 @@ impl WardCore {
 
     /// What the simulator's agents would bid now, each from its own solved
     /// MDP at its own state (`agent::Patient::request`, as
-    /// `scenario::simulate::collect_bids` asks it): `(bid, amount)` as
+    /// `scenario::world::step::collect_bids` asks it): `(bid, amount)` as
     /// `step_batch` takes them. `kind` "regret" or "value" chooses the
     /// amount; by default the mechanism's (a declaration of every eligible
     /// resource under `fcfs` and `sickest-first`).
@@ -1178,7 +1178,7 @@ impl WardCore {
         };
         to_py(
             py,
-            &scenario::report::simulate_json(
+            &scenario::output::report::simulate_json(
                 pop.n_patients() as u32,
                 scenario::Method::Auction(self.ward.mechanism()),
                 pop.draw,

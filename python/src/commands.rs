@@ -10,9 +10,9 @@
 use agent::belief::BeliefMode;
 use anyhow::{bail, Result};
 use auctioneer::{Allocator, Mechanism};
-use scenario::bids::BidMatrix;
-use scenario::trial::{self, FlagError, Sizes};
-use scenario::{experiment, report, Method, Population, Scenario, Simulator};
+use scenario::config::bids::BidMatrix;
+use scenario::world::trial::{self, FlagError, Sizes};
+use scenario::{sim::experiment, output::report, Method, Population, Scenario, Simulator};
 use std::path::Path;
 
 /// The size flags as the command line takes them (`--patients`,
@@ -79,8 +79,8 @@ pub fn population(
 ) -> Result<Population> {
     let point = trial::point(file, scenario, size.sizes()?)?;
     trial::check_draw(file, scenario, draw)?;
-    scenario::budget::check_trial(file, scenario, point, true)?;
-    scenario::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
+    scenario::sim::budget::check_trial(file, scenario, point, true)?;
+    scenario::sim::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
 
@@ -102,8 +102,8 @@ pub fn population_at(
         )));
     };
     trial::check_draw(file, scenario, draw)?;
-    scenario::budget::check_trial(file, scenario, point, true)?;
-    scenario::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
+    scenario::sim::budget::check_trial(file, scenario, point, true)?;
+    scenario::sim::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
         .map_err(|e| input(format!("{}: {e}", file.display())))
 }
 
@@ -119,7 +119,7 @@ pub fn simulate(
     let method = method(mechanism)?;
     trial::check_trial(file, &scenario, trial)?;
     if method == Method::Uct {
-        scenario::uct::check_patients(size.patients)
+        scenario::planners::uct::check_patients(size.patients)
             .map_err(|m| input(format!("--patients: {m}")))?;
     }
     let population = population(file, &scenario, size, draw)?;
@@ -137,12 +137,12 @@ pub fn simulate(
 /// document for it.
 pub fn simulate_population(
     population: &Population,
-    uct: scenario::uct::UctConfig,
+    uct: scenario::planners::uct::UctConfig,
     method: Method,
     trial: u32,
 ) -> Result<serde_json::Value> {
     if method == Method::Uct {
-        scenario::uct::check_patients(population.n_patients() as u32)
+        scenario::planners::uct::check_patients(population.n_patients() as u32)
             .map_err(|m| input(format!("--patients: {m}")))?;
     }
     let outcome = Simulator::with_uct(uct).run(population, method, trial, true)?;
@@ -248,7 +248,7 @@ fn per_size_draw_mode<R>(
         let mut by_mode: Vec<Vec<R>> = (0..scenario.beliefs.len()).map(|_| Vec::new()).collect();
         for draw in 0..scenario.draws {
             for (mi, &mode) in scenario.beliefs.iter().enumerate() {
-                let population = scenario::calibrate::draw(
+                let population = scenario::sim::calibrate::draw(
                     scenario.seed,
                     size.with_beliefs(mode),
                     &scenario.ward,
@@ -266,12 +266,12 @@ fn per_size_draw_mode<R>(
 /// `scenario bound FILE --json`.
 pub fn bound(file: &Path) -> Result<serde_json::Value> {
     let scenario = Scenario::load(file)?;
-    scenario::budget::check_run(file, &scenario, 1)?;
+    scenario::sim::budget::check_run(file, &scenario, 1)?;
     let mechanisms = bid_mechanisms(&scenario);
     let mut solved = None;
     let rows = per_size_draw_mode(file, &scenario, |size, draw, first, population| {
         if first {
-            solved = Some(scenario::bound::lagrangian_bound(population));
+            solved = Some(scenario::planners::bound::lagrangian_bound(population));
         }
         let Some(bound) = solved.clone() else {
             bail!("the first belief mode of a draw solves its bound");
@@ -301,7 +301,7 @@ pub fn bound(file: &Path) -> Result<serde_json::Value> {
 
 /// `scenario optimum FILE --json`.
 pub fn optimum(file: &Path) -> Result<serde_json::Value> {
-    use scenario::optimum::{
+    use scenario::planners::optimum::{
         check_population, check_size, check_spaces, check_ward_size, expected_average_reward,
         Objective,
     };
@@ -329,18 +329,18 @@ pub fn optimum(file: &Path) -> Result<serde_json::Value> {
         let per_resource = scenario.ward.durations.of(point.point.resources);
         for draw in 0..scenario.draws {
             let checked =
-                match scenario::budget::draw_spaces(&scenario, *point, &per_resource, draw) {
+                match scenario::sim::budget::draw_spaces(&scenario, *point, &per_resource, draw) {
                     Some((spaces, ks)) => {
                         check_spaces(draw, &spaces, &ks).map_err(|e| e.to_string())
                     }
-                    None => scenario::calibrate::draw(scenario.seed, *point, &scenario.ward, draw)
+                    None => scenario::sim::calibrate::draw(scenario.seed, *point, &scenario.ward, draw)
                         .map_err(|e| e.to_string())
                         .and_then(|p| check_population(&p).map_err(|e| e.to_string())),
                 };
             checked.map_err(|e| input(format!("{}: {e}", file.display())))?;
         }
     }
-    scenario::budget::check_optimum(file, &scenario)?;
+    scenario::sim::budget::check_optimum(file, &scenario)?;
     let mechanisms = bid_mechanisms(&scenario);
     let mut optimal = f64::NAN;
     let rows = per_size_draw_mode(file, &scenario, |size, draw, first, population| {

@@ -1,12 +1,12 @@
 //! One trial of a ward, step by step, with the bids given from outside:
-//! the simulator's loop (`scenario::simulate::Simulator::run`) cut at the
+//! the simulator's loop (`scenario::sim::simulate::Simulator::run`) cut at the
 //! point where it forms the bids, so that other bidders can play the
 //! patients. Everything else is the simulator's own: the patients
 //! (`agent::Patient`), their health streams
-//! (`scenario::seed::health_rng`, one uniform per own step whether or not
+//! (`scenario::world::seed::health_rng`, one uniform per own step whether or not
 //! the patient is still active), the free copies and the mechanism
 //! (`auctioneer::Allocator::allocate_with`). Given the bids
-//! `scenario::simulate::collect_bids` forms, a trial is the simulator's to
+//! `scenario::world::step::collect_bids` forms, a trial is the simulator's to
 //! the bit.
 
 use agent::belief::BeliefMode;
@@ -209,7 +209,7 @@ impl Ward {
             .extend((0..n as u32).map(|i| Patient::admit_at(i, pop.arrivals[i as usize])));
         self.streams.clear();
         self.streams.extend(
-            (0..n as u32).map(|i| scenario::seed::health_rng(pop.seed, point, pop.draw, trial, i)),
+            (0..n as u32).map(|i| scenario::world::seed::health_rng(pop.seed, point, pop.draw, trial, i)),
         );
         self.reward.clear();
         self.reward.resize(n, 0.0);
@@ -324,7 +324,7 @@ impl Ward {
                 .zip(&pop.patients)
                 .map(|(p, model)| p.attributes(model)),
         );
-        scenario::simulate::free_copies(&mut self.free, &pop, &self.patients, self.t);
+        scenario::sim::simulate::free_copies(&mut self.free, &pop, &self.patients, self.t);
         let grants = self
             .allocator
             .allocate_with(self.mechanism, n, &self.free, &self.bids, &self.attributes)
