@@ -229,7 +229,10 @@ impl Population {
     /// `scenario inspect --json`'s document for one patient.
     fn inspect<'py>(&self, py: Python<'py>, patient: usize) -> PyResult<Bound<'py, PyAny>> {
         self.check(patient)?;
-        to_py(py, &scenario::output::report::inspect_json(&self.inner, patient))
+        to_py(
+            py,
+            &scenario::output::report::inspect_json(&self.inner, patient),
+        )
     }
 
     /// One patient's model: inspect's document without its `states`.
@@ -524,7 +527,8 @@ fn allocate_text<'py>(
     name: PathBuf,
 ) -> PyResult<Bound<'py, PyAny>> {
     commands::method(mechanism).map_err(err)?;
-    let matrix = scenario::config::bids::BidMatrix::parse(text, &name).map_err(|e| err(e.into()))?;
+    let matrix =
+        scenario::config::bids::BidMatrix::parse(text, &name).map_err(|e| err(e.into()))?;
     let doc = commands::allocate(mechanism, &name, &matrix).map_err(err)?;
     to_py(py, &doc)
 }

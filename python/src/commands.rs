@@ -3,16 +3,17 @@
 //! the same bad input, and the same `serde_json::Value` it prints.
 //!
 //! The command line's own functions live in the `scenario` binary
-//! (`scenario/src/main.rs`), which a library cannot call; these are their
+//! (`scenario/src/cli/`), which a library cannot call; these are their
 //! copies, kept line for line, and the pytest suite holds each against the
-//! binary's output.
+//! binary's output. Moving them into the `scenario` library, for both to
+//! call, removes the copies.
 
 use agent::belief::BeliefMode;
 use anyhow::{bail, Result};
 use auctioneer::{Allocator, Mechanism};
 use scenario::config::bids::BidMatrix;
 use scenario::world::trial::{self, FlagError, Sizes};
-use scenario::{sim::experiment, output::report, Method, Population, Scenario, Simulator};
+use scenario::{output::report, sim::experiment, Method, Population, Scenario, Simulator};
 use std::path::Path;
 
 /// The size flags as the command line takes them (`--patients`,
@@ -333,9 +334,11 @@ pub fn optimum(file: &Path) -> Result<serde_json::Value> {
                     Some((spaces, ks)) => {
                         check_spaces(draw, &spaces, &ks).map_err(|e| e.to_string())
                     }
-                    None => scenario::sim::calibrate::draw(scenario.seed, *point, &scenario.ward, draw)
-                        .map_err(|e| e.to_string())
-                        .and_then(|p| check_population(&p).map_err(|e| e.to_string())),
+                    None => {
+                        scenario::sim::calibrate::draw(scenario.seed, *point, &scenario.ward, draw)
+                            .map_err(|e| e.to_string())
+                            .and_then(|p| check_population(&p).map_err(|e| e.to_string()))
+                    }
                 };
             checked.map_err(|e| input(format!("{}: {e}", file.display())))?;
         }

@@ -209,7 +209,8 @@ impl Ward {
             .extend((0..n as u32).map(|i| Patient::admit_at(i, pop.arrivals[i as usize])));
         self.streams.clear();
         self.streams.extend(
-            (0..n as u32).map(|i| scenario::world::seed::health_rng(pop.seed, point, pop.draw, trial, i)),
+            (0..n as u32)
+                .map(|i| scenario::world::seed::health_rng(pop.seed, point, pop.draw, trial, i)),
         );
         self.reward.clear();
         self.reward.resize(n, 0.0);
@@ -324,7 +325,14 @@ impl Ward {
                 .zip(&pop.patients)
                 .map(|(p, model)| p.attributes(model)),
         );
-        scenario::sim::simulate::free_copies(&mut self.free, &pop, &self.patients, self.t);
+        scenario::world::step::free_copies(
+            &pop.copies,
+            &pop.patients,
+            pop.horizon(),
+            &self.patients,
+            self.t,
+            &mut self.free,
+        );
         let grants = self
             .allocator
             .allocate_with(self.mechanism, n, &self.free, &self.bids, &self.attributes)
