@@ -9,10 +9,6 @@
 //! - [`model`]: the patient's state (`health`, `had`, `have`), its private
 //!   health and obtention models, the reward table and the true one-step
 //!   dynamics, shared by the planner, the simulator and the full MMDP.
-//! - [`prior`]: the paper's priors: condition profiles and patient models
-//!   (the experimenter's `scenario deploy` draws with them; a patient's
-//!   process never does).
-//! - [`seed`]: how every random stream is derived from the scenario seed.
 //! - [`solver`]: backward induction, `V`, regret and `Q`, and the bid rule.
 //! - [`belief`]: how a patient's belief that a bid wins is formed (the
 //!   paper's, calibrated, or learned from the market statistics): the

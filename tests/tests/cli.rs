@@ -1494,3 +1494,20 @@ fn a_swept_rate_is_in_every_row_and_a_flag_of_every_point() {
     let csv = std::fs::read_to_string(out_small.join("small.csv")).expect("csv");
     assert!(!csv.contains("rate"), "{csv}");
 }
+
+/// The benchmark binary takes bad flags as every binary does: one line
+/// naming the flag and the value, exit 2, before anything is started.
+#[test]
+fn netbench_names_a_bad_mechanism_and_exits_2() {
+    let out = std::process::Command::new(crate::support::bin("netbench"))
+        .args(["--mechanism", "nope"])
+        .output()
+        .expect("netbench runs");
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = stderr(&out);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("--mechanism") && err.contains("\"nope\""),
+        "{err}"
+    );
+}

@@ -16,7 +16,14 @@ use crate::support::root;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-const CRATES: [&str; 5] = ["protocol", "net", "agent", "auctioneer", "scenario"];
+const CRATES: [&str; 6] = [
+    "protocol",
+    "net",
+    "agent",
+    "auctioneer",
+    "scenario",
+    "python",
+];
 
 type ModPath = Vec<String>;
 
@@ -544,4 +551,101 @@ fn no_two_modules_of_a_crate_import_each_other() {
         found.extend(circles(&krate).into_iter().map(|c| format!("{name}: {c}")));
     }
     assert!(found.is_empty(), "import circles:\n{}", found.join("\n"));
+}
+
+/// Each `.rs` file under `dir`, with its text.
+fn files_under(dir: &Path) -> Vec<(std::path::PathBuf, String)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).expect("a source folder") {
+            let path = entry.expect("an entry").path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let text = std::fs::read_to_string(&path).expect("a source file");
+                out.push((path, text));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The names of `words` that `code` (comments and literals left out) uses.
+fn uses_of<'a>(code: &str, words: &[&'a str]) -> Vec<&'a str> {
+    let code = code_only(code);
+    words
+        .iter()
+        .copied()
+        .filter(|w| {
+            code.match_indices(w).any(|(at, _)| {
+                let before = code[..at].chars().next_back();
+                !before.is_some_and(|c| c.is_alphanumeric() || c == '_')
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn the_checker_finds_a_word_outside_comments_and_strings() {
+    let words = ["std::fs", "Instant"];
+    assert_eq!(uses_of("use std::fs; // Instant", &words), vec!["std::fs"]);
+    assert_eq!(
+        uses_of("let s = \"Instant\"; let i = MyInstant;", &words),
+        Vec::<&str>::new()
+    );
+}
+
+/// `protocol` knows nothing of files, the clock or sessions, and only its
+/// codec names bincode; the agent's pure modules touch no files, no clock,
+/// no session and no global randomness (ARCHITECTURE.md's invariants of
+/// both crates). Test code counts too.
+#[test]
+fn the_pure_modules_touch_no_files_clock_sessions_or_global_randomness() {
+    const IMPURE: [&str; 11] = [
+        "std::fs",
+        "std::time",
+        "Instant",
+        "SystemTime",
+        "std::io",
+        "tokio",
+        "zenoh",
+        "net::",
+        "rand::random",
+        "rand::rng",
+        "thread_rng",
+    ];
+    let mut found = Vec::new();
+    let protocol = files_under(&root().join("protocol").join("src"));
+    assert!(protocol.len() > 5, "protocol: no sources found");
+    for (path, text) in &protocol {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let mut bad = uses_of(text, &IMPURE);
+        if name != "codec.rs" {
+            bad.extend(uses_of(text, &["bincode"]));
+        }
+        if !bad.is_empty() {
+            found.push(format!("{}: {}", path.display(), bad.join(", ")));
+        }
+    }
+    let pure = [
+        "model", "solver", "belief", "learner", "patient", "card", "answer", "machine",
+    ];
+    for module in pure {
+        let path = root()
+            .join("agent")
+            .join("src")
+            .join(format!("{module}.rs"));
+        let text = std::fs::read_to_string(&path).expect("a pure module of the agent");
+        let bad = uses_of(&text, &IMPURE);
+        if !bad.is_empty() {
+            found.push(format!("{}: {}", path.display(), bad.join(", ")));
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "impure code in pure modules:\n{}",
+        found.join("\n")
+    );
 }

@@ -86,16 +86,33 @@ mechanisms = ["regret-iterative", "regret-single", "value-iterative", "fcfs", "s
 seed = 2026
 "#;
 
-fn main() -> Result<()> {
+/// Bad flags exit 2 with one line, as every binary of the workspace does;
+/// a benchmark that fails exits 1.
+fn main() -> std::process::ExitCode {
     net::init_tracing();
     let cli = Cli::parse();
+    match bench(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let is_input = e.chain().any(|c| c.is::<net::FlagError>());
+            std::process::ExitCode::from(if is_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn bench(cli: Cli) -> Result<()> {
     match &cli.command {
         Some(Sub::Pong { listen }) => return pong(listen),
         Some(Sub::Echo { connect, index }) => return echo(connect, *index),
         None => {}
     }
-    let mechanism = Mechanism::from_name(&cli.mechanism)
-        .with_context(|| format!("--mechanism: unknown mechanism \"{}\"", cli.mechanism))?;
+    let mechanism = Mechanism::from_name(&cli.mechanism).ok_or_else(|| {
+        net::FlagError(format!(
+            "--mechanism: unknown mechanism \"{}\"",
+            cli.mechanism
+        ))
+    })?;
     let dir = std::env::temp_dir().join(format!("netbench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let scenario_path = dir.join("netbench.toml");
