@@ -2,10 +2,9 @@
 //! mechanism's gap to it.
 
 use super::{
-    bid_mechanisms, check_figure, input, load_with_text, per_size_draw_mode, print_json,
-    refuse_with_shard, shard_cells, write_shard, ShardArgs,
+    bid_mechanisms, check_figure, load_with_text, per_size_draw_mode, print_json, shard_cells,
+    shard_out, write_shard, ShardArgs,
 };
-use anyhow::bail;
 use anyhow::Result;
 use scenario::output::partial::Results;
 use scenario::sim::shard::{in_report_order, Command};
@@ -39,22 +38,11 @@ pub fn run(args: Args) -> Result<()> {
     let (file, json, plot) = (args.file.as_path(), args.json, args.plot.as_deref());
     let (scenario, text) = load_with_text(file)?;
     let shard = args.shard.resolve()?;
-    match shard {
-        Some(_) => {
-            refuse_with_shard(&[("--json", json), ("--plot", plot.is_some())])?;
-            if args.out.is_none() {
-                bail!(input(
-                    "--shard: needs --out DIR, where the shard's file goes"
-                ));
-            }
-        }
-        None if args.out.is_some() => {
-            bail!(input(
-                "--out: only with --shard (the shard's file goes there)"
-            ))
-        }
-        None => {}
-    }
+    shard_out(
+        shard,
+        args.out.as_deref(),
+        &[("--json", json), ("--plot", plot.is_some())],
+    )?;
     check_figure("--plot", plot)?;
     // One draw's population at a time (the bound's tables are the size of
     // one more policy per patient): refused up front if it cannot fit.

@@ -221,6 +221,31 @@ pub(crate) fn refuse_with_shard(flags: &[(&str, bool)]) -> Result<()> {
     Ok(())
 }
 
+/// `--out DIR` of a command whose only output file is its shard's (optimum,
+/// bound): needed with --shard, refused without it; and the flags the
+/// shard leaves to `scenario merge` refused with it.
+pub(crate) fn shard_out(
+    shard: Option<Shard>,
+    out: Option<&Path>,
+    left_to_merge: &[(&str, bool)],
+) -> Result<()> {
+    match (shard, out) {
+        (Some(_), out) => {
+            refuse_with_shard(left_to_merge)?;
+            if out.is_none() {
+                bail!(input(
+                    "--shard: needs --out DIR, where the shard's file goes"
+                ));
+            }
+            Ok(())
+        }
+        (None, Some(_)) => bail!(input(
+            "--out: only with --shard (the shard's file goes there)"
+        )),
+        (None, None) => Ok(()),
+    }
+}
+
 /// The cells a sharded command runs, with a one-line estimate of their
 /// work on stderr: the whole sweep's, or the shard's share of it.
 pub(crate) fn shard_cells(

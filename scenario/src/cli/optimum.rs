@@ -3,9 +3,8 @@
 
 use super::{
     bid_mechanisms, check_figure, input, load_with_text, per_size_draw_mode, print_json,
-    refuse_with_shard, shard_cells, write_shard, ShardArgs,
+    shard_cells, shard_out, write_shard, ShardArgs,
 };
-use anyhow::bail;
 use anyhow::Result;
 use scenario::output::partial::Results;
 use scenario::sim::shard::{in_report_order, Command};
@@ -48,22 +47,11 @@ pub fn run(args: Args) -> Result<()> {
     };
     let (scenario, text) = load_with_text(file)?;
     let shard = args.shard.resolve()?;
-    match shard {
-        Some(_) => {
-            refuse_with_shard(&[("--json", json), ("--plot", plot.is_some())])?;
-            if args.out.is_none() {
-                bail!(input(
-                    "--shard: needs --out DIR, where the shard's file goes"
-                ));
-            }
-        }
-        None if args.out.is_some() => {
-            bail!(input(
-                "--out: only with --shard (the shard's file goes there)"
-            ))
-        }
-        None => {}
-    }
+    shard_out(
+        shard,
+        args.out.as_deref(),
+        &[("--json", json), ("--plot", plot.is_some())],
+    )?;
     check_figure("--plot", plot)?;
     // Refused before anything runs, point by point so that the first size
     // refused is the one named: a size the solver does not take on, or one
