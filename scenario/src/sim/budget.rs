@@ -21,8 +21,10 @@
 //! of the machine's available memory, the process's rlimits and its
 //! cgroup's memory limit.
 
-use crate::config::{Scenario, SweepPoint};
+use crate::config::method::Method;
+use crate::config::{Budget, Scenario, SweepPoint};
 use crate::planners::optimum;
+use crate::sim::experiment::method_trials;
 use crate::sim::simulate::PatientStep;
 use crate::world::population;
 use crate::world::prior::ConditionProfile;
@@ -249,12 +251,23 @@ pub fn check_run(file: &Path, scenario: &Scenario, threads: usize) -> Result<u64
 /// patient and step of a trial (one N = 10, tau = 100 trial in 28 µs).
 const SOLVE_NS_PER_CELL: f64 = 4.5;
 const TRIAL_NS_PER_PATIENT_STEP: f64 = 30.0;
+/// UCT's search (BENCHMARKS.md, "UCT's search in the budget", fitted on
+/// setups (a), (c) and (d) to within a factor of 2 per size): a decision
+/// with a `rollouts` budget costs `rollouts * N * (BASE + PER_POSITION *
+/// K)` nanoseconds, and a trial makes a decision at each of about
+/// `STEPS_PER_LOAD * (N K / capacity + 2)` steps (at most `tau`): rollouts
+/// and trials end once every patient is discharged, and a patient's stay
+/// grows with the ward's load, the grants all patients need per grant the
+/// ward can make in a step.
+const UCT_NS_BASE: f64 = 800.0;
+const UCT_NS_PER_POSITION: f64 = 200.0;
+const UCT_STEPS_PER_LOAD: f64 = 2.5;
 
 /// The work of one draw of `point` in `scenario run`, in seconds on one
-/// core of a machine like the benchmarks': the draw's population solved
-/// and every trial of every method simulated. It is a sharded run's cost
-/// of a cell (`crate::sim::shard`), so it must stay a function of the
-/// scenario alone. (UCT is budgeted by its own rollouts, not counted here.)
+/// core of a machine like the benchmarks': the draw's population solved,
+/// every trial of every method simulated, and UCT's search
+/// ([`uct_seconds`]). It is a sharded run's cost of a cell
+/// (`crate::sim::shard`), so it must stay a function of the scenario alone.
 pub fn cell_seconds(scenario: &Scenario, point: SweepPoint) -> f64 {
     let p = point.point;
     let policies = policies(scenario, point);
@@ -264,7 +277,36 @@ pub fn cell_seconds(scenario: &Scenario, point: SweepPoint) -> f64 {
     let trials = f64::from(scenario.trials) * scenario.mechanisms.len() as f64;
     let simulate =
         trials * f64::from(p.patients) * f64::from(point.horizon) * TRIAL_NS_PER_PATIENT_STEP;
-    (solve + simulate) / 1e9
+    (solve + simulate) / 1e9 + uct_seconds(scenario, point)
+}
+
+/// UCT's search in one draw of `point`, in seconds of one core: a decision
+/// at each step of each of its trials while a patient is in the ward (the
+/// fitted count of steps above). With `milliseconds` a decision takes that
+/// long on each of `[uct] threads` cores; with `rollouts` it is the fitted
+/// cost above. Zero without `uct` among the methods.
+pub fn uct_seconds(scenario: &Scenario, point: SweepPoint) -> f64 {
+    if !scenario.mechanisms.contains(&Method::Uct) {
+        return 0.0;
+    }
+    let trials = f64::from(method_trials(scenario, Method::Uct).min(scenario.trials));
+    let p = point.point;
+    let (n, k) = (f64::from(p.patients), f64::from(p.pathway_length));
+    let ward = &scenario.ward;
+    // Grants the ward can make per step: a copy held for a use of several
+    // steps is free again only after it.
+    let capacity: f64 = (0..p.resources as usize)
+        .map(|r| f64::from(ward.copies.at(r)) / f64::from(ward.durations.at(r).max(1)))
+        .sum();
+    let steps =
+        (UCT_STEPS_PER_LOAD * (n * k / capacity.max(1.0) + 2.0)).min(f64::from(point.horizon));
+    let decision = match scenario.uct.budget {
+        Budget::Millis(ms) => ms as f64 / 1e3 * f64::from(scenario.uct.threads.max(1)),
+        Budget::Rollouts(rollouts) => {
+            rollouts as f64 * n * (UCT_NS_BASE + UCT_NS_PER_POSITION * k) / 1e9
+        }
+    };
+    trials * steps * decision
 }
 
 /// The work of one draw of `point` in `scenario optimum`, in the same
@@ -295,7 +337,7 @@ pub fn work_note(file: &Path, scenario: &Scenario, threads: usize) -> Option<Str
     let seconds = run_seconds(scenario, threads);
     (seconds > 600.0).then(|| {
         format!(
-            "note: {}: fields `patients`, `horizon` = {}, `draws` = {}, `trials` = {}, `mechanisms` ({}): about {:.1} hours of work on {threads} threads of a machine like this one (solving every draw's policies and simulating every trial); --threads, fewer draws or trials, or a bigger machine shorten it",
+            "note: {}: fields `patients`, `horizon` = {}, `draws` = {}, `trials` = {}, `mechanisms` ({}): about {:.1} hours of work on {threads} threads of a machine like this one (solving every draw's policies, simulating every trial and UCT's search); --threads, fewer draws or trials, or a bigger machine shorten it",
             file.display(),
             scenario.horizon,
             scenario.draws,
@@ -471,6 +513,44 @@ mod tests {
         // when those of every state were).
         let gb = population_bytes(point) as f64 / 1e9;
         assert!((19.0..20.0).contains(&gb), "{gb}");
+    }
+
+    /// UCT's search is counted: nothing without `uct`; linear in the
+    /// rollouts and in UCT's trials; a `milliseconds` budget is that long
+    /// at every step on every tree's core; more load (copies taken away)
+    /// means more decisions, never more than `tau`.
+    #[test]
+    fn uct_search_is_in_a_cells_work() {
+        let base = "name = \"u\"\npatients = 6\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = 40\ndraws = 1\ntrials = 20\nseed = 1\n";
+        let cell = |extra: &str| {
+            let s = load(&format!("{base}{extra}"));
+            let point = s.points()[0];
+            (cell_seconds(&s, point), uct_seconds(&s, point))
+        };
+        let (auctions, none) = cell("mechanisms = [\"fcfs\"]\n");
+        assert_eq!(none, 0.0);
+        let with = |uct: &str| cell(&format!("mechanisms = [\"fcfs\", \"uct\"]\n[uct]\n{uct}"));
+        let (total, r1000) = with("rollouts = 1000\n");
+        assert!(
+            r1000 > 0.0 && total > auctions + r1000 * 0.999,
+            "{total} {auctions} {r1000}"
+        );
+        let (_, r2000) = with("rollouts = 2000\n");
+        assert!((r2000 / r1000 - 2.0).abs() < 1e-9, "{r2000} {r1000}");
+        let (_, five) = with("rollouts = 1000\ntrials = 5\n");
+        assert!((r1000 / five - 4.0).abs() < 1e-9, "{r1000} {five}");
+        // 20 trials x 20 steps (below) x 2 trees x 3 ms.
+        let (_, ms) = with("milliseconds = 3\nthreads = 2\n");
+        assert!((ms - 20.0 * 20.0 * 2.0 * 0.003).abs() < 1e-9, "{ms}");
+        // Load 6 x 4 / 4 = 6: 2.5 (6 + 2) = 20 steps of the 40. Half the
+        // capacity (each use two steps): 2.5 (12 + 2) = 35; a quarter: 40.
+        let (_, long) = with("rollouts = 1000\n[ward]\ndurations = 2\n");
+        assert!((long / r1000 - 35.0 / 20.0).abs() < 1e-9, "{long} {r1000}");
+        let (_, capped) = with("rollouts = 1000\n[ward]\ndurations = 4\n");
+        assert!(
+            (capped / r1000 - 40.0 / 20.0).abs() < 1e-9,
+            "{capped} {r1000}"
+        );
     }
 
     fn load(text: &str) -> Scenario {
