@@ -627,6 +627,10 @@ pub struct WardCore {
     amounts: Vec<f64>,
     flags: Vec<bool>,
     bids: Vec<Bid>,
+    /// Who reports from the step just made (scratch).
+    out: Vec<usize>,
+    /// The last step's reporting agents and their dict of `None`s.
+    template: Option<(Vec<usize>, Py<PyDict>)>,
 }
 
 /// A dict of agent names to values, as a `ParallelEnv` returns them.
@@ -748,14 +752,17 @@ fn agent_index(name: &str, n: usize) -> Option<usize> {
 /// arrays are read with `to_vec`, a copy taken at once, rather than
 /// through a readonly borrow, whose bookkeeping cost more than the rest of
 /// a step.
+// The action arrays are read in place, without numpy's borrow tracking:
+// the GIL is held from the read to the copy and no Python code runs in
+// between, so nothing can write them meanwhile.
 fn extract_flags(v: &Bound<'_, PyAny>, out: &mut Vec<bool>) -> PyResult<()> {
     out.clear();
     let copied = if let Ok(a) = v.cast::<PyArray1<i8>>() {
-        a.to_vec().map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
+        unsafe { a.as_slice() }.map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
     } else if let Ok(a) = v.cast::<PyArray1<bool>>() {
-        a.to_vec().map(|xs| out.extend(xs))
+        unsafe { a.as_slice() }.map(|xs| out.extend_from_slice(xs))
     } else if let Ok(a) = v.cast::<PyArray1<i64>>() {
-        a.to_vec().map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
+        unsafe { a.as_slice() }.map(|xs| out.extend(xs.iter().map(|&x| x != 0)))
     } else {
         let xs: Vec<f64> = v.extract()?;
         out.extend(xs.iter().map(|&x| x != 0.0));
@@ -772,8 +779,8 @@ fn extract_flags(v: &Bound<'_, PyAny>, out: &mut Vec<bool>) -> PyResult<()> {
 
 fn extract_amounts(v: &Bound<'_, PyAny>, out: &mut Vec<f64>) -> PyResult<()> {
     out.clear();
-    match v.cast::<PyArray1<f64>>().map(|a| a.to_vec()) {
-        Ok(Ok(xs)) => out.extend(xs),
+    match v.cast::<PyArray1<f64>>().map(|a| unsafe { a.as_slice() }) {
+        Ok(Ok(xs)) => out.extend_from_slice(xs),
         _ => out.extend(v.extract::<Vec<f64>>()?),
     }
     Ok(())
@@ -813,6 +820,8 @@ impl WardCore {
             amounts: Vec::new(),
             flags: Vec::new(),
             bids: Vec::new(),
+            out: Vec::new(),
+            template: None,
             ward,
         })
     }
@@ -996,42 +1005,46 @@ impl WardCore {
         self.ward
             .step(&self.bids)
             .map_err(|e| msg(format!("actions: {e}")))?;
-        let obs = PyDict::new(py);
-        let rewards = PyDict::new(py);
-        let terms = PyDict::new(py);
-        let truncs = PyDict::new(py);
-        let infos = PyDict::new(py);
-        let granted_key = self.granted_key.clone_ref(py).into_bound(py);
-        for &i in &acting {
-            let o = self.observation(py, i);
-            let name = self.names[i].bind(py);
-            obs.set_item(name, o)?;
-            rewards.set_item(name, self.ward.reward(i))?;
-            let discharged = self.ward.discharged(i);
-            terms.set_item(name, discharged)?;
-            truncs.set_item(name, !discharged && self.ward.ended(i))?;
-            let info = PyDict::new(py);
-            info.set_item(&granted_key, self.ward.granted(i))?;
-            infos.set_item(name, info)?;
-        }
-        // Who takes part next: those still here, and the new arrivals.
+        // Who reports: those that took part, then the new arrivals; and
+        // who takes part next: those still here, and the new arrivals.
+        let took_part = acting.len();
+        let mut out = std::mem::take(&mut self.out);
+        out.clear();
+        out.extend_from_slice(&acting);
         self.acting = acting;
         self.acting.clear();
         for i in 0..n {
             if self.ward.present(i) {
                 self.acting.push(i);
                 if !self.acted[i] {
-                    let name = self.names[i].clone_ref(py).into_bound(py);
-                    let o = self.observation(py, i);
-                    obs.set_item(&name, o)?;
-                    rewards.set_item(&name, 0.0)?;
-                    terms.set_item(&name, false)?;
-                    truncs.set_item(&name, false)?;
-                    infos.set_item(&name, PyDict::new(py))?;
+                    out.push(i);
                 }
             }
         }
         self.acted.fill(false);
+        let template = self.template(py, &out)?;
+        let [obs, rewards, terms, truncs, infos] = [(); 5].map(|_| template.copy());
+        let (obs, rewards, terms, truncs, infos) = (obs?, rewards?, terms?, truncs?, infos?);
+        let granted_key = self.granted_key.clone_ref(py).into_bound(py);
+        for (j, &i) in out.iter().enumerate() {
+            let o = self.observation(py, i);
+            let name = self.names[i].bind(py);
+            obs.set_item(name, o)?;
+            let info = PyDict::new(py);
+            if j < took_part {
+                rewards.set_item(name, self.ward.reward(i))?;
+                let discharged = self.ward.discharged(i);
+                terms.set_item(name, discharged)?;
+                truncs.set_item(name, !discharged && self.ward.ended(i))?;
+                info.set_item(&granted_key, self.ward.granted(i))?;
+            } else {
+                rewards.set_item(name, 0.0)?;
+                terms.set_item(name, false)?;
+                truncs.set_item(name, false)?;
+            }
+            infos.set_item(name, info)?;
+        }
+        self.out = out;
         let agents = self.present_names(py);
         Ok((obs, rewards, terms, truncs, infos, agents))
     }
@@ -1206,6 +1219,24 @@ impl WardCore {
 
 impl WardCore {
     /// The patient whose name object `name` is, if it is one of ours.
+    /// A dict of `keys`' names, each to `None`, in that order: the step's
+    /// five dicts are its copies. A copy takes the template's table as it
+    /// is, where filling an empty dict grows and rehashes it again and
+    /// again; the set of agents changes only when one arrives or leaves.
+    fn template<'py>(&mut self, py: Python<'py>, keys: &[usize]) -> PyResult<Bound<'py, PyDict>> {
+        if self.template.as_ref().is_some_and(|(k, _)| k == keys) {
+            if let Some((_, d)) = &self.template {
+                return Ok(d.bind(py).clone());
+            }
+        }
+        let d = PyDict::new(py);
+        for &i in keys {
+            d.set_item(self.names[i].bind(py), py.None())?;
+        }
+        self.template = Some((keys.to_vec(), d.clone().unbind()));
+        Ok(d)
+    }
+
     fn by_pointer(&self, name: &Bound<'_, PyString>) -> Option<usize> {
         self.by_ptr.get(&(name.as_ptr() as usize)).copied()
     }
