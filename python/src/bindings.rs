@@ -3,7 +3,6 @@
 //! documents. Every error is an `aucmdp.Error` (a `ValueError`) whose
 //! message is the line the command line prints after `error: `.
 
-use crate::commands::{self, SizeArgs};
 use crate::solution;
 use crate::ward::{self, Layout, StepError, Ward};
 use numpy::{PyArray1, PyArrayMethods};
@@ -11,6 +10,7 @@ use protocol::{Bid, BidKind, Health};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString, PyTuple};
+use scenario::commands::{self, flags, flags::SizeFlags};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -33,6 +33,22 @@ fn msg(m: impl Into<String>) -> PyErr {
 /// A `serde_json::Value` as Python objects (dicts, lists, ints, floats).
 fn to_py<'py>(py: Python<'py>, value: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
     pythonize::pythonize(py, value).map_err(PyErr::from)
+}
+
+/// A command's document, built with the interpreter released: its error
+/// an `aucmdp.Error` with the command line's line, its value as Python
+/// objects.
+fn document<'py>(
+    py: Python<'py>,
+    build: impl Send + FnOnce() -> anyhow::Result<serde_json::Value>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let doc = py.detach(build).map_err(err)?;
+    to_py(py, &doc)
+}
+
+/// A method by the command line's name, or its error.
+fn method(name: &str) -> PyResult<scenario::Method> {
+    flags::method(name).map_err(err)
 }
 
 /// A scenario file, parsed and validated.
@@ -120,27 +136,20 @@ impl Scenario {
     ) -> PyResult<Population> {
         let population = match (point, patients) {
             (Some(_), Some(_)) => return Err(msg("give point or patients, not both")),
-            (Some(i), None) => {
-                py.detach(|| commands::population_at(&self.path, &self.inner, i, draw))
-            }
+            (Some(i), None) => py.detach(|| flags::population_at(&self.path, &self.inner, i, draw)),
             (None, patients) => {
-                let size = SizeArgs {
-                    patients: match (patients, self.inner.patients.as_slice()) {
-                        (Some(n), _) => n,
-                        (None, [only]) => *only,
-                        (None, sizes) => {
-                            return Err(msg(format!(
-                                "--patients is needed: {} sweeps it over {sizes:?}",
-                                self.path.display()
-                            )))
-                        }
-                    },
-                    resources,
-                    pathway_length,
-                    beliefs,
-                    rate,
+                let patients = match (patients, self.inner.patients.as_slice()) {
+                    (Some(n), _) => n,
+                    (None, [only]) => *only,
+                    (None, sizes) => {
+                        return Err(msg(format!(
+                            "--patients is needed: {} sweeps it over {sizes:?}",
+                            self.path.display()
+                        )))
+                    }
                 };
-                py.detach(|| commands::population(&self.path, &self.inner, &size, draw))
+                let size = size_flags(patients, resources, pathway_length, beliefs, rate);
+                py.detach(|| flags::population(&self.path, &self.inner, &size, draw))
             }
         }
         .map_err(err)?;
@@ -261,11 +270,10 @@ impl Population {
         mechanism: &str,
         trial: u32,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let method = commands::method(mechanism).map_err(err)?;
-        let doc = py
-            .detach(|| commands::simulate_population(&self.inner, self.uct, method, trial))
-            .map_err(err)?;
-        to_py(py, &doc)
+        let method = method(mechanism)?;
+        document(py, || {
+            commands::simulate::of_population(&self.inner, self.uct, method, trial)
+        })
     }
 
     fn __repr__(&self) -> String {
@@ -441,14 +449,14 @@ impl Solution {
 }
 
 /// The size arguments of the module's functions, as the command line's.
-fn size_args(
+fn size_flags(
     patients: u32,
     resources: Option<u32>,
     pathway_length: Option<u32>,
     beliefs: Option<String>,
     rate: Option<f64>,
-) -> SizeArgs {
-    SizeArgs {
+) -> SizeFlags {
+    SizeFlags {
         patients,
         resources,
         pathway_length,
@@ -473,11 +481,15 @@ fn simulate<'py>(
     beliefs: Option<String>,
     rate: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let size = size_args(patients, resources, pathway_length, beliefs, rate);
-    let doc = py
-        .detach(|| commands::simulate(&file, &size, mechanism, draw, trial))
-        .map_err(err)?;
-    to_py(py, &doc)
+    let request = commands::simulate::Request {
+        file: &file,
+        size: size_flags(patients, resources, pathway_length, beliefs, rate),
+        mechanism,
+        draw,
+        trial,
+        plot: None,
+    };
+    document(py, || Ok(commands::simulate::run(&request)?.document()))
 }
 
 /// `scenario inspect FILE --patients N --draw D --patient P --json`.
@@ -495,11 +507,24 @@ fn inspect<'py>(
     beliefs: Option<String>,
     rate: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let size = size_args(patients, resources, pathway_length, beliefs, rate);
-    let doc = py
-        .detach(|| commands::inspect(&file, &size, draw, patient))
-        .map_err(err)?;
-    to_py(py, &doc)
+    let request = commands::inspect::Request {
+        file: &file,
+        size: size_flags(patients, resources, pathway_length, beliefs, rate),
+        draw,
+        patient,
+    };
+    document(py, || commands::inspect::document(&request))
+}
+
+/// `scenario allocate --mechanism NAME FILE --json`'s document for a
+/// matrix from `matrix`.
+fn allocate<'py>(
+    py: Python<'py>,
+    mechanism: &str,
+    matrix: commands::allocate::Matrix<'_>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let request = commands::allocate::Request { mechanism, matrix };
+    document(py, || Ok(commands::allocate::run(&request)?.document()))
 }
 
 /// `scenario allocate --mechanism NAME FILE --json`, on the bid matrix in
@@ -510,11 +535,7 @@ fn allocate_file<'py>(
     mechanism: &str,
     file: PathBuf,
 ) -> PyResult<Bound<'py, PyAny>> {
-    // The command line checks the mechanism before it reads the file.
-    commands::method(mechanism).map_err(err)?;
-    let matrix = scenario::config::bids::BidMatrix::load(&file).map_err(|e| err(e.into()))?;
-    let doc = commands::allocate(mechanism, &file, &matrix).map_err(err)?;
-    to_py(py, &doc)
+    allocate(py, mechanism, commands::allocate::Matrix::File(&file))
 }
 
 /// [`allocate_file`] on a bid matrix's JSON text; `name` stands for the
@@ -526,25 +547,20 @@ fn allocate_text<'py>(
     text: &str,
     name: PathBuf,
 ) -> PyResult<Bound<'py, PyAny>> {
-    commands::method(mechanism).map_err(err)?;
-    let matrix =
-        scenario::config::bids::BidMatrix::parse(text, &name).map_err(|e| err(e.into()))?;
-    let doc = commands::allocate(mechanism, &name, &matrix).map_err(err)?;
-    to_py(py, &doc)
+    let matrix = commands::allocate::Matrix::Text { text, name: &name };
+    allocate(py, mechanism, matrix)
 }
 
 /// `scenario optimum FILE --json`.
 #[pyfunction]
 fn optimum(py: Python<'_>, file: PathBuf) -> PyResult<Bound<'_, PyAny>> {
-    let doc = py.detach(|| commands::optimum(&file)).map_err(err)?;
-    to_py(py, &doc)
+    document(py, || commands::optimum::document(&file))
 }
 
 /// `scenario bound FILE --json`.
 #[pyfunction]
 fn bound(py: Python<'_>, file: PathBuf) -> PyResult<Bound<'_, PyAny>> {
-    let doc = py.detach(|| commands::bound(&file)).map_err(err)?;
-    to_py(py, &doc)
+    document(py, || commands::bound::document(&file))
 }
 
 /// The names of the mechanisms (and `uct`), as the command line knows
@@ -581,7 +597,7 @@ fn simulator_cost(
     mechanism: &str,
     trials: u32,
 ) -> PyResult<(f64, f64, u64)> {
-    let method = commands::method(mechanism).map_err(err)?;
+    let method = method(mechanism)?;
     let pop = Arc::clone(&population.get().inner);
     let uct = population.get().uct;
     py.detach(|| {
@@ -728,6 +744,17 @@ fn extract_matrix_amounts(
     Ok(())
 }
 
+/// `--mechanism NAME` where only a bid mechanism will do: the ward's
+/// patients bid, and UCT reads every patient's model instead.
+fn bid_mechanism(name: &str) -> PyResult<auctioneer::Mechanism> {
+    match method(name)? {
+        scenario::Method::Auction(m) => Ok(m),
+        scenario::Method::Uct => Err(msg(
+            "--mechanism: uct is a centralised planner that reads every patient's model; the ward runs the bid mechanisms only",
+        )),
+    }
+}
+
 /// Patient `i`'s agent name.
 pub fn agent_name(i: usize) -> String {
     format!("patient_{i}")
@@ -789,7 +816,7 @@ impl WardCore {
         mechanism: &str,
         model: bool,
     ) -> PyResult<WardCore> {
-        let mechanism = commands::bid_mechanism(mechanism).map_err(err)?;
+        let mechanism = bid_mechanism(mechanism)?;
         let pop = Arc::clone(&population.get().inner);
         let ward = Ward::new(pop, mechanism, model).map_err(msg)?;
         let n = ward.n_patients();

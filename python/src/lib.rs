@@ -6,15 +6,14 @@
 //!
 //! # Layout
 //!
-//! - [`commands`]: the `scenario` command's documents (`simulate`,
-//!   `inspect`, `allocate`, `optimum`, `bound`), with its checks and its
-//!   error messages.
 //! - [`solution`]: a patient's solved MDP as dense arrays.
 //! - [`ward`]: one trial step by step, the bids given from outside.
-//! - [`bindings`]: the Python classes and functions over them.
+//! - [`bindings`]: the Python classes and functions over them; the
+//!   command line's documents (`simulate`, `inspect`, `allocate`,
+//!   `optimum`, `bound`) are `scenario::commands`', with its checks and its
+//!   error messages.
 
 mod bindings;
-mod commands;
 mod solution;
 mod ward;
 

@@ -11,6 +11,9 @@
 //!
 //! - [`live`]: deployments, trust, launched processes, the collector,
 //!   replay and soak.
+//! - [`commands`]: the document-building commands (`simulate`,
+//!   `inspect`, `allocate`, `optimum`, `bound`): each one's checks and its
+//!   document, for the `scenario` binary and the Python binding alike.
 //! - [`output`]: the documents, figures and the ward timeline.
 //! - [`sim`]: the simulator, calibration, the experiment runner, paired
 //!   statistics and the memory budget.
@@ -21,6 +24,7 @@
 //! - [`config`]: scenario files (TOML) parsed into a validated
 //!   [`Scenario`], the methods they compare and bid matrices.
 
+pub mod commands;
 pub mod config;
 pub mod live;
 pub mod output;

@@ -1,8 +1,8 @@
 //! `scenario inspect`: one patient's drawn model and its solved MDP.
 
-use super::{input, population, print_json, SizeArgs};
-use anyhow::{bail, Result};
-use scenario::{output::report, Scenario};
+use super::{print_json, SizeArgs};
+use anyhow::Result;
+use scenario::commands::inspect;
 use std::path::PathBuf;
 
 /// The command's flags.
@@ -21,24 +21,13 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args {
-        file,
-        size,
-        draw,
-        patient,
-        json,
-    } = args;
-    let (file, size) = (file.as_path(), &size);
-    let scenario = Scenario::load(file)?;
-    if patient >= size.patients {
-        bail!(input(format!(
-            "--patient: {patient} is out of range for --patients {} (0..{})",
-            size.patients, size.patients
-        )));
-    }
-    let population = population(file, &scenario, size, draw)?;
-    let doc = report::inspect_json(&population, patient as usize);
-    if json {
+    let doc = inspect::document(&inspect::Request {
+        file: &args.file,
+        size: args.size.flags(),
+        draw: args.draw,
+        patient: args.patient,
+    })?;
+    if args.json {
         print_json(&doc)
     } else {
         println!("{}", serde_json::to_string_pretty(&doc)?);

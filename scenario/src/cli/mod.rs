@@ -1,7 +1,11 @@
-//! What the commands share: the size flags, the shard flags, the one-line
-//! input error (exit status 2), the JSON printer and the checks of flags
-//! several commands take. Each command is a file of its own, with its flags
-//! (`Args`) and its `run`.
+//! What the commands share: the size flags, the shard flags, the JSON
+//! printer, the progress bar and the checks of flags several commands
+//! take (the one-line input error, exit status 2, and the checks the
+//! library's commands make too are `scenario::commands::flags`'s). Each
+//! command is a file of its own, with its flags (`Args`) and its `run`;
+//! the commands that build a document from a scenario (`simulate`,
+//! `inspect`, `allocate`, `optimum`, `bound`) parse their flags into the
+//! library's request and print what it returns.
 
 pub mod allocate;
 pub mod bound;
@@ -18,16 +22,17 @@ pub mod simulate;
 pub mod soak;
 pub mod wait_step;
 
-use agent::belief::BeliefMode;
 use anyhow::{bail, Context, Result};
-use auctioneer::Mechanism;
 use indicatif::{ProgressBar, ProgressDrawTarget};
+use scenario::commands::flags::SizeFlags;
 use scenario::sim::experiment::Cell;
-use scenario::sim::shard::{Shard, Tagged};
-use scenario::world::trial::{self, FlagError, Sizes, Trial};
-use scenario::{Method, Population, Scenario};
+use scenario::sim::shard::Shard;
+use scenario::world::trial::{FlagError, Sizes, Trial};
+use scenario::{Method, Scenario};
 use std::io::{IsTerminal, Write};
 use std::path::Path;
+
+pub(crate) use scenario::commands::flags::{bid_mechanisms, check_figure, input, method};
 
 /// The size of the population to draw.
 #[derive(clap::Args, Debug)]
@@ -52,28 +57,20 @@ pub(crate) struct SizeArgs {
 }
 
 impl SizeArgs {
-    pub(crate) fn sizes(&self) -> Result<Sizes, FlagError> {
-        let beliefs = match &self.beliefs {
-            None => None,
-            Some(name) => Some(
-                name.parse::<BeliefMode>()
-                    .map_err(|e| FlagError(format!("--beliefs: {e}")))?,
-            ),
-        };
-        Ok(Sizes {
+    /// The flags as the library's commands take them.
+    pub(crate) fn flags(&self) -> SizeFlags {
+        SizeFlags {
             patients: self.patients,
             resources: self.resources,
             pathway_length: self.pathway_length,
-            beliefs,
+            beliefs: self.beliefs.clone(),
             rate: self.rate,
-        })
+        }
     }
-}
 
-/// An error in what the user gave (a flag, or a flag against the
-/// scenario): exit status 2.
-pub(crate) fn input(msg: impl Into<String>) -> anyhow::Error {
-    FlagError(msg.into()).into()
+    pub(crate) fn sizes(&self) -> Result<Sizes, FlagError> {
+        self.flags().sizes()
+    }
 }
 
 pub(crate) fn print_json(value: &serde_json::Value) -> Result<()> {
@@ -81,56 +78,6 @@ pub(crate) fn print_json(value: &serde_json::Value) -> Result<()> {
     serde_json::to_writer(&mut stdout, value)?;
     writeln!(stdout)?;
     Ok(())
-}
-
-/// Refuses a figure `flag` names unless it ends in .svg or .png, before
-/// any work is done.
-pub(crate) fn check_figure(flag: &str, path: Option<&Path>) -> Result<()> {
-    match path {
-        Some(p) if !matches!(p.extension().and_then(|e| e.to_str()), Some("svg" | "png")) => {
-            bail!(input(format!(
-                "{flag}: {} must end in .svg or .png",
-                p.display()
-            )))
-        }
-        _ => Ok(()),
-    }
-}
-
-pub(crate) fn method(name: &str) -> Result<Method> {
-    Method::from_name(name).ok_or_else(|| {
-        input(format!(
-            "--mechanism: unknown mechanism \"{name}\" (known: {})",
-            Method::names().join(", ")
-        ))
-    })
-}
-
-/// The population for the size flags, checked against the scenario.
-pub(crate) fn population(
-    file: &Path,
-    scenario: &Scenario,
-    size: &SizeArgs,
-    draw: u32,
-) -> Result<Population> {
-    let point = trial::point(file, scenario, size.sizes()?)?;
-    trial::check_draw(file, scenario, draw)?;
-    scenario::sim::budget::check_trial(file, scenario, point, true)?;
-    scenario::sim::calibrate::draw(scenario.seed, point, &scenario.ward, draw)
-        .map_err(|e| input(format!("{}: {e}", file.display())))
-}
-
-/// The bid mechanisms a scenario lists (UCT's policy is randomised: it has
-/// no exact value and no place beside a bound).
-pub(crate) fn bid_mechanisms(scenario: &Scenario) -> Vec<Mechanism> {
-    scenario
-        .mechanisms
-        .iter()
-        .filter_map(|m| match m {
-            Method::Auction(m) => Some(*m),
-            Method::Uct => None,
-        })
-        .collect()
 }
 
 /// `--shard` and `--shards`: which share of a sweep's cells to run.
@@ -286,45 +233,13 @@ pub(crate) fn human_seconds(s: f64) -> String {
     }
 }
 
-/// `row(size, draw, first, population)` for each of `cells` (a size and
-/// a draw, `scenario::sim::shard::size_cells`) and each belief mode of the
-/// scenario, in file order; `first` is true for the first, so that what
-/// does not depend on the mode is computed once per size and draw. Each
-/// row is tagged with its cell and mode, for
-/// `scenario::sim::shard::in_report_order` (the whole run) or a shard's
-/// file. A progress bar counts cells on a terminal.
-pub(crate) fn per_size_draw_mode<R>(
-    file: &Path,
-    scenario: &Scenario,
-    cells: &[Cell],
-    mut row: impl FnMut(scenario::SweepPoint, u32, bool, &Population) -> Result<R>,
-) -> Result<Vec<Tagged<R>>> {
-    let points = scenario.points();
-    let bar = ProgressBar::with_draw_target(Some(cells.len() as u64), ProgressDrawTarget::stderr());
+/// A progress bar over `cells` cells, drawn on a terminal only.
+pub(crate) fn progress(cells: usize) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(cells as u64), ProgressDrawTarget::stderr());
     if !std::io::stderr().is_terminal() {
         bar.set_draw_target(ProgressDrawTarget::hidden());
     }
-    let mut rows = Vec::new();
-    for &cell in cells {
-        let size = points[cell.point];
-        for (mode, &beliefs) in scenario.beliefs.iter().enumerate() {
-            let population = scenario::sim::calibrate::draw(
-                scenario.seed,
-                size.with_beliefs(beliefs),
-                &scenario.ward,
-                cell.draw,
-            )
-            .map_err(|e| input(format!("{}: {e}", file.display())))?;
-            rows.push(Tagged {
-                cell,
-                mode,
-                row: row(size, cell.draw, mode == 0, &population)?,
-            });
-        }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    Ok(rows)
+    bar
 }
 
 /// The bid mechanism a networked run uses: UCT reads every model, so it

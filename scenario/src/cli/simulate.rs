@@ -1,10 +1,10 @@
 //! `scenario simulate`: one trial of one method, every reward and
 //! allocation, and its timeline figure.
 
-use super::{check_figure, input, method, population, print_json, SizeArgs};
+use super::{print_json, SizeArgs};
 use anyhow::Result;
-use scenario::world::trial::{self};
-use scenario::{output::report, Method, Scenario, Simulator};
+use scenario::commands::simulate;
+use scenario::Method;
 use std::path::{Path, PathBuf};
 
 /// One trial of one mechanism on one draw: what `simulate` and `launch` share.
@@ -35,53 +35,41 @@ pub struct TrialArgs {
 }
 
 pub fn run(args: TrialArgs) -> Result<()> {
-    let args = &args;
-    let TrialArgs {
-        file,
-        size,
-        mechanism,
-        draw,
-        trial,
-        json,
-        plot,
-    } = args;
-    let (file, draw, trial, json) = (file.as_path(), *draw, *trial, *json);
-    let scenario = Scenario::load(file)?;
-    check_figure("--plot", plot.as_deref())?;
-    let method = method(mechanism)?;
-    trial::check_trial(file, &scenario, trial)?;
-    if method == Method::Uct {
-        scenario::planners::uct::check_patients(size.patients)
-            .map_err(|m| input(format!("--patients: {m}")))?;
-    }
-    let population = population(file, &scenario, size, draw)?;
-    let outcome = Simulator::with_uct(scenario.uct).run(&population, method, trial, true)?;
-    if json {
-        print_json(&report::simulate_json(
-            size.patients,
-            method,
-            draw,
-            trial,
-            &outcome,
-        ))?;
+    let request = simulate::Request {
+        file: &args.file,
+        size: args.size.flags(),
+        mechanism: &args.mechanism,
+        draw: args.draw,
+        trial: args.trial,
+        plot: args.plot.as_deref(),
+    };
+    let run = simulate::run(&request)?;
+    if args.json {
+        print_json(&run.document())?;
     } else {
-        print!(
-            "{}",
-            report::trial_text(size.patients, method, draw, trial, &outcome)
-        );
+        print!("{}", run.text());
     }
     // The figure comes last, so that one that cannot be written loses none
     // of the trial printed above.
-    if let Some(fig) = plot {
+    if let Some(fig) = &args.plot {
+        let population = &run.population;
         let names = (0..population.n_resources())
-            .map(|r| scenario.ward.name(r))
+            .map(|r| run.scenario.ward.name(r))
             .collect();
         let ward = WardFacts {
             durations: &population.durations,
             arrivals: &population.arrivals,
             names,
         };
-        draw_timeline(&population.point, method, draw, trial, &outcome, &ward, fig)?;
+        draw_timeline(
+            &population.point,
+            run.method,
+            args.draw,
+            args.trial,
+            &run.outcome,
+            &ward,
+            fig,
+        )?;
     }
     Ok(())
 }
