@@ -24,7 +24,7 @@
 //!   ([`machine::AgentMachine`]: announcement in, answer out; allocation in,
 //!   report out).
 //!
-//! The process (zenoh, tokio):
+//! The process (zenoh, tokio; only with the `net` feature, on by default):
 //!
 //! - [`service`]: registration, liveliness, and the subscribers that drive
 //!   the machine; `src/main.rs` is the `agent` binary.
@@ -32,11 +32,13 @@
 pub mod answer;
 pub mod belief;
 pub mod card;
+#[cfg(feature = "net")]
 pub mod handover;
 pub mod learner;
 pub mod machine;
 pub mod model;
 pub mod patient;
+#[cfg(feature = "net")]
 pub mod service;
 pub mod solver;
 

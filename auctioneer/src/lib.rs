@@ -22,7 +22,8 @@
 //!   a log back for a restarted auctioneer, `scenario launch` and
 //!   `scenario replay`.
 //!
-//! The process (zenoh, tokio, the log file):
+//! The process (zenoh, tokio, the log file; only with the `net` feature,
+//! on by default):
 //!
 //! - [`service`]: registration, the step loop, the log and the status
 //!   queryable, driving the pure parts; `src/main.rs` is the `auctioneer`
@@ -40,6 +41,7 @@ pub mod mechanism;
 pub mod occupancy;
 pub mod registry;
 pub mod rounds;
+#[cfg(feature = "net")]
 pub mod service;
 
 pub use iterative::IterativeAuction;
