@@ -16,6 +16,10 @@
 //!   quantised table changes (`crate::learner::Learner`), so its policy at step `t` is a
 //!   function of the totals through step `t - 1` alone: the same in
 //!   process, across processes and after a restart.
+//! - `priced`: no belief of winning at all: the patient plans as if it
+//!   obtained every resource at the prices the run's tâtonnement found
+//!   (`crate::priced`), solved again from the current states every few
+//!   steps.
 
 use crate::model::{PatientModel, ResourceState, Space};
 use protocol::market::MarketTotals;
@@ -40,13 +44,18 @@ pub enum BeliefMode {
     Paper,
     Learned,
     Calibrated,
+    /// The patient plans at the prices the tâtonnement published
+    /// (`crate::priced`, docs/model.md "Priced beliefs"): every resource
+    /// obtained at its price, its regret read off the priced values.
+    Priced,
 }
 
 impl BeliefMode {
-    pub const ALL: [BeliefMode; 3] = [
+    pub const ALL: [BeliefMode; 4] = [
         BeliefMode::Paper,
         BeliefMode::Learned,
         BeliefMode::Calibrated,
+        BeliefMode::Priced,
     ];
 
     pub fn name(self) -> &'static str {
@@ -54,13 +63,14 @@ impl BeliefMode {
             BeliefMode::Paper => "paper",
             BeliefMode::Learned => "learned",
             BeliefMode::Calibrated => "calibrated",
+            BeliefMode::Priced => "priced",
         }
     }
 
     /// Whether the belief is fixed for the run, so that the policy is a
     /// function of the joint state and the step (exact evaluation applies).
     pub fn stationary(self) -> bool {
-        self != BeliefMode::Learned
+        matches!(self, BeliefMode::Paper | BeliefMode::Calibrated)
     }
 }
 
@@ -77,7 +87,7 @@ impl FromStr for BeliefMode {
             .into_iter()
             .find(|m| m.name() == s)
             .ok_or_else(|| {
-                format!("unknown belief mode \"{s}\" (known: paper, learned, calibrated)")
+                format!("unknown belief mode \"{s}\" (known: paper, learned, calibrated, priced)")
             })
     }
 }

@@ -232,7 +232,7 @@ impl PatientCard {
                     "missing: a card with beliefs = \"calibrated\" carries its table".to_string(),
                 ))
             }
-            (BeliefMode::Paper | BeliefMode::Learned, false) => {
+            (BeliefMode::Paper | BeliefMode::Learned | BeliefMode::Priced, false) => {
                 return Err(InputError::field(
                     file,
                     "calibrated",

@@ -17,6 +17,10 @@
 //!   market totals and solves the MDP again when its belief moves.
 //! - [`patient`]: one patient moving through a run: what it bids, and how it
 //!   advances given its allocation and its health uniform.
+//! - [`priced`]: the patient's priced problem (`beliefs = "priced"` and
+//!   the Lagrangian bound): its values and its expected use of each
+//!   resource at each step under published prices, and the policy it
+//!   bids from.
 //! - [`card`]: the patient card, the one file a patient's process is
 //!   started from, parsed and validated.
 //! - [`answer`]: the patient's move in a round ([`answer::answer_round`]).
@@ -37,6 +41,7 @@ pub mod learner;
 pub mod machine;
 pub mod model;
 pub mod patient;
+pub mod priced;
 pub mod service;
 pub mod solver;
 

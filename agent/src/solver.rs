@@ -248,6 +248,48 @@ impl Policy {
         Policy::induct(model, horizon, space, twins, tables, by_step)
     }
 
+    /// A policy whose `V` is given rather than solved: `value(t, s, h)`
+    /// for own steps `t` in `0..=horizon`, states `s` in the pathway's
+    /// [`Space`] order (every state, no twins) and health index `h`. The
+    /// regret and `Q` are read off it by the rule every policy's bids
+    /// follow ([`Policy::bids`]); a priced patient
+    /// (`crate::priced::PricedProblem::policy`) bids from one.
+    pub fn with_values(
+        model: &PatientModel,
+        horizon: u32,
+        value: impl Fn(u32, usize, usize) -> f64,
+    ) -> Policy {
+        let twins = Twins::none();
+        let space = Space::of(model.shape());
+        let tables = Tables::of(model, &space, &twins, |_, _| [0.0; 3]);
+        let n = space.len();
+        let tau = horizon as usize;
+        let mut table = vec![0.0; (tau + 1) * 3 * n];
+        for t in 0..=tau {
+            let back = tau - t;
+            for h in 0..3 {
+                for s in 0..n {
+                    table[(back * 3 + h) * n + s] = value(t as u32, s, h);
+                }
+            }
+        }
+        Policy {
+            k: model.k(),
+            horizon,
+            space,
+            twins,
+            resources: model.pathway.clone(),
+            eligible: tables.eligible,
+            offsets: tables.offsets,
+            granted: tables.granted,
+            not_granted: tables.not_granted,
+            category: tables.category,
+            rows: tables.rows,
+            discharge: tables.discharge,
+            value: table,
+        }
+    }
+
     /// The backward induction over `space` (canonical under `twins`), with
     /// the beliefs of `tables` or, when `by_step` is not empty, of
     /// `by_step[t]` (indexed by `space`'s states).

@@ -19,6 +19,9 @@
 //! - [`codec`]: bytes to messages and back (bincode behind one module), with
 //!   a byte limit and typed errors.
 //! - [`keys`]: every key expression of a run, under `aucmdp/<run>/`.
+//! - [`prices`]: the tâtonnement on the resources' prices
+//!   (`beliefs = "priced"`): its update rule, its settings and the check
+//!   of a patient's demand, which the simulator and the auctioneer share.
 //! - [`round`]: the rule of an iterative round both sides follow
 //!   ([`round::best_free_bid`]).
 //! - [`ward`]: the run's public facts (`ward.json`) and their digest.
@@ -32,6 +35,7 @@ pub mod codec;
 pub mod input;
 pub mod keys;
 pub mod market;
+pub mod prices;
 pub mod round;
 pub mod ward;
 pub mod wire;

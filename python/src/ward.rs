@@ -135,6 +135,12 @@ impl Ward {
         mechanism: Mechanism,
         model: bool,
     ) -> Result<Ward, String> {
+        if population.point.beliefs == BeliefMode::Priced && !mechanism.uses_attributes() {
+            return Err(
+                "beliefs: \"priced\" is not supported by the ward: a priced patient's MDP moves with the prices the run's tâtonnement finds from every patient's state, which the ward does not run (use paper or calibrated)"
+                    .to_string(),
+            );
+        }
         if population.point.beliefs == BeliefMode::Learned && !mechanism.uses_attributes() {
             return Err(
                 "beliefs: \"learned\" is not supported by the ward: a learning patient's MDP moves with the market statistics, which the ward does not hand to its bidders (use paper or calibrated)"

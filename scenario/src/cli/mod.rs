@@ -72,6 +72,19 @@ impl SizeArgs {
 
 /// An error in what the user gave (a flag, or a flag against the
 /// scenario): exit status 2.
+/// Refuses a belief mode the networked system does not run: with
+/// `beliefs = "priced"` the prices are found in process only (the
+/// tâtonnement's messages are not on the wire; docs/network.md).
+pub(crate) fn check_wire_beliefs(file: &Path, point: scenario::SweepPoint) -> Result<()> {
+    if point.beliefs == agent::belief::BeliefMode::Priced {
+        bail!(input(format!(
+            "{}: beliefs: \"priced\" runs in process only (scenario simulate, run, optimum, bound): its tâtonnement has no messages on the wire",
+            file.display()
+        )));
+    }
+    Ok(())
+}
+
 pub(crate) fn input(msg: impl Into<String>) -> anyhow::Error {
     FlagError(msg.into()).into()
 }

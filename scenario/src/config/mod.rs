@@ -12,7 +12,12 @@
 //! trials = 100
 //! mechanisms = ["regret-iterative", "fcfs"]
 //! seed = 2013
-//! beliefs = "paper"           # "paper", "learned", "calibrated", or a list
+//! beliefs = "paper"           # "paper", "learned", "calibrated", "priced", or a list
+//!
+//! [priced]                    # only read with beliefs = "priced"
+//! every = 1                   # re-solve the prices every this many steps (0: once)
+//! rounds = 40                 # tâtonnement rounds per solve
+//! step = 1.0                  # the first round's price step
 //!
 //! [uct]                       # only read when `mechanisms` lists "uct"
 //! rollouts = 2000             # per decision (deterministic), or
@@ -32,6 +37,7 @@
 
 pub mod bids;
 pub mod method;
+mod priced;
 mod raw;
 mod sweep;
 #[cfg(test)]
@@ -74,6 +80,9 @@ pub struct Scenario {
     /// The patients' obtention belief modes swept (`beliefs`; `["paper"]`
     /// when absent).
     pub beliefs: Vec<BeliefMode>,
+    /// The tâtonnement's settings (`[priced]`; read by `beliefs =
+    /// "priced"` only, the defaults when absent).
+    pub priced: protocol::prices::PriceSettings,
     /// The ward beyond the paper (`[ward]`, `[arrivals]`; docs/model.md
     /// §10, "Wards beyond the paper"): the paper's ward when both tables
     /// are absent.
@@ -118,6 +127,7 @@ impl Scenario {
             horizon: self.horizon.steps(patients),
             beliefs: self.beliefs.first().copied().unwrap_or_default(),
             rate: self.ward.rates().first().copied(),
+            priced: self.priced,
         }
     }
 
@@ -234,6 +244,7 @@ impl Scenario {
             None => vec![BeliefMode::Paper],
             Some(v) => belief_list(v).map_err(|m| err("beliefs", m))?,
         };
+        let priced = priced::read(raw.priced.as_ref()).map_err(|(f, m)| err(&f, m))?;
         if mechanisms.contains(&Method::Uct) {
             for &n in &patients {
                 check_patients(n).map_err(|m| err("patients", m))?;
@@ -282,6 +293,7 @@ impl Scenario {
             seed,
             uct,
             beliefs,
+            priced,
             ward,
         })
     }

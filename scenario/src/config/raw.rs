@@ -40,6 +40,7 @@ pub(super) struct Scenario {
     pub seed: Option<Leaf>,
     pub uct: Option<Deferred<Uct>>,
     pub beliefs: Option<Leaf>,
+    pub priced: Option<Deferred<Priced>>,
     pub ward: Option<Deferred<Ward>>,
     pub arrivals: Option<Deferred<Arrivals>>,
 }
@@ -52,6 +53,16 @@ pub(super) struct Uct {
     pub exploration: Option<Leaf>,
     pub threads: Option<Leaf>,
     pub trials: Option<Leaf>,
+}
+
+/// `[priced]`: the tâtonnement's settings (docs/model.md "Priced
+/// beliefs").
+#[derive(Debug, Deserialize)]
+pub(super) struct Priced {
+    pub every: Option<Leaf>,
+    pub rounds: Option<Leaf>,
+    pub step: Option<Leaf>,
+    pub plan: Option<Leaf>,
 }
 
 /// `[ward]`: the resources beyond the paper's (docs/model.md §10.1, §10.2)

@@ -55,6 +55,9 @@ pub struct SweepPoint {
     /// scenario has no Poisson arrivals (or the point was made without a
     /// scenario: the ward's first rate, [`Ward::rate_of`](super::Ward::rate_of)).
     pub rate: Option<f64>,
+    /// The tâtonnement's settings (`[priced]`), read with `beliefs =
+    /// "priced"` only.
+    pub priced: protocol::prices::PriceSettings,
 }
 
 impl SweepPoint {
@@ -77,6 +80,7 @@ impl SweepPoint {
             horizon,
             beliefs: BeliefMode::Paper,
             rate: None,
+            priced: protocol::prices::PriceSettings::default(),
         }
     }
 

@@ -881,6 +881,7 @@ fn shipped_scenarios_parse_to_what_they_say() {
         seed: 2013,
         uct: UctConfig::default(),
         beliefs: vec![BeliefMode::Paper],
+        priced: protocol::prices::PriceSettings::default(),
         ward: Ward::default(),
     };
     assert_eq!(load("scenarios/paper-a.toml"), paper);
@@ -991,4 +992,40 @@ fn shipped_scenarios_parse_to_what_they_say() {
             ..paper.clone()
         }
     );
+}
+
+/// `[priced]`: the defaults when absent, each key read, and every bad
+/// value refused naming its field.
+#[test]
+fn the_priced_table_is_read_and_checked() {
+    use protocol::prices::{Plan, PriceSettings};
+    let base = "name = \"p\"\npatients = 3\nresources = 4\nconditions = 4\npathway_length = 4\nhorizon = 30\ndraws = 1\ntrials = 1\nmechanisms = [\"regret-iterative\"]\nseed = 1\nbeliefs = \"priced\"\n";
+    let s = parse(base).expect("valid");
+    assert_eq!(s.priced, PriceSettings::default());
+    assert_eq!(s.points()[0].priced, PriceSettings::default());
+    let s = parse(&format!(
+        "{base}[priced]\nevery = 5\nrounds = 12\nstep = 0.5\nplan = \"belief\"\n"
+    ))
+    .expect("valid");
+    assert_eq!(
+        s.priced,
+        PriceSettings {
+            every: 5,
+            rounds: 12,
+            step: 0.5,
+            plan: Plan::Belief
+        }
+    );
+    for (table, field) in [
+        ("every = -1", "priced.every"),
+        ("rounds = 0", "priced.rounds"),
+        ("rounds = 20000", "priced.rounds"),
+        ("step = 0", "priced.step"),
+        ("step = \"big\"", "priced.step"),
+        ("plan = \"lucky\"", "priced.plan"),
+        ("often = 1", "priced.often"),
+    ] {
+        let e = parse(&format!("{base}[priced]\n{table}\n")).expect_err(table);
+        assert!(e.contains(field), "{table}: {e}");
+    }
 }

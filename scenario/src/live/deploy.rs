@@ -240,7 +240,7 @@ pub fn build(
             )?
             .tables,
         ),
-        BeliefMode::Paper | BeliefMode::Learned => None,
+        BeliefMode::Paper | BeliefMode::Learned | BeliefMode::Priced => None,
     };
     let mut cards = Vec::with_capacity(p.patients as usize);
     for i in 0..p.patients {

@@ -30,8 +30,8 @@
 //! depend on the thread count.
 
 use crate::world::population::Population;
-use agent::model::{is_discharge, Space, REWARD};
-use agent::{PatientModel, ResourceState};
+use agent::priced::PricedProblem;
+use protocol::prices::Prices;
 use protocol::Health;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -64,148 +64,6 @@ pub struct Bound {
     pub exact: bool,
 }
 
-/// One patient's priced problem: its states, true dynamics and uses.
-struct Relaxed {
-    arrival: u32,
-    /// Per resource state: the 3x3 health rows (by the state before the
-    /// allocation) and the expected immediate reward by health.
-    trans: Vec<[[f64; 3]; 3]>,
-    reward: Vec<[f64; 3]>,
-    /// Per resource state and health: discharged (absorbing, earning and
-    /// using nothing).
-    discharged: Vec<[bool; 3]>,
-    /// Per resource state: the resource whose copy it holds through the
-    /// step (a use with steps left).
-    hold: Vec<Option<usize>>,
-    /// Per resource state: the successor without a grant, and each
-    /// eligible resource with the successor it grants.
-    idle: Vec<usize>,
-    grants: Vec<Vec<(usize, usize)>>,
-    start: usize,
-}
-
-impl Relaxed {
-    fn new(model: &PatientModel, arrival: u32) -> Relaxed {
-        let k = model.k();
-        let shape = model.shape();
-        let space = Space::of(shape);
-        let index = |s: ResourceState| space.index(s).expect("a successor is in the space");
-        let mut r = Relaxed {
-            arrival,
-            trans: Vec::with_capacity(space.len()),
-            reward: Vec::with_capacity(space.len()),
-            discharged: Vec::with_capacity(space.len()),
-            hold: Vec::with_capacity(space.len()),
-            idle: Vec::with_capacity(space.len()),
-            grants: Vec::with_capacity(space.len()),
-            start: index(ResourceState::START),
-        };
-        for &s in space.states() {
-            let mut trans = [[0.0; 3]; 3];
-            let mut reward = [0.0; 3];
-            let mut discharged = [false; 3];
-            for h in Health::ALL {
-                let row = model.health.row(h, s.category(k));
-                trans[h.index()] = row;
-                reward[h.index()] = (0..3).map(|h2| row[h2] * REWARD[h.index()][h2]).sum();
-                discharged[h.index()] = is_discharge(h, s, k);
-            }
-            r.trans.push(trans);
-            r.reward.push(reward);
-            r.discharged.push(discharged);
-            r.hold.push(model.held(s).map(|res| res as usize));
-            r.idle.push(index(model.advance(s, None)));
-            r.grants.push(
-                model
-                    .eligible_resources(s)
-                    .map(|res| (res as usize, index(model.advance(s, Some(res)))))
-                    .collect(),
-            );
-        }
-        r
-    }
-
-    /// `V(lambda)` and the expected uses `uses[t * m + r]` (added to) under
-    /// the optimal policy at `prices[t * m + r]`.
-    fn solve(&self, prices: &[f64], m: usize, horizon: u32, uses: &mut [f64]) -> f64 {
-        let states = self.trans.len();
-        let steps = horizon as usize;
-        // values[o][s][h] for own time o in 0..=tau; the last is zero.
-        let mut values = vec![[0.0f64; 3]; (steps + 1) * states];
-        // choice[o][s]: per health, the grant taken (an index into grants,
-        // or none).
-        let mut choice = vec![[None::<u8>; 3]; steps * states];
-        for o in (0..steps).rev() {
-            let t = self.arrival as usize + o;
-            let price = &prices[t * m..(t + 1) * m];
-            let (now, next) = values.split_at_mut((o + 1) * states);
-            let now = &mut now[o * states..];
-            for s in 0..states {
-                for h in 0..3 {
-                    if self.discharged[s][h] {
-                        now[s][h] = 0.0;
-                        continue;
-                    }
-                    let row = &self.trans[s][h];
-                    let expect = |succ: usize| {
-                        let v = &next[succ];
-                        row[0] * v[0] + row[1] * v[1] + row[2] * v[2]
-                    };
-                    let mut best = expect(self.idle[s]);
-                    let mut taken = None;
-                    for (g, &(res, succ)) in self.grants[s].iter().enumerate() {
-                        let q = expect(succ) - price[res];
-                        if q > best {
-                            best = q;
-                            taken = Some(g as u8);
-                        }
-                    }
-                    let held = self.hold[s].map_or(0.0, |res| price[res]);
-                    now[s][h] = self.reward[s][h] - held + best;
-                    choice[o * states + s][h] = taken;
-                }
-            }
-        }
-        // The forward pass: the state distribution under that policy.
-        let mut mass = vec![[0.0f64; 3]; states];
-        mass[self.start][Health::Sick.index()] = 1.0;
-        let mut following = vec![[0.0f64; 3]; states];
-        for o in 0..steps {
-            let t = self.arrival as usize + o;
-            let used = &mut uses[t * m..(t + 1) * m];
-            following.iter_mut().for_each(|v| *v = [0.0; 3]);
-            for s in 0..states {
-                for h in 0..3 {
-                    let p = mass[s][h];
-                    if p == 0.0 {
-                        continue;
-                    }
-                    if self.discharged[s][h] {
-                        following[s][h] += p;
-                        continue;
-                    }
-                    if let Some(res) = self.hold[s] {
-                        used[res] += p;
-                    }
-                    let succ = match choice[o * states + s][h] {
-                        Some(g) => {
-                            let (res, succ) = self.grants[s][g as usize];
-                            used[res] += p;
-                            succ
-                        }
-                        None => self.idle[s],
-                    };
-                    for (h2, &q) in self.trans[s][h].iter().enumerate() {
-                        following[succ][h2] += p * q;
-                    }
-                }
-            }
-            std::mem::swap(&mut mass, &mut following);
-        }
-        values[self.start][Health::Sick.index()]
-    }
-}
-
 /// The Lagrangian bound of one draw (its ward's copies, durations,
 /// arrivals and every patient's true model).
 pub fn lagrangian_bound(population: &Population) -> Bound {
@@ -213,23 +71,26 @@ pub fn lagrangian_bound(population: &Population) -> Bound {
     let m = population.copies.len();
     let steps = population.run_steps() as usize;
     let horizon = population.horizon();
-    let patients: Vec<Relaxed> = population
+    // Each patient's priced problem is `agent::priced`'s, the one a
+    // patient with `beliefs = "priced"` plans with.
+    let patients: Vec<PricedProblem> = population
         .patients
         .iter()
         .zip(&population.arrivals)
-        .map(|(model, &a)| Relaxed::new(model, a))
+        .map(|(model, &a)| PricedProblem::new(model, a, horizon))
         .collect();
     let capacity: Vec<f64> = (0..steps)
         .flat_map(|_| population.copies.iter().map(|&c| f64::from(c)))
         .collect();
     // D(lambda) and its subgradient.
-    let evaluate = |prices: &[f64]| -> (f64, Vec<f64>) {
+    let evaluate = |prices: &Prices| -> (f64, Vec<f64>) {
         let solved: Vec<(f64, Vec<f64>)> = patients
             .par_iter()
             .map(|p| {
                 let mut uses = vec![0.0; steps * m];
-                let v = p.solve(prices, m, horizon, &mut uses);
-                (v, uses)
+                let solution = p.solve(prices, 0);
+                p.demand(&solution, p.start(), Health::Sick, prices, &mut uses);
+                (p.value(&solution, p.start(), Health::Sick), uses)
             })
             .collect();
         let mut dual = 0.0;
@@ -240,12 +101,12 @@ pub fn lagrangian_bound(population: &Population) -> Bound {
                 *g -= u;
             }
         }
-        for (price, c) in prices.iter().zip(&capacity) {
+        for (price, c) in prices.prices.iter().zip(&capacity) {
             dual += price * c;
         }
         (dual, gradient)
     };
-    let mut prices = vec![0.0; steps * m];
+    let mut prices = Prices::zero(0, steps as u32, m as u32);
     let (unpriced, _) = evaluate(&prices);
     let mut best = f64::INFINITY;
     let mut delta = 0.1 * unpriced.abs().max(1.0);
@@ -268,7 +129,7 @@ pub fn lagrangian_bound(population: &Population) -> Bound {
         // The projection's active bounds: a zero price with spare capacity
         // stays zero. A use of a whole copy adds up probabilities, which
         // may round a hair past the capacity: below `ROUNDING` is none.
-        for (g, &p) in gradient.iter_mut().zip(&prices) {
+        for (g, &p) in gradient.iter_mut().zip(&prices.prices) {
             if p == 0.0 && *g > -ROUNDING {
                 *g = 0.0;
             }
@@ -282,7 +143,7 @@ pub fn lagrangian_bound(population: &Population) -> Bound {
             break;
         }
         let step = (dual - (best - delta)) / norm;
-        for (p, g) in prices.iter_mut().zip(&gradient) {
+        for (p, g) in prices.prices.iter_mut().zip(&gradient) {
             *p = (*p - step * g).max(0.0);
         }
     }

@@ -11,9 +11,10 @@ use crate::config::method::Method;
 use crate::planners::uct::UctConfig;
 use crate::world::population::Population;
 use crate::world::seed::{health_rng, planner_seed};
-use crate::world::step::{collect_bids_with, free_copies};
+use crate::world::step::{collect_bids_with, find_prices, free_copies};
 use agent::belief::BeliefMode;
 use agent::learner::Learner;
+use agent::priced::PricedProblem;
 use agent::{Patient, Policy, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
 use protocol::market::{MarketStep, MarketTotals};
@@ -70,6 +71,12 @@ pub struct Simulator {
     /// totals so far.
     learners: Vec<Learner>,
     totals: MarketTotals,
+    /// `beliefs = "priced"`: each patient's priced problem, and the policy
+    /// it bids from since the last solve of the prices.
+    pricers: Vec<PricedProblem>,
+    priced: Vec<Policy>,
+    /// The prices of every solve of the last trial, in step order.
+    solves: Vec<protocol::prices::Prices>,
 }
 
 /// Per patient, and per step `t`, health `h` and resource state `s` (at
@@ -122,6 +129,12 @@ impl Simulator {
         self.run_inner(population, method, trial, false, Some(counts))
     }
 
+    /// The prices of every solve of the last trial, in step order
+    /// (`beliefs = "priced"` only; empty otherwise).
+    pub fn price_solves(&self) -> &[protocol::prices::Prices] {
+        &self.solves
+    }
+
     /// The market totals the last trial ended with (`beliefs = "learned"`
     /// only; empty otherwise).
     pub fn market_totals(&self) -> &MarketTotals {
@@ -163,6 +176,24 @@ impl Simulator {
                 .extend(population.patients.iter().map(Learner::new));
             self.totals = MarketTotals::new(m as u32);
         }
+        let pricing = population.point.beliefs == BeliefMode::Priced
+            && matches!(method, Method::Auction(m) if !m.uses_attributes());
+        self.pricers.clear();
+        self.priced.clear();
+        self.solves.clear();
+        if pricing {
+            self.pricers
+                .extend(
+                    population
+                        .patients
+                        .iter()
+                        .zip(&population.arrivals)
+                        .map(|(model, &a)| {
+                            PricedProblem::with_plan(model, a, tau, population.point.priced.plan)
+                        }),
+                );
+        }
+        let settings = population.point.priced;
         let k = point.pathway_length;
         for t in 0..population.run_steps() {
             // Nothing can change once every patient is discharged or past
@@ -187,12 +218,38 @@ impl Simulator {
                     }
                 }
             }
+            if pricing && settings.resolves_at(t) {
+                // The prices from every patient's state now, and each
+                // patient's policy at them until the next solve.
+                let prices = find_prices(
+                    &settings,
+                    &self.pricers,
+                    &self.patients,
+                    t,
+                    population.run_steps(),
+                    &population.copies,
+                    self.solves.last(),
+                );
+                self.priced.clear();
+                for ((problem, model), p) in self
+                    .pricers
+                    .iter()
+                    .zip(&population.patients)
+                    .zip(&self.patients)
+                {
+                    self.priced.push(problem.policy(model, p, t, &prices));
+                }
+                self.solves.push(prices);
+            }
             let grants: &[Grant] = match method {
                 Method::Auction(mechanism) => {
                     let learners = &self.learners;
+                    let priced = &self.priced;
                     let policy = |i: usize| -> &Policy {
                         let base = &population.policies[i];
-                        if learning {
+                        if pricing {
+                            &priced[i]
+                        } else if learning {
                             learners[i].policy(base)
                         } else {
                             base
@@ -323,6 +380,7 @@ pub(crate) mod tests {
             seed: 99,
             uct: crate::planners::uct::UctConfig::default(),
             beliefs: vec![agent::belief::BeliefMode::Paper],
+            priced: protocol::prices::PriceSettings::default(),
             ward: crate::config::Ward::default(),
         }
     }
@@ -364,6 +422,57 @@ pub(crate) mod tests {
                     "{name} at {t}"
                 );
             }
+        }
+    }
+
+    /// `beliefs = "priced"`: a trial is the same twice over and whatever
+    /// the thread count (the prices are summed in patient order), the
+    /// prices are solved at every `every`-th step from step 0, every
+    /// price is finite and not negative, and the heuristics ignore them.
+    #[test]
+    fn priced_trials_are_reproducible_and_solve_on_schedule() {
+        use protocol::prices::{Plan, PriceSettings};
+        for plan in [Plan::Relaxed, Plan::Belief] {
+            let settings = PriceSettings {
+                every: 3,
+                rounds: 8,
+                plan,
+                ..PriceSettings::default()
+            };
+            let mut point = crate::SweepPoint::new(4, 4, 4, 4, 12)
+                .with_beliefs(agent::belief::BeliefMode::Priced);
+            point.priced = settings;
+            let pop = Population::draw(7, point, 1).expect("valid");
+            let method = Method::Auction(Mechanism::RegretIterative);
+            let mut sim = Simulator::new();
+            let a = sim.run(&pop, method, 2, true).expect("runs");
+            let solves = sim.price_solves().to_vec();
+            let b = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .expect("pool")
+                .install(|| Simulator::new().run(&pop, method, 2, true).expect("runs"));
+            assert_eq!(a, b, "{plan:?}");
+            let froms: Vec<u32> = solves.iter().map(|p| p.from).collect();
+            assert!(
+                !froms.is_empty() && froms.iter().all(|t| t.is_multiple_of(3)),
+                "{froms:?}"
+            );
+            assert_eq!(froms[0], 0);
+            for p in &solves {
+                assert!(p.is_valid(), "{p:?}");
+                assert_eq!(p.steps(), pop.run_steps() - p.from);
+            }
+            // The heuristics read no price: the paper's mode's trial.
+            let paper =
+                Population::draw(7, point.with_beliefs(agent::belief::BeliefMode::Paper), 1)
+                    .expect("valid");
+            let fcfs = Method::Auction(Mechanism::Fcfs);
+            assert_eq!(
+                sim.run(&pop, fcfs, 2, true).expect("runs"),
+                sim.run(&paper, fcfs, 2, true).expect("runs")
+            );
+            assert!(sim.price_solves().is_empty());
         }
     }
 

@@ -4,7 +4,9 @@
 
 use crate::world::population::Population;
 use agent::model::PatientModel;
+use agent::priced::PricedProblem;
 use agent::{Patient, Policy, Request};
+use protocol::prices::{PriceSettings, Prices, Tatonnement};
 use protocol::{Bid, PublicAttributes};
 
 /// The free copies of every resource at step `t` (docs/model.md
@@ -78,4 +80,35 @@ pub fn collect_bids_with<'a>(
         attributes.push(p.attributes(model));
         bids.extend(p.request(model, policy(p.id as usize), request, t));
     }
+}
+
+/// The prices of a solve at the run's step `t` (`beliefs = "priced"`,
+/// docs/model.md "Priced beliefs"): the tâtonnement of
+/// `protocol::prices` over steps `t..run_steps`, each round asking every
+/// patient, in patient order, for its expected uses from its state now
+/// (`agent::priced::PricedProblem::demand_at`), starting from the last
+/// solve's prices `previous` if there was one. A networked auctioneer
+/// runs the same rounds with the same rule, its patients answering with
+/// the same function.
+pub fn find_prices(
+    settings: &PriceSettings,
+    problems: &[PricedProblem],
+    patients: &[Patient],
+    t: u32,
+    run_steps: u32,
+    copies: &[u32],
+    previous: Option<&Prices>,
+) -> Prices {
+    let mut tatonnement = Tatonnement::new(*settings, t, run_steps.saturating_sub(t), copies);
+    if let Some(previous) = previous {
+        tatonnement = tatonnement.starting_from(previous);
+    }
+    while !tatonnement.done() {
+        for (problem, patient) in problems.iter().zip(patients) {
+            let demand = problem.demand_at(patient, t, tatonnement.prices());
+            tatonnement.add(&demand);
+        }
+        tatonnement.end_round();
+    }
+    tatonnement.result()
 }
