@@ -263,10 +263,12 @@ mod tests {
                     "seed",
                     "uct",
                     "beliefs",
+                    "priced",
                     "ward",
                     "arrivals",
                 ],
             ),
+            (keys::<Priced>(), &["every", "rounds", "step", "plan"]),
             (
                 keys::<Uct>(),
                 &[

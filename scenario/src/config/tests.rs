@@ -667,7 +667,7 @@ fn bad_files_name_the_field_and_the_value() {
 /// table it is and however it is written.
 #[test]
 fn unknown_keys_are_refused_in_every_table_by_the_first_in_sorted_order() {
-    const TOP: &str = "name, patients, resources, conditions, pathway_length, horizon, draws, trials, mechanisms, seed, uct, beliefs, ward, arrivals";
+    const TOP: &str = "name, patients, resources, conditions, pathway_length, horizon, draws, trials, mechanisms, seed, uct, beliefs, priced, ward, arrivals";
     const UCT: &str = "rollouts, milliseconds, exploration, threads, trials";
     const WARD: &str = "copies, durations, names, precedence, condition";
     const ARRIVALS: &str = "steps, rate";
