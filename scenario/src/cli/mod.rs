@@ -73,6 +73,19 @@ impl SizeArgs {
     }
 }
 
+/// Refuses a belief mode the networked system does not run: with
+/// `beliefs = "priced"` the prices are found in process only (the
+/// tâtonnement's messages are not on the wire; docs/network.md).
+pub(crate) fn check_wire_beliefs(file: &Path, point: scenario::SweepPoint) -> Result<()> {
+    if point.beliefs == agent::belief::BeliefMode::Priced {
+        bail!(input(format!(
+            "{}: beliefs: \"priced\" runs in process only (scenario simulate, run, optimum, bound): its tâtonnement has no messages on the wire",
+            file.display()
+        )));
+    }
+    Ok(())
+}
+
 pub(crate) fn print_json(value: &serde_json::Value) -> Result<()> {
     let mut stdout = std::io::stdout().lock();
     serde_json::to_writer(&mut stdout, value)?;
