@@ -273,6 +273,19 @@ impl Policy {
                 }
             }
         }
+        Policy::from_tables(model, horizon, space, twins, tables, table)
+    }
+
+    /// A policy of `model` over `space` from its lookups and its `V`
+    /// (laid out as the type's docs say): every constructor ends here.
+    fn from_tables(
+        model: &PatientModel,
+        horizon: u32,
+        space: Space,
+        twins: Twins,
+        tables: Tables,
+        value: Vec<f64>,
+    ) -> Policy {
         Policy {
             k: model.k(),
             horizon,
@@ -286,7 +299,7 @@ impl Policy {
             category: tables.category,
             rows: tables.rows,
             discharge: tables.discharge,
-            value: table,
+            value,
         }
     }
 
@@ -311,7 +324,6 @@ impl Policy {
         tables: Tables,
         by_step: &[Vec<[f64; 3]>],
     ) -> Policy {
-        let k = model.k();
         let n_states = space.len();
         let n_options = tables.options.len();
         let layer = 3 * n_states;
@@ -425,21 +437,7 @@ impl Policy {
                 }
             }
         }
-        Policy {
-            k,
-            horizon,
-            space,
-            twins,
-            resources: model.pathway.clone(),
-            eligible: tables.eligible,
-            offsets: tables.offsets,
-            granted: tables.granted,
-            not_granted: tables.not_granted,
-            category: tables.category,
-            rows: tables.rows,
-            discharge: tables.discharge,
-            value,
-        }
+        Policy::from_tables(model, horizon, space, twins, tables, value)
     }
 
     pub fn horizon(&self) -> u32 {

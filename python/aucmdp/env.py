@@ -28,7 +28,6 @@ amount nobody reads.
 
 from __future__ import annotations
 
-import functools
 import os
 from typing import Any
 
@@ -91,6 +90,7 @@ class WardEnv(ParallelEnv):
         self.n_resources = self._core.n_resources
         self.pathway_length = self._core.pathway_length
         self.possible_agents = list(self._core.possible_agents)
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents = []
         self.render_mode = None
         self.layout = {name: slice(a, b) for name, a, b in self._core.layout}
@@ -179,12 +179,19 @@ class WardEnv(ParallelEnv):
         return self._core.document()
 
     def observe(self, agent: str) -> np.ndarray:
-        return self._core.observe(self.possible_agents.index(agent))
+        return self._core.observe(self._index[agent])
 
-    @functools.lru_cache(maxsize=None)
     def policy(self, agent: str) -> _aucmdp.Solution:
-        """The agent's own solved MDP: what its patient plans with."""
-        return self._core.policy(self.possible_agents.index(agent))
+        """The agent's solved MDP as its patient plans with it now: its
+        own, or under ``learned`` and ``priced`` beliefs the one the trial
+        so far has given it (the same object until it changes)."""
+        return self._core.policy(self._index[agent])
+
+    def prices(self) -> tuple[int, np.ndarray] | None:
+        """Under ``priced`` beliefs, the last solve's prices: ``(from,
+        prices)``, the step of the solve and a row per step from it, a
+        price per resource. ``None`` under the other modes."""
+        return self._core.prices()
 
     def render(self) -> None:
         return None

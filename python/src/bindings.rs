@@ -260,6 +260,7 @@ impl Population {
         Ok(Solution {
             population: Arc::clone(&self.inner),
             index: patient,
+            own: None,
         })
     }
 
@@ -306,6 +307,17 @@ impl Population {
 pub struct Solution {
     population: Arc<scenario::Population>,
     index: usize,
+    /// The policy, where it is not the draw's own: one a trial under
+    /// `learned` or `priced` beliefs has given the patient.
+    own: Option<Arc<agent::Policy>>,
+}
+
+impl Solution {
+    fn policy(&self) -> &agent::Policy {
+        self.own
+            .as_deref()
+            .unwrap_or(&self.population.policies[self.index])
+    }
 }
 
 fn array<'py>(py: Python<'py>, data: Vec<f64>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
@@ -359,25 +371,25 @@ impl Solution {
     /// `V` as `(tau, 3, S)`.
     #[getter]
     fn value<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let a = solution::arrays(&self.population, self.index);
+        let a = solution::arrays(&self.population, self.index, self.policy());
         array(py, a.value, &a.value_shape)
     }
     /// The regret, `(tau, 3, S)` on the paper's pathway, `(tau, 3, S, K)`
     /// beyond it.
     #[getter]
     fn regret<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let a = solution::arrays(&self.population, self.index);
+        let a = solution::arrays(&self.population, self.index, self.policy());
         array(py, a.regret, &a.bid_shape)
     }
     /// `Q`, shaped as `regret`.
     #[getter]
     fn q<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let a = solution::arrays(&self.population, self.index);
+        let a = solution::arrays(&self.population, self.index, self.policy());
         array(py, a.q, &a.bid_shape)
     }
     /// `(value, regret, q)` at once (one pass over the states).
     fn arrays<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let a = solution::arrays(&self.population, self.index);
+        let a = solution::arrays(&self.population, self.index, self.policy());
         PyTuple::new(
             py,
             [
@@ -409,7 +421,7 @@ impl Solution {
         let health = Health::from_index(health)
             .ok_or_else(|| msg(format!("health: {health} is not 0, 1 or 2")))?;
         let model = &self.population.patients[self.index];
-        let policy = &self.population.policies[self.index];
+        let policy = self.policy();
         let k = model.k();
         let state = agent::ResourceState {
             had,
@@ -647,6 +659,9 @@ pub struct WardCore {
     out: Vec<usize>,
     /// The last step's reporting agents and their dict of `None`s.
     template: Option<(Vec<usize>, Py<PyDict>)>,
+    /// Each patient's `Solution` as last handed out, with the count of
+    /// its policy's changes it was made at (cleared at every reset).
+    solutions: Vec<Option<(u32, Py<Solution>)>>,
 }
 
 /// A dict of agent names to values, as a `ParallelEnv` returns them.
@@ -825,7 +840,7 @@ impl WardCore {
     ) -> PyResult<WardCore> {
         let mechanism = bid_mechanism(mechanism)?;
         let pop = Arc::clone(&population.get().inner);
-        let ward = Ward::new(pop, mechanism, model).map_err(msg)?;
+        let ward = Ward::new(pop, mechanism, model);
         let n = ward.n_patients();
         let len = ward.layout().len();
         let names: Vec<Py<PyString>> = (0..n)
@@ -849,6 +864,7 @@ impl WardCore {
             bids: Vec::new(),
             out: Vec::new(),
             template: None,
+            solutions: (0..n).map(|_| None).collect(),
             ward,
         })
     }
@@ -936,6 +952,7 @@ impl WardCore {
     /// taking part.
     fn reset<'py>(&mut self, py: Python<'py>, trial: u32) -> PyResult<ResetOut<'py>> {
         self.ward.reset(trial);
+        self.solutions.fill_with(|| None);
         let obs = PyDict::new(py);
         let infos = PyDict::new(py);
         self.acting.clear();
@@ -1173,7 +1190,7 @@ impl WardCore {
         let t = self.ward.step_index();
         for i in (0..n).filter(|&i| self.ward.present(i)) {
             let p = self.ward.patient(i);
-            for b in p.request(&pop.patients[i], &pop.policies[i], request, t) {
+            for b in p.request(&pop.patients[i], self.ward.policy(i), request, t) {
                 flags[i * m + b.resource as usize] = 1;
                 amounts[i * m + b.resource as usize] = b.amount;
             }
@@ -1232,15 +1249,45 @@ impl WardCore {
         )
     }
 
-    /// The patient's own solved MDP (what it plans with).
-    fn policy(&self, patient: usize) -> PyResult<Solution> {
+    /// The patient's solved MDP as it plans with it now: its own, or
+    /// under `learned` and `priced` beliefs the one the trial so far has
+    /// given it. The same object until that policy changes.
+    fn policy(&mut self, py: Python<'_>, patient: usize) -> PyResult<Py<Solution>> {
         if patient >= self.ward.n_patients() {
             return Err(msg(format!("patient: {patient} is out of range")));
         }
-        Ok(Solution {
-            population: Arc::clone(self.ward.population()),
-            index: patient,
-        })
+        let changes = self.ward.policy_changes(patient);
+        if let Some((c, s)) = &self.solutions[patient] {
+            if *c == changes {
+                return Ok(s.clone_ref(py));
+            }
+        }
+        let own = (changes > 0).then(|| Arc::new(self.ward.policy(patient).clone()));
+        let s = Py::new(
+            py,
+            Solution {
+                population: Arc::clone(self.ward.population()),
+                index: patient,
+                own,
+            },
+        )?;
+        self.solutions[patient] = Some((changes, s.clone_ref(py)));
+        Ok(s)
+    }
+
+    /// The prices of the last solve under `beliefs = "priced"`, `(from,
+    /// prices)`: the step the solve was made at and a row per step from
+    /// it, a price per resource. `None` under the other modes.
+    fn prices<'py>(&self, py: Python<'py>) -> PyResult<Option<(u32, Matrix<'py, f64>)>> {
+        let Some(p) = self.ward.prices() else {
+            return Ok(None);
+        };
+        let m = p.m as usize;
+        let rows = p.prices.len().checked_div(m).unwrap_or(0);
+        Ok(Some((
+            p.from,
+            PyArray1::from_slice(py, &p.prices).reshape([rows, m])?,
+        )))
     }
 }
 

@@ -17,7 +17,7 @@
 //! positive (the bids the patient makes); NaN elsewhere.
 
 use agent::model::{is_discharge, positions, Space};
-use agent::ResourceState;
+use agent::{Policy, ResourceState};
 use protocol::{BidKind, Health};
 use scenario::Population;
 
@@ -47,9 +47,10 @@ pub fn states(population: &Population, index: usize) -> Vec<ResourceState> {
     }
 }
 
-pub fn arrays(population: &Population, index: usize) -> Arrays {
+/// The arrays of patient `index` under `policy` (its draw's own, or one
+/// a trial has given it).
+pub fn arrays(population: &Population, index: usize, policy: &Policy) -> Arrays {
     let model = &population.patients[index];
-    let policy = &population.policies[index];
     let k = model.k();
     let tau = population.horizon() as usize;
     let chain = is_chain(population, index);

@@ -5,16 +5,18 @@
 //! (`agent::Patient`), their health streams
 //! (`scenario::world::seed::health_rng`, one uniform per own step whether or not
 //! the patient is still active), the free copies and the mechanism
-//! (`auctioneer::Allocator::allocate_with`). Given the bids
+//! (`auctioneer::Allocator::allocate_with`), and what the patients plan
+//! with as the trial goes on (`scenario::world::beliefs`). Given the bids
 //! `scenario::world::step::collect_bids` forms, a trial is the simulator's to
 //! the bit.
 
-use agent::belief::BeliefMode;
-use agent::{Patient, ResourceState};
+use agent::{Patient, Policy, ResourceState};
 use auctioneer::{Allocator, Mechanism, MechanismError};
+use protocol::prices::Prices;
 use protocol::{Bid, Grant, PublicAttributes, ResourceId};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use scenario::world::beliefs::TrialBeliefs;
 use scenario::Population;
 use std::sync::Arc;
 
@@ -121,32 +123,16 @@ pub struct Ward {
     /// Every grant, as `(step, grant)`, in step then patient order.
     allocations: Vec<(u32, Grant)>,
     finished: bool,
+    /// What the patients plan with as the trial goes on.
+    beliefs: TrialBeliefs,
 }
 
 impl Ward {
     /// A ward of `population` under `mechanism`, with `model` in the
-    /// observations or not, at trial 0.
-    ///
-    /// `beliefs = "learned"` is refused: a learning patient's MDP moves with
-    /// the market statistics of every step, which the ward does not hand to
-    /// its bidders.
-    pub fn new(
-        population: Arc<Population>,
-        mechanism: Mechanism,
-        model: bool,
-    ) -> Result<Ward, String> {
-        if population.point.beliefs == BeliefMode::Priced && !mechanism.uses_attributes() {
-            return Err(
-                "beliefs: \"priced\" is not supported by the ward: a priced patient's MDP moves with the prices the run's tâtonnement finds from every patient's state, which the ward does not run (use paper or calibrated)"
-                    .to_string(),
-            );
-        }
-        if population.point.beliefs == BeliefMode::Learned && !mechanism.uses_attributes() {
-            return Err(
-                "beliefs: \"learned\" is not supported by the ward: a learning patient's MDP moves with the market statistics, which the ward does not hand to its bidders (use paper or calibrated)"
-                    .to_string(),
-            );
-        }
+    /// observations or not, at trial 0. Under `beliefs = "learned"` and
+    /// `"priced"` the patients' policies move as the simulator's do
+    /// ([`TrialBeliefs`]), from the bids the ward is given.
+    pub fn new(population: Arc<Population>, mechanism: Mechanism, model: bool) -> Ward {
         let layout = Layout {
             k: population.point.point.pathway_length as usize,
             m: population.n_resources(),
@@ -169,9 +155,10 @@ impl Ward {
             totals: Vec::new(),
             allocations: Vec::new(),
             finished: false,
+            beliefs: TrialBeliefs::default(),
         };
         ward.reset(0);
-        Ok(ward)
+        ward
     }
 
     pub fn population(&self) -> &Arc<Population> {
@@ -224,6 +211,7 @@ impl Ward {
         self.totals.resize(n, 0.0);
         self.allocations.clear();
         self.finished = false;
+        self.beliefs.start(&pop, Some(self.mechanism));
         self.settle();
     }
 
@@ -247,19 +235,28 @@ impl Ward {
     /// Moves on through steps in which nobody takes part (no bids, so no
     /// grants; the streams of patients discharged but within their horizon
     /// still move, as the simulator's do), until someone does or the trial
-    /// is over.
+    /// is over. Every step it visits is one the simulator visits: the
+    /// beliefs see each as the simulator's do.
     fn settle(&mut self) {
         loop {
             if self.over_at(self.t) {
                 self.finished = true;
                 return;
             }
-            let tau = self.population.horizon();
+            let pop = Arc::clone(&self.population);
+            self.beliefs.before_step(&pop, &self.patients, self.t);
+            let tau = pop.horizon();
             if self.patients.iter().any(|p| p.present(self.t, tau)) {
                 return;
             }
             self.granted.clear();
             self.granted.resize(self.patients.len(), None);
+            self.beliefs.after_allocation(
+                pop.n_resources(),
+                &[],
+                &[],
+                !self.mechanism.uses_attributes(),
+            );
             // Only discharged patients draw here, and they earn nothing:
             // the rewards of the step the agents last took are kept.
             self.move_patients(false);
@@ -343,6 +340,12 @@ impl Ward {
             .allocator
             .allocate_with(self.mechanism, n, &self.free, &self.bids, &self.attributes)
             .map_err(StepError::Mechanism)?;
+        self.beliefs.after_allocation(
+            pop.n_resources(),
+            &self.bids,
+            grants,
+            !self.mechanism.uses_attributes(),
+        );
         self.granted.clear();
         self.granted.resize(n, None);
         for g in grants {
@@ -386,6 +389,24 @@ impl Ward {
 
     pub fn patient(&self, i: usize) -> &Patient {
         &self.patients[i]
+    }
+
+    /// The policy patient `i` plans with now: the draw's own, or under
+    /// `learned` and `priced` the one the trial so far has given it.
+    pub fn policy(&self, i: usize) -> &Policy {
+        self.beliefs.policy(&self.population, i)
+    }
+
+    /// How many times patient `i`'s policy has changed since the reset: a
+    /// new count means a new [`Ward::policy`].
+    pub fn policy_changes(&self, i: usize) -> u32 {
+        self.beliefs.changes(i)
+    }
+
+    /// The prices of the last solve (`priced` only): public numbers, a
+    /// price per step from that solve's step on and per resource.
+    pub fn prices(&self) -> Option<&Prices> {
+        self.beliefs.solves().last()
     }
 
     /// Patient `i`'s observation at the step under way, into `out`

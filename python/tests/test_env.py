@@ -66,6 +66,59 @@ def test_the_papers_bid_gives_the_simulators_trial(cli, file, patients, mechanis
             assert bits(play(env, actor, seed=trial)) == bits(want)
 
 
+# The belief modes whose policies move during a trial: learners from the
+# market totals of the agents' own bids, prices re-solved every step.
+MOVING = [("scenarios/beliefs-a.toml", 5, "learned"), ("scenarios/priced-a.toml", 4, "priced")]
+
+
+@pytest.mark.parametrize("mechanism", BIDS)
+@pytest.mark.parametrize("file,patients,beliefs", MOVING)
+def test_moving_beliefs_give_the_simulators_trial(cli, file, patients, beliefs, mechanism):
+    env = WardEnv(file, patients=patients, beliefs=beliefs, mechanism=mechanism)
+    actor = regret(env)
+    for trial in [0, 1]:
+        want = cli.json(
+            "simulate", file, "--patients", patients, "--beliefs", beliefs,
+            "--mechanism", mechanism, "--draw", 0, "--trial", trial,
+        )
+        rewards, grants = run_by_hand(env, actor, trial)
+        assert [r.hex() for r in rewards] == [float(r).hex() for r in want["rewards"]]
+        assert grants == want["allocations"]
+        assert bits(env.document()) == bits(want)
+        # The batch path reads the same moving policies.
+        bids = regret_batch(env)
+        env.reset_batch(seed=trial)
+        while env.agents:
+            env.step_batch(*bids())
+        assert bits(env.document()) == bits(want)
+
+
+@pytest.mark.parametrize("file,patients,beliefs", MOVING)
+def test_a_moving_policy_is_the_one_planned_with_now(file, patients, beliefs):
+    env = WardEnv(file, patients=patients, beliefs=beliefs, mechanism="regret-iterative")
+    obs, _ = env.reset(seed=0)
+    first = {a: env.policy(a) for a in env.agents}
+    # The same object until the policy changes.
+    assert all(env.policy(a) is first[a] for a in env.agents)
+    prices = env.prices()
+    assert (prices is None) == (beliefs != "priced")
+    changed = False
+    actor = regret(env)
+    while env.agents:
+        changed |= any(env.policy(a) is not first[a] for a in env.agents if a in first)
+        obs, *_ = env.step({a: actor(a, obs[a]) for a in env.agents})
+    assert changed, "the policies never moved"
+    if beliefs == "priced":
+        start, table = env.prices()
+        assert start > 0 and table.shape[1] == env.n_resources and (table >= 0).all()
+    # A reset starts again from the draw's own policies and prices.
+    env.reset(seed=0)
+    again = {a: env.policy(a) for a in env.agents}
+    assert all(
+        (again[a].value == first[a].value)[~np.isnan(first[a].value)].all() for a in again
+    )
+
+
 def test_a_trial_past_the_files_count_is_a_trial_of_the_simulator():
     pop = aucmdp.Scenario.load(DEMO).draw(0, patients=10)
     env = WardEnv(population=pop, mechanism="regret-single")
@@ -83,6 +136,12 @@ def test_pettingzoos_parallel_api_test(file, patients, mechanism, model):
 @pytest.mark.parametrize("file,patients", [(DEMO, 10), (BEYOND, 7), (EMERGENCY, 10)])
 def test_pettingzoos_parallel_seed_test(file, patients):
     parallel_seed_test(lambda: WardEnv(file, patients=patients, mechanism="regret-iterative"))
+
+
+@pytest.mark.parametrize("file,patients,beliefs", MOVING)
+def test_pettingzoos_tests_under_moving_beliefs(file, patients, beliefs):
+    parallel_api_test(WardEnv(file, patients=patients, beliefs=beliefs), num_cycles=1000)
+    parallel_seed_test(lambda: WardEnv(file, patients=patients, beliefs=beliefs))
 
 
 def test_agents_arrive_and_leave_as_their_patients_do():
@@ -134,8 +193,6 @@ def test_bad_actions_and_mechanisms_are_refused():
         WardEnv(DEMO, patients=10, mechanism="uct")
     with pytest.raises(aucmdp.Error, match="unknown mechanism"):
         WardEnv(DEMO, patients=10, mechanism="nope")
-    with pytest.raises(aucmdp.Error, match="learned"):
-        WardEnv("scenarios/beliefs-a.toml", patients=4, beliefs="learned")
 
 
 @pytest.mark.parametrize("mechanism", BIDS)

@@ -2,7 +2,7 @@
 //! mechanism's gap to it.
 
 use super::flags::bid_mechanisms;
-use super::sweep::per_size_draw_mode;
+use super::sweep::{by_mechanism, per_size_draw_mode, whole};
 use crate::output::report::{self, BoundRow};
 use crate::planners::bound::lagrangian_bound;
 use crate::sim::budget;
@@ -44,14 +44,11 @@ pub fn rows(
             let Some(bound) = solved.clone() else {
                 bail!("the first belief mode of a draw solves its bound");
             };
-            let mut values = serde_json::Map::new();
-            let mut errors = serde_json::Map::new();
-            for &m in &mechanisms {
+            let (values, errors) = by_mechanism(&mechanisms, |m| {
                 let e =
                     experiment::monte_carlo(population, Method::Auction(m), 0.0, scenario.trials)?;
-                values.insert(m.name().to_string(), serde_json::json!(e.mean));
-                errors.insert(m.name().to_string(), serde_json::json!(e.error));
-            }
+                Ok((e.mean, Some(serde_json::json!(e.error))))
+            })?;
             Ok(BoundRow {
                 patients: size.point.patients,
                 resources: size.point.resources,
@@ -70,9 +67,11 @@ pub fn rows(
 
 /// `scenario bound FILE --json`'s document: the whole sweep, unsharded.
 pub fn document(file: &Path) -> Result<Value> {
-    let scenario = Scenario::load(file)?;
-    check(file, &scenario)?;
-    let cells = shard::all_cells(&scenario, shard::Command::Bound);
-    let tagged = rows(file, &scenario, &cells, || {})?;
-    Ok(report::bound_json(&shard::in_report_order(tagged)))
+    whole(
+        file,
+        shard::Command::Bound,
+        check,
+        |file, scenario, cells| rows(file, scenario, cells, || {}),
+        report::bound_json,
+    )
 }

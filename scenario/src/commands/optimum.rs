@@ -2,7 +2,7 @@
 //! value, for each size and draw of a small scenario.
 
 use super::flags::{bid_mechanisms, input};
-use super::sweep::per_size_draw_mode;
+use super::sweep::{by_mechanism, per_size_draw_mode, whole};
 use crate::output::report::{self, OptimumRow};
 use crate::planners::optimum::{
     check_population, check_size, check_spaces, check_ward_size, expected_average_reward, Objective,
@@ -93,15 +93,15 @@ pub fn rows(
                     .map_err(|e| input(format!("{}: {e}", file.display())))?;
             }
             let mode = population.point.beliefs;
-            let mut values = serde_json::Map::new();
-            let mut errors = serde_json::Map::new();
             let per_draw_error = OPTIMUM_MC_ERROR * f64::from(scenario.draws).sqrt();
-            for &m in &mechanisms {
+            let (values, errors) = by_mechanism(&mechanisms, |m| {
                 // The heuristics never read a policy: every mode is
                 // theirs exactly.
                 if mode.stationary() || m.uses_attributes() {
-                    let v = expected_average_reward(population, Objective::Policy(m))?;
-                    values.insert(m.name().to_string(), serde_json::json!(v));
+                    Ok((
+                        expected_average_reward(population, Objective::Policy(m))?,
+                        None,
+                    ))
                 } else {
                     let e = experiment::monte_carlo(
                         population,
@@ -109,13 +109,12 @@ pub fn rows(
                         per_draw_error,
                         OPTIMUM_MC_TRIALS,
                     )?;
-                    values.insert(m.name().to_string(), serde_json::json!(e.mean));
-                    errors.insert(
-                        m.name().to_string(),
-                        serde_json::json!({"error": e.error, "trials": e.trials}),
-                    );
+                    Ok((
+                        e.mean,
+                        Some(serde_json::json!({"error": e.error, "trials": e.trials})),
+                    ))
                 }
-            }
+            })?;
             Ok(OptimumRow {
                 patients: size.point.patients,
                 rate: scenario.ward.rate_of(&size),
@@ -131,9 +130,11 @@ pub fn rows(
 
 /// `scenario optimum FILE --json`'s document: the whole sweep, unsharded.
 pub fn document(file: &Path) -> Result<Value> {
-    let scenario = Scenario::load(file)?;
-    check(file, &scenario)?;
-    let cells = shard::all_cells(&scenario, shard::Command::Optimum);
-    let tagged = rows(file, &scenario, &cells, || {})?;
-    Ok(report::optimum_json(&shard::in_report_order(tagged)))
+    whole(
+        file,
+        shard::Command::Optimum,
+        check,
+        |file, scenario, cells| rows(file, scenario, cells, || {}),
+        report::optimum_json,
+    )
 }

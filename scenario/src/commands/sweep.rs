@@ -1,12 +1,51 @@
 //! The loop of `optimum` and `bound`: each cell (a size and a draw) and
-//! each of the scenario's belief modes, one population each.
+//! each of the scenario's belief modes, one population each; each
+//! mechanism's value in a row; and the whole, unsharded document.
 
 use super::flags::input;
 use crate::sim::experiment::Cell;
+use crate::sim::shard::{self, Command};
 use crate::sim::{calibrate, shard::Tagged};
 use crate::{Population, Scenario, SweepPoint};
 use anyhow::Result;
+use auctioneer::Mechanism;
+use serde_json::{Map, Value};
 use std::path::Path;
+
+/// A command's whole document, unsharded: the scenario loaded and
+/// `check`ed, every cell of `command`'s `rows`, in report order, through
+/// `json`.
+pub fn whole<R>(
+    file: &Path,
+    command: Command,
+    check: impl FnOnce(&Path, &Scenario) -> Result<()>,
+    rows: impl FnOnce(&Path, &Scenario, &[Cell]) -> Result<Vec<Tagged<R>>>,
+    json: impl FnOnce(&[R]) -> Value,
+) -> Result<Value> {
+    let scenario = Scenario::load(file)?;
+    check(file, &scenario)?;
+    let cells = shard::all_cells(&scenario, command);
+    let tagged = rows(file, &scenario, &cells)?;
+    Ok(json(&shard::in_report_order(tagged)))
+}
+
+/// Each mechanism's value, and its error where `value` gives one, as a
+/// row's `values` and `errors` maps (by mechanism name).
+pub fn by_mechanism(
+    mechanisms: &[Mechanism],
+    mut value: impl FnMut(Mechanism) -> Result<(f64, Option<Value>)>,
+) -> Result<(Map<String, Value>, Map<String, Value>)> {
+    let mut values = Map::new();
+    let mut errors = Map::new();
+    for &m in mechanisms {
+        let (v, e) = value(m)?;
+        values.insert(m.name().to_string(), serde_json::json!(v));
+        if let Some(e) = e {
+            errors.insert(m.name().to_string(), e);
+        }
+    }
+    Ok((values, errors))
+}
 
 /// `row(size, draw, first, population)` for each of `cells` (a size and
 /// a draw, `crate::sim::shard::size_cells`) and each belief mode of the

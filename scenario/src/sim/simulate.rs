@@ -9,15 +9,13 @@
 
 use crate::config::method::Method;
 use crate::planners::uct::UctConfig;
+use crate::world::beliefs::TrialBeliefs;
 use crate::world::population::Population;
 use crate::world::seed::{health_rng, planner_seed};
-use crate::world::step::{collect_bids_with, find_prices, free_copies};
-use agent::belief::BeliefMode;
-use agent::learner::Learner;
-use agent::priced::PricedProblem;
+use crate::world::step::{collect_bids_with, free_copies};
 use agent::{Patient, Policy, StepOutcome};
 use auctioneer::{Allocator, MechanismError};
-use protocol::market::{MarketStep, MarketTotals};
+use protocol::market::MarketTotals;
 use protocol::{Bid, Grant, PublicAttributes};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -67,16 +65,8 @@ pub struct Simulator {
     planned: Vec<Grant>,
     decisions: u64,
     decision_seconds: f64,
-    /// `beliefs = "learned"`: each patient's learner, and the run's market
-    /// totals so far.
-    learners: Vec<Learner>,
-    totals: MarketTotals,
-    /// `beliefs = "priced"`: each patient's priced problem, and the policy
-    /// it bids from since the last solve of the prices.
-    pricers: Vec<PricedProblem>,
-    priced: Vec<Policy>,
-    /// The prices of every solve of the last trial, in step order.
-    solves: Vec<protocol::prices::Prices>,
+    /// What the patients plan with as the trial goes on.
+    beliefs: TrialBeliefs,
 }
 
 /// Per patient, and per step `t`, health `h` and resource state `s` (at
@@ -132,13 +122,13 @@ impl Simulator {
     /// The prices of every solve of the last trial, in step order
     /// (`beliefs = "priced"` only; empty otherwise).
     pub fn price_solves(&self) -> &[protocol::prices::Prices] {
-        &self.solves
+        self.beliefs.solves()
     }
 
     /// The market totals the last trial ended with (`beliefs = "learned"`
     /// only; empty otherwise).
     pub fn market_totals(&self) -> &MarketTotals {
-        &self.totals
+        self.beliefs.totals()
     }
 
     fn run_inner(
@@ -165,35 +155,13 @@ impl Simulator {
         let mut trace = Vec::new();
         self.decisions = 0;
         self.decision_seconds = 0.0;
-        // Only the bid mechanisms read a policy: the heuristics and UCT
-        // learn nothing (their results are the same in every mode).
-        let learning = population.point.beliefs == BeliefMode::Learned
-            && matches!(method, Method::Auction(m) if !m.uses_attributes());
-        self.learners.clear();
-        self.totals = MarketTotals::default();
-        if learning {
-            self.learners
-                .extend(population.patients.iter().map(Learner::new));
-            self.totals = MarketTotals::new(m as u32);
-        }
-        let pricing = population.point.beliefs == BeliefMode::Priced
-            && matches!(method, Method::Auction(m) if !m.uses_attributes());
-        self.pricers.clear();
-        self.priced.clear();
-        self.solves.clear();
-        if pricing {
-            self.pricers
-                .extend(
-                    population
-                        .patients
-                        .iter()
-                        .zip(&population.arrivals)
-                        .map(|(model, &a)| {
-                            PricedProblem::with_plan(model, a, tau, population.point.priced.plan)
-                        }),
-                );
-        }
-        let settings = population.point.priced;
+        self.beliefs.start(
+            population,
+            match method {
+                Method::Auction(m) => Some(m),
+                Method::Uct => None,
+            },
+        );
         let k = point.pathway_length;
         for t in 0..population.run_steps() {
             // Nothing can change once every patient is discharged or past
@@ -206,55 +174,11 @@ impl Simulator {
                 break;
             }
             let started = std::time::Instant::now();
-            if learning && t > 0 {
-                // Each patient's belief from the totals through step t - 1.
-                for (i, p) in self.patients.iter().enumerate() {
-                    if !p.discharged {
-                        self.learners[i].observe(
-                            &population.patients[i],
-                            population.horizon(),
-                            &self.totals,
-                        );
-                    }
-                }
-            }
-            if pricing && settings.resolves_at(t) {
-                // The prices from every patient's state now, and each
-                // patient's policy at them until the next solve.
-                let prices = find_prices(
-                    &settings,
-                    &self.pricers,
-                    &self.patients,
-                    t,
-                    population.run_steps(),
-                    &population.copies,
-                    self.solves.last(),
-                );
-                self.priced.clear();
-                for ((problem, model), p) in self
-                    .pricers
-                    .iter()
-                    .zip(&population.patients)
-                    .zip(&self.patients)
-                {
-                    self.priced.push(problem.policy(model, p, t, &prices));
-                }
-                self.solves.push(prices);
-            }
+            self.beliefs.before_step(population, &self.patients, t);
             let grants: &[Grant] = match method {
                 Method::Auction(mechanism) => {
-                    let learners = &self.learners;
-                    let priced = &self.priced;
-                    let policy = |i: usize| -> &Policy {
-                        let base = &population.policies[i];
-                        if pricing {
-                            &priced[i]
-                        } else if learning {
-                            learners[i].policy(base)
-                        } else {
-                            base
-                        }
-                    };
+                    let beliefs = &self.beliefs;
+                    let policy = |i: usize| -> &Policy { beliefs.policy(population, i) };
                     collect_bids_with(
                         mechanism,
                         t,
@@ -279,14 +203,12 @@ impl Simulator {
                         &self.bids,
                         &self.attributes,
                     )?;
-                    if learning {
-                        self.totals.add(&MarketStep::of_step(
-                            m as u32,
-                            &self.bids,
-                            grants,
-                            !mechanism.uses_attributes(),
-                        ));
-                    }
+                    self.beliefs.after_allocation(
+                        m,
+                        &self.bids,
+                        grants,
+                        !mechanism.uses_attributes(),
+                    );
                     grants
                 }
                 Method::Uct => {

@@ -1,8 +1,10 @@
 //! The ward's world: population draws from the priors, each from its own
 //! seeded stream ([`seed`], [`prior`], [`population`]), a resolved trial
-//! ([`trial`]), the classes of resource states ([`classes`]) and the rules
-//! of one step every evaluation shares ([`step`]).
+//! ([`trial`]), the classes of resource states ([`classes`]), the rules
+//! of one step every evaluation shares ([`step`]) and what the patients
+//! plan with as a trial goes on ([`beliefs`]).
 
+pub mod beliefs;
 pub mod classes;
 pub mod population;
 pub mod prior;
