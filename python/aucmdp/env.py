@@ -149,9 +149,8 @@ class WardEnv(ParallelEnv):
         of patients not taking part are ignored. Returns ``(observations,
         rewards, terminated, truncated, present)``, a row or entry per
         patient (rewards and ends only for those that took part)."""
-        out = self._core.step_batch(bid, amount)
-        self.agents = self._core.agents()
-        return out
+        obs, rewards, terms, truncs, present, self.agents = self._core.step_batch(bid, amount)
+        return obs, rewards, terms, truncs, present
 
     @property
     def trial(self) -> int:

@@ -7,7 +7,11 @@ paper's regret bid, timing `env.step` alone (the actions are computed
 outside the timer), divided by the agents that took part; the same with
 `env.step_batch` (arrays in and out, a row per patient); and the Rust
 simulator (`Simulator::run`, which also forms the bids), divided by its
-patient-steps. Prints each and the ratios to the simulator, in CPU time
+patient-steps; and the floor, what the dicts and arrays a step returns
+cost alone (`_aucmdp.protocol_floor`: a new observation array and a reward
+and an info in the step's dicts per agent, for as many agents as a step
+has on average, without stepping anything). Prints each and the ratios
+to the simulator, in CPU time
 of the timing thread (so that other work on a shared machine does not
 count; --wall for wall-clock time).
 
@@ -36,9 +40,9 @@ DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
 CLOCK = time.thread_time
 
 
-def env_cost(env, actor, trials: int) -> tuple[float, int]:
-    """Seconds in env.step and agent-steps, over `trials` trials."""
-    seconds, agent_steps = 0.0, 0
+def env_cost(env, actor, trials: int) -> tuple[float, int, int]:
+    """Seconds in env.step, agent-steps and steps, over `trials` trials."""
+    seconds, agent_steps, steps = 0.0, 0, 0
     for trial in range(trials):
         obs, _ = env.reset(seed=trial)
         while env.agents:
@@ -48,7 +52,8 @@ def env_cost(env, actor, trials: int) -> tuple[float, int]:
             obs, *_ = env.step(actions)
             seconds += CLOCK() - t0
             agent_steps += n
-    return seconds, agent_steps
+            steps += 1
+    return seconds, agent_steps, steps
 
 
 def batch_cost(env, bids, trials: int) -> tuple[float, int]:
@@ -81,14 +86,14 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; {clock} time")
     print(
         f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>10} {'ratio':>6}"
-        f" {'step_batch':>11} {'ratio':>6}   (ns per patient-step / agent-step)"
+        f" {'step_batch':>11} {'ratio':>6} {'floor':>6} {'ratio':>6}   (ns per patient-step / agent-step)"
     )
     for n in map(int, args.sizes.split(",")):
         pop = sc.draw(0, patients=n)
         env = WardEnv(population=pop, mechanism=args.mechanism)
         actor = regret(env)
         env_cost(env, actor, 2)  # warm up
-        s_env, steps_env = env_cost(env, actor, args.trials)
+        s_env, steps_env, calls = env_cost(env, actor, args.trials)
         bids = regret_batch(env)
         batch_cost(env, bids, 2)
         s_batch, steps_batch = batch_cost(env, bids, args.trials)
@@ -97,12 +102,17 @@ def main() -> None:
         _aucmdp.simulator_cost(pop, args.mechanism, args.trials)
         wall, cpu, steps_sim = _aucmdp.simulator_cost(pop, args.mechanism, args.trials * reps)
         s_sim = wall if args.wall else cpu
+        # The dicts and arrays a step returns, alone, for as many agents
+        # as a step has on average (CPU time only).
+        agents = max(1, round(steps_env / calls))
+        per_floor = _aucmdp.protocol_floor(agents, env.observation_space(env.possible_agents[0]).shape[0], 20_000)
         per_env = s_env / steps_env
         per_batch = s_batch / steps_batch
         per_sim = s_sim / steps_sim
         print(
             f"{n:>4} {args.mechanism:>17} {per_sim * 1e9:>10.0f} {per_env * 1e9:>10.0f} {per_env / per_sim:>6.2f}"
             f" {per_batch * 1e9:>11.0f} {per_batch / per_sim:>6.2f}"
+            f" {per_floor * 1e9:>6.0f} {per_floor / per_sim:>6.2f}"
         )
 
 

@@ -8,7 +8,9 @@
 //!
 //! - [`solution`]: a patient's solved MDP as dense arrays.
 //! - [`ward`]: one trial step by step, the bids given from outside.
-//! - [`bindings`]: the Python classes and functions over them; the
+//! - [`ward_core`]: `WardCore`, the ward as the dicts and arrays of a
+//!   PettingZoo `ParallelEnv`.
+//! - [`bindings`]: the other Python classes and functions; the
 //!   command line's documents (`simulate`, `inspect`, `allocate`,
 //!   `optimum`, `bound`) are `scenario::commands`', with its checks and its
 //!   error messages.
@@ -16,6 +18,7 @@
 mod bindings;
 mod solution;
 mod ward;
+mod ward_core;
 
 use pyo3::prelude::*;
 

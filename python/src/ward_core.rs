@@ -1,0 +1,863 @@
+//! `WardCore`, the ward a `WardEnv` steps: the agents' actions in, the
+//! dicts (or, batched, the arrays) of a PettingZoo `ParallelEnv` out, over
+//! [`crate::ward::Ward`].
+
+use crate::bindings::{bid_kind, method, msg, to_py, Population, Solution};
+use crate::ward::{Layout, StepError, Ward};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use protocol::Bid;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+use std::sync::Arc;
+
+/// The ward a `WardEnv` steps: one trial of a population under a bid
+/// mechanism, the agents' bids in, observations, rewards and ends out, as
+/// the dicts a PettingZoo `ParallelEnv` returns.
+#[pyclass(module = "aucmdp")]
+#[derive(Debug)]
+pub struct WardCore {
+    ward: Ward,
+    names: Vec<Py<PyString>>,
+    granted_key: Py<PyString>,
+    /// Each name object's address to its patient (`names` keeps them
+    /// alive, so the addresses stay theirs).
+    by_ptr: std::collections::HashMap<usize, usize>,
+    /// The action's keys, interned: a lookup by them hashes nothing.
+    bid_key: Py<PyString>,
+    amount_key: Py<PyString>,
+    /// Who took part in the step under way.
+    acting: Vec<usize>,
+    /// Per patient, whether it took part in the last step.
+    acted: Vec<bool>,
+    buf: Vec<f64>,
+    amounts: Vec<f64>,
+    flags: Vec<bool>,
+    bids: Vec<Bid>,
+    /// Who reports from the step just made (scratch).
+    out: Vec<usize>,
+    /// The last step's reporting agents and their dicts of `False` and
+    /// of `0.0`: the step's dicts are copies of them.
+    template: Option<Templates>,
+    /// `{"granted": None}`, the info of an agent granted nothing.
+    no_grant: Py<PyDict>,
+    /// float64's dtype, for the observations' arrays.
+    f64_dtype: Py<numpy::PyArrayDescr>,
+    /// Each patient's `Solution` as last handed out, with the count of
+    /// its policy's changes it was made at (cleared at every reset).
+    solutions: Vec<Option<(u32, Py<Solution>)>>,
+}
+
+/// The dicts a step's are copies of, for the agents reporting in it
+/// (the set changes only when one arrives or leaves). A copy takes the
+/// template's table as it is, where filling an empty dict grows and
+/// rehashes it again and again.
+#[derive(Debug)]
+struct Templates {
+    keys: Vec<usize>,
+    /// Each agent to `False`.
+    flags: Py<PyDict>,
+    /// Each agent to `0.0`.
+    zeros: Py<PyDict>,
+}
+
+/// A dict of agent names to values, as a `ParallelEnv` returns them.
+type PerAgent<'py> = Bound<'py, PyDict>;
+/// The agents taking part in the next step.
+type Agents = Vec<Py<PyString>>;
+type ResetOut<'py> = (PerAgent<'py>, PerAgent<'py>, Agents);
+type StepOut<'py> = (
+    PerAgent<'py>,
+    PerAgent<'py>,
+    PerAgent<'py>,
+    PerAgent<'py>,
+    PerAgent<'py>,
+    Agents,
+);
+
+type Matrix<'py, T> = Bound<'py, numpy::PyArray2<T>>;
+type Vector<'py, T> = Bound<'py, PyArray1<T>>;
+type BatchObs<'py> = (Matrix<'py, f64>, Vector<'py, bool>);
+type BatchBids<'py> = (Matrix<'py, i8>, Matrix<'py, f64>);
+type BatchOut<'py> = (
+    Matrix<'py, f64>,
+    Vector<'py, f64>,
+    Vector<'py, bool>,
+    Vector<'py, bool>,
+    Vector<'py, bool>,
+    Agents,
+);
+
+/// An `N x M` matrix's shape, checked.
+fn check_shape(what: &str, shape: &[usize], n: usize, m: usize) -> PyResult<()> {
+    if shape != [n, m] {
+        return Err(msg(format!(
+            "{what}: expected a {n} x {m} array (patients by resources), found shape {shape:?}"
+        )));
+    }
+    Ok(())
+}
+
+/// An `N x M` flag matrix, flat.
+fn extract_matrix_flags(
+    v: &Bound<'_, PyAny>,
+    n: usize,
+    m: usize,
+    out: &mut Vec<bool>,
+) -> PyResult<()> {
+    out.clear();
+    if let Some((kind, data)) = in_place(v, &[n, m]) {
+        // SAFETY: `in_place` checked the shape, layout and element type.
+        unsafe { push_flags(kind, data, n * m, out) };
+        return Ok(());
+    }
+    for row in rows_of("bid", v, n, m)? {
+        out.extend(row.iter().map(|&x| x != 0.0));
+    }
+    Ok(())
+}
+
+/// An `N x M` amount matrix, flat.
+fn extract_matrix_amounts(
+    v: &Bound<'_, PyAny>,
+    n: usize,
+    m: usize,
+    out: &mut Vec<f64>,
+) -> PyResult<()> {
+    out.clear();
+    if let Some((Elements::F64, data)) = in_place(v, &[n, m]) {
+        // SAFETY: `in_place` checked the shape, layout and element type.
+        out.extend_from_slice(unsafe { std::slice::from_raw_parts(data as *const f64, n * m) });
+        return Ok(());
+    }
+    for row in rows_of("amount", v, n, m)? {
+        out.extend(row);
+    }
+    Ok(())
+}
+
+/// A matrix given otherwise (lists, another layout or type), row by row,
+/// its shape checked.
+fn rows_of(what: &str, v: &Bound<'_, PyAny>, n: usize, m: usize) -> PyResult<Vec<Vec<f64>>> {
+    let rows: Vec<Vec<f64>> = v.extract()?;
+    check_shape(what, &[rows.len(), rows.first().map_or(0, Vec::len)], n, m)?;
+    for row in &rows {
+        check_shape(what, &[n, row.len()], n, m)?;
+    }
+    Ok(rows)
+}
+
+/// `--mechanism NAME` where only a bid mechanism will do: the ward's
+/// patients bid, and UCT reads every patient's model instead.
+fn bid_mechanism(name: &str) -> PyResult<auctioneer::Mechanism> {
+    match method(name)? {
+        scenario::Method::Auction(m) => Ok(m),
+        scenario::Method::Uct => Err(msg(
+            "--mechanism: uct is a centralised planner that reads every patient's model; the ward runs the bid mechanisms only",
+        )),
+    }
+}
+
+/// Patient `i`'s agent name.
+pub fn agent_name(i: usize) -> String {
+    format!("patient_{i}")
+}
+
+/// The patient an agent's name names: `patient_<i>`, `i` below `n`
+/// written without leading zeros.
+fn agent_index(name: &str, n: usize) -> Option<usize> {
+    let digits = name.strip_prefix("patient_")?;
+    if digits.is_empty() || digits.len() > 1 && digits.starts_with('0') {
+        return None;
+    }
+    let i: usize = digits.parse().ok()?;
+    (i < n).then_some(i)
+}
+
+/// The element types an action's arrays are read in place in.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Elements {
+    I8,
+    Bool,
+    I64,
+    F64,
+}
+
+/// `v`'s numbers in place, if it is a C-contiguous numpy array of `shape`
+/// of native-order int8,
+/// bool, int64 or float64: the element type and the raw data. Its type is
+/// told by its type number, one read, where a typed cast compares whole
+/// dtypes.
+fn in_place(v: &Bound<'_, PyAny>, shape: &[usize]) -> Option<(Elements, *const u8)> {
+    use numpy::npyffi::NPY_TYPES;
+    use numpy::{PyArrayDescrMethods, PyUntypedArray, PyUntypedArrayMethods};
+    let a = v.cast::<PyUntypedArray>().ok()?;
+    if a.shape() != shape || !a.is_c_contiguous() {
+        return None;
+    }
+    let dtype = a.dtype();
+    if dtype.is_native_byteorder() == Some(false) {
+        return None;
+    }
+    let num = dtype.num();
+    let kind = if num == NPY_TYPES::NPY_BYTE as i32 {
+        Elements::I8
+    } else if num == NPY_TYPES::NPY_BOOL as i32 {
+        Elements::Bool
+    } else if num == NPY_TYPES::NPY_DOUBLE as i32 {
+        Elements::F64
+    } else if (num == NPY_TYPES::NPY_LONG as i32 || num == NPY_TYPES::NPY_LONGLONG as i32)
+        && dtype.itemsize() == 8
+    {
+        Elements::I64
+    } else {
+        return None;
+    };
+    // SAFETY: `a` is a numpy array, so its object is a PyArrayObject.
+    Some((kind, unsafe {
+        (*numpy::npyffi::objects::_PyArray_GET_ITEM_DATA(a.as_array_ptr())).data as *const u8
+    }))
+}
+
+/// Appends `len` flags (nonzero is set) from raw data of `kind`.
+///
+/// # Safety
+///
+/// `data` holds `len` elements of `kind`, and nothing writes it during
+/// the call.
+unsafe fn push_flags(kind: Elements, data: *const u8, len: usize, out: &mut Vec<bool>) {
+    // SAFETY: the caller's.
+    unsafe {
+        match kind {
+            Elements::I8 => out.extend(
+                std::slice::from_raw_parts(data as *const i8, len)
+                    .iter()
+                    .map(|&x| x != 0),
+            ),
+            Elements::Bool => out.extend(
+                std::slice::from_raw_parts(data, len)
+                    .iter()
+                    .map(|&x| x != 0),
+            ),
+            Elements::I64 => out.extend(
+                std::slice::from_raw_parts(data as *const i64, len)
+                    .iter()
+                    .map(|&x| x != 0),
+            ),
+            Elements::F64 => out.extend(
+                std::slice::from_raw_parts(data as *const f64, len)
+                    .iter()
+                    .map(|&x| x != 0.0),
+            ),
+        }
+    }
+}
+
+// The action arrays are read in place, without numpy's borrow tracking
+// (whose bookkeeping cost more than the rest of a step): the GIL is held
+// from the read to the copy and no Python code runs in between, so
+// nothing can write them meanwhile.
+
+/// A flag vector of `m` (`MultiBinary`'s int8, or bools, ints, floats;
+/// a numpy array or any sequence of numbers). A vector of another length
+/// is read whole, for the caller's error.
+fn extract_flags(v: &Bound<'_, PyAny>, m: usize, out: &mut Vec<bool>) -> PyResult<()> {
+    out.clear();
+    match in_place(v, &[m]) {
+        // SAFETY: `in_place` checked the shape, layout and element type.
+        Some((kind, data)) => unsafe { push_flags(kind, data, m, out) },
+        None => {
+            let xs: Vec<f64> = v.extract()?;
+            out.extend(xs.iter().map(|&x| x != 0.0));
+        }
+    }
+    Ok(())
+}
+
+/// An amount vector of `m` (as [`extract_flags`]).
+fn extract_amounts(v: &Bound<'_, PyAny>, m: usize, out: &mut Vec<f64>) -> PyResult<()> {
+    out.clear();
+    match in_place(v, &[m]) {
+        // SAFETY: `in_place` checked the shape, layout and element type.
+        Some((Elements::F64, data)) => {
+            out.extend_from_slice(unsafe { std::slice::from_raw_parts(data as *const f64, m) })
+        }
+        _ => out.extend(v.extract::<Vec<f64>>()?),
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl WardCore {
+    #[new]
+    #[pyo3(signature = (population, mechanism, model=false))]
+    fn new(
+        py: Python<'_>,
+        population: &Bound<'_, Population>,
+        mechanism: &str,
+        model: bool,
+    ) -> PyResult<WardCore> {
+        let mechanism = bid_mechanism(mechanism)?;
+        let pop = Arc::clone(&population.get().inner);
+        let ward = Ward::new(pop, mechanism, model);
+        let n = ward.n_patients();
+        let len = ward.layout().len();
+        let names: Vec<Py<PyString>> = (0..n)
+            .map(|i| PyString::intern(py, &agent_name(i)).unbind())
+            .collect();
+        Ok(WardCore {
+            by_ptr: names
+                .iter()
+                .enumerate()
+                .map(|(i, name)| (name.as_ptr() as usize, i))
+                .collect(),
+            names,
+            granted_key: PyString::intern(py, "granted").unbind(),
+            bid_key: PyString::intern(py, "bid").unbind(),
+            amount_key: PyString::intern(py, "amount").unbind(),
+            acting: Vec::new(),
+            acted: vec![false; n],
+            buf: vec![0.0; len],
+            amounts: Vec::new(),
+            flags: Vec::new(),
+            bids: Vec::new(),
+            out: Vec::new(),
+            template: None,
+            no_grant: {
+                let d = PyDict::new(py);
+                d.set_item("granted", py.None())?;
+                d.unbind()
+            },
+            f64_dtype: numpy::dtype::<f64>(py).unbind(),
+            solutions: (0..n).map(|_| None).collect(),
+            ward,
+        })
+    }
+
+    /// Every agent's name, by patient.
+    #[getter]
+    fn possible_agents(&self, py: Python<'_>) -> Vec<Py<PyString>> {
+        self.names.iter().map(|n| n.clone_ref(py)).collect()
+    }
+    #[getter]
+    fn n_resources(&self) -> usize {
+        self.ward.layout().m
+    }
+    #[getter]
+    fn pathway_length(&self) -> usize {
+        self.ward.layout().k
+    }
+    #[getter]
+    fn mechanism(&self) -> &'static str {
+        self.ward.mechanism().name()
+    }
+    #[getter]
+    fn trial(&self) -> u32 {
+        self.ward.trial()
+    }
+    /// The step under way (the run's, from 0).
+    #[getter]
+    fn step_index(&self) -> u32 {
+        self.ward.step_index()
+    }
+    #[getter]
+    fn finished(&self) -> bool {
+        self.ward.finished()
+    }
+    /// Where each field sits in an observation: name to `(start, stop)`.
+    #[getter]
+    fn layout(&self) -> Vec<(&'static str, usize, usize)> {
+        let l = self.ward.layout();
+        let mut out = vec![
+            ("step", Layout::STEP, Layout::STEP + 1),
+            ("health", Layout::HEALTH, Layout::HEALTH + 1),
+            ("had", Layout::HAD, Layout::HAD + l.k),
+            ("holding", l.holding(), l.holding() + 1),
+            ("left", l.left(), l.left() + 1),
+            ("eligible", l.eligible(), l.eligible() + l.m),
+        ];
+        if l.model {
+            out.extend([
+                ("pathway", l.pathway(), l.pathway() + l.k),
+                ("health_model", l.health_model(), l.health_model() + 12),
+                ("obtention", l.obtention(), l.obtention() + 6),
+                ("criticality", l.criticality(), l.criticality() + 1),
+            ]);
+        }
+        out
+    }
+    /// The bounds of every observation: `(low, high)`.
+    fn observation_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let l = self.ward.layout();
+        let pop = self.ward.population();
+        let n = l.len();
+        let mut low = vec![0.0; n];
+        let mut high = vec![1.0; n];
+        high[Layout::STEP] = f64::from(pop.horizon().saturating_sub(1));
+        high[Layout::HEALTH] = 2.0;
+        low[l.holding()] = -1.0;
+        high[l.holding()] = l.k.saturating_sub(1) as f64;
+        high[l.left()] = f64::from(pop.durations.iter().copied().max().unwrap_or(1).max(1) - 1);
+        if l.model {
+            for j in 0..l.k {
+                low[l.pathway() + j] = -1.0;
+                high[l.pathway() + j] = l.m.saturating_sub(1) as f64;
+            }
+            high[l.criticality()] = f64::INFINITY;
+        }
+        (low, high)
+    }
+
+    /// The agents taking part in the step under way.
+    fn agents(&self, py: Python<'_>) -> Vec<Py<PyString>> {
+        self.present_names(py)
+    }
+
+    /// Back to step 0 of `trial`: `(observations, infos)` of the agents
+    /// taking part.
+    fn reset<'py>(&mut self, py: Python<'py>, trial: u32) -> PyResult<ResetOut<'py>> {
+        self.ward.reset(trial);
+        self.solutions.fill_with(|| None);
+        let obs = PyDict::new(py);
+        let infos = PyDict::new(py);
+        self.acting.clear();
+        for i in 0..self.ward.n_patients() {
+            if self.ward.present(i) {
+                self.acting.push(i);
+                let o = self.observation(py, i);
+                let name = self.names[i].bind(py);
+                obs.set_item(name, o)?;
+                infos.set_item(name, PyDict::new(py))?;
+            }
+        }
+        Ok((obs, infos, self.present_names(py)))
+    }
+
+    /// One step: `actions` maps an agent to `{"bid": flags, "amount":
+    /// amounts}` (one per resource; an agent left out, or with `None`,
+    /// bids nothing). Returns `(observations, rewards, terminations,
+    /// truncations, infos, agents)`: the first five for every agent that
+    /// took part or has just arrived, `agents` those taking part in the
+    /// next step.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyDict>,
+    ) -> PyResult<StepOut<'py>> {
+        if self.ward.finished() {
+            return Err(msg(StepError::Finished.to_string()));
+        }
+        let n = self.ward.n_patients();
+        let m = self.ward.layout().m;
+        self.bids.clear();
+        for (key, action) in actions.iter() {
+            let name = key
+                .cast::<PyString>()
+                .map_err(|_| msg(format!("actions: the key {key} is not an agent's name")))?;
+            // The env hands out its own name objects: most keys are them.
+            let i = match self.by_pointer(name) {
+                Some(i) => i,
+                None => {
+                    let name = name.to_str()?;
+                    agent_index(name, n)
+                        .ok_or_else(|| msg(format!("actions: no agent is named {name:?}")))?
+                }
+            };
+            if action.is_none() {
+                continue;
+            }
+            if !self.ward.present(i) {
+                return Err(msg(format!(
+                    "actions: {} is not in the ward at step {}",
+                    agent_name(i),
+                    self.ward.step_index()
+                )));
+            }
+            let (bid_key, amount_key) = (self.bid_key.bind(py), self.amount_key.bind(py));
+            let (flags, amounts) = match action.cast::<PyDict>() {
+                Ok(d) => (d.get_item(bid_key)?, d.get_item(amount_key)?),
+                Err(_) => (
+                    Some(action.get_item(bid_key)?),
+                    Some(action.get_item(amount_key)?),
+                ),
+            };
+            let (Some(flags), Some(amounts)) = (flags, amounts) else {
+                return Err(msg(format!(
+                    "actions: {}'s action needs \"bid\" and \"amount\"",
+                    agent_name(i)
+                )));
+            };
+            extract_flags(&flags, m, &mut self.flags)?;
+            extract_amounts(&amounts, m, &mut self.amounts)?;
+            if self.flags.len() != m || self.amounts.len() != m {
+                return Err(msg(format!(
+                    "actions: {}'s \"bid\" and \"amount\" need one entry per resource ({m}), found {} and {}",
+                    agent_name(i),
+                    self.flags.len(),
+                    self.amounts.len()
+                )));
+            }
+            for r in 0..m {
+                if self.flags[r] {
+                    self.bids.push(Bid {
+                        patient: i as u32,
+                        resource: r as u32,
+                        amount: self.amounts[r],
+                    });
+                }
+            }
+        }
+        let acting = std::mem::take(&mut self.acting);
+        for &i in &acting {
+            self.acted[i] = true;
+        }
+        self.ward
+            .step(&self.bids)
+            .map_err(|e| msg(format!("actions: {e}")))?;
+        // Who reports: those that took part, then the new arrivals; and
+        // who takes part next: those still here, and the new arrivals.
+        let took_part = acting.len();
+        let mut out = std::mem::take(&mut self.out);
+        out.clear();
+        out.extend_from_slice(&acting);
+        self.acting = acting;
+        self.acting.clear();
+        for i in 0..n {
+            if self.ward.present(i) {
+                self.acting.push(i);
+                if !self.acted[i] {
+                    out.push(i);
+                }
+            }
+        }
+        self.acted.fill(false);
+        // Each dict starts as a copy of its template, every reporting
+        // agent already in it: what is set below is only what differs
+        // (every observation and info, a reward that is not zero, an end).
+        let (flags, zeros) = self.templates(py, &out)?;
+        let (obs, infos) = (flags.copy()?, flags.copy()?);
+        let (terms, truncs) = (flags.copy()?, flags.copy()?);
+        let rewards = zeros.copy()?;
+        let block = self.observations(py, &out);
+        let no_grant = self.no_grant.bind(py);
+        let granted_key = self.granted_key.bind(py);
+        let zero = 0.0f64.to_bits();
+        for (j, &i) in out.iter().enumerate() {
+            let name = self.names[i].bind(py);
+            obs.set_item(name, self.row(py, &block, j))?;
+            if j < took_part {
+                let reward = self.ward.reward(i);
+                if reward.to_bits() != zero {
+                    rewards.set_item(name, reward)?;
+                }
+                if self.ward.discharged(i) {
+                    terms.set_item(name, true)?;
+                } else if self.ward.ended(i) {
+                    truncs.set_item(name, true)?;
+                }
+                let info = match self.ward.granted(i) {
+                    None => no_grant.copy()?,
+                    Some(r) => {
+                        let d = PyDict::new(py);
+                        d.set_item(granted_key, r)?;
+                        d
+                    }
+                };
+                infos.set_item(name, info)?;
+            } else {
+                infos.set_item(name, PyDict::new(py))?;
+            }
+        }
+        self.out = out;
+        let agents = self.present_names(py);
+        Ok((obs, rewards, terms, truncs, infos, agents))
+    }
+
+    /// Every patient's observation (`N x L`, a row per patient) and who
+    /// takes part in the step under way (`N`).
+    fn observe_batch<'py>(&mut self, py: Python<'py>) -> PyResult<BatchObs<'py>> {
+        let n = self.ward.n_patients();
+        let everyone: Vec<usize> = (0..n).collect();
+        let present: Vec<bool> = (0..n).map(|i| self.ward.present(i)).collect();
+        Ok((
+            self.observations(py, &everyone),
+            PyArray1::from_slice(py, &present),
+        ))
+    }
+
+    /// One step from arrays, for the whole ward at once: `bid` (`N x M`
+    /// flags) and `amount` (`N x M`), a row per patient; the rows of
+    /// patients not taking part are ignored. Returns `(observations,
+    /// rewards, terminated, truncated, present)`: a row or entry per
+    /// patient, the reward and ends of those that took part (0 and false
+    /// for the others), `present` those taking part in the next step; and
+    /// their names, for `WardEnv.agents`.
+    fn step_batch<'py>(
+        &mut self,
+        py: Python<'py>,
+        bid: &Bound<'py, PyAny>,
+        amount: &Bound<'py, PyAny>,
+    ) -> PyResult<BatchOut<'py>> {
+        if self.ward.finished() {
+            return Err(msg(StepError::Finished.to_string()));
+        }
+        let n = self.ward.n_patients();
+        let m = self.ward.layout().m;
+        extract_matrix_flags(bid, n, m, &mut self.flags)?;
+        extract_matrix_amounts(amount, n, m, &mut self.amounts)?;
+        self.bids.clear();
+        let mut acted = vec![false; n];
+        for (i, was) in acted.iter_mut().enumerate() {
+            if !self.ward.present(i) {
+                continue;
+            }
+            *was = true;
+            for r in 0..m {
+                if self.flags[i * m + r] {
+                    self.bids.push(Bid {
+                        patient: i as u32,
+                        resource: r as u32,
+                        amount: self.amounts[i * m + r],
+                    });
+                }
+            }
+        }
+        self.ward
+            .step(&self.bids)
+            .map_err(|e| msg(format!("actions: {e}")))?;
+        let mut rewards = vec![0.0; n];
+        let mut terms = vec![false; n];
+        let mut truncs = vec![false; n];
+        for i in (0..n).filter(|&i| acted[i]) {
+            rewards[i] = self.ward.reward(i);
+            terms[i] = self.ward.discharged(i);
+            truncs[i] = !terms[i] && self.ward.ended(i);
+        }
+        self.acting.clear();
+        self.acting.extend((0..n).filter(|&i| self.ward.present(i)));
+        let (obs, present) = self.observe_batch(py)?;
+        Ok((
+            obs,
+            PyArray1::from_slice(py, &rewards),
+            PyArray1::from_slice(py, &terms),
+            PyArray1::from_slice(py, &truncs),
+            present,
+            self.present_names(py),
+        ))
+    }
+
+    /// What the simulator's agents would bid now, each from its own solved
+    /// MDP at its own state (`agent::Patient::request`, as
+    /// `scenario::world::step::collect_bids` asks it): `(bid, amount)` as
+    /// `step_batch` takes them. `kind` "regret" or "value" chooses the
+    /// amount; by default the mechanism's (a declaration of every eligible
+    /// resource under `fcfs` and `sickest-first`).
+    #[pyo3(signature = (kind=None))]
+    fn paper_bids<'py>(&self, py: Python<'py>, kind: Option<&str>) -> PyResult<BatchBids<'py>> {
+        let mechanism = self.ward.mechanism();
+        let request = match kind {
+            Some(k) => agent::Request::Bid(bid_kind(k)?),
+            None if mechanism.uses_attributes() => agent::Request::Eligibility,
+            None => agent::Request::Bid(mechanism.bid_kind()),
+        };
+        let pop = self.ward.population();
+        let n = self.ward.n_patients();
+        let m = self.ward.layout().m;
+        let mut flags = vec![0i8; n * m];
+        let mut amounts = vec![0.0; n * m];
+        let t = self.ward.step_index();
+        for i in (0..n).filter(|&i| self.ward.present(i)) {
+            let p = self.ward.patient(i);
+            for b in p.request(&pop.patients[i], self.ward.policy(i), request, t) {
+                flags[i * m + b.resource as usize] = 1;
+                amounts[i * m + b.resource as usize] = b.amount;
+            }
+        }
+        Ok((
+            PyArray1::from_vec(py, flags).reshape([n, m])?,
+            PyArray1::from_vec(py, amounts).reshape([n, m])?,
+        ))
+    }
+
+    /// Patient `i`'s observation now.
+    fn observe<'py>(
+        &mut self,
+        py: Python<'py>,
+        patient: usize,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        if patient >= self.ward.n_patients() {
+            return Err(msg(format!("patient: {patient} is out of range")));
+        }
+        Ok(self.observation(py, patient))
+    }
+
+    /// Every grant so far: `[step, patient, resource]`, as `scenario
+    /// simulate --json`'s `allocations`.
+    fn allocations(&self) -> Vec<(u32, u32, u32)> {
+        self.ward
+            .allocations()
+            .iter()
+            .map(|(t, g)| (*t, g.patient, g.resource))
+            .collect()
+    }
+
+    /// Each patient's total reward so far, summed in step order.
+    fn totals(&self) -> Vec<f64> {
+        self.ward.totals().to_vec()
+    }
+
+    /// The trial's document so far, as `scenario simulate --json` prints
+    /// it for a finished trial.
+    fn document<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let pop = self.ward.population();
+        let outcome = scenario::TrialOutcome {
+            rewards: self.ward.totals().to_vec(),
+            allocations: self.ward.allocations().to_vec(),
+            trace: Vec::new(),
+        };
+        to_py(
+            py,
+            &scenario::output::report::simulate_json(
+                pop.n_patients() as u32,
+                scenario::Method::Auction(self.ward.mechanism()),
+                pop.draw,
+                self.ward.trial(),
+                &outcome,
+            ),
+        )
+    }
+
+    /// The patient's solved MDP as it plans with it now: its own, or
+    /// under `learned` and `priced` beliefs the one the trial so far has
+    /// given it. The same object until that policy changes.
+    fn policy(&mut self, py: Python<'_>, patient: usize) -> PyResult<Py<Solution>> {
+        if patient >= self.ward.n_patients() {
+            return Err(msg(format!("patient: {patient} is out of range")));
+        }
+        let changes = self.ward.policy_changes(patient);
+        if let Some((c, s)) = &self.solutions[patient] {
+            if *c == changes {
+                return Ok(s.clone_ref(py));
+            }
+        }
+        let own = (changes > 0).then(|| Arc::new(self.ward.policy(patient).clone()));
+        let s = Py::new(
+            py,
+            Solution {
+                population: Arc::clone(self.ward.population()),
+                index: patient,
+                own,
+            },
+        )?;
+        self.solutions[patient] = Some((changes, s.clone_ref(py)));
+        Ok(s)
+    }
+
+    /// The prices of the last solve under `beliefs = "priced"`, `(from,
+    /// prices)`: the step the solve was made at and a row per step from
+    /// it, a price per resource. `None` under the other modes.
+    fn prices<'py>(&self, py: Python<'py>) -> PyResult<Option<(u32, Matrix<'py, f64>)>> {
+        let Some(p) = self.ward.prices() else {
+            return Ok(None);
+        };
+        let m = p.m as usize;
+        let rows = p.prices.len().checked_div(m).unwrap_or(0);
+        Ok(Some((
+            p.from,
+            PyArray1::from_slice(py, &p.prices).reshape([rows, m])?,
+        )))
+    }
+}
+
+impl WardCore {
+    /// The templates of the agents `keys`, in that order (the last
+    /// step's, if they are the same agents).
+    fn templates<'py>(
+        &mut self,
+        py: Python<'py>,
+        keys: &[usize],
+    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+        if let Some(t) = self.template.as_ref().filter(|t| t.keys == keys) {
+            return Ok((t.flags.bind(py).clone(), t.zeros.bind(py).clone()));
+        }
+        let (flags, zeros) = (PyDict::new(py), PyDict::new(py));
+        for &i in keys {
+            flags.set_item(self.names[i].bind(py), false)?;
+            zeros.set_item(self.names[i].bind(py), 0.0)?;
+        }
+        self.template = Some(Templates {
+            keys: keys.to_vec(),
+            flags: flags.clone().unbind(),
+            zeros: zeros.clone().unbind(),
+        });
+        Ok((flags, zeros))
+    }
+
+    /// The observations of `patients`, a row each of one new block.
+    fn observations<'py>(&self, py: Python<'py>, patients: &[usize]) -> Bound<'py, PyArray2<f64>> {
+        let len = self.ward.layout().len();
+        // SAFETY: every element is written below before Python sees it.
+        let block = unsafe { PyArray2::<f64>::new(py, [patients.len(), len], false) };
+        if len > 0 {
+            // SAFETY: the block is new, C-ordered and ours alone: no other
+            // reference to it exists yet.
+            let data =
+                unsafe { std::slice::from_raw_parts_mut(block.data(), patients.len() * len) };
+            for (&i, row) in patients.iter().zip(data.chunks_exact_mut(len)) {
+                self.ward.observe(i, row);
+            }
+        }
+        block
+    }
+
+    /// Row `j` of `block` as an array of its own, viewing the block (which
+    /// it keeps alive): one object, where a copy would allocate its data
+    /// too.
+    fn row<'py>(
+        &self,
+        py: Python<'py>,
+        block: &Bound<'py, PyArray2<f64>>,
+        j: usize,
+    ) -> Bound<'py, PyArray1<f64>> {
+        use numpy::npyffi::{self, npy_intp, NpyTypes, PY_ARRAY_API};
+        use numpy::PyArrayDescrMethods;
+        let len = self.ward.layout().len();
+        let mut dims = [len as npy_intp];
+        // SAFETY: row `j` is within the block (`j` < its rows), which the
+        // new array holds a reference to (its base) for as long as it
+        // lives; `NewFromDescr` steals the descriptor's reference and
+        // `SetBaseObject` the block's.
+        unsafe {
+            let data = block.data().add(j * len);
+            let ptr = PY_ARRAY_API.PyArray_NewFromDescr(
+                py,
+                npyffi::get_type_object(py, NpyTypes::PyArray_Type),
+                self.f64_dtype.bind(py).clone().into_dtype_ptr(),
+                1,
+                dims.as_mut_ptr(),
+                std::ptr::null_mut(),
+                data.cast(),
+                npyffi::NPY_ARRAY_WRITEABLE,
+                std::ptr::null_mut(),
+            );
+            PY_ARRAY_API.PyArray_SetBaseObject(py, ptr.cast(), block.clone().into_any().into_ptr());
+            Bound::from_owned_ptr(py, ptr).cast_into_unchecked()
+        }
+    }
+
+    /// The patient whose name object `name` is, if it is one of ours.
+    fn by_pointer(&self, name: &Bound<'_, PyString>) -> Option<usize> {
+        self.by_ptr.get(&(name.as_ptr() as usize)).copied()
+    }
+
+    fn observation<'py>(&mut self, py: Python<'py>, i: usize) -> Bound<'py, PyArray1<f64>> {
+        self.ward.observe(i, &mut self.buf);
+        PyArray1::from_slice(py, &self.buf)
+    }
+
+    fn present_names(&self, py: Python<'_>) -> Vec<Py<PyString>> {
+        self.acting
+            .iter()
+            .map(|&i| self.names[i].clone_ref(py))
+            .collect()
+    }
+}
