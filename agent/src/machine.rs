@@ -9,9 +9,11 @@ use crate::card::PatientCard;
 use crate::learner::Learner;
 use crate::model::PatientModel;
 use crate::patient::Patient;
+use crate::priced::PricedProblem;
 use crate::solver::Policy;
 use protocol::market::MarketTotals;
-use protocol::wire::{Allocation, Announce, Answer, History, Market, Report};
+use protocol::prices::{PriceSettings, Prices};
+use protocol::wire::{Allocation, Announce, Answer, Demand, History, Market, PriceRound, Report};
 use protocol::{PatientId, ResourceId};
 
 /// What a message asks the process to do.
@@ -33,6 +35,24 @@ pub enum Reply<T> {
     /// A message that cannot be of this run (market statistics of another
     /// ward's size): to be counted and dropped.
     Invalid(String),
+}
+
+/// What a patient says to a [`PriceRound`]: its demand for a round, or,
+/// once the solve's result frees an announcement it held, its answer.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Priced {
+    Demand(Demand),
+    Answer(Answer),
+}
+
+/// `beliefs = "priced"` on a ward that solves prices: the patient's
+/// priced problem, and the policy of the last solve it heard.
+#[derive(Clone, Debug)]
+struct Pricing {
+    settings: PriceSettings,
+    problem: PricedProblem,
+    /// The last solve's step and the policy its prices give.
+    solved: Option<(u32, Policy)>,
 }
 
 /// Why the patient cannot go on with the run.
@@ -69,6 +89,9 @@ pub struct AgentMachine {
     /// docs/model.md §10.6).
     horizon: u32,
     run_steps: u32,
+    /// `beliefs = "priced"`, where the ward solves prices.
+    pricing: Option<Pricing>,
+    resources: usize,
 }
 
 impl AgentMachine {
@@ -88,6 +111,21 @@ impl AgentMachine {
             held: None,
             horizon: card.ward.horizon,
             run_steps: card.ward.run_steps(),
+            pricing: card
+                .ward
+                .priced
+                .filter(|_| card.beliefs == BeliefMode::Priced)
+                .map(|settings| Pricing {
+                    settings,
+                    problem: PricedProblem::with_plan(
+                        &card.model,
+                        card.ward.arrival_of(card.patient),
+                        card.ward.horizon,
+                        settings.plan,
+                    ),
+                    solved: None,
+                }),
+            resources: card.ward.resources as usize,
         }
     }
 
@@ -140,6 +178,18 @@ impl AgentMachine {
         if !self.takes_part(a) {
             return Ok(Reply::Quiet);
         }
+        if let Some(pricing) = &self.pricing {
+            // A step the prices are solved at is bid from that solve's
+            // prices: its result may come after the announcement (another
+            // key), and the announcement waits for it.
+            let solved = pricing.solved.as_ref().map(|(t, _)| *t);
+            if pricing.settings.resolves_at(a.step) && solved != Some(a.step) {
+                self.held = Some(a.clone());
+                return Ok(Reply::Wait);
+            }
+            let policy = pricing.solved.as_ref().map_or(&self.policy, |(_, p)| p);
+            return Ok(Reply::Send(answer(&self.patient, &self.model, policy, a)));
+        }
         let policy = match &mut self.learner {
             None => &self.policy,
             Some(learner) => {
@@ -178,11 +228,11 @@ impl AgentMachine {
         if self.learner.is_none() {
             return Ok(Reply::Quiet);
         }
-        if m.totals.check(self.totals.bids.len() as u32).is_err() {
+        if m.totals.check(self.resources as u32).is_err() {
             return Ok(Reply::Invalid(format!(
                 "market statistics of {} resources, but the ward has {}",
                 m.totals.bids.len(),
-                self.totals.bids.len()
+                self.resources
             )));
         }
         if m.step >= self.run_steps {
@@ -206,6 +256,85 @@ impl AgentMachine {
         match self.held.take() {
             Some(a) if a.step == self.next_step => self.announce(&a),
             _ => Ok(Reply::Quiet),
+        }
+    }
+
+    /// Takes in a round of a solve of the prices: a round is answered with
+    /// the patient's expected uses from its state now (all zero once it is
+    /// discharged or its horizon is over: the auctioneer counts such a
+    /// patient as zero without waiting, and the answer is the same); the
+    /// result becomes the policy it bids from until the next solve, and
+    /// frees the announcement it held for it.
+    pub fn prices(&mut self, round: &PriceRound) -> Result<Reply<Priced>, MachineError> {
+        let Some(pricing) = &self.pricing else {
+            return Ok(Reply::Invalid(
+                "prices on a run whose patient plans without them".to_string(),
+            ));
+        };
+        let window = &round.prices;
+        let cells = self.run_steps.saturating_sub(round.step) as usize * self.resources;
+        if window.m as usize != self.resources || window.prices.len() != cells {
+            return Ok(Reply::Invalid(format!(
+                "prices of step {} over {} values of {} resources, but the ward's window from there is {cells} values of {} resources",
+                round.step,
+                window.prices.len(),
+                window.m,
+                self.resources
+            )));
+        }
+        let rounds = pricing.settings.rounds;
+        let beyond = if round.last {
+            round.round != rounds
+        } else {
+            round.round >= rounds
+        };
+        if !pricing.settings.resolves_at(round.step) || beyond {
+            return Ok(Reply::Invalid(format!(
+                "prices of step {} round {}, where the ward's settings solve none",
+                round.step, round.round
+            )));
+        }
+        if !self.current(round.step)? {
+            return Ok(Reply::Stale { step: round.step });
+        }
+        if !round.last {
+            let uses = pricing.problem.demand_at(&self.patient, round.step, window);
+            return Ok(Reply::Send(Priced::Demand(Demand {
+                step: round.step,
+                round: round.round,
+                patient: self.patient.id,
+                uses,
+            })));
+        }
+        if pricing
+            .solved
+            .as_ref()
+            .is_some_and(|(t, _)| *t == round.step)
+        {
+            return Ok(Reply::Stale { step: round.step });
+        }
+        self.solve_at(window);
+        match self.held.take() {
+            Some(a) if a.step == self.next_step => Ok(match self.announce(&a)? {
+                Reply::Send(answer) => Reply::Send(Priced::Answer(answer)),
+                Reply::Quiet => Reply::Quiet,
+                Reply::Stale { step } => Reply::Stale { step },
+                Reply::Wait => Reply::Wait,
+                Reply::Invalid(why) => Reply::Invalid(why),
+            }),
+            _ => Ok(Reply::Quiet),
+        }
+    }
+
+    /// The policy of a solve whose result is `prices`, made at its first
+    /// step (`PricedProblem::policy` reads only the patient's own time
+    /// there, so a patient that rejoins later gets the same policy).
+    fn solve_at(&mut self, prices: &Prices) {
+        if let Some(pricing) = &mut self.pricing {
+            let policy = pricing
+                .problem
+                .policy(&self.model, &self.patient, prices.from, prices);
+            pricing.solved = Some((prices.from, policy));
         }
     }
 
@@ -280,9 +409,17 @@ impl AgentMachine {
         if self.learner.is_some()
             && market.steps == history.logged
             && market.steps > self.totals.steps
-            && market.check(self.totals.bids.len() as u32).is_ok()
+            && market.check(self.resources as u32).is_ok()
         {
             self.totals = market.clone();
+        }
+        let newer = |solved: &Option<(u32, Policy)>, p: &Prices| {
+            solved.as_ref().is_none_or(|(t, _)| p.from > *t)
+        };
+        if let (Some(pricing), Some(prices)) = (&self.pricing, history.prices.as_deref()) {
+            if prices.m as usize == self.resources && newer(&pricing.solved, prices) {
+                self.solve_at(prices);
+            }
         }
         let mut reports = Vec::new();
         while self.next_step < history.logged {
@@ -427,6 +564,114 @@ mod tests {
             Ok(Reply::Send(_))
         ));
         assert_eq!(m.solves(), 1);
+    }
+
+    /// The machine of [`machine`] on a ward that solves prices every 2
+    /// steps in 3 rounds, with `beliefs = "priced"`.
+    fn pricing() -> AgentMachine {
+        let m = machine();
+        let settings = PriceSettings {
+            every: 2,
+            rounds: 3,
+            step: 1.0,
+            plan: protocol::prices::Plan::Relaxed,
+        };
+        let ward = Ward::new(
+            RunId::new("r").expect("run"),
+            2,
+            1,
+            1,
+            3,
+            "regret-iterative",
+        )
+        .and_then(|w| w.with_prices(Some(settings)))
+        .expect("ward");
+        let card = PatientCard::new(ward, 1, m.model, m.uniforms, Path::new("c"))
+            .and_then(|c| c.with_beliefs(BeliefMode::Priced, Vec::new(), Path::new("c")))
+            .expect("card");
+        AgentMachine::new(&card)
+    }
+
+    fn round(step: u32, round: u32, prices: Vec<f64>, last: bool) -> PriceRound {
+        PriceRound {
+            step,
+            round,
+            prices: Prices {
+                from: step,
+                m: 1,
+                prices,
+            },
+            last,
+        }
+    }
+
+    #[test]
+    fn a_priced_patient_answers_its_demand_and_bids_from_the_solves_result() {
+        let mut m = pricing();
+        // Step 0 is solved: its announcement waits for the result.
+        assert_eq!(m.announce(&announce(0, vec![])), Ok(Reply::Wait));
+        // A round is answered with the demand of the patient's own
+        // problem, from its state now, laid out as the prices are.
+        let zero = round(0, 0, vec![0.0; 3], false);
+        let Ok(Reply::Send(Priced::Demand(d))) = m.prices(&zero) else {
+            panic!("a demand")
+        };
+        let problem = &m.pricing.as_ref().expect("pricing").problem;
+        assert_eq!(d.uses, problem.demand_at(&m.patient, 0, &zero.prices));
+        assert_eq!((d.step, d.round, d.patient), (0, 0, 1));
+        // Prices of another shape, of a step that solves nothing, or a
+        // round past the ward's are refused by name.
+        let bad = [
+            round(0, 1, vec![0.0; 2], false),
+            round(1, 0, vec![0.0; 2], false),
+            round(0, 3, vec![0.0; 3], false),
+            round(0, 2, vec![0.0; 3], true),
+        ];
+        for r in &bad {
+            assert!(matches!(m.prices(r), Ok(Reply::Invalid(_))), "{r:?}");
+        }
+        // The result frees the held announcement, answered from the
+        // priced policy.
+        let result = round(0, 3, vec![0.5, 0.0, 0.0], true);
+        let Ok(Reply::Send(Priced::Answer(a))) = m.prices(&result) else {
+            panic!("the held announcement's answer")
+        };
+        let pricing = m.pricing.as_ref().expect("pricing");
+        let policy = pricing
+            .problem
+            .policy(&m.model, &m.patient, 0, &result.prices);
+        assert_eq!(
+            a,
+            answer(&m.patient, &m.model, &policy, &announce(0, vec![]))
+        );
+        // The same result again is stale; step 1 solves nothing and is
+        // answered at once.
+        assert_eq!(m.prices(&result), Ok(Reply::Stale { step: 0 }));
+        let al = Allocation {
+            step: 0,
+            grants: vec![],
+        };
+        assert!(matches!(m.allocation(&al), Ok(Reply::Send(_))));
+        assert!(matches!(m.prices(&result), Ok(Reply::Stale { step: 0 })));
+        assert!(matches!(
+            m.announce(&announce(1, vec![])),
+            Ok(Reply::Send(_)) | Ok(Reply::Quiet)
+        ));
+    }
+
+    /// A patient that rejoins takes the last solve's prices from the log's
+    /// history: it bids from the policy it would have had.
+    #[test]
+    fn a_rejoining_priced_patient_takes_the_last_solve_from_the_history() {
+        let mut heard = pricing();
+        let result = round(0, 3, vec![0.5, 0.25, 0.0], true);
+        assert_eq!(heard.prices(&result), Ok(Reply::Quiet));
+        let mut rejoined = pricing();
+        let history = History::new(1, []).with_prices(Some(result.prices.clone()));
+        rejoined.sync(&history).expect("sync");
+        heard.sync(&History::new(1, [])).expect("sync");
+        let a = announce(1, vec![]);
+        assert_eq!(heard.announce(&a), rejoined.announce(&a));
     }
 
     fn announce(step: u32, granted: Vec<Grant>) -> Announce {

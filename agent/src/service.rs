@@ -24,12 +24,12 @@
 
 use crate::card::PatientCard;
 use crate::handover::{self, Unconfirmed};
-use crate::machine::{AgentMachine, MachineError, Reply};
+use crate::machine::{AgentMachine, MachineError, Priced, Reply};
 use net::{batched_publisher, decode_sample, put_now, Drops};
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
-    Allocation, Announce, Farewell, Finish, History, Market, Message, Register, Registration,
-    Report,
+    Allocation, Announce, Farewell, Finish, History, Market, Message, PriceRound, Register,
+    Registration, Report,
 };
 use protocol::PatientId;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -120,30 +120,39 @@ enum Heard {
     Allocation(Allocation),
     Finish(Finish),
     Market(Market),
+    Prices(PriceRound),
 }
 
 /// What `aucmdp/<run>/announce` carries.
-fn on_announce_key(m: Message) -> Result<Heard, Message> {
+fn on_announce_key(m: Message) -> Result<Heard, &'static str> {
     match m {
         Message::Announce(a) => Ok(Heard::Announce(a)),
         Message::Finish(f) => Ok(Heard::Finish(f)),
-        other => Err(other),
+        other => Err(other.name()),
     }
 }
 
 /// What `aucmdp/<run>/market` carries.
-fn on_market_key(m: Message) -> Result<Heard, Message> {
+fn on_market_key(m: Message) -> Result<Heard, &'static str> {
     match m {
         Message::Market(market) => Ok(Heard::Market(market)),
-        other => Err(other),
+        other => Err(other.name()),
+    }
+}
+
+/// What `aucmdp/<run>/prices` carries.
+fn on_prices_key(m: Message) -> Result<Heard, &'static str> {
+    match m {
+        Message::Prices(p) => Ok(Heard::Prices(p)),
+        other => Err(other.name()),
     }
 }
 
 /// What `aucmdp/<run>/alloc` carries.
-fn on_alloc_key(m: Message) -> Result<Heard, Message> {
+fn on_alloc_key(m: Message) -> Result<Heard, &'static str> {
     match m {
         Message::Allocation(al) => Ok(Heard::Allocation(al)),
-        other => Err(other),
+        other => Err(other.name()),
     }
 }
 
@@ -157,6 +166,7 @@ struct Bedside {
     machine: AgentMachine,
     keys: Keys,
     bid_pub: zenoh::pubsub::Publisher<'static>,
+    demand_pub: zenoh::pubsub::Publisher<'static>,
     report_pub: zenoh::pubsub::Publisher<'static>,
     /// While set, the agent is catching up with the log (at the start, too):
     /// messages wait in `buffer`. Once `done`, it is over and nothing more
@@ -189,11 +199,12 @@ impl Bedside {
                 Reply::Send(answer) => put_now(&self.bid_pub, &Message::Answer(answer))?,
                 Reply::Quiet => {}
                 // Counted: the answer waits for the step before's market
-                // statistics (a reordering, or a loss the next ones mend).
+                // statistics, or for the step's prices (a reordering, or
+                // a loss the next ones mend).
                 Reply::Wait => drops.ignore(
                     &self.keys.announce(),
                     format!(
-                        "announcement of step {} held until the market statistics of step {} come",
+                        "announcement of step {} held until what it is bid from comes (the market statistics of step {}, or the step's prices)",
                         a.step,
                         a.step.saturating_sub(1)
                     ),
@@ -212,6 +223,17 @@ impl Bedside {
                     format!("market statistics of past step {step}"),
                 ),
                 Reply::Invalid(why) => drops.reject(&self.keys.market(), why),
+            },
+            Heard::Prices(p) => match self.machine.prices(&p)? {
+                Reply::Send(Priced::Demand(d)) => put_now(&self.demand_pub, &Message::Demand(d))?,
+                Reply::Send(Priced::Answer(answer)) => {
+                    put_now(&self.bid_pub, &Message::Answer(answer))?
+                }
+                Reply::Quiet | Reply::Wait => {}
+                Reply::Stale { step } => {
+                    drops.ignore(&self.keys.prices(), format!("prices of past step {step}"))
+                }
+                Reply::Invalid(why) => drops.reject(&self.keys.prices(), why),
             },
             Heard::Allocation(al) => match self.machine.allocation(&al)? {
                 Reply::Send(report) => {
@@ -254,7 +276,7 @@ async fn listen(
     shared: &Shared,
     tx: &mpsc::UnboundedSender<Event>,
     drops: &Arc<Drops>,
-    accept: fn(Message) -> Result<Heard, Message>,
+    accept: fn(Message) -> Result<Heard, &'static str>,
 ) -> Result<zenoh::pubsub::Subscriber<()>, AgentError> {
     let (b, t, d, k) = (shared.clone(), tx.clone(), drops.clone(), key.clone());
     session
@@ -262,9 +284,7 @@ async fn listen(
         .callback(move |sample| {
             let message = match decode_sample(&sample).map(accept) {
                 Ok(Ok(m)) => m,
-                Ok(Err(other)) => {
-                    return d.reject(&k, format!("an unexpected {} message", other.name()))
-                }
+                Ok(Err(other)) => return d.reject(&k, format!("an unexpected {other} message")),
                 Err(e) => return d.reject(&k, e),
             };
             let mut bedside = lock(&b);
@@ -306,6 +326,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         machine: AgentMachine::new(&config.card),
         keys: keys.clone(),
         bid_pub: batched_publisher(session, keys.bid(id)).await?,
+        demand_pub: batched_publisher(session, keys.demand(id)).await?,
         report_pub: batched_publisher(session, keys.report(id)).await?,
         syncing: true,
         buffer: Default::default(),
@@ -330,6 +351,9 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
     // The public market statistics: a learning patient's beliefs move with
     // them (the others count and ignore them).
     let _market = listen(session, keys.market(), &shared, &tx, &drops, on_market_key).await?;
+    // The price rounds: a priced patient answers them (the others count
+    // and drop them).
+    let _prices = listen(session, keys.prices(), &shared, &tx, &drops, on_prices_key).await?;
     let t = tx.clone();
     // With its history: an agent started while the auctioneer's token is
     // there must hear of it going (a liveliness subscriber is told of the

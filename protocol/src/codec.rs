@@ -115,6 +115,7 @@ pub fn decode(bytes: &[u8], limit: usize) -> Result<Message, DecodeError> {
 mod tests {
     use super::*;
     use crate::market::{MarketStep, MarketTotals, ResourceMarket};
+    use crate::prices::Prices;
     use crate::wire::*;
     use crate::{Bid, BidKind, Grant, Health, PublicAttributes};
 
@@ -210,7 +211,33 @@ mod tests {
                 }),
             }),
             Message::Market(market_sample()),
+            Message::Prices(prices_sample()),
+            Message::Demand(Demand {
+                step: 3,
+                round: 2,
+                patient: 1,
+                uses: vec![0.0, 1.0, 0.25, 0.1 + 0.2],
+            }),
+            Message::Registration(Registration::Accepted {
+                patient: 1,
+                history: History::new(4, []).with_prices(Some(prices_sample().prices)),
+            }),
         ]
+    }
+
+    /// A round of step 3's solve over two steps of two resources, with
+    /// prices no decimal writes exactly: the codec carries them bit for bit.
+    fn prices_sample() -> PriceRound {
+        PriceRound {
+            step: 3,
+            round: 2,
+            prices: Prices {
+                from: 3,
+                m: 2,
+                prices: vec![0.0, 1.0 / 3.0, f64::MIN_POSITIVE, 7.5],
+            },
+            last: false,
+        }
     }
 
     fn market_sample() -> Market {
@@ -317,6 +344,7 @@ mod tests {
                 granted: vec![0xFF],
                 resources: vec![0; 8],
                 market: MarketTotals::default(),
+                prices: None,
             },
         }))
         .expect("encode");
@@ -337,6 +365,30 @@ mod tests {
         let mut m = market_sample();
         m.totals.steps = 7;
         let wrong_steps = encode(&Message::Market(m)).expect("encode");
+        // Prices that are negative, not finite, of a broken shape or of
+        // another step; a demand that is not finite.
+        let bad_prices = |f: fn(&mut PriceRound)| {
+            let mut p = prices_sample();
+            f(&mut p);
+            encode(&Message::Prices(p)).expect("encode")
+        };
+        let negative = bad_prices(|p| p.prices.prices[1] = -1.0);
+        let infinite = bad_prices(|p| p.prices.prices[0] = f64::INFINITY);
+        let ragged = bad_prices(|p| p.prices.prices.push(1.0));
+        let elsewhere = bad_prices(|p| p.prices.from = 4);
+        let nan_demand = encode(&Message::Demand(Demand {
+            step: 0,
+            round: 0,
+            patient: 0,
+            uses: vec![0.5, f64::NAN],
+        }))
+        .expect("encode");
+        // A history whose prices are of a step not yet logged.
+        let future_prices = encode(&Message::Registration(Registration::Accepted {
+            patient: 0,
+            history: History::new(2, []).with_prices(Some(prices_sample().prices)),
+        }))
+        .expect("encode");
         // A vector whose length prefix claims 2^60 elements.
         let mut huge = good[..HEADER_BYTES].to_vec();
         // `Message::Allocation` (variant 2), step 3, then the grants' length.
@@ -374,6 +426,12 @@ mod tests {
             }),
             (overgranted, 100, |e| matches!(e, DecodeError::Invalid(_))),
             (wrong_steps, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (negative, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (infinite, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (ragged, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (elsewhere, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (nan_demand, 100, |e| matches!(e, DecodeError::Invalid(_))),
+            (future_prices, 200, |e| matches!(e, DecodeError::Invalid(_))),
         ];
         for (bytes, limit, expected) in cases {
             let err = decode(&bytes, limit).expect_err("must fail");

@@ -7,6 +7,8 @@
 //! | `aucmdp/<run>/announce` | auctioneer | agents | [`Announce`], then [`Finish`] |
 //! | `aucmdp/<run>/alloc` | auctioneer | agents | [`Allocation`] |
 //! | `aucmdp/<run>/bid/<patient>` | agent | auctioneer | [`Answer`] |
+//! | `aucmdp/<run>/prices` | auctioneer | agents | [`PriceRound`] |
+//! | `aucmdp/<run>/demand/<patient>` | agent | auctioneer | [`Demand`] |
 //! | `aucmdp/<run>/report/<patient>` | agent | auctioneer, statistics | [`Report`] |
 //! | `aucmdp/<run>/register/<patient>` | agent | auctioneer (queryable) | [`Register`] -> [`Registration`] |
 //! | `aucmdp/<run>/handover/<patient>` | agent | statistics collector (queryable) | [`Handover`] -> [`Collected`] |
@@ -22,6 +24,8 @@
 //! [`Finish`]: crate::wire::Finish
 //! [`Allocation`]: crate::wire::Allocation
 //! [`Answer`]: crate::wire::Answer
+//! [`PriceRound`]: crate::wire::PriceRound
+//! [`Demand`]: crate::wire::Demand
 //! [`Report`]: crate::wire::Report
 //! [`Register`]: crate::wire::Register
 //! [`Handover`]: crate::wire::Handover
@@ -109,6 +113,7 @@ pub struct Keys {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Family {
     Bid,
+    Demand,
     Report,
     Register,
     Handover,
@@ -119,6 +124,7 @@ impl Family {
     fn infix(self) -> &'static str {
         match self {
             Family::Bid => "bid",
+            Family::Demand => "demand",
             Family::Report => "report",
             Family::Register => "register",
             Family::Handover => "handover",
@@ -150,6 +156,23 @@ impl Keys {
     /// The public market statistics, after each step.
     pub fn market(&self) -> String {
         format!("{}/market", self.prefix)
+    }
+
+    /// The rounds and the result of each solve of the prices
+    /// (`beliefs = "priced"`), public.
+    pub fn prices(&self) -> String {
+        format!("{}/prices", self.prefix)
+    }
+
+    /// Patient `patient`'s answers to the price rounds: only its agent
+    /// writes it, only the auctioneer reads it.
+    pub fn demand(&self, patient: PatientId) -> String {
+        self.patient_key(Family::Demand, patient)
+    }
+
+    /// Every patient's demand key.
+    pub fn demands(&self) -> String {
+        self.family_wildcard(Family::Demand)
     }
 
     /// Patient `patient`'s registration key: only its agent queries it.
@@ -264,6 +287,11 @@ mod tests {
         };
         check(Family::Bid, "aucmdp/r1/bid/7", Some(7));
         check(Family::Report, "aucmdp/r1/report/0", Some(0));
+        assert_eq!(keys.prices(), "aucmdp/r1/prices");
+        assert_eq!(keys.demand(5), "aucmdp/r1/demand/5");
+        assert_eq!(keys.demands(), "aucmdp/r1/demand/*");
+        check(Family::Demand, "aucmdp/r1/demand/5", Some(5));
+        check(Family::Demand, "aucmdp/r1/bid/5", None);
         check(Family::Register, "aucmdp/r1/register/4", Some(4));
         assert_eq!(keys.register(4), "aucmdp/r1/register/4");
         assert_eq!(keys.registrations(), "aucmdp/r1/register/*");

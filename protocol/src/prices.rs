@@ -80,6 +80,10 @@ impl Default for PriceSettings {
     }
 }
 
+/// A ward holds these settings only once `invalid` found nothing: `step`
+/// is finite, so equality is an equivalence.
+impl Eq for PriceSettings {}
+
 /// The most rounds a solve may take: a bound on what a ward can ask of
 /// every patient per re-solve.
 pub const MAX_ROUNDS: u32 = 10_000;
@@ -104,6 +108,11 @@ impl PriceSettings {
         None
     }
 }
+
+/// The most prices one round may publish (steps x resources): one
+/// [`crate::wire::PriceRound`] of them, 8 bytes each, stays under the
+/// codec's message limit.
+pub const MAX_PRICE_CELLS: usize = 7_000;
 
 /// Prices over a window of steps: `prices[(t - from) * m + r]` for steps
 /// `t` in `from..from + steps`.
@@ -147,6 +156,7 @@ impl Prices {
     /// whole.
     pub fn is_valid(&self) -> bool {
         self.m > 0
+            && self.prices.len() <= MAX_PRICE_CELLS
             && self.prices.len().is_multiple_of(self.m as usize)
             && self.prices.iter().all(|p| p.is_finite() && *p >= 0.0)
     }

@@ -20,6 +20,7 @@
 
 use crate::input::{from_json, InputError};
 use crate::keys::RunId;
+use crate::prices::{PriceSettings, MAX_PRICE_CELLS};
 use crate::wire::RunCheck;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -58,6 +59,10 @@ pub struct Ward {
     pub copies: Vec<u32>,
     pub durations: Vec<u32>,
     pub arrivals: Vec<u32>,
+    /// `beliefs = "priced"` with a mechanism that reads the bids' amounts:
+    /// how the auctioneer solves the prices (docs/network.md "Prices").
+    /// `None`: no prices are solved.
+    pub priced: Option<PriceSettings>,
     /// `sha256:` and 64 hex digits; see [`Ward::compute_digest`].
     pub digest: String,
 }
@@ -86,6 +91,9 @@ pub struct WardFile {
     pub durations: Vec<u32>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub arrivals: Vec<u32>,
+    /// Absent (and not written) unless the run solves prices.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub priced: Option<PriceSettings>,
     pub digest: String,
 }
 
@@ -180,6 +188,7 @@ impl Ward {
             copies: Vec::new(),
             durations: Vec::new(),
             arrivals: Vec::new(),
+            priced: None,
             digest: String::new(),
         };
         ward.digest = ward.compute_digest();
@@ -267,6 +276,35 @@ impl Ward {
         Ok(self)
     }
 
+    /// The same ward with the prices solved as `settings` say (`None`: no
+    /// prices). Errors name the field.
+    pub fn with_prices(
+        mut self,
+        settings: Option<PriceSettings>,
+    ) -> Result<Ward, (&'static str, String)> {
+        if let Some(s) = &settings {
+            if let Some(bad) = s.invalid() {
+                return Err(("priced", bad));
+            }
+            // One round's prices cover every step of the run from step 0
+            // on and go out in one message.
+            let cells = u64::from(self.run_steps()) * u64::from(self.resources);
+            if cells > MAX_PRICE_CELLS as u64 {
+                return Err((
+                    "priced",
+                    format!(
+                        "{} steps x {} resources make {cells} prices per round, more than the limit of {MAX_PRICE_CELLS} one message carries",
+                        self.run_steps(),
+                        self.resources
+                    ),
+                ));
+            }
+        }
+        self.priced = settings;
+        self.digest = self.compute_digest();
+        Ok(self)
+    }
+
     /// Whether this is the paper's ward (docs/model.md §1.3): one copy, one
     /// step, everyone at 0.
     pub fn is_spec(&self) -> bool {
@@ -348,6 +386,17 @@ impl Ward {
                 text.push_str(&format!("{name}={}\n", list.join(",")));
             }
         }
+        if let Some(p) = &self.priced {
+            // `{:?}` of an f64 is its shortest exact form: one value, one
+            // line.
+            text.push_str(&format!(
+                "priced={},{},{:?},{}\n",
+                p.every,
+                p.rounds,
+                p.step,
+                p.plan.name()
+            ));
+        }
         let hash = Sha256::digest(text.as_bytes());
         let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
         format!("sha256:{hex}")
@@ -394,6 +443,7 @@ impl Ward {
             copies: self.copies.clone(),
             durations: self.durations.clone(),
             arrivals: self.arrivals.clone(),
+            priced: self.priced,
             digest: self.digest.clone(),
         }
     }
@@ -436,6 +486,7 @@ impl Ward {
         )
         .and_then(|w| w.for_trial(&raw.scenario, raw.draw, raw.trial))
         .and_then(|w| w.with_ward(raw.copies, raw.durations, raw.arrivals))
+        .and_then(|w| w.with_prices(raw.priced))
         .map_err(|(field, message)| InputError::field(file, field, message))?;
         if raw.digest != ward.digest {
             return Err(InputError::field(
@@ -532,6 +583,50 @@ mod tests {
     /// each of them in its digest; the paper's ward (docs/model.md §1.3)
     /// writes none of them, and a list of defaults is the paper's ward,
     /// digest and all.
+    #[test]
+    fn a_priced_ward_round_trips_and_binds_its_settings() {
+        let f = Path::new("ward.json");
+        let spec = ward();
+        assert!(!spec.to_json().contains("priced"));
+        let settings = PriceSettings {
+            every: 5,
+            rounds: 12,
+            step: 0.1,
+            plan: crate::prices::Plan::Belief,
+        };
+        let priced = spec.clone().with_prices(Some(settings)).expect("valid");
+        assert_ne!(priced.digest, spec.digest);
+        assert_eq!(Ward::parse(&priced.to_json(), f), Ok(priced.clone()));
+        let mut other = priced.clone();
+        other.priced = Some(PriceSettings {
+            step: 0.2,
+            ..settings
+        });
+        assert_ne!(other.compute_digest(), priced.digest);
+        let bad = spec
+            .clone()
+            .with_prices(Some(PriceSettings {
+                rounds: 0,
+                ..settings
+            }))
+            .expect_err("no rounds");
+        assert_eq!(bad.0, "priced");
+        assert!(bad.1.starts_with("rounds = 0"), "{}", bad.1);
+        // A run too long for one message of prices is refused by name.
+        let long = Ward::new(
+            RunId::new("r").expect("run"),
+            2,
+            100,
+            4,
+            100,
+            "regret-iterative",
+        )
+        .expect("ward")
+        .with_prices(Some(settings))
+        .expect_err("too many prices");
+        assert!(long.1.contains("10000 prices per round"), "{}", long.1);
+    }
+
     #[test]
     fn a_ward_beyond_the_papers_round_trips_and_binds_its_lists() {
         let f = Path::new("ward.json");

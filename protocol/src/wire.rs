@@ -8,12 +8,13 @@
 //! patient's model.
 
 use crate::market::{MarketStep, MarketTotals};
+use crate::prices::Prices;
 use crate::{Bid, BidKind, Grant, Health, PatientId, PublicAttributes, ResourceId};
 use serde::{Deserialize, Serialize};
 
 /// The version every encoded message starts with. A process drops a message
 /// of any other version. Bump it whenever a message below changes shape.
-pub const PROTOCOL_VERSION: u16 = 6;
+pub const PROTOCOL_VERSION: u16 = 7;
 
 /// What the auctioneer asks of the agents in a round.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -78,6 +79,37 @@ pub struct Market {
     pub resources: MarketStep,
     /// Steps `0..=step`, summed: `totals.steps == step + 1`.
     pub totals: MarketTotals,
+}
+
+/// A round of a solve of the prices (`beliefs = "priced"`,
+/// `protocol::prices`): `aucmdp/<run>/prices`, public. Before the bids of
+/// a step `step` where the ward's settings re-solve, the auctioneer
+/// publishes rounds `0..rounds`, each answered by every patient's
+/// [`Demand`], and then the solve's result with `last`: the prices every
+/// patient plans with until the next solve. No patient identity is in it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PriceRound {
+    /// The step being solved: the window starts there (`prices.from`).
+    pub step: u32,
+    /// The round (the result carries the number of rounds made).
+    pub round: u32,
+    pub prices: Prices,
+    /// The solve's result: not a round to answer, the prices to plan with.
+    pub last: bool,
+}
+
+/// A patient's answer to a [`PriceRound`]: `aucmdp/<run>/demand/<patient>`,
+/// which only its agent writes and only the auctioneer reads. It carries
+/// the patient's expected use of each resource at each step of the
+/// window under the round's prices, and nothing else.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Demand {
+    pub step: u32,
+    pub round: u32,
+    /// Must equal the patient of the key it is published on.
+    pub patient: PatientId,
+    /// `uses[(t - step) * m + r]`, as the round's prices are laid out.
+    pub uses: Vec<f64>,
 }
 
 /// The end of the run: `aucmdp/<run>/announce`. Agents exit on it, each
@@ -215,7 +247,7 @@ pub enum Registration {
 /// steps fits in 12.5 kB. An agent replays its card's dynamics over these
 /// steps to recover its state: its health stream is a function of its card
 /// and the step.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct History {
     /// Steps `0..logged` are in the log.
     pub logged: u32,
@@ -228,6 +260,11 @@ pub struct History {
     /// could have heard them), for a patient whose beliefs learn from
     /// them.
     pub market: MarketTotals,
+    /// `beliefs = "priced"`: the prices of the last solve logged (public:
+    /// every patient heard them), so that a patient that rejoins bids from
+    /// the same prices as it would have. Boxed: a message stays small
+    /// where no prices are solved.
+    pub prices: Option<Box<Prices>>,
 }
 
 impl History {
@@ -250,12 +287,21 @@ impl History {
             granted,
             resources,
             market: MarketTotals::default(),
+            prices: None,
         }
     }
 
     /// The same history with the market totals of its steps.
     pub fn with_market(self, market: MarketTotals) -> History {
         History { market, ..self }
+    }
+
+    /// The same history with the last solve's prices.
+    pub fn with_prices(self, prices: Option<Prices>) -> History {
+        History {
+            prices: prices.map(Box::new),
+            ..self
+        }
     }
 
     /// Whether the patient was granted a resource in step `t`.
@@ -297,6 +343,10 @@ impl History {
                     .sum::<usize>()
             && (self.market.steps == self.logged || self.market == MarketTotals::default())
             && self.market.bids.len() == self.market.grants.len()
+            && self
+                .prices
+                .as_ref()
+                .is_none_or(|p| p.is_valid() && p.from <= self.logged)
     }
 }
 
@@ -314,6 +364,8 @@ pub enum Message {
     Handover(Handover),
     Collected(Collected),
     Farewell(Farewell),
+    Prices(PriceRound),
+    Demand(Demand),
 }
 
 impl Message {
@@ -331,6 +383,8 @@ impl Message {
             Message::Handover(_) => "handover",
             Message::Collected(_) => "collected",
             Message::Farewell(_) => "farewell",
+            Message::Prices(_) => "prices",
+            Message::Demand(_) => "demand",
         }
     }
 
@@ -390,6 +444,33 @@ impl Message {
                 }
                 Ok(())
             }
+            Message::Prices(p) => {
+                if !p.prices.is_valid() {
+                    return Err(format!(
+                        "prices of step {} of {} values over {} resources: each must be a finite number, not negative, in whole steps, at most {}",
+                        p.step,
+                        p.prices.prices.len(),
+                        p.prices.m,
+                        crate::prices::MAX_PRICE_CELLS
+                    ));
+                }
+                if p.prices.from != p.step {
+                    return Err(format!(
+                        "prices of step {} over a window from step {}",
+                        p.step, p.prices.from
+                    ));
+                }
+                Ok(())
+            }
+            // Shape and range against the round: `prices::validate_demand`,
+            // by the auctioneer, which knows the round.
+            Message::Demand(d) => match d.uses.iter().position(|u| !u.is_finite()) {
+                Some(i) => Err(format!(
+                    "demand of patient {} entry {i} is {}, not a finite number",
+                    d.patient, d.uses[i]
+                )),
+                None => Ok(()),
+            },
             Message::Registration(Registration::Accepted { history, .. })
                 if !history.is_well_formed() =>
             {

@@ -1293,6 +1293,7 @@ mod tests {
             copies: Vec::new(),
             durations: Vec::new(),
             arrivals: vec![0, 0, 3, 5],
+            priced: None,
             digest: String::new(),
         };
         let sleep = |kind, name: &str| {
