@@ -13,6 +13,7 @@
 //! reported; any other line that is not a record is an error naming it.
 
 use protocol::market::MarketStep;
+use protocol::prices::Prices;
 use protocol::{Grant, PatientId};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -92,6 +93,23 @@ impl StepRecord {
     }
 }
 
+/// A solve of the prices (`beliefs = "priced"`) before step `step`'s bids,
+/// written before its result is published: a resumed auctioneer publishes
+/// it again rather than solve it anew, a rejoining patient bids from it,
+/// and `scenario replay` solves it again from the cards and the patients
+/// counted as missing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PricesRecord {
+    pub step: u32,
+    pub rounds: u32,
+    /// The solve's result, the prices every patient plans with.
+    pub prices: Prices,
+    /// `[patient, round]`: a patient the round counted, in the run, whose
+    /// demand did not come (its agent away or silent past the round's
+    /// deadline, or its demand refused): counted as demanding nothing.
+    pub missing: Vec<[u32; 2]>,
+}
+
 /// The end of the run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FinishRecord {
@@ -119,6 +137,7 @@ pub enum Record {
         torn: Option<u64>,
     },
     Allocation(StepRecord),
+    Prices(PricesRecord),
     /// A patient's liveliness token went away: it is absent (resigned)
     /// until it comes back or the grace period ends.
     Absent {
@@ -178,6 +197,8 @@ pub struct Journal {
     pub start: StartRecord,
     /// Step `t` is `steps[t]`.
     pub steps: Vec<StepRecord>,
+    /// Every solve of the prices, in step order.
+    pub solves: Vec<PricesRecord>,
     pub standing: Vec<Standing>,
     /// How many times the run was resumed.
     pub resumes: u32,
@@ -274,6 +295,7 @@ impl Journal {
                     standing: vec![Standing::In; start.patients as usize],
                     start,
                     steps: Vec::new(),
+                    solves: Vec::new(),
                     resumes: 0,
                     finish: None,
                     torn: None,
@@ -387,6 +409,44 @@ impl Journal {
                 }
                 self.steps.push(s);
             }
+            Record::Prices(r) => {
+                if r.step != next || self.solves.last().is_some_and(|l| l.step >= r.step) {
+                    return Err(format!(
+                        "prices solved at step {}, but the step under way is {next}{}",
+                        r.step,
+                        if self.solves.last().is_some_and(|l| l.step == r.step) {
+                            " and its prices are logged"
+                        } else {
+                            ""
+                        }
+                    ));
+                }
+                let m = self.start.resources;
+                let cells = self.start.steps().saturating_sub(r.step) as usize * m as usize;
+                if !r.prices.is_valid()
+                    || r.prices.from != r.step
+                    || r.prices.m != m
+                    || r.prices.prices.len() != cells
+                {
+                    return Err(format!(
+                        "prices of step {}: {} values over {} resources from step {}, but the run's window from there is {cells} finite values, none negative, over {m} resources",
+                        r.step,
+                        r.prices.prices.len(),
+                        r.prices.m,
+                        r.prices.from
+                    ));
+                }
+                for &[p, round] in &r.missing {
+                    patient_ok(p)?;
+                    if round >= r.rounds {
+                        return Err(format!(
+                            "prices of step {}: patient {p} missing in round {round} of {}",
+                            r.step, r.rounds
+                        ));
+                    }
+                }
+                self.solves.push(r);
+            }
             Record::Absent { patient, step, .. } => {
                 let p = patient_ok(patient)?;
                 if self.standing[p] == Standing::In {
@@ -426,6 +486,11 @@ impl Journal {
             }
         }
         Ok(())
+    }
+
+    /// The last solve of the prices logged, if any.
+    pub fn last_solve(&self) -> Option<&PricesRecord> {
+        self.solves.last()
     }
 
     /// The number of steps logged.

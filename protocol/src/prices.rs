@@ -167,13 +167,22 @@ impl Prices {
 pub enum DemandError {
     #[error("the demand has {got} entries, not {want} (steps x resources)")]
     Shape { got: usize, want: usize },
-    #[error("entry {index} is {value}: a use must be a number in [0, 1]")]
+    #[error(
+        "entry {index} is {value}: a use must be a number in [0, 1] (to within {DEMAND_SLACK})"
+    )]
     Range { index: usize, value: String },
 }
 
+/// How far past 1 an honest use may be: a use is a sum of probabilities
+/// that add to at most 1, and the sum may round a few units of the last
+/// place past it. The answer is taken as it is, unclamped, so that the
+/// prices stay the simulator's to the bit.
+pub const DEMAND_SLACK: f64 = 1e-9;
+
 /// A patient's expected uses, checked against the window: one entry per
 /// step and resource, each a finite number in `[0, 1]` (a patient holds
-/// at most one copy of anything at a step).
+/// at most one copy of anything at a step), to within [`DEMAND_SLACK`]
+/// of rounding above.
 pub fn validate_demand(prices: &Prices, demand: &[f64]) -> Result<(), DemandError> {
     if demand.len() != prices.prices.len() {
         return Err(DemandError::Shape {
@@ -183,7 +192,7 @@ pub fn validate_demand(prices: &Prices, demand: &[f64]) -> Result<(), DemandErro
     }
     match demand
         .iter()
-        .position(|u| !(u.is_finite() && (0.0..=1.0).contains(u)))
+        .position(|u| !(u.is_finite() && (0.0..=1.0 + DEMAND_SLACK).contains(u)))
     {
         Some(index) => Err(DemandError::Range {
             index,
@@ -331,6 +340,9 @@ mod tests {
             assert_eq!(validate_demand(&prices, d).is_ok(), ok, "{d:?}");
         };
         check(&[0.0, 1.0, 0.5, 0.25], true);
+        // A sum of probabilities rounded a unit of the last place past 1.
+        check(&[0.0, 1.0000000000000002, 0.5, 0.25], true);
+        check(&[0.0, 1.000001, 0.5, 0.25], false);
         check(&[0.0, 1.0, 0.5], false);
         check(&[0.0, 1.5, 0.5, 0.25], false);
         check(&[0.0, -0.1, 0.5, 0.25], false);

@@ -660,6 +660,74 @@ fn a_learned_run_through_a_router_is_its_replay() {
     );
 }
 
+/// With priced beliefs the auctioneer solves the prices over the wire
+/// (each round published on `aucmdp/<run>/prices`, each patient's demand
+/// on its own key) and the patients bid from the result: the run is the
+/// one in process, bit for bit, and `scenario replay` solves every logged
+/// solve again from the cards alone.
+#[test]
+fn a_priced_run_on_the_wire_is_the_simulators_and_its_replay() {
+    let flags = ["--beliefs", "priced"];
+    let (patients, draw, trial) = (3, 1, 0);
+    let expected = simulate_with(patients, "regret-iterative", draw, trial, &flags);
+    assert_ne!(
+        expected,
+        simulate(patients, "regret-iterative", draw, trial),
+        "the prices change the run (else this test would not tell them apart)"
+    );
+    let dep = deploy_with("priced", patients, "regret-iterative", draw, trial, &flags);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let out = launch(
+        patients,
+        "regret-iterative",
+        draw,
+        trial,
+        &[
+            "--beliefs",
+            "priced",
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &router.endpoint,
+            "--log",
+            log.to_str().expect("utf-8 path"),
+        ],
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), expected);
+    assert_launch_is_replay(&out, &log, &dep);
+    // Every step's solve is logged (the demo's settings solve at every
+    // step), none with a demand missing.
+    let logged = std::fs::read_to_string(&log).expect("log");
+    let solves = logged
+        .lines()
+        .filter(|l| l.contains("\"event\":\"prices\""))
+        .count();
+    let steps = logged
+        .lines()
+        .filter(|l| l.contains("\"event\":\"allocation\""))
+        .count();
+    assert_eq!(solves, steps, "{logged}");
+    assert!(!logged.contains("\"missing\":[["), "{logged}");
+}
+
+/// Without a router of its own (the auctioneer is the router), with the
+/// heuristics too: a mechanism that reads no amount solves no prices,
+/// and its run is the paper's, as in process.
+#[test]
+fn launch_prints_what_simulate_prints_with_priced_beliefs() {
+    for mechanism in ["regret-iterative", "fcfs"] {
+        let flags = ["--beliefs", "priced"];
+        let expected = simulate_with(4, mechanism, 0, 1, &flags);
+        let out = launch(4, mechanism, 0, 1, &flags).wait(RUN_TIMEOUT);
+        assert!(out.status.success(), "{mechanism}: {}", text(&out.stderr));
+        assert_eq!(text(&out.stdout), expected, "{mechanism}");
+    }
+}
+
 /// A real router enforcing the deployment's
 /// router.json5, the auctioneer and the agents as its clients, each with
 /// its own credentials, as in the compose file.

@@ -1,7 +1,7 @@
 //! The events the subscribers and the router watch pass to the main task.
 
 use super::error::AuctioneerError;
-use protocol::wire::Report;
+use protocol::wire::{Demand, Report};
 use protocol::PatientId;
 
 /// What the subscribers pass to the main loop, in arrival order.
@@ -12,6 +12,8 @@ pub(super) enum Inbound {
     /// Publishing from the bid subscriber's callback failed.
     Failed(AuctioneerError),
     Report(PatientId, Report),
+    /// An answer to a round of the prices, from the patient's own key.
+    Demand(PatientId, Demand),
     Joined(PatientId),
     /// A registration was accepted.
     Registered(PatientId),

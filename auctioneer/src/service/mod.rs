@@ -32,6 +32,8 @@
 //! - [`registration`]: the registration queryable;
 //! - [`open_step`]: the step under way, shared with the bid callback;
 //! - [`steps`]: the main task's loop: join, rounds, reports, linger;
+//! - `pricing`: a solve of the prices over the wire before a step's
+//!   bids (`beliefs = "priced"`): its rounds, the demands, its record;
 //! - [`outage`]: this process's own link to its router, and the patients'
 //!   clock that stands still while it is down;
 //! - [`log`]: the write-ahead log on disk (its records: `crate::journal`);
@@ -43,6 +45,7 @@ mod inbound;
 mod log;
 mod open_step;
 mod outage;
+mod pricing;
 mod registration;
 mod roster;
 mod state;
@@ -158,6 +161,9 @@ pub async fn run(
         for s in &j.steps {
             ledger.log_step(s.step, s.grants(), &s.market);
         }
+        if let Some(solve) = j.last_solve() {
+            ledger.log_prices(solve.prices.clone());
+        }
         tracing::info!(
             "resuming run {} from step {} (life {} of this run)",
             config.ward.run,
@@ -180,6 +186,7 @@ pub async fn run(
     let announce_pub = Arc::new(publisher(session, keys.announce()).await?);
     let alloc_pub = Arc::new(publisher(session, keys.alloc()).await?);
     let market_pub = Arc::new(publisher(session, keys.market()).await?);
+    let prices_pub = Arc::new(publisher(session, keys.prices()).await?);
     let open = Arc::new(Mutex::new(OpenStep {
         machine: StepMachine::new(config.mechanism, n, m)
             .declaring(config.ward.pathway_length as usize),
@@ -235,6 +242,25 @@ pub async fn run(
         })
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.reports()))?;
+    let (t, d, k) = (tx.clone(), drops.clone(), keys.clone());
+    let _demands = session
+        .declare_subscriber(keys.demands())
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str();
+            let Some(patient) = k.patient_of(Family::Demand, key) else {
+                d.reject(key, "not a patient's demand key");
+                return;
+            };
+            match decode_sample(&sample) {
+                Ok(Message::Demand(demand)) => {
+                    let _ = t.send(Inbound::Demand(patient, demand));
+                }
+                Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
+                Err(e) => d.reject(key, e),
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.demands()))?;
     let (t, d, k, r) = (tx.clone(), drops.clone(), keys.clone(), registry.clone());
     let _tokens = session
         .liveliness()
@@ -303,6 +329,8 @@ pub async fn run(
         occupancy: Occupancy::new(&config.ward),
         outage: Outage::new(config.grace),
         offline: Duration::ZERO,
+        prices_pub,
+        last_solve: None,
     };
     match &journal {
         None => auction.join().await?,

@@ -10,6 +10,7 @@ use crate::journal::{Record, StepRecord};
 use crate::rounds::{Next, Offer, StepMachine};
 use net::{put_now, Drops};
 use protocol::market::{MarketStep, MarketTotals};
+use protocol::prices::Prices;
 use protocol::wire::{Answer, History, Market, Message};
 use protocol::{Grant, PatientId};
 use std::collections::{BTreeMap, BTreeSet};
@@ -28,6 +29,8 @@ pub(super) struct Ledger {
     granted: Vec<Vec<(u32, protocol::ResourceId)>>,
     /// The market totals of the logged steps.
     market: MarketTotals,
+    /// The last solve of the prices logged.
+    prices: Option<Prices>,
 }
 
 impl Ledger {
@@ -36,7 +39,13 @@ impl Ledger {
             logged: 0,
             granted: vec![Vec::new(); n],
             market: MarketTotals::new(m as u32),
+            prices: None,
         }
+    }
+
+    /// A solve of the prices is logged.
+    pub(super) fn log_prices(&mut self, prices: Prices) {
+        self.prices = Some(prices);
     }
 
     /// Step `step` is logged: its grants and its market statistics.
@@ -71,7 +80,9 @@ impl Ledger {
             .get(patient as usize)
             .cloned()
             .unwrap_or_default();
-        History::new(self.logged, steps).with_market(self.market.clone())
+        History::new(self.logged, steps)
+            .with_market(self.market.clone())
+            .with_prices(self.prices.clone())
     }
 }
 

@@ -13,6 +13,7 @@ use crate::occupancy::Occupancy;
 use crate::registry::Registry;
 use net::Drops;
 use protocol::keys::Keys;
+use protocol::prices::Prices;
 use protocol::wire::{Report, Status};
 use protocol::{Grant, PatientId};
 use std::sync::atomic::AtomicU32;
@@ -52,6 +53,10 @@ pub(super) struct RunState<'a> {
     /// How far the patients' deadlines have moved on for outages so far:
     /// a wait that began when it was `c` ends `offline - c` later.
     pub(super) offline: Duration,
+    /// `beliefs = "priced"`: the publisher of the price rounds, and the
+    /// last solve's prices (the next solve starts from them).
+    pub(super) prices_pub: Arc<zenoh::pubsub::Publisher<'static>>,
+    pub(super) last_solve: Option<Prices>,
 }
 
 impl RunState<'_> {
@@ -61,6 +66,7 @@ impl RunState<'_> {
         self.step = journal.logged();
         self.first_step = journal.logged();
         self.allocations = journal.allocations();
+        self.last_solve = journal.last_solve().map(|s| s.prices.clone());
         for s in &journal.steps {
             self.occupancy.grant(s.step, s.grants());
         }

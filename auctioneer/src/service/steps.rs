@@ -18,7 +18,7 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 /// What [`RunState::next`] woke for.
-enum Wake {
+pub(super) enum Wake {
     Event(Inbound),
     Deadline,
     /// This process's outage moved the deadlines on.
@@ -91,6 +91,11 @@ impl RunState<'_> {
                 }
             }
             Inbound::CollectorJoined => self.roster.collector = true,
+            // A round of the prices takes its demands itself: one here
+            // came after its round.
+            Inbound::Demand(p, _) => self
+                .drops
+                .ignore(&self.keys.demand(p), "a demand after its round"),
             Inbound::Report(..)
             | Inbound::StepDone
             | Inbound::Failed(_)
@@ -151,7 +156,7 @@ impl RunState<'_> {
 
     /// When a wait of `timeout` that began at `start`, when
     /// [`offline`](Self::offline) was `offline`, ends.
-    fn deadline(
+    pub(super) fn deadline(
         &self,
         start: Instant,
         offline: Duration,
@@ -164,7 +169,7 @@ impl RunState<'_> {
     /// outages are taken here: while the patients' clock stands still the
     /// deadline does not run, and [`Wake::Moved`] says the deadlines moved
     /// on (compute them again).
-    async fn next(&mut self, deadline: Option<tokio::time::Instant>) -> Wake {
+    pub(super) async fn next(&mut self, deadline: Option<tokio::time::Instant>) -> Wake {
         loop {
             let until = if self.outage.holds() {
                 self.outage.wake().map(tokio::time::Instant::from_std)
@@ -268,11 +273,14 @@ impl RunState<'_> {
     /// Patients still in the run that have arrived by step `t` and never
     /// joined this process.
     fn unjoined_by(&self, t: u32) -> Vec<PatientId> {
+        // Under priced beliefs every patient answers every solve from
+        // step 0, arrived or not, as in the simulator: all join first.
+        let priced = self.config.ward.priced.is_some();
         (0..self.n)
             .filter(|&p| {
                 !self.roster.joined[p]
                     && self.roster.is_in(p)
-                    && self.occupancy.arrival(p as PatientId) <= t
+                    && (self.occupancy.arrival(p as PatientId) <= t || priced)
                     && !self.occupancy.has_ended(p as PatientId, t)
             })
             .map(|p| p as PatientId)
@@ -630,7 +638,11 @@ impl RunState<'_> {
     /// A report that arrived outside its step's collection still counts
     /// for discharge (a rejoined agent republishes the reports of the steps
     /// it replayed).
-    fn late_report(&mut self, p: PatientId, report: Report) -> Result<(), AuctioneerError> {
+    pub(super) fn late_report(
+        &mut self,
+        p: PatientId,
+        report: Report,
+    ) -> Result<(), AuctioneerError> {
         let key = self.keys.report(p);
         if report.patient != p || p as usize >= self.n {
             self.drops.reject(&key, "a report of another patient");
@@ -765,6 +777,7 @@ impl RunState<'_> {
                 }
                 break;
             }
+            self.solve_prices(t).await?;
             let outcome = self.run_step(t).await?;
             // Who reports: every patient still active and due once the
             // step is out.

@@ -83,7 +83,6 @@ pub fn run(args: Args) -> Result<()> {
         args.draw,
         args.trial,
     )?;
-    super::check_wire_beliefs(&args.file, trial.point)?;
     scenario::sim::budget::check_deploy(&args.file, &trial.scenario, trial.point)?;
     let models = model_overrides(&args.models, &trial)?;
     let trust_options = scenario::live::deploy::TrustOptions {

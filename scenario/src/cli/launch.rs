@@ -62,7 +62,6 @@ pub fn run(args: Args) -> Result<()> {
         args.trial.draw,
         args.trial.trial,
     )?;
-    super::check_wire_beliefs(&args.trial.file, trial.point)?;
     scenario::sim::budget::check_deploy(&args.trial.file, &trial.scenario, trial.point)?;
     scenario::sim::budget::check_launch(&args.trial.file, &trial.scenario, trial.point)?;
     let models = model_overrides(&args.models, &trial)?;

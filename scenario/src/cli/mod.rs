@@ -73,13 +73,14 @@ impl SizeArgs {
     }
 }
 
-/// Refuses a belief mode the networked system does not run: with
-/// `beliefs = "priced"` the prices are found in process only (the
-/// tâtonnement's messages are not on the wire; docs/network.md).
-pub(crate) fn check_wire_beliefs(file: &Path, point: scenario::SweepPoint) -> Result<()> {
+/// Refuses a belief mode `scenario soak` does not run: with
+/// `beliefs = "priced"` a run stands still for a solve's rounds at every
+/// re-solve, and the soak's nemesis, paced by steps, is not made for it
+/// (`scenario launch` and `deploy` run it; docs/network.md "Prices").
+pub(crate) fn check_soak_beliefs(file: &Path, point: scenario::SweepPoint) -> Result<()> {
     if point.beliefs == agent::belief::BeliefMode::Priced {
         bail!(input(format!(
-            "{}: beliefs: \"priced\" runs in process only (scenario simulate, run, optimum, bound): its tâtonnement has no messages on the wire",
+            "{}: beliefs: \"priced\" is not soaked: scenario soak runs the other modes (scenario launch and deploy run priced)",
             file.display()
         )));
     }

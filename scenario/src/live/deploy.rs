@@ -215,6 +215,13 @@ pub fn build(
             population::arrivals(trial.scenario.seed, trial.point, spec, trial.draw),
         )
     })
+    // Priced beliefs: the auctioneer solves the prices, as the simulator
+    // does, only for a mechanism that reads the bids' amounts (the
+    // heuristics read none, and their patients plan as the paper's).
+    .and_then(|w| {
+        let priced = trial.point.beliefs == BeliefMode::Priced && !mechanism.uses_attributes();
+        w.with_prices(priced.then_some(trial.point.priced))
+    })
     .map_err(|(field, message)| anyhow::anyhow!("the ward's {field}: {message}"))?;
     let seed = trial.scenario.seed;
     let conditions =

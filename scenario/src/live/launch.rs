@@ -242,8 +242,18 @@ pub fn run(config: &LaunchConfig) -> anyhow::Result<LaunchOutcome> {
     // arrival (the log holds the steps before that), so that it registers
     // in the middle of the run, as a patient walking in would. Arrivals
     // are in patient order.
+    // Under priced beliefs every patient answers every solve of the
+    // prices from step 0 on, arrived or not (as in the simulator): every
+    // process starts at once.
+    let priced = deployment.ward.priced.is_some();
     let arrivals: Vec<u32> = (0..n as u32)
-        .map(|p| deployment.ward.arrival_of(p))
+        .map(|p| {
+            if priced {
+                0
+            } else {
+                deployment.ward.arrival_of(p)
+            }
+        })
         .collect();
     let mut next_agent = 0;
     while next_agent < n && arrivals[next_agent] == 0 {

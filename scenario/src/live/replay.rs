@@ -23,12 +23,14 @@ use agent::belief::BeliefMode;
 use agent::card::PatientCard;
 use agent::learner::Learner;
 use agent::machine::Reply;
+use agent::priced::PricedProblem;
 use agent::{Patient, Policy};
 use auctioneer::journal::{Journal, Standing, StepRecord};
 use auctioneer::occupancy::Occupancy;
 use auctioneer::rounds::{Next, Offer, StepMachine};
 use auctioneer::Mechanism;
 use protocol::market::MarketTotals;
+use protocol::prices::{Prices, Tatonnement};
 use protocol::ward::Ward;
 use protocol::wire::{Announce, Answer};
 use protocol::{Grant, PatientId, ResourceId};
@@ -189,6 +191,10 @@ struct Replica<'a> {
     /// `beliefs = "learned"`: the patient's learner, fed the market totals
     /// the replayed steps give.
     learner: Option<Learner>,
+    /// `beliefs = "priced"` on a ward that solves prices: the patient's
+    /// priced problem, and the policy of the last solve replayed.
+    pricer: Option<PricedProblem>,
+    priced: Option<Policy>,
 }
 
 impl Replica<'_> {
@@ -203,9 +209,10 @@ impl Replica<'_> {
         {
             return Reply::Quiet;
         }
-        let policy = match &self.learner {
-            Some(l) => l.policy(&self.policy),
-            None => &self.policy,
+        let policy = match (&self.learner, &self.priced) {
+            (Some(l), _) => l.policy(&self.policy),
+            (None, Some(priced)) => priced,
+            (None, None) => &self.policy,
         };
         Reply::Send(agent::answer::answer(
             &self.patient,
@@ -348,6 +355,65 @@ fn replay_step(
     Ok(grants)
 }
 
+/// Solves step `t`'s prices again, as the auctioneer solved them: every
+/// round's demands from the replicas' own problems in patient order, of
+/// the patients still in the run (not out for good by `t`) whose own
+/// horizon goes on, less those the log names as missing in that round,
+/// from the last solve's prices; the result must be the logged one, to
+/// the bit.
+fn replay_prices(
+    journal: &Journal,
+    ward: &Ward,
+    replicas: &[Replica<'_>],
+    departed: &[Option<u32>],
+    t: u32,
+    previous: Option<&Prices>,
+) -> Result<Prices, ReplayError> {
+    let mismatch = |message: String| ReplayError::Mismatch { step: t, message };
+    let Some(settings) = ward.priced else {
+        return Err(mismatch("prices on a ward that solves none".to_string()));
+    };
+    let Some(record) = journal.solves.iter().find(|s| s.step == t) else {
+        return Err(mismatch(
+            "the ward solves the prices here, but the log holds no solve of this step".to_string(),
+        ));
+    };
+    if record.rounds != settings.rounds {
+        return Err(mismatch(format!(
+            "the log's solve took {} rounds, but the ward's settings take {}",
+            record.rounds, settings.rounds
+        )));
+    }
+    let copies = ward.all_copies();
+    let mut tatonnement =
+        Tatonnement::new(settings, t, ward.run_steps().saturating_sub(t), &copies);
+    if let Some(previous) = previous {
+        tatonnement = tatonnement.starting_from(previous);
+    }
+    while !tatonnement.done() {
+        let round = tatonnement.round();
+        for (p, r) in replicas.iter().enumerate() {
+            let id = p as PatientId;
+            let counted = departed[p].is_none_or(|s| s > t)
+                && !r.patient.has_ended(t, ward.horizon)
+                && !record.missing.contains(&[id, round]);
+            if let (true, Some(problem)) = (counted, &r.pricer) {
+                let demand = problem.demand_at(&r.patient, t, tatonnement.prices());
+                tatonnement.add(&demand);
+            }
+        }
+        tatonnement.end_round();
+    }
+    let result = tatonnement.result();
+    if result != record.prices {
+        return Err(mismatch(format!(
+            "the log's prices {:?} are not the replayed solve's {:?}",
+            record.prices.prices, result.prices
+        )));
+    }
+    Ok(result)
+}
+
 /// Recomputes the run `journal` logs from the deployment's `ward` and
 /// `cards` (card `p` is patient `p`'s): checks every logged step's grants
 /// against the mechanism and moves every patient through the logged steps.
@@ -366,8 +432,21 @@ pub fn replay(
             policy: card.solve(),
             patient: Patient::admit_at(card.patient, ward.arrival_of(card.patient)),
             learner: (card.beliefs == BeliefMode::Learned).then(|| Learner::new(&card.model)),
+            pricer: ward
+                .priced
+                .filter(|_| card.beliefs == BeliefMode::Priced)
+                .map(|settings| {
+                    PricedProblem::with_plan(
+                        &card.model,
+                        ward.arrival_of(card.patient),
+                        ward.horizon,
+                        settings.plan,
+                    )
+                }),
+            priced: None,
         })
         .collect();
+    let mut last_solve: Option<Prices> = None;
     let mut machine = StepMachine::new(mechanism, n, ward.resources as usize)
         .declaring(ward.pathway_length as usize);
     let mut occupancy = Occupancy::new(ward);
@@ -390,6 +469,18 @@ pub fn replay(
             if let (Some(l), false) = (&mut r.learner, r.patient.discharged) {
                 l.observe(&r.card.model, ward.horizon, &totals);
             }
+        }
+        // The prices solved before the step's bids, and each priced
+        // patient's policy at them, as its process forms it.
+        if ward.priced.is_some_and(|s| s.resolves_at(t)) {
+            let prices =
+                replay_prices(journal, ward, &replicas, &departed, t, last_solve.as_ref())?;
+            for r in replicas.iter_mut() {
+                if let Some(problem) = &r.pricer {
+                    r.priced = Some(problem.policy(&r.card.model, &r.patient, t, &prices));
+                }
+            }
+            last_solve = Some(prices);
         }
         // The free copies as the auctioneer counts them: a patient out for
         // good holds nothing from the step it left.

@@ -359,10 +359,17 @@ fn grants(role: &Role, keys: &Keys, behind: &[u32]) -> Vec<Grant> {
     // The market statistics are public: every patient hears them, and so
     // may an observer.
     let market = keys.market();
-    let to_agents = [announce.clone(), alloc.clone(), market.clone()];
+    // The price rounds of `beliefs = "priced"` are public to the patients
+    // (each patient's demand is not: its own key, as its bids).
+    let to_agents = [
+        announce.clone(),
+        alloc.clone(),
+        market.clone(),
+        keys.prices(),
+    ];
     match role {
         Role::Patient(p) => {
-            let own = [keys.bid(*p), keys.report(*p)];
+            let own = [keys.bid(*p), keys.report(*p), keys.demand(*p)];
             let register = [keys.register(*p)];
             // Its reports for the collector at the run's end, confirmed.
             let handover = [keys.handover(*p)];
@@ -389,7 +396,7 @@ fn grants(role: &Role, keys: &Keys, behind: &[u32]) -> Vec<Grant> {
                 grant(
                     "egress",
                     "declare_subscriber",
-                    &[keys.bids(), keys.reports()],
+                    &[keys.bids(), keys.reports(), keys.demands()],
                 ),
                 grant(
                     "egress",
@@ -399,7 +406,7 @@ fn grants(role: &Role, keys: &Keys, behind: &[u32]) -> Vec<Grant> {
             ]
         }
         Role::Auctioneer => {
-            let from_agents = [keys.bids(), keys.reports()];
+            let from_agents = [keys.bids(), keys.reports(), keys.demands()];
             let queryables = [keys.registrations(), status.clone()];
             let tokens = [keys.agent_tokens(), keys.collector_token()];
             vec![
@@ -612,11 +619,16 @@ mod tests {
         let of = |user: &str, flow: &str, message: &str| keys_of(&acl, user, flow, message);
         assert_eq!(
             of("patient-1", "ingress", "put"),
-            ["aucmdp/r/bid/1", "aucmdp/r/report/1"]
+            ["aucmdp/r/bid/1", "aucmdp/r/report/1", "aucmdp/r/demand/1"]
         );
         assert_eq!(
             of("patient-1", "egress", "put"),
-            ["aucmdp/r/announce", "aucmdp/r/alloc", "aucmdp/r/market"]
+            [
+                "aucmdp/r/announce",
+                "aucmdp/r/alloc",
+                "aucmdp/r/market",
+                "aucmdp/r/prices"
+            ]
         );
         assert_eq!(
             of("patient-1", "ingress", "query"),
@@ -638,7 +650,12 @@ mod tests {
         );
         assert_eq!(
             of("auctioneer", "ingress", "put"),
-            ["aucmdp/r/announce", "aucmdp/r/alloc", "aucmdp/r/market"]
+            [
+                "aucmdp/r/announce",
+                "aucmdp/r/alloc",
+                "aucmdp/r/market",
+                "aucmdp/r/prices"
+            ]
         );
         // The market statistics are public; nobody but the auctioneer
         // publishes them.
@@ -648,16 +665,18 @@ mod tests {
         }
         assert_eq!(
             of("auctioneer", "egress", "put"),
-            ["aucmdp/r/bid/*", "aucmdp/r/report/*"]
+            ["aucmdp/r/bid/*", "aucmdp/r/report/*", "aucmdp/r/demand/*"]
         );
         assert_eq!(of("observer", "ingress", "query"), ["aucmdp/r/status"]);
         assert!(of("observer", "ingress", "put").is_empty());
-        // Nobody but the auctioneer is passed a bid.
+        // Nobody but the auctioneer is passed a bid or a demand.
         for user in ["patient-0", "patient-1", "patient-2", "observer"] {
             assert!(
                 of(user, "egress", "put")
                     .iter()
-                    .all(|k| !k.contains("/bid/") && !k.contains("/report/")),
+                    .all(|k| !k.contains("/bid/")
+                        && !k.contains("/report/")
+                        && !k.contains("/demand/")),
                 "{user}"
             );
         }
@@ -697,13 +716,20 @@ mod tests {
             [
                 "aucmdp/r/bid/1",
                 "aucmdp/r/report/1",
+                "aucmdp/r/demand/1",
                 "aucmdp/r/bid/2",
-                "aucmdp/r/report/2"
+                "aucmdp/r/report/2",
+                "aucmdp/r/demand/2"
             ]
         );
         assert_eq!(
             of("router-b", "egress", "put"),
-            ["aucmdp/r/announce", "aucmdp/r/alloc", "aucmdp/r/market"]
+            [
+                "aucmdp/r/announce",
+                "aucmdp/r/alloc",
+                "aucmdp/r/market",
+                "aucmdp/r/prices"
+            ]
         );
         assert_eq!(
             of("router-b", "ingress", "liveliness_token"),
@@ -758,7 +784,7 @@ mod tests {
         let of_b = |user: &str, flow: &str, message: &str| keys_of(b, user, flow, message);
         assert_eq!(
             of_b("patient-2", "ingress", "put"),
-            ["aucmdp/r/bid/2", "aucmdp/r/report/2"]
+            ["aucmdp/r/bid/2", "aucmdp/r/report/2", "aucmdp/r/demand/2"]
         );
         assert_eq!(
             of_b("router", "egress", "put"),
