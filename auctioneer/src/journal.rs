@@ -674,6 +674,53 @@ mod tests {
     /// Out for good stays out for good: a discharge logged after a
     /// departure does not bring the patient back as discharged.
     #[test]
+    fn a_solve_of_the_prices_reads_back_and_a_bad_one_is_named() {
+        let solve = |step: u32, prices: Vec<f64>, missing: Vec<[u32; 2]>| {
+            Record::Prices(PricesRecord {
+                step,
+                rounds: 3,
+                prices: Prices {
+                    from: step,
+                    m: 2,
+                    prices,
+                },
+                missing,
+            })
+        };
+        // Step 0 prices the 10 steps of the run, step 1 the 9 after it.
+        let good = [
+            Record::Start(start()),
+            solve(0, vec![0.5; 20], vec![[2, 1]]),
+            step(0, vec![]),
+            solve(1, vec![1.0 / 3.0; 18], vec![]),
+        ];
+        let j = Journal::parse(&text(&good)).expect("parses");
+        assert_eq!(j.solves.len(), 2);
+        assert_eq!(j.solves[0].missing, vec![[2, 1]]);
+        let last = j.last_solve().expect("a solve");
+        assert_eq!((last.step, last.prices.prices[0]), (1, 1.0 / 3.0));
+        let bad = |record: Record, word: &str| {
+            let records = [Record::Start(start()), step(0, vec![]), record];
+            let e = Journal::parse(&text(&records)).expect_err(word).to_string();
+            assert!(e.starts_with("line 3:") && e.contains(word), "{e}");
+        };
+        bad(solve(0, vec![0.5; 20], vec![]), "step under way is 1");
+        bad(solve(1, vec![0.5; 20], vec![]), "18 finite values");
+        bad(solve(1, vec![-1.0; 18], vec![]), "none negative");
+        bad(solve(1, vec![0.5; 18], vec![[3, 0]]), "patient 3");
+        bad(solve(1, vec![0.5; 18], vec![[0, 3]]), "round 3 of 3");
+        let twice = [
+            Record::Start(start()),
+            solve(0, vec![0.5; 20], vec![]),
+            solve(0, vec![0.5; 20], vec![]),
+        ];
+        let e = Journal::parse(&text(&twice))
+            .expect_err("twice")
+            .to_string();
+        assert!(e.contains("its prices are logged"), "{e}");
+    }
+
+    #[test]
     fn a_departure_is_not_undone_by_a_later_discharge() {
         let records = [
             Record::Start(start()),

@@ -8,7 +8,7 @@ use net::{Mode, ZenohArgs};
 use protocol::codec::{encode, HEADER_BYTES, MAX_MESSAGE_BYTES};
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
-    Allocation, Announce, Answer, Ask, Finish, Message, Register, Report, Status,
+    Allocation, Announce, Answer, Ask, Demand, Finish, Message, Register, Report, Status,
 };
 use protocol::{Bid, BidKind, Health};
 use scenario::live::launch::free_port;
@@ -712,6 +712,101 @@ fn a_priced_run_on_the_wire_is_the_simulators_and_its_replay() {
         .count();
     assert_eq!(solves, steps, "{logged}");
     assert!(!logged.contains("\"missing\":[["), "{logged}");
+    // A log that says patient 0's first demand was missing is not this
+    // run's: replay solves step 0 without it and refuses the logged prices.
+    let tampered = dir.path().join("tampered.jsonl");
+    let edited = logged.replacen("\"missing\":[]", "\"missing\":[[0,0]]", 1);
+    std::fs::write(&tampered, edited).expect("write");
+    let out = Command::new(bin("scenario"))
+        .arg("replay")
+        .arg(&tampered)
+        .args(["--deploy", &dep.path(), "--json"])
+        .output()
+        .expect("replay runs");
+    let err = text(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("step 0") && err.contains("prices"), "{err}");
+}
+
+/// Bad demands on a patient's own key (with its own credentials): of
+/// another patient, of a broken shape, out of range, not a message. Each
+/// is dropped and counted, the honest demand still counts, and the run is
+/// the one in process.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_demands_are_dropped_and_change_nothing() {
+    let flags = ["--beliefs", "priced"];
+    let (patients, draw, trial) = (3, 1, 0);
+    let expected = simulate_with(patients, "regret-iterative", draw, trial, &flags);
+    let dep = deploy_with(
+        "bad-demand",
+        patients,
+        "regret-iterative",
+        draw,
+        trial,
+        &flags,
+    );
+    let router = Router::start(&dep.router_config());
+    let keys = dep.keys();
+    let as_patient = client(&router.endpoint, &dep, "patient-1").await;
+    let demand = |patient, uses: Vec<f64>| {
+        encode(&Message::Demand(Demand {
+            step: 0,
+            round: 0,
+            patient,
+            uses,
+        }))
+        .expect("encode")
+    };
+    let payloads = vec![
+        demand(2, vec![0.0; 160]),
+        demand(1, vec![0.5; 3]),
+        demand(1, vec![2.0; 160]),
+        b"AM\x07\x00not a demand".to_vec(),
+    ];
+    let stop = Arc::new(AtomicBool::new(false));
+    let (key, halt) = (keys.demand(1), stop.clone());
+    let injector = tokio::spawn(async move {
+        while !halt.load(Ordering::Relaxed) {
+            for p in &payloads {
+                let _ = as_patient.put(&key, p.clone()).await;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    });
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let launched = launch(
+        patients,
+        "regret-iterative",
+        draw,
+        trial,
+        &[
+            "--beliefs",
+            "priced",
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &router.endpoint,
+            "--log",
+            log.to_str().expect("utf-8 path"),
+        ],
+    );
+    let out = wait(launched).await;
+    stop.store(true, Ordering::Relaxed);
+    tokio::time::timeout(Duration::from_secs(30), injector)
+        .await
+        .expect("the injector stops")
+        .expect("the injector does not panic");
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(text(&out.stdout), expected);
+    let finish = finish_line(&std::fs::read_to_string(&log).expect("log"));
+    assert!(finish["dropped"].as_u64() > Some(0), "{finish}");
+    assert!(
+        err.contains("dropped message") && err.contains("/demand/1"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
 }
 
 /// Without a router of its own (the auctioneer is the router), with the
