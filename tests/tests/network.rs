@@ -2577,6 +2577,41 @@ async fn a_learning_agent_killed_and_restarted_rejoins_with_the_markets_totals()
     assert_absent_then_back(&f);
 }
 
+/// The same with priced beliefs: while the agent is away its demands are
+/// missing from the solves (counted as nothing, and logged so); restarted,
+/// it takes the last solve's prices from its registration's history and
+/// bids as it would have: the launch is its log's replay, which solves
+/// every logged solve again without the missing demands.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_priced_agent_killed_and_restarted_rejoins_with_the_last_solves_prices() {
+    // Patient 4 bids to step 37 of this trial (the others are discharged
+    // by step 8): it is away in the middle of its stay.
+    let f = patient_killed_and_restarted("rejoin-priced", "priced", 2500, "1000", 4).await;
+    assert_launch_is_replay(&f.out, &f.log, &f.dep);
+    let j = journal(&f.log);
+    let away = records(&f.log, "absent");
+    let back = records(&f.log, "back");
+    assert!(away.iter().any(|r| r["patient"] == 4), "{away:?}");
+    let returned = back
+        .iter()
+        .find(|r| r["patient"] == 4)
+        .and_then(|r| r["step"].as_u64())
+        .expect("patient 4 came back") as u32;
+    assert!(
+        j.steps
+            .iter()
+            .any(|s| s.step > returned && s.active.contains(&4)),
+        "patient 4 took part again"
+    );
+    let solves = records(&f.log, "prices");
+    assert!(
+        solves.iter().any(|r| r["missing"]
+            .as_array()
+            .is_some_and(|m| m.iter().any(|pr| pr[0] == 4))),
+        "patient 4's demands missing while it was away: {solves:?}"
+    );
+}
+
 /// Kills agent 2 of a 6-patient launch through a router once step 3 is
 /// logged, and starts it again `away_ms` later.
 async fn agent_killed_and_restarted(
@@ -2584,6 +2619,17 @@ async fn agent_killed_and_restarted(
     beliefs: &str,
     away_ms: u64,
     round_timeout_ms: &str,
+) -> Faulted {
+    patient_killed_and_restarted(tag, beliefs, away_ms, round_timeout_ms, 2).await
+}
+
+/// The same with patient `p`'s agent.
+async fn patient_killed_and_restarted(
+    tag: &str,
+    beliefs: &str,
+    away_ms: u64,
+    round_timeout_ms: &str,
+    p: u32,
 ) -> Faulted {
     let dep = deploy_with(tag, 6, "regret-iterative", 0, 0, &["--beliefs", beliefs]);
     let router = Router::start(&dep.router_config());
@@ -2617,16 +2663,16 @@ async fn agent_killed_and_restarted(
         s.phase == "running" && s.step >= 3
     })
     .await;
-    signal(agent_pid(&dep.run, 2).expect("agent 2 runs"), "KILL");
+    signal(agent_pid(&dep.run, p).expect("the agent runs"), "KILL");
     tokio::time::sleep(Duration::from_millis(away_ms)).await;
-    let restarted = agent(&dep, 2, &router.endpoint);
+    let restarted = agent(&dep, p, &router.endpoint);
     let restarted = wait(restarted).await;
     assert!(restarted.status.success(), "{}", text(&restarted.stderr));
     let out = wait(launched).await;
     let err = text(&out.stderr);
-    // The launch's own agent 2 was killed: it says so, and exits 1.
+    // The launch's own agent was killed: it says so, and exits 1.
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("agent 2 failed"), "{err}");
+    assert!(err.contains(&format!("agent {p} failed")), "{err}");
     let j = journal(&log);
     let finish = j.finish.as_ref().expect("finished");
     assert!(finish.complete && finish.departed.is_empty(), "{finish:?}");
