@@ -2725,6 +2725,75 @@ fn assert_absent_then_back(f: &Faulted) {
     );
 }
 
+/// The auctioneer killed and restarted (as below) under priced beliefs:
+/// the resumed auctioneer takes the last solve's prices from its log (the
+/// next solve starts from them), solves a step whose solve is not logged
+/// again from its first round (the patients' states have not moved, so
+/// their demands are the same), and the run is the one `simulate` makes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_priced_auctioneer_killed_and_restarted_resumes_with_its_prices() {
+    let flags = ["--beliefs", "priced"];
+    let dep = deploy_with("resume-priced", 6, "regret-iterative", 0, 0, &flags);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let session = client(&router.endpoint, &dep, "observer").await;
+    let launched = launch(
+        6,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--beliefs",
+            "priced",
+            "--connect",
+            &router.endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 10
+    })
+    .await;
+    signal(auctioneer_pid(&dep).expect("the auctioneer runs"), "KILL");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let before = journal(&log);
+    assert!(before.finish.is_none() && before.logged() >= 10);
+    let resumed = auctioneer(
+        &dep,
+        &log,
+        &["--connect", &router.endpoint],
+        &[
+            "--wait-collector",
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    let resumed = wait(resumed).await;
+    let err = text(&resumed.stderr);
+    assert!(resumed.status.success(), "{err}");
+    let out = wait(launched).await;
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the auctioneer failed"), "{err}");
+    assert_launch_is_replay(&out, &log, &dep);
+    let j = journal(&log);
+    assert_eq!(j.resumes, 1);
+    assert!(j.finish.as_ref().is_some_and(|f| f.complete));
+    assert_eq!(j.solves.len(), j.steps.len(), "a solve before every step");
+    assert_launch_is_simulate(&out, 6, "regret-iterative", &flags);
+}
+
 /// The auctioneer killed with SIGKILL mid-run, a torn line left at the end
 /// of its log (a crash in the middle of a write), and the auctioneer
 /// started again with the same ward and log: it drops the torn line and
