@@ -8,7 +8,7 @@ use net::{Mode, ZenohArgs};
 use protocol::codec::{encode, HEADER_BYTES, MAX_MESSAGE_BYTES};
 use protocol::keys::{Keys, RunId};
 use protocol::wire::{
-    Allocation, Announce, Answer, Ask, Finish, Message, Register, Report, Status,
+    Allocation, Announce, Answer, Ask, Demand, Finish, Message, Register, Report, Status,
 };
 use protocol::{Bid, BidKind, Health};
 use scenario::live::launch::free_port;
@@ -658,6 +658,169 @@ fn a_learned_run_through_a_router_is_its_replay() {
         logged.contains("\"market\":{\"resources\":[{\"bids\":"),
         "{logged}"
     );
+}
+
+/// With priced beliefs the auctioneer solves the prices over the wire
+/// (each round published on `aucmdp/<run>/prices`, each patient's demand
+/// on its own key) and the patients bid from the result: the run is the
+/// one in process, bit for bit, and `scenario replay` solves every logged
+/// solve again from the cards alone.
+#[test]
+fn a_priced_run_on_the_wire_is_the_simulators_and_its_replay() {
+    let flags = ["--beliefs", "priced"];
+    let (patients, draw, trial) = (3, 1, 0);
+    let expected = simulate_with(patients, "regret-iterative", draw, trial, &flags);
+    assert_ne!(
+        expected,
+        simulate(patients, "regret-iterative", draw, trial),
+        "the prices change the run (else this test would not tell them apart)"
+    );
+    let dep = deploy_with("priced", patients, "regret-iterative", draw, trial, &flags);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let out = launch(
+        patients,
+        "regret-iterative",
+        draw,
+        trial,
+        &[
+            "--beliefs",
+            "priced",
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &router.endpoint,
+            "--log",
+            log.to_str().expect("utf-8 path"),
+        ],
+    )
+    .wait(RUN_TIMEOUT);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), expected);
+    assert_launch_is_replay(&out, &log, &dep);
+    // Every step's solve is logged (the demo's settings solve at every
+    // step), none with a demand missing.
+    let logged = std::fs::read_to_string(&log).expect("log");
+    let solves = logged
+        .lines()
+        .filter(|l| l.contains("\"event\":\"prices\""))
+        .count();
+    let steps = logged
+        .lines()
+        .filter(|l| l.contains("\"event\":\"allocation\""))
+        .count();
+    assert_eq!(solves, steps, "{logged}");
+    assert!(!logged.contains("\"missing\":[["), "{logged}");
+    // A log that says patient 0's first demand was missing is not this
+    // run's: replay solves step 0 without it and refuses the logged prices.
+    let tampered = dir.path().join("tampered.jsonl");
+    let edited = logged.replacen("\"missing\":[]", "\"missing\":[[0,0]]", 1);
+    std::fs::write(&tampered, edited).expect("write");
+    let out = Command::new(bin("scenario"))
+        .arg("replay")
+        .arg(&tampered)
+        .args(["--deploy", &dep.path(), "--json"])
+        .output()
+        .expect("replay runs");
+    let err = text(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("step 0") && err.contains("prices"), "{err}");
+}
+
+/// Bad demands on a patient's own key (with its own credentials): of
+/// another patient, of a broken shape, out of range, not a message. Each
+/// is dropped and counted, the honest demand still counts, and the run is
+/// the one in process.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_demands_are_dropped_and_change_nothing() {
+    let flags = ["--beliefs", "priced"];
+    let (patients, draw, trial) = (3, 1, 0);
+    let expected = simulate_with(patients, "regret-iterative", draw, trial, &flags);
+    let dep = deploy_with(
+        "bad-demand",
+        patients,
+        "regret-iterative",
+        draw,
+        trial,
+        &flags,
+    );
+    let router = Router::start(&dep.router_config());
+    let keys = dep.keys();
+    let as_patient = client(&router.endpoint, &dep, "patient-1").await;
+    let demand = |patient, uses: Vec<f64>| {
+        encode(&Message::Demand(Demand {
+            step: 0,
+            round: 0,
+            patient,
+            uses,
+        }))
+        .expect("encode")
+    };
+    let payloads = vec![
+        demand(2, vec![0.0; 160]),
+        demand(1, vec![0.5; 3]),
+        demand(1, vec![2.0; 160]),
+        b"AM\x07\x00not a demand".to_vec(),
+    ];
+    let stop = Arc::new(AtomicBool::new(false));
+    let (key, halt) = (keys.demand(1), stop.clone());
+    let injector = tokio::spawn(async move {
+        while !halt.load(Ordering::Relaxed) {
+            for p in &payloads {
+                let _ = as_patient.put(&key, p.clone()).await;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    });
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let launched = launch(
+        patients,
+        "regret-iterative",
+        draw,
+        trial,
+        &[
+            "--beliefs",
+            "priced",
+            "--deploy",
+            &dep.path(),
+            "--connect",
+            &router.endpoint,
+            "--log",
+            log.to_str().expect("utf-8 path"),
+        ],
+    );
+    let out = wait(launched).await;
+    stop.store(true, Ordering::Relaxed);
+    tokio::time::timeout(Duration::from_secs(30), injector)
+        .await
+        .expect("the injector stops")
+        .expect("the injector does not panic");
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(text(&out.stdout), expected);
+    let finish = finish_line(&std::fs::read_to_string(&log).expect("log"));
+    assert!(finish["dropped"].as_u64() > Some(0), "{finish}");
+    assert!(
+        err.contains("dropped message") && err.contains("/demand/1"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Without a router of its own (the auctioneer is the router), with the
+/// heuristics too: a mechanism that reads no amount solves no prices,
+/// and its run is the paper's, as in process.
+#[test]
+fn launch_prints_what_simulate_prints_with_priced_beliefs() {
+    for mechanism in ["regret-iterative", "fcfs"] {
+        let flags = ["--beliefs", "priced"];
+        let expected = simulate_with(4, mechanism, 0, 1, &flags);
+        let out = launch(4, mechanism, 0, 1, &flags).wait(RUN_TIMEOUT);
+        assert!(out.status.success(), "{mechanism}: {}", text(&out.stderr));
+        assert_eq!(text(&out.stdout), expected, "{mechanism}");
+    }
 }
 
 /// A real router enforcing the deployment's
@@ -2414,6 +2577,41 @@ async fn a_learning_agent_killed_and_restarted_rejoins_with_the_markets_totals()
     assert_absent_then_back(&f);
 }
 
+/// The same with priced beliefs: while the agent is away its demands are
+/// missing from the solves (counted as nothing, and logged so); restarted,
+/// it takes the last solve's prices from its registration's history and
+/// bids as it would have: the launch is its log's replay, which solves
+/// every logged solve again without the missing demands.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_priced_agent_killed_and_restarted_rejoins_with_the_last_solves_prices() {
+    // Patient 4 bids to step 37 of this trial (the others are discharged
+    // by step 8): it is away in the middle of its stay.
+    let f = patient_killed_and_restarted("rejoin-priced", "priced", 2500, "1000", 4).await;
+    assert_launch_is_replay(&f.out, &f.log, &f.dep);
+    let j = journal(&f.log);
+    let away = records(&f.log, "absent");
+    let back = records(&f.log, "back");
+    assert!(away.iter().any(|r| r["patient"] == 4), "{away:?}");
+    let returned = back
+        .iter()
+        .find(|r| r["patient"] == 4)
+        .and_then(|r| r["step"].as_u64())
+        .expect("patient 4 came back") as u32;
+    assert!(
+        j.steps
+            .iter()
+            .any(|s| s.step > returned && s.active.contains(&4)),
+        "patient 4 took part again"
+    );
+    let solves = records(&f.log, "prices");
+    assert!(
+        solves.iter().any(|r| r["missing"]
+            .as_array()
+            .is_some_and(|m| m.iter().any(|pr| pr[0] == 4))),
+        "patient 4's demands missing while it was away: {solves:?}"
+    );
+}
+
 /// Kills agent 2 of a 6-patient launch through a router once step 3 is
 /// logged, and starts it again `away_ms` later.
 async fn agent_killed_and_restarted(
@@ -2421,6 +2619,17 @@ async fn agent_killed_and_restarted(
     beliefs: &str,
     away_ms: u64,
     round_timeout_ms: &str,
+) -> Faulted {
+    patient_killed_and_restarted(tag, beliefs, away_ms, round_timeout_ms, 2).await
+}
+
+/// The same with patient `p`'s agent.
+async fn patient_killed_and_restarted(
+    tag: &str,
+    beliefs: &str,
+    away_ms: u64,
+    round_timeout_ms: &str,
+    p: u32,
 ) -> Faulted {
     let dep = deploy_with(tag, 6, "regret-iterative", 0, 0, &["--beliefs", beliefs]);
     let router = Router::start(&dep.router_config());
@@ -2454,16 +2663,16 @@ async fn agent_killed_and_restarted(
         s.phase == "running" && s.step >= 3
     })
     .await;
-    signal(agent_pid(&dep.run, 2).expect("agent 2 runs"), "KILL");
+    signal(agent_pid(&dep.run, p).expect("the agent runs"), "KILL");
     tokio::time::sleep(Duration::from_millis(away_ms)).await;
-    let restarted = agent(&dep, 2, &router.endpoint);
+    let restarted = agent(&dep, p, &router.endpoint);
     let restarted = wait(restarted).await;
     assert!(restarted.status.success(), "{}", text(&restarted.stderr));
     let out = wait(launched).await;
     let err = text(&out.stderr);
-    // The launch's own agent 2 was killed: it says so, and exits 1.
+    // The launch's own agent was killed: it says so, and exits 1.
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("agent 2 failed"), "{err}");
+    assert!(err.contains(&format!("agent {p} failed")), "{err}");
     let j = journal(&log);
     let finish = j.finish.as_ref().expect("finished");
     assert!(finish.complete && finish.departed.is_empty(), "{finish:?}");
@@ -2514,6 +2723,75 @@ fn assert_absent_then_back(f: &Faulted) {
             .any(|s| s.step > returned && s.active.contains(&2)),
         "patient 2 took part again"
     );
+}
+
+/// The auctioneer killed and restarted (as below) under priced beliefs:
+/// the resumed auctioneer takes the last solve's prices from its log (the
+/// next solve starts from them), solves a step whose solve is not logged
+/// again from its first round (the patients' states have not moved, so
+/// their demands are the same), and the run is the one `simulate` makes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_priced_auctioneer_killed_and_restarted_resumes_with_its_prices() {
+    let flags = ["--beliefs", "priced"];
+    let dep = deploy_with("resume-priced", 6, "regret-iterative", 0, 0, &flags);
+    let router = Router::start(&dep.router_config());
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let log_arg = log.display().to_string();
+    let session = client(&router.endpoint, &dep, "observer").await;
+    let launched = launch(
+        6,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--beliefs",
+            "priced",
+            "--connect",
+            &router.endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            &log_arg,
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+        s.phase == "running" && s.step >= 10
+    })
+    .await;
+    signal(auctioneer_pid(&dep).expect("the auctioneer runs"), "KILL");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let before = journal(&log);
+    assert!(before.finish.is_none() && before.logged() >= 10);
+    let resumed = auctioneer(
+        &dep,
+        &log,
+        &["--connect", &router.endpoint],
+        &[
+            "--wait-collector",
+            "--pace-ms",
+            "100",
+            "--grace-ms",
+            "60000",
+        ],
+    );
+    let resumed = wait(resumed).await;
+    let err = text(&resumed.stderr);
+    assert!(resumed.status.success(), "{err}");
+    let out = wait(launched).await;
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the auctioneer failed"), "{err}");
+    assert_launch_is_replay(&out, &log, &dep);
+    let j = journal(&log);
+    assert_eq!(j.resumes, 1);
+    assert!(j.finish.as_ref().is_some_and(|f| f.complete));
+    assert_eq!(j.solves.len(), j.steps.len(), "a solve before every step");
+    assert_launch_is_simulate(&out, 6, "regret-iterative", &flags);
 }
 
 /// The auctioneer killed with SIGKILL mid-run, a torn line left at the end
