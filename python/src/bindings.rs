@@ -1,11 +1,11 @@
 //! The Python classes and functions: `Scenario`, `Population`, `Solution`
 //! and the command line's documents (`WardCore`, which `aucmdp.env.WardEnv`
-//! wraps, is [`crate::ward_core`]'s). Every error is an `aucmdp.Error` (a `ValueError`) whose
-//! message is the line the command line prints after `error: `.
+//! wraps, is in the `ward_core` module). Every error is an `aucmdp.Error`
+//! (a `ValueError`) whose message is the line the command line prints
+//! after `error: `.
 
 use crate::solution;
 use crate::ward;
-use crate::ward_core::WardCore;
 use numpy::{PyArray1, PyArrayMethods};
 use protocol::{BidKind, Health};
 use pyo3::exceptions::PyValueError;
@@ -588,7 +588,7 @@ fn mechanisms() -> Vec<&'static str> {
 
 /// This thread's CPU time, in seconds: the benchmark's clock, which other
 /// processes on a shared machine do not move.
-fn thread_cpu_seconds() -> f64 {
+pub(crate) fn thread_cpu_seconds() -> f64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
@@ -636,38 +636,6 @@ fn simulator_cost(
     .map_err(|e| err(e.into()))
 }
 
-/// The least a `ParallelEnv` step costs in this extension, for the
-/// benchmark beside the ward: `steps` times, for `agents` agents, the
-/// step's dicts as copies of a template of their names, and per agent a
-/// new float64 array of `length` in one, a reward in another and a new
-/// info dict in a third, as `WardCore.step` makes them, without stepping
-/// anything or reading any action. Returns the CPU seconds of this thread
-/// per agent-step.
-#[pyfunction]
-fn protocol_floor(py: Python<'_>, agents: usize, length: usize, steps: usize) -> PyResult<f64> {
-    use pyo3::types::PyDict;
-    let names: Vec<_> = (0..agents)
-        .map(|i| pyo3::types::PyString::intern(py, &crate::ward_core::agent_name(i)))
-        .collect();
-    let template = PyDict::new(py);
-    for name in &names {
-        template.set_item(name, false)?;
-    }
-    let row = vec![0.0; length];
-    let cpu = thread_cpu_seconds();
-    for _ in 0..steps {
-        let [obs, rewards, terms, truncs, infos] = [(); 5].map(|_| template.copy());
-        let (obs, rewards, infos) = (obs?, rewards?, infos?);
-        std::hint::black_box((terms?, truncs?));
-        for name in &names {
-            obs.set_item(name, PyArray1::from_slice(py, &row))?;
-            rewards.set_item(name, 1.0)?;
-            infos.set_item(name, PyDict::new(py))?;
-        }
-    }
-    Ok((thread_cpu_seconds() - cpu) / (agents * steps).max(1) as f64)
-}
-
 /// The resource state an observation's fields show (the policies read it
 /// back with this): `(had bit set, holding, left)`.
 #[pyfunction]
@@ -685,7 +653,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
     m.add_class::<Population>()?;
     m.add_class::<Solution>()?;
-    m.add_class::<WardCore>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(inspect, m)?)?;
     m.add_function(wrap_pyfunction!(allocate_file, m)?)?;
@@ -694,7 +661,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bound, m)?)?;
     m.add_function(wrap_pyfunction!(mechanisms, m)?)?;
     m.add_function(wrap_pyfunction!(simulator_cost, m)?)?;
-    m.add_function(wrap_pyfunction!(protocol_floor, m)?)?;
     m.add_function(wrap_pyfunction!(observed_state, m)?)?;
     Ok(())
 }

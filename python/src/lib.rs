@@ -24,5 +24,6 @@ use pyo3::prelude::*;
 
 #[pymodule]
 fn _aucmdp(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    bindings::register(m)
+    bindings::register(m)?;
+    ward_core::register(m)
 }

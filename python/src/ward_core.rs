@@ -861,3 +861,42 @@ impl WardCore {
             .collect()
     }
 }
+
+/// The least a `ParallelEnv` step costs in this extension, for the
+/// benchmark beside the ward: `steps` times, for `agents` agents, the
+/// step's dicts as copies of a template of their names, and per agent a
+/// new float64 array of `length` in one, a reward in another and a new
+/// info dict in a third, as `WardCore.step` makes them, without stepping
+/// anything or reading any action. Returns the CPU seconds of this thread
+/// per agent-step.
+#[pyfunction]
+fn protocol_floor(py: Python<'_>, agents: usize, length: usize, steps: usize) -> PyResult<f64> {
+    use pyo3::types::PyDict;
+    let names: Vec<_> = (0..agents)
+        .map(|i| pyo3::types::PyString::intern(py, &agent_name(i)))
+        .collect();
+    let template = PyDict::new(py);
+    for name in &names {
+        template.set_item(name, false)?;
+    }
+    let row = vec![0.0; length];
+    let cpu = crate::bindings::thread_cpu_seconds();
+    for _ in 0..steps {
+        let [obs, rewards, terms, truncs, infos] = [(); 5].map(|_| template.copy());
+        let (obs, rewards, infos) = (obs?, rewards?, infos?);
+        std::hint::black_box((terms?, truncs?));
+        for name in &names {
+            obs.set_item(name, PyArray1::from_slice(py, &row))?;
+            rewards.set_item(name, 1.0)?;
+            infos.set_item(name, PyDict::new(py))?;
+        }
+    }
+    Ok((crate::bindings::thread_cpu_seconds() - cpu) / (agents * steps).max(1) as f64)
+}
+
+/// The module's ward classes and functions.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<WardCore>()?;
+    m.add_function(wrap_pyfunction!(protocol_floor, m)?)?;
+    Ok(())
+}

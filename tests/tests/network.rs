@@ -2556,6 +2556,35 @@ async fn an_agent_killed_and_restarted_within_a_round_deadline_changes_nothing()
     );
 }
 
+/// The same blip under priced beliefs, where each step opens with a solve
+/// of the prices: whether the agent went during the solve's rounds or the
+/// bids, the round waits for it within its allowance and sends its prices
+/// again once it is back, so that no demand is missing and the run is
+/// exactly `simulate`'s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_priced_agent_killed_and_restarted_within_a_round_deadline_changes_nothing() {
+    let f = patient_killed_and_restarted("restart-blip-priced", "priced", 300, "10000", 4).await;
+    assert_launch_is_simulate(&f.out, 6, "regret-iterative", &["--beliefs", "priced"]);
+    assert_launch_is_replay(&f.out, &f.log, &f.dep);
+    assert!(records(&f.log, "absent").iter().any(|r| r["patient"] == 4));
+    assert!(records(&f.log, "back").iter().any(|r| r["patient"] == 4));
+    let solves = records(&f.log, "prices");
+    assert!(!solves.is_empty());
+    assert!(
+        solves
+            .iter()
+            .all(|r| r["missing"].as_array().is_some_and(Vec::is_empty)),
+        "no demand missing: {solves:?}"
+    );
+    let j = journal(&f.log);
+    assert!(
+        j.steps
+            .iter()
+            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
+        "nobody was withdrawn or silent"
+    );
+}
+
 /// An agent killed with SIGKILL mid-run and started again from its card
 /// after more than a round deadline: it is withdrawn from the step under
 /// way, absent until it is back, registers again (its old token is gone),

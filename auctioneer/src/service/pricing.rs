@@ -8,9 +8,10 @@
 //! The round counts every patient still in the run whose own horizon goes
 //! on, arrived or not, as the simulator does; a patient discharged counts
 //! as demanding nothing (its own answer would be all zero). A demand that
-//! does not come in time (its agent away or silent, or its demand refused)
-//! counts as nothing too, and the log names it, so that `scenario replay`
-//! solves the same prices again (docs/network.md "Prices").
+//! does not come in time (its agent away past its allowance or silent, or
+//! its demand refused) counts as nothing too, and the log names it, so
+//! that `scenario replay` solves the same prices again (docs/network.md
+//! "Prices"); a fault shorter than a round deadline loses no demand.
 
 use super::error::{lock, AuctioneerError};
 use super::inbound::Inbound;
@@ -100,8 +101,13 @@ impl RunState<'_> {
     }
 
     /// One round: publishes `prices` and collects the demands of the
-    /// patients it counts whose agent is there, until all came or the
-    /// round's deadline passed.
+    /// patients it counts, until all came or their deadlines passed. The
+    /// blip rule of a step's rounds holds here too (docs/network.md
+    /// "Failures"): a patient whose token went less than a round deadline
+    /// ago is waited for until its allowance ends, and when it is back in
+    /// time the round's prices go out again, with a round deadline from
+    /// then to answer them, so that a fault shorter than a round deadline
+    /// changes no demand.
     async fn price_round(
         &mut self,
         t: u32,
@@ -109,7 +115,11 @@ impl RunState<'_> {
         prices: &Prices,
     ) -> Result<BTreeMap<PatientId, Vec<f64>>, AuctioneerError> {
         let mut waiting: BTreeSet<PatientId> = (0..self.n as PatientId)
-            .filter(|&p| self.counts_in_prices(p, t) && self.roster.present[p as usize])
+            .filter(|&p| {
+                let pi = p as usize;
+                self.counts_in_prices(p, t)
+                    && (self.roster.present[pi] || self.within_allowance(pi))
+            })
             .collect();
         let message = Message::Prices(PriceRound {
             step: t,
@@ -119,16 +129,55 @@ impl RunState<'_> {
         });
         put(&self.prices_pub, &message).await?;
         let mut demands = BTreeMap::new();
+        let timeout = self.config.round_timeout;
+        // When the round went out, and last went out again (for a patient
+        // back in time), each with the outage time then.
         let (start, offline) = (Instant::now(), self.offline);
+        let mut again: Option<(Instant, std::time::Duration)> = None;
         while !waiting.is_empty() {
-            let deadline = self.deadline(start, offline, self.config.round_timeout);
+            let round_ends = match again {
+                Some((at, off)) => self
+                    .deadline(start, offline, timeout)
+                    .max(self.deadline(at, off, timeout)),
+                None => self.deadline(start, offline, timeout),
+            };
+            let allowance_ends = waiting
+                .iter()
+                .filter(|&&p| !self.roster.present[p as usize])
+                .filter_map(|&p| self.roster.absent_since[p as usize])
+                .map(|since| tokio::time::Instant::from_std(since + timeout))
+                .min();
+            // Past the round's own deadline, only the allowances are left
+            // to wait out.
+            let deadline = match allowance_ends {
+                Some(a) if tokio::time::Instant::now() >= round_ends => a,
+                Some(a) => a.min(round_ends),
+                None => round_ends,
+            };
             match self.next(Some(deadline)).await {
                 super::steps::Wake::Moved => {}
                 super::steps::Wake::Deadline => {
-                    tracing::warn!(
-                        "patients {waiting:?} silent past the deadline of step {t}'s price round {round}: counted as demanding nothing"
-                    );
-                    break;
+                    let past_round = tokio::time::Instant::now() >= round_ends;
+                    let given_up: Vec<PatientId> = waiting
+                        .iter()
+                        .copied()
+                        .filter(|&p| {
+                            let pi = p as usize;
+                            if self.roster.present[pi] {
+                                past_round
+                            } else {
+                                !self.within_allowance(pi)
+                            }
+                        })
+                        .collect();
+                    if !given_up.is_empty() {
+                        tracing::warn!(
+                            "patients {given_up:?} silent past the deadline of step {t}'s price round {round}, or away past their allowance: counted as demanding nothing"
+                        );
+                    }
+                    for p in given_up {
+                        waiting.remove(&p);
+                    }
                 }
                 super::steps::Wake::Closed => {
                     return Err(AuctioneerError::Zenoh(anyhow::anyhow!(
@@ -148,13 +197,29 @@ impl RunState<'_> {
                             }
                         }
                     }
-                    Inbound::Left(p) => {
-                        self.note(&Inbound::Left(p))?;
-                        waiting.remove(&p);
-                    }
                     Inbound::Report(p, report) => self.late_report(p, report)?,
                     Inbound::Failed(e) => return Err(e),
-                    other => self.note(&other)?,
+                    other => {
+                        // A token's coming or going, or a registration:
+                        // one gone stays waited for within its allowance;
+                        // one back in time hears the round again (its
+                        // first copy may have gone out while its link was
+                        // down).
+                        let back = match other {
+                            Inbound::Joined(p) | Inbound::Registered(p) => Some(p),
+                            _ => None,
+                        };
+                        self.note(&other)?;
+                        if let Some(p) = back
+                            .filter(|&p| waiting.contains(&p) && self.roster.present[p as usize])
+                        {
+                            tracing::info!(
+                                "patient {p} is back during step {t}'s price round {round}: the round's prices go out again"
+                            );
+                            put(&self.prices_pub, &message).await?;
+                            again = Some((Instant::now(), self.offline));
+                        }
+                    }
                 },
             }
         }

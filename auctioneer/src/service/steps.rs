@@ -136,7 +136,7 @@ impl RunState<'_> {
 
     /// Whether `p`, away, may still come back in time for a step: its
     /// token went less than a round deadline ago.
-    fn within_allowance(&self, p: usize) -> bool {
+    pub(super) fn within_allowance(&self, p: usize) -> bool {
         self.roster.absent_since[p].is_some_and(|since| {
             self.clock().saturating_duration_since(since) < self.config.round_timeout
         })
