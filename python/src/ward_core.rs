@@ -182,8 +182,8 @@ enum Elements {
     F64,
 }
 
-/// `v`'s numbers in place, if it is a C-contiguous numpy array of `shape`
-/// of native-order int8,
+/// `v`'s numbers in place, if it is a C-contiguous, aligned numpy array
+/// of `shape` of native-order int8,
 /// bool, int64 or float64: the element type and the raw data. Its type is
 /// told by its type number, one read, where a typed cast compares whole
 /// dtypes.
@@ -213,9 +213,22 @@ fn in_place(v: &Bound<'_, PyAny>, shape: &[usize]) -> Option<(Elements, *const u
         return None;
     };
     // SAFETY: `a` is a numpy array, so its object is a PyArrayObject.
-    Some((kind, unsafe {
+    let data = unsafe {
         (*numpy::npyffi::objects::_PyArray_GET_ITEM_DATA(a.as_array_ptr())).data as *const u8
-    }))
+    };
+    // A view into a byte buffer may be unaligned for its elements (and an
+    // empty one may have no data): those are read element by element.
+    let align = match kind {
+        Elements::I8 | Elements::Bool => 1,
+        Elements::I64 | Elements::F64 => 8,
+    };
+    if data.is_null()
+        || !(data as usize).is_multiple_of(align)
+        || shape.iter().product::<usize>() == 0
+    {
+        return None;
+    }
+    Some((kind, data))
 }
 
 /// Appends `len` flags (nonzero is set) from raw data of `kind`.

@@ -218,3 +218,33 @@ def test_the_batch_path_is_the_same_trial(cli, file, patients, mechanism):
             totals += rew
         assert bits(env.document()) == bits(want)
         assert [float(x).hex() for x in totals] == [float(r).hex() for r in want["rewards"]]
+
+
+def test_actions_in_any_layout_are_read_alike():
+    """Unaligned, strided, other-typed and list actions bid as the plain
+    arrays do (the fast path reads only aligned, contiguous arrays in
+    place; the rest element by element)."""
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    actor = regret(env)
+
+    def unaligned(a):
+        buf = np.zeros(a.nbytes + 1, np.uint8)
+        out = np.frombuffer(buf.data, dtype=a.dtype, count=a.size, offset=1)
+        out[:] = a
+        assert not out.flags.aligned or a.dtype.itemsize == 1
+        return out
+
+    layouts = [
+        lambda act: act,
+        lambda act: {"bid": unaligned(act["bid"].astype(np.int64)), "amount": unaligned(act["amount"])},
+        lambda act: {"bid": np.repeat(act["bid"], 2)[::2], "amount": np.repeat(act["amount"], 2)[::2]},
+        lambda act: {"bid": act["bid"].astype(bool), "amount": act["amount"].astype(">f8")},
+        lambda act: {"bid": act["bid"].tolist(), "amount": act["amount"].tolist()},
+    ]
+    docs = []
+    for layout in layouts:
+        obs, _ = env.reset(seed=3)
+        while env.agents:
+            obs, *_ = env.step({a: layout(actor(a, obs[a])) for a in env.agents})
+        docs.append(bits(env.document()))
+    assert all(d == docs[0] for d in docs)
