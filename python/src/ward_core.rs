@@ -267,8 +267,10 @@ unsafe fn push_flags(kind: Elements, data: *const u8, len: usize, out: &mut Vec<
 
 // The action arrays are read in place, without numpy's borrow tracking
 // (whose bookkeeping cost more than the rest of a step): the GIL is held
-// from the read to the copy and no Python code runs in between, so
-// nothing can write them meanwhile.
+// from the read to the copy and no Python code runs in between. A numpy
+// loop of another thread that releases the GIL could still write one
+// meanwhile: numpy's own borrow tracking does not guard against that
+// either (it tracks borrows taken through it, not numpy's own writers).
 
 /// A flag vector of `m` (`MultiBinary`'s int8, or bools, ints, floats;
 /// a numpy array or any sequence of numbers). A vector of another length
@@ -519,13 +521,15 @@ impl WardCore {
                 }
             }
         }
+        // The step first: a step refused (an amount not finite) leaves the
+        // ward, and who takes part in it, as they were.
+        self.ward
+            .step(&self.bids)
+            .map_err(|e| msg(format!("actions: {e}")))?;
         let acting = std::mem::take(&mut self.acting);
         for &i in &acting {
             self.acted[i] = true;
         }
-        self.ward
-            .step(&self.bids)
-            .map_err(|e| msg(format!("actions: {e}")))?;
         // Who reports: those that took part, then the new arrivals; and
         // who takes part next: those still here, and the new arrivals.
         let took_part = acting.len();
@@ -556,7 +560,7 @@ impl WardCore {
         let zero = 0.0f64.to_bits();
         for (j, &i) in out.iter().enumerate() {
             let name = self.names[i].bind(py);
-            obs.set_item(name, self.row(py, &block, j))?;
+            obs.set_item(name, self.row(py, &block, j)?)?;
             if j < took_part {
                 let reward = self.ward.reward(i);
                 if reward.to_bits() != zero {
@@ -808,11 +812,10 @@ impl WardCore {
     /// The observations of `patients`, a row each of one new block.
     fn observations<'py>(&self, py: Python<'py>, patients: &[usize]) -> Bound<'py, PyArray2<f64>> {
         let len = self.ward.layout().len();
-        // SAFETY: every element is written below before Python sees it.
-        let block = unsafe { PyArray2::<f64>::new(py, [patients.len(), len], false) };
+        let block = PyArray2::<f64>::zeros(py, [patients.len(), len], false);
         if len > 0 {
-            // SAFETY: the block is new, C-ordered and ours alone: no other
-            // reference to it exists yet.
+            // SAFETY: the block is new, C-ordered, initialised and ours
+            // alone: no other reference to it exists yet.
             let data =
                 unsafe { std::slice::from_raw_parts_mut(block.data(), patients.len() * len) };
             for (&i, row) in patients.iter().zip(data.chunks_exact_mut(len)) {
@@ -830,7 +833,7 @@ impl WardCore {
         py: Python<'py>,
         block: &Bound<'py, PyArray2<f64>>,
         j: usize,
-    ) -> Bound<'py, PyArray1<f64>> {
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         use numpy::npyffi::{self, npy_intp, NpyTypes, PY_ARRAY_API};
         use numpy::PyArrayDescrMethods;
         let len = self.ward.layout().len();
@@ -852,8 +855,11 @@ impl WardCore {
                 npyffi::NPY_ARRAY_WRITEABLE,
                 std::ptr::null_mut(),
             );
+            if ptr.is_null() {
+                return Err(PyErr::fetch(py));
+            }
             PY_ARRAY_API.PyArray_SetBaseObject(py, ptr.cast(), block.clone().into_any().into_ptr());
-            Bound::from_owned_ptr(py, ptr).cast_into_unchecked()
+            Ok(Bound::from_owned_ptr(py, ptr).cast_into_unchecked())
         }
     }
 

@@ -248,3 +248,22 @@ def test_actions_in_any_layout_are_read_alike():
             obs, *_ = env.step({a: layout(actor(a, obs[a])) for a in env.agents})
         docs.append(bits(env.document()))
     assert all(d == docs[0] for d in docs)
+
+
+def test_a_refused_step_leaves_the_trial_as_it_was():
+    """A step refused (an amount that is not finite) changes nothing: the
+    same agents take part, and the trial goes on as if it had not been
+    tried."""
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    actor = regret(env)
+    m = env.n_resources
+    obs, _ = env.reset(seed=2)
+    before = list(env.agents)
+    with pytest.raises(aucmdp.Error, match="not a finite number"):
+        env.step({before[0]: {"bid": np.ones(m, np.int8), "amount": np.full(m, np.nan)}})
+    assert env.agents == before and env.step_index == 0
+    while env.agents:
+        obs, *_ = env.step({a: actor(a, obs[a]) for a in env.agents})
+    fresh = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    assert bits(env.document()) == bits(play(fresh, regret(fresh), seed=2))
+
