@@ -390,6 +390,22 @@ impl AgentMachine {
         }))
     }
 
+    /// The announcement held for what it is bid from, answered once that
+    /// came some other way than its own message: a catch-up's history
+    /// carries the last solve's prices and the market's totals, and an
+    /// agent whose link was down when the solve's result or the
+    /// statistics went out hears them only so. Still waiting, it stays
+    /// held (and is no reply).
+    pub fn release_held(&mut self) -> Result<Reply<Answer>, MachineError> {
+        match self.held.take() {
+            Some(a) if a.step == self.next_step => match self.announce(&a)? {
+                Reply::Wait => Ok(Reply::Quiet),
+                reply => Ok(reply),
+            },
+            _ => Ok(Reply::Quiet),
+        }
+    }
+
     /// Brings the patient to where the auctioneer's log stands: the steps
     /// it did not hear (it was away, or restarted, or the auctioneer was)
     /// are applied with the grants the log holds, exactly as the simulator
@@ -672,6 +688,36 @@ mod tests {
         heard.sync(&History::new(1, [])).expect("sync");
         let a = announce(1, vec![]);
         assert_eq!(heard.announce(&a), rejoined.announce(&a));
+    }
+
+    /// An announcement held for a solve's result whose message was lost
+    /// is answered once a catch-up brings the result in the history,
+    /// exactly as the result's own message would have answered it; a
+    /// history without it leaves the announcement held.
+    #[test]
+    fn a_held_announcement_is_answered_from_the_historys_prices() {
+        let result = round(0, 3, vec![0.5, 0.25, 0.0], true);
+        let a = announce(0, vec![]);
+        let mut heard = pricing();
+        assert_eq!(heard.announce(&a), Ok(Reply::Wait));
+        let Ok(Reply::Send(Priced::Answer(expected))) = heard.prices(&result) else {
+            panic!("the held announcement's answer")
+        };
+        let mut missed = pricing();
+        assert_eq!(missed.announce(&a), Ok(Reply::Wait));
+        missed.sync(&History::new(0, [])).expect("sync");
+        assert_eq!(missed.release_held(), Ok(Reply::Quiet));
+        // Still held: the result's own message answers it.
+        let mut late = missed.clone();
+        assert_eq!(
+            late.prices(&result),
+            Ok(Reply::Send(Priced::Answer(expected.clone())))
+        );
+        let history = History::new(0, []).with_prices(Some(result.prices.clone()));
+        missed.sync(&history).expect("sync");
+        assert_eq!(missed.release_held(), Ok(Reply::Send(expected)));
+        // Released once: nothing is held any more.
+        assert_eq!(missed.release_held(), Ok(Reply::Quiet));
     }
 
     fn announce(step: u32, granted: Vec<Grant>) -> Announce {

@@ -536,6 +536,9 @@ async fn catch_up(
         );
     }
     bedside.sent.extend(reports);
+    if let Reply::Send(answer) = bedside.machine.release_held()? {
+        put_now(&bedside.bid_pub, &Message::Answer(answer))?;
+    }
     // Again every report since `republish` (the steps around an outage),
     // which includes those of the steps just caught up.
     let again = republish.unwrap_or(from);

@@ -27,11 +27,8 @@
 //! proxy in the root namespace (`proxy`), partitions from setting a veth
 //! down. Every wait is generous, and nothing here measures time.
 
-#[path = "proxy.rs"]
-mod proxy;
-
+use crate::proxy::{Faults, Proxy};
 use crate::support::{bin, root};
-use proxy::{Faults, Proxy};
 use std::fs::OpenOptions;
 use std::io::Read;
 use std::net::{Ipv4Addr, SocketAddr, TcpStream};

@@ -7,8 +7,10 @@ use crate::support::{bin, root};
 use net::{Mode, ZenohArgs};
 use protocol::codec::{encode, HEADER_BYTES, MAX_MESSAGE_BYTES};
 use protocol::keys::{Keys, RunId};
+use protocol::prices::Prices;
 use protocol::wire::{
-    Allocation, Announce, Answer, Ask, Demand, Finish, Message, Register, Report, Status,
+    Allocation, Announce, Answer, Ask, Demand, Finish, Message, PriceRound, Register, Report,
+    Status,
 };
 use protocol::{Bid, BidKind, Health};
 use scenario::live::launch::free_port;
@@ -2638,6 +2640,120 @@ async fn a_priced_agent_killed_and_restarted_rejoins_with_the_last_solves_prices
             .as_array()
             .is_some_and(|m| m.iter().any(|pr| pr[0] == 4))),
         "patient 4's demands missing while it was away: {solves:?}"
+    );
+}
+
+/// The first bytes of step `t`'s solve result as the wire carries it (a
+/// `PriceRound` with `last`, up to its prices): no round of a solve has
+/// the ward's round count, so these bytes are the result's alone.
+fn solve_result_prefix(dep: &Deployed, t: u32) -> Vec<u8> {
+    let path = dep.ward();
+    let text = std::fs::read_to_string(&path).expect("the ward file");
+    let ward = protocol::ward::Ward::parse(&text, &path).expect("the ward");
+    let settings = ward.priced.expect("a priced ward");
+    assert!(settings.resolves_at(t), "step {t} solves no prices");
+    let m = ward.all_copies().len() as u32;
+    let cells = (ward.run_steps() - t) as usize * m as usize;
+    // Two results that differ from their first price's first byte on.
+    let bytes = |fill: u64| {
+        encode(&Message::Prices(PriceRound {
+            step: t,
+            round: settings.rounds,
+            prices: Prices {
+                from: t,
+                m,
+                prices: vec![f64::from_bits(fill); cells],
+            },
+            last: true,
+        }))
+        .expect("encode")
+    };
+    let (a, b) = (bytes(0x0101_0101_0101_0101), bytes(0x0202_0202_0202_0202));
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    assert_eq!(
+        common,
+        a.len() - 8 * cells - 1,
+        "the prices come last but one"
+    );
+    a[..common].to_vec()
+}
+
+/// Every link through the router cut just as step 3's solve result would
+/// reach it: the result, and the announcement after it, die with the
+/// links. The agents connect again within a round deadline: each is back
+/// in time, hears the result again before the announcement, bids from it,
+/// and the run is exactly `simulate`'s, rewards included, nobody silent or
+/// withdrawn and no demand missing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn links_cut_as_a_solves_result_goes_out_change_nothing() {
+    let flags = ["--beliefs", "priced"];
+    let dep = deploy_with("cut-result", 6, "regret-iterative", 0, 0, &flags);
+    let router = Router::start(&dep.router_config());
+    let upstream = router
+        .endpoint
+        .strip_prefix("tcp/")
+        .and_then(|a| a.parse().ok())
+        .expect("a tcp endpoint");
+    let proxy = crate::proxy::Proxy::cutting(
+        "127.0.0.1:0".parse().expect("address"),
+        upstream,
+        solve_result_prefix(&dep, 3),
+    );
+    let endpoint = format!("tcp/{}", proxy.addr);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let out = launch(
+        6,
+        "regret-iterative",
+        0,
+        0,
+        &[
+            "--beliefs",
+            "priced",
+            "--connect",
+            &endpoint,
+            "--deploy",
+            &dep.path(),
+            "--log",
+            log.to_str().expect("utf-8 path"),
+            "--round-timeout-ms",
+            "10000",
+            "--grace-ms",
+            "60000",
+        ],
+    )
+    .wait(RUN_TIMEOUT);
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let cuts = proxy.counters.cuts.load(Ordering::SeqCst);
+    assert!(cuts >= 1, "a link was cut: {err}");
+    assert_launch_is_simulate(&out, 6, "regret-iterative", &flags);
+    assert_launch_is_replay(&out, &log, &dep);
+    let away = records(&log, "absent");
+    let back = records(&log, "back");
+    assert!(
+        !away.is_empty() && away.iter().all(|r| r["step"] == 3),
+        "every cut agent went at step 3: {away:?}"
+    );
+    assert_eq!(away.len(), back.len(), "and came back: {away:?} {back:?}");
+    let solves = records(&log, "prices");
+    assert!(
+        solves
+            .iter()
+            .all(|r| r["missing"].as_array().is_some_and(Vec::is_empty)),
+        "no demand missing: {solves:?}"
+    );
+    let j = journal(&log);
+    assert!(
+        j.steps
+            .iter()
+            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
+        "nobody was withdrawn or silent: {:?}",
+        j.steps
+    );
+    eprintln!(
+        "{cuts} links cut at step 3's solve result; {} back",
+        back.len()
     );
 }
 

@@ -4,7 +4,9 @@
 //! leaves before the one read before it) and stalled now and then (the
 //! writer of one direction stops for a while, its peer's socket buffers
 //! fill, then it goes on with everything it held). Nothing is dropped or
-//! altered: what a process sends arrives, late.
+//! altered: what a process sends arrives, late. A cutting proxy
+//! ([`Proxy::cutting`]) forwards at once and instead closes a link at the
+//! moment it would carry given bytes.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -34,6 +36,19 @@ pub struct Counters {
     pub chunks: AtomicU64,
     pub bytes: AtomicU64,
     pub stalls: AtomicU64,
+    /// Connections closed by a [`Cut`].
+    pub cuts: AtomicU64,
+}
+
+/// Closes the downstream link (upstream to client) of every connection,
+/// both halves, just before it would carry `pattern`, dropping the chunk
+/// that holds it. Only the connections open when the first cut is made
+/// are cut: a client that connects again gets through.
+pub struct Cut {
+    pattern: Vec<u8>,
+    /// The connections numbered up to this are cut (all of them until the
+    /// first cut).
+    up_to: AtomicU64,
 }
 
 /// xorshift64*: small, seeded, good enough for jitter.
@@ -80,6 +95,34 @@ impl Proxy {
     /// Listens on `listen` (port 0: one from the OS) and forwards every
     /// connection to `upstream` with `faults`.
     pub fn start(listen: SocketAddr, upstream: SocketAddr, faults: Faults) -> Proxy {
+        Proxy::with_cut(listen, upstream, faults, None)
+    }
+
+    /// A proxy that forwards at once, with no delay and no stall, and
+    /// cuts each connection open then at the first `pattern` sent down it.
+    pub fn cutting(listen: SocketAddr, upstream: SocketAddr, pattern: Vec<u8>) -> Proxy {
+        assert!(!pattern.is_empty(), "a cut needs a pattern");
+        let cut = Cut {
+            pattern,
+            up_to: AtomicU64::new(u64::MAX),
+        };
+        let never = Duration::from_secs(365 * 24 * 3600);
+        let faults = Faults {
+            delay: Duration::ZERO,
+            jitter: Duration::ZERO,
+            stall_every: never,
+            stall_for: Duration::ZERO,
+            seed: 0,
+        };
+        Proxy::with_cut(listen, upstream, faults, Some(Arc::new(cut)))
+    }
+
+    fn with_cut(
+        listen: SocketAddr,
+        upstream: SocketAddr,
+        faults: Faults,
+        cut: Option<Arc<Cut>>,
+    ) -> Proxy {
         let listener =
             TcpListener::bind(listen).unwrap_or_else(|e| panic!("proxy: binding {listen}: {e}"));
         listener
@@ -98,7 +141,13 @@ impl Proxy {
                         Ok((client, _)) => {
                             n += 1;
                             let _ = client.set_nonblocking(false);
-                            connect(client, upstream, faults, n, &counters, &stop, &streams);
+                            let link = Link {
+                                upstream,
+                                faults,
+                                n,
+                                cut: cut.clone(),
+                            };
+                            connect(client, &link, &counters, &stop, &streams);
                         }
                         Err(e) if e.kind() == ErrorKind::WouldBlock => {
                             std::thread::sleep(Duration::from_millis(5))
@@ -138,17 +187,30 @@ impl Drop for Proxy {
     }
 }
 
+/// What one proxied connection is: where it goes, what is done to it,
+/// and its number (from 1, in the order accepted).
+struct Link {
+    upstream: SocketAddr,
+    faults: Faults,
+    n: u64,
+    cut: Option<Arc<Cut>>,
+}
+
 /// One proxied connection: its upstream, and a reader and a writer thread
 /// per direction.
 fn connect(
     client: TcpStream,
-    upstream: SocketAddr,
-    faults: Faults,
-    n: u64,
+    link: &Link,
     counters: &Arc<Counters>,
     stop: &Arc<AtomicBool>,
     streams: &Arc<Mutex<Vec<TcpStream>>>,
 ) {
+    let Link {
+        upstream,
+        faults,
+        n,
+        ..
+    } = *link;
     let server = match TcpStream::connect_timeout(&upstream, Duration::from_secs(5)) {
         Ok(s) => s,
         Err(e) => {
@@ -175,9 +237,62 @@ fn connect(
         let (tx, rx) = channel();
         let mut rng = Rng::new(faults.seed ^ (n << 1) ^ dir);
         let (c, s) = (counters.clone(), stop.clone());
-        std::thread::spawn(move || read_side(from, tx, faults, &mut rng, &c, &s));
+        // Only what comes down from upstream is cut.
+        let cut = link
+            .cut
+            .clone()
+            .filter(|_| dir == 1)
+            .map(|cut| Cutter::new(cut, n, clone(&client)));
+        std::thread::spawn(move || read_side(from, tx, faults, &mut rng, cut, &c, &s));
         let (c, s) = (counters.clone(), stop.clone());
         std::thread::spawn(move || write_side(to, rx, faults, first_stall, &c, &s));
+    }
+}
+
+/// A [`Cut`] on one connection's downstream: the bytes seen last (a
+/// pattern may straddle two reads) and the client's socket to close.
+struct Cutter {
+    cut: Arc<Cut>,
+    n: u64,
+    client: TcpStream,
+    tail: Vec<u8>,
+}
+
+impl Cutter {
+    fn new(cut: Arc<Cut>, n: u64, client: TcpStream) -> Cutter {
+        Cutter {
+            cut,
+            n,
+            client,
+            tail: Vec::new(),
+        }
+    }
+
+    /// Whether `chunk` completes the pattern on a connection still to be
+    /// cut: if so the connection is closed, both ways, and counted.
+    fn cuts(&mut self, chunk: &[u8], server: &TcpStream, counters: &Counters) -> bool {
+        let pattern = &self.cut.pattern;
+        self.tail.extend_from_slice(chunk);
+        let found = self.tail.windows(pattern.len()).any(|w| w == &pattern[..]);
+        let keep = self.tail.len().min(pattern.len() - 1);
+        self.tail.drain(..self.tail.len() - keep);
+        if !found {
+            return false;
+        }
+        // The first cut closes the set of connections to cut: the ones
+        // accepted so far.
+        let open = counters.connections.load(Ordering::SeqCst);
+        let _ = self
+            .cut
+            .up_to
+            .compare_exchange(u64::MAX, open, Ordering::SeqCst, Ordering::SeqCst);
+        if self.n > self.cut.up_to.load(Ordering::SeqCst) {
+            return false;
+        }
+        counters.cuts.fetch_add(1, Ordering::SeqCst);
+        let _ = self.client.shutdown(Shutdown::Both);
+        let _ = server.shutdown(Shutdown::Both);
+        true
     }
 }
 
@@ -186,6 +301,7 @@ fn read_side(
     tx: Sender<Chunk>,
     faults: Faults,
     rng: &mut Rng,
+    mut cut: Option<Cutter>,
     counters: &Counters,
     stop: &AtomicBool,
 ) {
@@ -197,6 +313,14 @@ fn read_side(
         }
         match from.read(&mut buf) {
             Ok(0) | Err(_) => {
+                let _ = tx.send(Chunk::Eof);
+                return;
+            }
+            Ok(k)
+                if cut
+                    .as_mut()
+                    .is_some_and(|c| c.cuts(&buf[..k], &from, counters)) =>
+            {
                 let _ = tx.send(Chunk::Eof);
                 return;
             }

@@ -30,6 +30,10 @@ mod experiments;
 /// `scenario merge`, against the whole run.
 mod shard;
 
+/// A fault-injecting TCP proxy: delays and stalls, or a cut at given
+/// bytes.
+mod proxy;
+
 /// Hosts, latency and partitions on one machine: network namespaces joined
 /// by veth pairs, a delaying and stalling TCP proxy, links set down mid-run
 /// (ignored unless asked for with `--ignored`: they need root).

@@ -17,7 +17,7 @@ use super::error::{lock, AuctioneerError};
 use super::inbound::Inbound;
 use super::state::RunState;
 use crate::journal::{PricesRecord, Record};
-use net::put;
+use net::{put, put_now};
 use protocol::prices::{validate_demand, Prices, Tatonnement};
 use protocol::wire::{Demand, Message, PriceRound};
 use protocol::PatientId;
@@ -36,14 +36,8 @@ impl RunState<'_> {
         if !settings.resolves_at(t) {
             return Ok(());
         }
-        if let Some(logged) = self.last_solve.as_ref().filter(|p| p.from == t) {
-            let result = PriceRound {
-                step: t,
-                round: settings.rounds,
-                prices: logged.clone(),
-                last: true,
-            };
-            return Ok(put(&self.prices_pub, &Message::Prices(result)).await?);
+        if let Some(result) = self.solve_result(t) {
+            return Ok(put(&self.prices_pub, &result).await?);
         }
         let ward = &self.config.ward;
         let copies = ward.all_copies();
@@ -84,14 +78,38 @@ impl RunState<'_> {
             true,
         )?;
         lock(&lock(&self.open).ledger).log_prices(result.clone());
-        self.last_solve = Some(result.clone());
-        let message = Message::Prices(PriceRound {
+        self.last_solve = Some(result);
+        let message = self.solve_result(t).expect("the solve just made");
+        Ok(put(&self.prices_pub, &message).await?)
+    }
+
+    /// The result of step `t`'s solve as it goes out, once it is made.
+    fn solve_result(&self, t: u32) -> Option<Message> {
+        let settings = self.config.ward.priced?;
+        let prices = self.last_solve.as_ref().filter(|p| p.from == t)?;
+        Some(Message::Prices(PriceRound {
             step: t,
             round: settings.rounds,
-            prices: result,
+            prices: prices.clone(),
             last: true,
-        });
-        Ok(put(&self.prices_pub, &message).await?)
+        }))
+    }
+
+    /// A patient back during the step whose solve's result already went
+    /// out hears that result again, before the step's announcement: it
+    /// went out once, and an agent whose link was down just then would
+    /// hold the announcement for it. (An agent that registers again takes
+    /// it from the registration's history too; one whose token only went
+    /// and came back may not.)
+    pub(super) fn result_again(&self, p: PatientId) -> Result<(), AuctioneerError> {
+        if let Some(result) = self.solve_result(self.step) {
+            tracing::info!(
+                "patient {p} is back after step {}'s prices went out: they go out again",
+                self.step
+            );
+            put_now(&self.prices_pub, &result)?;
+        }
+        Ok(())
     }
 
     /// Whether `p`'s demand is part of step `t`'s solve: still in the run

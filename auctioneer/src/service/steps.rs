@@ -122,6 +122,7 @@ impl RunState<'_> {
                 patient: p,
                 step: self.step,
             })?;
+            self.result_again(p)?;
         }
         // Back in time for the step under way: it hears the open round
         // again.
