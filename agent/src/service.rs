@@ -177,6 +177,12 @@ struct Bedside {
     /// ones are published again for the auctioneer, and at the end all of
     /// them are handed to the collector.
     sent: Vec<Report>,
+    /// The price round (step, round) this agent last answered since it
+    /// last registered: a copy of it (the round goes out again for a
+    /// patient back, to every agent) is not answered twice, its answer
+    /// having gone out on a link that holds. A registration clears it:
+    /// what was sent before may have died with a link.
+    demanded: Option<(u32, u32)>,
     done: bool,
     last_heard: Instant,
 }
@@ -224,8 +230,19 @@ impl Bedside {
                 ),
                 Reply::Invalid(why) => drops.reject(&self.keys.market(), why),
             },
+            Heard::Prices(p) if !p.last && self.demanded == Some((p.step, p.round)) => drops
+                .ignore(
+                    &self.keys.prices(),
+                    format!(
+                        "a copy of step {}'s price round {}, answered already",
+                        p.step, p.round
+                    ),
+                ),
             Heard::Prices(p) => match self.machine.prices(&p)? {
-                Reply::Send(Priced::Demand(d)) => put_now(&self.demand_pub, &Message::Demand(d))?,
+                Reply::Send(Priced::Demand(d)) => {
+                    self.demanded = Some((d.step, d.round));
+                    put_now(&self.demand_pub, &Message::Demand(d))?
+                }
                 Reply::Send(Priced::Answer(answer)) => {
                     put_now(&self.bid_pub, &Message::Answer(answer))?
                 }
@@ -331,6 +348,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
         syncing: true,
         buffer: Default::default(),
         sent: Vec::new(),
+        demanded: None,
         done: false,
         last_heard: Instant::now(),
     }));
@@ -526,6 +544,7 @@ async fn catch_up(
     lock(shared).syncing = true;
     let history = register(session, keys, config, drops, nonce, patience).await?;
     let mut bedside = lock(shared);
+    bedside.demanded = None;
     let from = bedside.machine.steps();
     let reports = bedside.machine.sync(&history)?;
     if history.logged != from {

@@ -1,6 +1,7 @@
 //! `scenario soak`: a one-minute soak under the nemesis (fewer patients than
 //! the shipped soak, to fit CI) passes every check, and kills and restarts
-//! every kind of process at least once.
+//! every kind of process at least once; so do shorter soaks of a ward
+//! beyond the paper's and of priced beliefs.
 
 use crate::support::{bin, root};
 use std::process::Command;
@@ -111,6 +112,44 @@ fn a_soak_of_a_ward_beyond_the_papers_starts_later_patients_mid_run() {
         .sum();
     assert!(faults >= 1, "no fault: {doc}");
     for kind in ["agent", "auctioneer", "router"] {
+        assert_eq!(
+            doc["recovery_ms"][kind]["count"], doc["faults"][kind],
+            "every {kind} fault recovered: {doc}"
+        );
+    }
+    assert!(stderr.contains("soak: run 0 "), "{stderr}");
+}
+
+/// `scenario soak` under priced beliefs: a solve's rounds before every
+/// step's bids, under the same nemesis. A router's restart brings every
+/// patient back at once, during a solve's rounds as often as not: one
+/// copy of the round goes out for all of them, each agent answers a round
+/// once per registration, and every run is the simulator's. Half a
+/// minute, to fit CI.
+#[test]
+fn a_priced_soak_survives_every_kind_of_fault() {
+    let (doc, stderr) = soak(&[
+        "scenarios/soak.toml",
+        "--patients",
+        "10",
+        "--minutes",
+        "0.5",
+        "--fault-every-ms",
+        "2000",
+        "--seed",
+        "1",
+        "--beliefs",
+        "priced",
+    ]);
+    assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
+    assert_eq!(doc["beliefs"], "priced", "{doc}");
+    assert!(doc["runs"].as_u64().is_some_and(|r| r >= 1), "{doc}");
+    assert_eq!(doc["checked_against_simulate"], doc["runs"], "{doc}");
+    for kind in ["agent", "auctioneer", "router"] {
+        assert!(
+            doc["faults"][kind].as_u64().is_some_and(|n| n >= 1),
+            "no {kind} fault: {doc}"
+        );
         assert_eq!(
             doc["recovery_ms"][kind]["count"], doc["faults"][kind],
             "every {kind} fault recovered: {doc}"

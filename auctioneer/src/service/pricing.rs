@@ -24,6 +24,11 @@ use protocol::PatientId;
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
+/// How long a price round waits, after a patient is back, before it goes
+/// out again: the others back in that time hear the same copy. Far below
+/// any round deadline.
+const RESEND_AFTER: std::time::Duration = std::time::Duration::from_millis(50);
+
 impl RunState<'_> {
     /// Solves the prices before step `t`'s bids, where the ward's settings
     /// say so. A resumed auctioneer whose log holds step `t`'s solve
@@ -123,9 +128,9 @@ impl RunState<'_> {
     /// blip rule of a step's rounds holds here too (docs/network.md
     /// "Failures"): a patient whose token went less than a round deadline
     /// ago is waited for until its allowance ends, and when it is back in
-    /// time the round's prices go out again, with a round deadline from
-    /// then to answer them, so that a fault shorter than a round deadline
-    /// changes no demand.
+    /// time the round's prices go out again (one copy for all back within
+    /// [`RESEND_AFTER`]), with a round deadline from then to answer them,
+    /// so that a fault shorter than a round deadline changes no demand.
     async fn price_round(
         &mut self,
         t: u32,
@@ -152,6 +157,11 @@ impl RunState<'_> {
         // back in time), each with the outage time then.
         let (start, offline) = (Instant::now(), self.offline);
         let mut again: Option<(Instant, std::time::Duration)> = None;
+        // When the round goes out again for the patients back since it
+        // last went out: one copy for all who come back close together (a
+        // router's restart brings every patient back, each twice: its
+        // token, then its registration), not one each.
+        let mut resend: Option<tokio::time::Instant> = None;
         while !waiting.is_empty() {
             let round_ends = match again {
                 Some((at, off)) => self
@@ -172,8 +182,16 @@ impl RunState<'_> {
                 Some(a) => a.min(round_ends),
                 None => round_ends,
             };
+            let deadline = resend.map_or(deadline, |r| r.min(deadline));
             match self.next(Some(deadline)).await {
                 super::steps::Wake::Moved => {}
+                super::steps::Wake::Deadline
+                    if resend.is_some_and(|r| tokio::time::Instant::now() >= r) =>
+                {
+                    resend = None;
+                    put(&self.prices_pub, &message).await?;
+                    again = Some((Instant::now(), self.offline));
+                }
                 super::steps::Wake::Deadline => {
                     let past_round = tokio::time::Instant::now() >= round_ends;
                     let given_up: Vec<PatientId> = waiting
@@ -234,8 +252,8 @@ impl RunState<'_> {
                             tracing::info!(
                                 "patient {p} is back during step {t}'s price round {round}: the round's prices go out again"
                             );
-                            put(&self.prices_pub, &message).await?;
-                            again = Some((Instant::now(), self.offline));
+                            resend
+                                .get_or_insert_with(|| tokio::time::Instant::now() + RESEND_AFTER);
                         }
                     }
                 },

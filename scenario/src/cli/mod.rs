@@ -73,20 +73,6 @@ impl SizeArgs {
     }
 }
 
-/// Refuses a belief mode `scenario soak` does not run: with
-/// `beliefs = "priced"` a run stands still for a solve's rounds at every
-/// re-solve, and the soak's nemesis, paced by steps, is not made for it
-/// (`scenario launch` and `deploy` run it; docs/network.md "Prices").
-pub(crate) fn check_soak_beliefs(file: &Path, point: scenario::SweepPoint) -> Result<()> {
-    if point.beliefs == agent::belief::BeliefMode::Priced {
-        bail!(input(format!(
-            "{}: beliefs: \"priced\" is not soaked: scenario soak runs the other modes (scenario launch and deploy run priced)",
-            file.display()
-        )));
-    }
-    Ok(())
-}
-
 pub(crate) fn print_json(value: &serde_json::Value) -> Result<()> {
     let mut stdout = std::io::stdout().lock();
     serde_json::to_writer(&mut stdout, value)?;

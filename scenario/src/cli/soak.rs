@@ -86,7 +86,6 @@ pub fn run(args: Args) -> Result<()> {
             )));
         }
     }
-    super::check_soak_beliefs(&args.file, point)?;
     scenario::sim::budget::check_deploy(&args.file, &scenario, point)?;
     scenario::sim::budget::check_launch(&args.file, &scenario, point)?;
     let config = SoakConfig {
