@@ -121,6 +121,14 @@ pub enum Family {
 }
 
 impl Family {
+    /// The family's name in messages: `bid`, `report`, ...
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::AgentToken => "token",
+            other => other.infix(),
+        }
+    }
+
     fn infix(self) -> &'static str {
         match self {
             Family::Bid => "bid",

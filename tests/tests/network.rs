@@ -681,23 +681,8 @@ fn a_priced_run_on_the_wire_is_the_simulators_and_its_replay() {
     let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let out = launch(
-        patients,
-        "regret-iterative",
-        draw,
-        trial,
-        &[
-            "--beliefs",
-            "priced",
-            "--deploy",
-            &dep.path(),
-            "--connect",
-            &router.endpoint,
-            "--log",
-            log.to_str().expect("utf-8 path"),
-        ],
-    )
-    .wait(RUN_TIMEOUT);
+    let out =
+        launch_priced(&dep, (patients, draw, trial), &router.endpoint, &log, &[]).wait(RUN_TIMEOUT);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(text(&out.stdout), expected);
     assert_launch_is_replay(&out, &log, &dep);
@@ -777,22 +762,7 @@ async fn bad_demands_are_dropped_and_change_nothing() {
     });
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let launched = launch(
-        patients,
-        "regret-iterative",
-        draw,
-        trial,
-        &[
-            "--beliefs",
-            "priced",
-            "--deploy",
-            &dep.path(),
-            "--connect",
-            &router.endpoint,
-            "--log",
-            log.to_str().expect("utf-8 path"),
-        ],
-    );
+    let launched = launch_priced(&dep, (patients, draw, trial), &router.endpoint, &log, &[]);
     let out = wait(launched).await;
     stop.store(true, Ordering::Relaxed);
     tokio::time::timeout(Duration::from_secs(30), injector)
@@ -922,6 +892,24 @@ impl Deployed {
 }
 
 /// `scenario deploy --collector` of the demo scenario.
+/// `scenario launch` of the deployment `dep` of a regret auction with
+/// priced beliefs, of (patients, draw, trial) as deployed, through
+/// `endpoint`, its log in `log`, with `extra` flags.
+fn launch_priced(
+    dep: &Deployed,
+    (patients, draw, trial): (u32, u32, u32),
+    endpoint: &str,
+    log: &Path,
+    extra: &[&str],
+) -> Spawned {
+    let deployment = dep.path();
+    let mut args = vec!["--beliefs", "priced", "--deploy", &deployment];
+    args.extend(["--connect", endpoint]);
+    args.extend(["--log", log.to_str().expect("utf-8 path")]);
+    args.extend_from_slice(extra);
+    launch(patients, "regret-iterative", draw, trial, &args)
+}
+
 fn deploy(tag: &str, patients: u32, mechanism: &str, draw: u32, trial: u32) -> Deployed {
     deploy_with(tag, patients, mechanism, draw, trial, &[])
 }
@@ -2702,25 +2690,12 @@ async fn links_cut_as_a_solves_result_goes_out_change_nothing() {
     let endpoint = format!("tcp/{}", proxy.addr);
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let out = launch(
-        6,
-        "regret-iterative",
-        0,
-        0,
-        &[
-            "--beliefs",
-            "priced",
-            "--connect",
-            &endpoint,
-            "--deploy",
-            &dep.path(),
-            "--log",
-            log.to_str().expect("utf-8 path"),
-            "--round-timeout-ms",
-            "10000",
-            "--grace-ms",
-            "60000",
-        ],
+    let out = launch_priced(
+        &dep,
+        (6, 0, 0),
+        &endpoint,
+        &log,
+        &["--round-timeout-ms", "10000", "--grace-ms", "60000"],
     )
     .wait(RUN_TIMEOUT);
     let err = text(&out.stderr);
@@ -2882,27 +2857,13 @@ async fn a_priced_auctioneer_killed_and_restarted_resumes_with_its_prices() {
     let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
-    let log_arg = log.display().to_string();
     let session = client(&router.endpoint, &dep, "observer").await;
-    let launched = launch(
-        6,
-        "regret-iterative",
-        0,
-        0,
-        &[
-            "--beliefs",
-            "priced",
-            "--connect",
-            &router.endpoint,
-            "--deploy",
-            &dep.path(),
-            "--log",
-            &log_arg,
-            "--pace-ms",
-            "100",
-            "--grace-ms",
-            "60000",
-        ],
+    let launched = launch_priced(
+        &dep,
+        (6, 0, 0),
+        &router.endpoint,
+        &log,
+        &["--pace-ms", "100", "--grace-ms", "60000"],
     );
     status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
         s.phase == "running" && s.step >= 10

@@ -1,8 +1,14 @@
-//! The events the subscribers and the router watch pass to the main task.
+//! The events the subscribers and the router watch pass to the main task,
+//! and the subscription to a family of the patients' own keys.
 
 use super::error::AuctioneerError;
-use protocol::wire::{Demand, Report};
+use net::{decode_sample, Drops};
+use protocol::keys::{Family, Keys};
+use protocol::wire::{Demand, Message, Report};
 use protocol::PatientId;
+use std::sync::Arc;
+use zenoh::pubsub::Subscriber;
+use zenoh::Session;
 
 /// What the subscribers pass to the main loop, in arrival order.
 #[derive(Debug)]
@@ -24,4 +30,40 @@ pub(super) enum Inbound {
     /// This process lost its router (it is a client), or has it again.
     RouterLost,
     RouterBack,
+}
+
+/// Subscribes to `family`'s keys of every patient (`wildcard`, such as
+/// `Keys::bids`): a message on patient p's own key goes to `take(p, key,
+/// message)`, which names the kind of one it does not take. A key of no
+/// patient, a payload that does not decode and a message of another kind
+/// are dropped and counted, naming the key.
+pub(super) async fn subscribe_patients(
+    session: &Session,
+    keys: &Keys,
+    family: Family,
+    wildcard: String,
+    drops: &Arc<Drops>,
+    take: impl Fn(PatientId, &str, Message) -> Result<(), &'static str> + Send + Sync + 'static,
+) -> Result<Subscriber<()>, AuctioneerError> {
+    let (d, k) = (drops.clone(), keys.clone());
+    let subscriber = session
+        .declare_subscriber(wildcard.clone())
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str();
+            let Some(patient) = k.patient_of(family, key) else {
+                d.reject(key, format!("not a patient's {} key", family.name()));
+                return;
+            };
+            match decode_sample(&sample) {
+                Ok(message) => {
+                    if let Err(kind) = take(patient, key, message) {
+                        d.reject(key, format!("an unexpected {kind} message"));
+                    }
+                }
+                Err(e) => d.reject(key, e),
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to {wildcard}: {e}"))?;
+    Ok(subscriber)
 }

@@ -62,9 +62,9 @@ use crate::occupancy::Occupancy;
 use crate::registry::Registry;
 use crate::rounds::StepMachine;
 use error::lock;
-use inbound::Inbound;
+use inbound::{subscribe_patients, Inbound};
 use log::Log;
-use net::{decode_sample, publisher, put, Drops};
+use net::{publisher, put, Drops};
 use open_step::{Ledger, OpenStep};
 use outage::Outage;
 use protocol::keys::{Family, Keys};
@@ -206,61 +206,54 @@ pub async fn run(
         away: BTreeSet::new(),
         heard_again: Default::default(),
     }));
-    let (d, k, g) = (drops.clone(), keys.clone(), open.clone());
-    let _bids = session
-        .declare_subscriber(keys.bids())
-        .callback(move |sample| {
-            let key = sample.key_expr().as_str();
-            let Some(patient) = k.patient_of(Family::Bid, key) else {
-                d.reject(key, "not a patient's bid key");
-                return;
-            };
-            match decode_sample(&sample) {
-                Ok(Message::Answer(a)) => lock(&g).offer(key, patient, a, &d),
-                Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
-                Err(e) => d.reject(key, e),
+    let (d, g) = (drops.clone(), open.clone());
+    let _bids = subscribe_patients(
+        session,
+        &keys,
+        Family::Bid,
+        keys.bids(),
+        &drops,
+        move |p, key, m| match m {
+            Message::Answer(a) => {
+                lock(&g).offer(key, p, a, &d);
+                Ok(())
             }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.bids()))?;
-    let (t, d, k) = (tx.clone(), drops.clone(), keys.clone());
-    let _reports = session
-        .declare_subscriber(keys.reports())
-        .callback(move |sample| {
-            let key = sample.key_expr().as_str();
-            let Some(patient) = k.patient_of(Family::Report, key) else {
-                d.reject(key, "not a patient's report key");
-                return;
-            };
-            match decode_sample(&sample) {
-                Ok(Message::Report(r)) => {
-                    let _ = t.send(Inbound::Report(patient, r));
-                }
-                Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
-                Err(e) => d.reject(key, e),
+            other => Err(other.name()),
+        },
+    )
+    .await?;
+    let t = tx.clone();
+    let _reports = subscribe_patients(
+        session,
+        &keys,
+        Family::Report,
+        keys.reports(),
+        &drops,
+        move |p, _, m| match m {
+            Message::Report(r) => {
+                let _ = t.send(Inbound::Report(p, r));
+                Ok(())
             }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.reports()))?;
-    let (t, d, k) = (tx.clone(), drops.clone(), keys.clone());
-    let _demands = session
-        .declare_subscriber(keys.demands())
-        .callback(move |sample| {
-            let key = sample.key_expr().as_str();
-            let Some(patient) = k.patient_of(Family::Demand, key) else {
-                d.reject(key, "not a patient's demand key");
-                return;
-            };
-            match decode_sample(&sample) {
-                Ok(Message::Demand(demand)) => {
-                    let _ = t.send(Inbound::Demand(patient, demand));
-                }
-                Ok(other) => d.reject(key, format!("an unexpected {} message", other.name())),
-                Err(e) => d.reject(key, e),
+            other => Err(other.name()),
+        },
+    )
+    .await?;
+    let t = tx.clone();
+    let _demands = subscribe_patients(
+        session,
+        &keys,
+        Family::Demand,
+        keys.demands(),
+        &drops,
+        move |p, _, m| match m {
+            Message::Demand(demand) => {
+                let _ = t.send(Inbound::Demand(p, demand));
+                Ok(())
             }
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.demands()))?;
+            other => Err(other.name()),
+        },
+    )
+    .await?;
     let (t, d, k, r) = (tx.clone(), drops.clone(), keys.clone(), registry.clone());
     let _tokens = session
         .liveliness()
