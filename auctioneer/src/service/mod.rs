@@ -26,7 +26,8 @@
 //! - `error`: the errors, [`AuctioneerError`], and the lock that
 //!   survives a panicked holder;
 //! - `summary`: how the run went, [`RunSummary`];
-//! - `inbound`: the events the subscribers pass to the main task;
+//! - `inbound`: the events the subscribers pass to the main task, and the
+//!   subscription to a family of the patients' keys;
 //! - `roster`: where each patient stands;
 //! - `state`: the main task's state, [`RunState`];
 //! - [`registration`]: the registration queryable;
