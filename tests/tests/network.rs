@@ -2852,8 +2852,48 @@ fn assert_absent_then_back(f: &Faulted) {
 /// their demands are the same), and the run is the one `simulate` makes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_priced_auctioneer_killed_and_restarted_resumes_with_its_prices() {
+    priced_auctioneer_killed_and_resumed("resume-priced", PricedKill::Running).await;
+}
+
+/// The auctioneer killed between a step's solve and its allocation: the
+/// `prices` record of step `t` is in its log, synced, and the step's bids
+/// are under way. The resumed auctioneer publishes that solve again, does
+/// not solve step `t` anew (one `prices` record per step), and holds the
+/// step's rounds from the first: the run is `simulate`'s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_priced_auctioneer_killed_between_a_solve_and_its_allocation_resumes_it() {
+    priced_auctioneer_killed_and_resumed("resume-solved", PricedKill::AfterASolve).await;
+}
+
+/// When [`priced_auctioneer_killed_and_resumed`] kills the auctioneer.
+enum PricedKill {
+    /// Once the status says step 10 is under way, whatever it is doing.
+    Running,
+    /// Frozen (SIGSTOP) once its log ends with a step's solve, from step 3
+    /// on, and killed if the log still does (the freeze makes the look
+    /// exact); thawed and tried again at a later step otherwise.
+    AfterASolve,
+}
+
+/// The step whose solve ends the log (its last complete line), from step
+/// 3 on: its allocation is not logged yet.
+fn solve_ends_the_log(log: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let complete = &text[..text.rfind('\n')?];
+    let last = complete.rsplit('\n').next()?;
+    let record: serde_json::Value = serde_json::from_str(last).ok()?;
+    (record["event"] == "prices")
+        .then(|| record["step"].as_u64())
+        .flatten()
+        .filter(|&t| t >= 3)
+}
+
+/// A priced launch of 6 patients whose auctioneer is killed as `kill`
+/// says and started again on its log: the resumed run is the simulator's
+/// and its log's replay, with a solve before every step.
+async fn priced_auctioneer_killed_and_resumed(tag: &str, kill: PricedKill) {
     let flags = ["--beliefs", "priced"];
-    let dep = deploy_with("resume-priced", 6, "regret-iterative", 0, 0, &flags);
+    let dep = deploy_with(tag, 6, "regret-iterative", 0, 0, &flags);
     let router = Router::start(&dep.router_config());
     let dir = tempfile::tempdir().expect("temp dir");
     let log = dir.path().join("alloc.jsonl");
@@ -2865,14 +2905,53 @@ async fn a_priced_auctioneer_killed_and_restarted_resumes_with_its_prices() {
         &log,
         &["--pace-ms", "100", "--grace-ms", "60000"],
     );
-    status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
-        s.phase == "running" && s.step >= 10
-    })
-    .await;
-    signal(auctioneer_pid(&dep).expect("the auctioneer runs"), "KILL");
+    let killed_after_solve = match kill {
+        PricedKill::Running => {
+            status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+                s.phase == "running" && s.step >= 10
+            })
+            .await;
+            signal(auctioneer_pid(&dep).expect("the auctioneer runs"), "KILL");
+            None
+        }
+        PricedKill::AfterASolve => {
+            status_until(&session, &dep.keys(), Duration::from_secs(120), |s| {
+                s.phase == "running"
+            })
+            .await;
+            let pid = auctioneer_pid(&dep).expect("the auctioneer runs");
+            let give_up = Instant::now() + Duration::from_secs(120);
+            let mut tries = 0;
+            let t = loop {
+                assert!(
+                    Instant::now() < give_up,
+                    "no step caught between its solve and its allocation in {tries} tries"
+                );
+                if solve_ends_the_log(&log).is_some() {
+                    tries += 1;
+                    signal(pid, "STOP");
+                    if let Some(t) = solve_ends_the_log(&log) {
+                        signal(pid, "KILL");
+                        break t;
+                    }
+                    signal(pid, "CONT");
+                }
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            };
+            eprintln!("killed after step {t}'s solve, on try {tries}");
+            Some(t as u32)
+        }
+    };
     tokio::time::sleep(Duration::from_millis(500)).await;
     let before = journal(&log);
-    assert!(before.finish.is_none() && before.logged() >= 10);
+    assert!(before.finish.is_none());
+    match killed_after_solve {
+        None => assert!(before.logged() >= 10),
+        Some(t) => {
+            assert_eq!(before.logged(), t, "step {t} not allocated");
+            assert_eq!(before.solves.last().map(|s| s.step), Some(t));
+        }
+    }
     let resumed = auctioneer(
         &dep,
         &log,
@@ -2897,6 +2976,14 @@ async fn a_priced_auctioneer_killed_and_restarted_resumes_with_its_prices() {
     assert_eq!(j.resumes, 1);
     assert!(j.finish.as_ref().is_some_and(|f| f.complete));
     assert_eq!(j.solves.len(), j.steps.len(), "a solve before every step");
+    let logged: Vec<u64> = records(&log, "prices")
+        .iter()
+        .filter_map(|r| r["step"].as_u64())
+        .collect();
+    assert!(
+        logged.windows(2).all(|w| w[0] < w[1]),
+        "one prices record per step: {logged:?}"
+    );
     assert_launch_is_simulate(&out, 6, "regret-iterative", &flags);
 }
 
