@@ -177,11 +177,12 @@ struct Bedside {
     /// ones are published again for the auctioneer, and at the end all of
     /// them are handed to the collector.
     sent: Vec<Report>,
-    /// The price round (step, round) this agent last answered since it
-    /// last registered: a copy of it (the round goes out again for a
-    /// patient back, to every agent) is not answered twice, its answer
-    /// having gone out on a link that holds. A registration clears it:
-    /// what was sent before may have died with a link.
+    /// The price round (step, round) this agent last answered while the
+    /// auctioneer stayed in sight: a copy of it (the round goes out again
+    /// for a patient back, to every agent) is not answered twice, its
+    /// answer having gone out on a link that held. The auctioneer's token
+    /// going or coming, or a registration, clears it: what was sent
+    /// before may have died with a link.
     demanded: Option<(u32, u32)>,
     done: bool,
     last_heard: Instant,
@@ -463,6 +464,7 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                     config.grace
                 );
                 auctioneer_gone.get_or_insert_with(Instant::now);
+                lock(&shared).demanded = None;
                 // Reports in flight when the link went may be lost too.
                 let steps = lock(&shared).machine.steps();
                 republish = Some(republish.map_or(steps, |r| r.min(steps)).saturating_sub(2));
@@ -475,7 +477,11 @@ pub async fn run(session: &Session, config: &AgentConfig) -> Result<AgentSummary
                 if auctioneer_gone.take().is_some() {
                     tracing::info!("patient {id}: the auctioneer is back: catching up");
                 }
-                lock(&shared).syncing = true;
+                {
+                    let mut bedside = lock(&shared);
+                    bedside.syncing = true;
+                    bedside.demanded = None;
+                }
                 pending_gap = true;
             }
             Ok(None) => break Err(AgentError::AuctioneerLeft(config.grace)),

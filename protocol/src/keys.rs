@@ -201,7 +201,8 @@ impl Keys {
         format!("{}/{}/{patient}", self.prefix, family.infix())
     }
 
-    fn family_wildcard(&self, family: Family) -> String {
+    /// Every patient's key of `family`: `aucmdp/<run>/<family>/*`.
+    pub fn family_wildcard(&self, family: Family) -> String {
         format!("{}/{}/*", self.prefix, family.infix())
     }
 

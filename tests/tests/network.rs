@@ -891,7 +891,6 @@ impl Deployed {
     }
 }
 
-/// `scenario deploy --collector` of the demo scenario.
 /// `scenario launch` of the deployment `dep` of a regret auction with
 /// priced beliefs, of (patients, draw, trial) as deployed, through
 /// `endpoint`, its log in `log`, with `extra` flags.
@@ -910,6 +909,7 @@ fn launch_priced(
     launch(patients, "regret-iterative", draw, trial, &args)
 }
 
+/// `scenario deploy --collector` of the demo scenario.
 fn deploy(tag: &str, patients: u32, mechanism: &str, draw: u32, trial: u32) -> Deployed {
     deploy_with(tag, patients, mechanism, draw, trial, &[])
 }

@@ -38,6 +38,9 @@ pub struct Counters {
     pub stalls: AtomicU64,
     /// Connections closed by a [`Cut`].
     pub cuts: AtomicU64,
+    /// Connections accepted (numbered from 1 in this order), whether or
+    /// not their upstream connection was made.
+    pub accepted: AtomicU64,
 }
 
 /// Closes the downstream link (upstream to client) of every connection,
@@ -135,11 +138,10 @@ impl Proxy {
         let accept = {
             let (counters, stop, streams) = (counters.clone(), stop.clone(), streams.clone());
             std::thread::spawn(move || {
-                let mut n = 0u64;
                 while !stop.load(Ordering::SeqCst) {
                     match listener.accept() {
                         Ok((client, _)) => {
-                            n += 1;
+                            let n = counters.accepted.fetch_add(1, Ordering::SeqCst) + 1;
                             let _ = client.set_nonblocking(false);
                             let link = Link {
                                 upstream,
@@ -281,7 +283,7 @@ impl Cutter {
         }
         // The first cut closes the set of connections to cut: the ones
         // accepted so far.
-        let open = counters.connections.load(Ordering::SeqCst);
+        let open = counters.accepted.load(Ordering::SeqCst);
         let _ = self
             .cut
             .up_to

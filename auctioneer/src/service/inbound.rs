@@ -32,8 +32,8 @@ pub(super) enum Inbound {
     RouterBack,
 }
 
-/// Subscribes to `family`'s keys of every patient (`wildcard`, such as
-/// `Keys::bids`): a message on patient p's own key goes to `take(p, key,
+/// Subscribes to `family`'s keys of every patient
+/// (`Keys::family_wildcard`): a message on patient p's own key goes to `take(p, key,
 /// message)`, which names the kind of one it does not take. A key of no
 /// patient, a payload that does not decode and a message of another kind
 /// are dropped and counted, naming the key.
@@ -41,11 +41,11 @@ pub(super) async fn subscribe_patients(
     session: &Session,
     keys: &Keys,
     family: Family,
-    wildcard: String,
     drops: &Arc<Drops>,
     take: impl Fn(PatientId, &str, Message) -> Result<(), &'static str> + Send + Sync + 'static,
 ) -> Result<Subscriber<()>, AuctioneerError> {
     let (d, k) = (drops.clone(), keys.clone());
+    let wildcard = keys.family_wildcard(family);
     let subscriber = session
         .declare_subscriber(wildcard.clone())
         .callback(move |sample| {

@@ -212,7 +212,6 @@ pub async fn run(
         session,
         &keys,
         Family::Bid,
-        keys.bids(),
         &drops,
         move |p, key, m| match m {
             Message::Answer(a) => {
@@ -228,7 +227,6 @@ pub async fn run(
         session,
         &keys,
         Family::Report,
-        keys.reports(),
         &drops,
         move |p, _, m| match m {
             Message::Report(r) => {
@@ -244,7 +242,6 @@ pub async fn run(
         session,
         &keys,
         Family::Demand,
-        keys.demands(),
         &drops,
         move |p, _, m| match m {
             Message::Demand(demand) => {
@@ -325,6 +322,7 @@ pub async fn run(
         offline: Duration::ZERO,
         prices_pub,
         last_solve: None,
+        result_due: None,
     };
     match &journal {
         None => auction.join().await?,

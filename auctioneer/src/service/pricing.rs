@@ -17,17 +17,17 @@ use super::error::{lock, AuctioneerError};
 use super::inbound::Inbound;
 use super::state::RunState;
 use crate::journal::{PricesRecord, Record};
-use net::{put, put_now};
+use net::put;
 use protocol::prices::{validate_demand, Prices, Tatonnement};
 use protocol::wire::{Demand, Message, PriceRound};
 use protocol::PatientId;
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
-/// How long a price round waits, after a patient is back, before it goes
-/// out again: the others back in that time hear the same copy. Far below
-/// any round deadline.
-const RESEND_AFTER: std::time::Duration = std::time::Duration::from_millis(50);
+/// How long a price round, or a solve's result, waits after a patient is
+/// back before it goes out again: the others back in that time hear the
+/// same copy. Far below any round deadline.
+pub(super) const RESEND_AFTER: std::time::Duration = std::time::Duration::from_millis(50);
 
 impl RunState<'_> {
     /// Solves the prices before step `t`'s bids, where the ward's settings
@@ -101,18 +101,30 @@ impl RunState<'_> {
     }
 
     /// A patient back during the step whose solve's result already went
-    /// out hears that result again, before the step's announcement: it
-    /// went out once, and an agent whose link was down just then would
-    /// hold the announcement for it. (An agent that registers again takes
-    /// it from the registration's history too; one whose token only went
-    /// and came back may not.)
-    pub(super) fn result_again(&self, p: PatientId) -> Result<(), AuctioneerError> {
-        if let Some(result) = self.solve_result(self.step) {
+    /// out hears that result again: it went out once, and an agent whose
+    /// link was down just then holds the step's announcement for it. (An
+    /// agent that registers again takes it from the registration's
+    /// history too, but the announcement may reach it first.) One copy
+    /// goes out for all the patients back within [`RESEND_AFTER`] of the
+    /// first ([`RunState::next`] sends it), not one each: a router's
+    /// restart brings every patient back at once, and a result is as
+    /// large as a round's prices.
+    pub(super) fn result_again(&mut self, p: PatientId) {
+        if self.solve_result(self.step).is_some() {
             tracing::info!(
                 "patient {p} is back after step {}'s prices went out: they go out again",
                 self.step
             );
-            put_now(&self.prices_pub, &result)?;
+            self.result_due
+                .get_or_insert_with(|| tokio::time::Instant::now() + RESEND_AFTER);
+        }
+    }
+
+    /// Sends the copy of the step's result [`result_again`] asked for.
+    pub(super) async fn send_result_again(&mut self) -> Result<(), AuctioneerError> {
+        self.result_due = None;
+        if let Some(result) = self.solve_result(self.step) {
+            put(&self.prices_pub, &result).await?;
         }
         Ok(())
     }
@@ -185,9 +197,10 @@ impl RunState<'_> {
             let deadline = resend.map_or(deadline, |r| r.min(deadline));
             match self.next(Some(deadline)).await {
                 super::steps::Wake::Moved => {}
-                super::steps::Wake::Deadline
-                    if resend.is_some_and(|r| tokio::time::Instant::now() >= r) =>
-                {
+                // A copy due goes out before anyone is given up: a patient
+                // back after the round's own deadline (within its
+                // allowance) is waited for a round deadline from the copy.
+                super::steps::Wake::Deadline if resend.is_some() => {
                     resend = None;
                     put(&self.prices_pub, &message).await?;
                     again = Some((Instant::now(), self.offline));

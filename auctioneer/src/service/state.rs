@@ -57,6 +57,9 @@ pub(super) struct RunState<'a> {
     /// last solve's prices (the next solve starts from them).
     pub(super) prices_pub: Arc<zenoh::pubsub::Publisher<'static>>,
     pub(super) last_solve: Option<Prices>,
+    /// When the step's solve result goes out again, for the patients back
+    /// since it went out (`pricing::result_again`).
+    pub(super) result_due: Option<tokio::time::Instant>,
 }
 
 impl RunState<'_> {

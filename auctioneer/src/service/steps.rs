@@ -122,7 +122,7 @@ impl RunState<'_> {
                 patient: p,
                 step: self.step,
             })?;
-            self.result_again(p)?;
+            self.result_again(p);
         }
         // Back in time for the step under way: it hears the open round
         // again.
@@ -175,7 +175,11 @@ impl RunState<'_> {
             let until = if self.outage.holds() {
                 self.outage.wake().map(tokio::time::Instant::from_std)
             } else {
-                deadline
+                // A solve's result due to go out again wakes it too.
+                match (deadline, self.result_due) {
+                    (Some(d), Some(r)) => Some(d.min(r)),
+                    (d, r) => d.or(r),
+                }
             };
             let got = match until {
                 Some(until) => tokio::time::timeout_at(until, self.rx.recv()).await,
@@ -210,6 +214,15 @@ impl RunState<'_> {
                     );
                     self.shift(d);
                     return Wake::Moved;
+                }
+                Err(_)
+                    if self
+                        .result_due
+                        .is_some_and(|r| tokio::time::Instant::now() >= r) =>
+                {
+                    if let Err(e) = self.send_result_again().await {
+                        return Wake::Event(Inbound::Failed(e));
+                    }
                 }
                 Err(_) => return Wake::Deadline,
             }
