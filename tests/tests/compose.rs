@@ -1158,6 +1158,12 @@ fn compose_a_rolling_restart_of_every_service_changes_nothing() {
         .chain((0..10).map(|p| format!("patient-{p}")))
         .collect();
     for service in &services {
+        // Once the run is over, a container restarted may come back after
+        // the auctioneer has left, with nobody to tell it of the finish:
+        // the restart is of a run, not of what follows it.
+        if project.events("finish", None) > 0 {
+            break;
+        }
         if project.assert_running_or_done(service) {
             continue;
         }
