@@ -2505,6 +2505,29 @@ fn records_so_far(log: &Path, event: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// Every step of `j` had every patient it counted: nobody was withdrawn
+/// (away past its allowance) or silent (past a round deadline).
+fn assert_nobody_withdrawn_or_silent(j: &auctioneer::journal::Journal) {
+    assert!(
+        j.steps
+            .iter()
+            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
+        "nobody was withdrawn or silent: {:?}",
+        j.steps
+    );
+}
+
+/// Every solve of the prices in `log` had every demand it counted.
+fn assert_no_demand_missing(log: &Path) {
+    let solves = records(log, "prices");
+    assert!(
+        solves
+            .iter()
+            .all(|r| r["missing"].as_array().is_some_and(Vec::is_empty)),
+        "no demand missing: {solves:?}"
+    );
+}
+
 /// What a fault test's launch left: its output, its log and deployment.
 struct Faulted {
     out: Output,
@@ -2538,12 +2561,7 @@ async fn an_agent_killed_and_restarted_within_a_round_deadline_changes_nothing()
     assert!(records(&f.log, "absent").iter().any(|r| r["patient"] == 2));
     assert!(records(&f.log, "back").iter().any(|r| r["patient"] == 2));
     let j = journal(&f.log);
-    assert!(
-        j.steps
-            .iter()
-            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
-        "nobody was withdrawn or silent"
-    );
+    assert_nobody_withdrawn_or_silent(&j);
 }
 
 /// The same blip under priced beliefs, where each step opens with a solve
@@ -2558,21 +2576,10 @@ async fn a_priced_agent_killed_and_restarted_within_a_round_deadline_changes_not
     assert_launch_is_replay(&f.out, &f.log, &f.dep);
     assert!(records(&f.log, "absent").iter().any(|r| r["patient"] == 4));
     assert!(records(&f.log, "back").iter().any(|r| r["patient"] == 4));
-    let solves = records(&f.log, "prices");
-    assert!(!solves.is_empty());
-    assert!(
-        solves
-            .iter()
-            .all(|r| r["missing"].as_array().is_some_and(Vec::is_empty)),
-        "no demand missing: {solves:?}"
-    );
+    assert!(!records(&f.log, "prices").is_empty());
+    assert_no_demand_missing(&f.log);
     let j = journal(&f.log);
-    assert!(
-        j.steps
-            .iter()
-            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
-        "nobody was withdrawn or silent"
-    );
+    assert_nobody_withdrawn_or_silent(&j);
 }
 
 /// An agent killed with SIGKILL mid-run and started again from its card
@@ -2711,21 +2718,9 @@ async fn links_cut_as_a_solves_result_goes_out_change_nothing() {
         "every cut agent went at step 3: {away:?}"
     );
     assert_eq!(away.len(), back.len(), "and came back: {away:?} {back:?}");
-    let solves = records(&log, "prices");
-    assert!(
-        solves
-            .iter()
-            .all(|r| r["missing"].as_array().is_some_and(Vec::is_empty)),
-        "no demand missing: {solves:?}"
-    );
+    assert_no_demand_missing(&log);
     let j = journal(&log);
-    assert!(
-        j.steps
-            .iter()
-            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
-        "nobody was withdrawn or silent: {:?}",
-        j.steps
-    );
+    assert_nobody_withdrawn_or_silent(&j);
     eprintln!(
         "{cuts} links cut at step 3's solve result; {} back",
         back.len()
@@ -3167,12 +3162,7 @@ async fn a_router_restart_within_the_grace_period_loses_no_patient() {
             // exactly `simulate`'s.
             assert_launch_is_replay(&out, &log, &dep);
             assert_launch_is_simulate(&out, 5, "regret-iterative", &[]);
-            assert!(
-                j.steps
-                    .iter()
-                    .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
-                "nobody was withdrawn or silent"
-            );
+            assert_nobody_withdrawn_or_silent(&j);
         } else {
             // Reports published while the router was down reached nobody,
             // and nobody was left to publish them again: the launch's
@@ -3361,12 +3351,7 @@ async fn an_agent_frozen_within_a_round_deadline_changes_nothing() {
     assert_launch_is_replay(&out, &log, &dep);
     assert_launch_is_simulate(&out, 5, "regret-iterative", &[]);
     let j = journal(&log);
-    assert!(
-        j.steps
-            .iter()
-            .all(|s| s.withdrawn.is_empty() && s.silent.is_empty()),
-        "nobody was withdrawn or silent"
-    );
+    assert_nobody_withdrawn_or_silent(&j);
     // Never long enough for its token to go.
     assert!(records(&log, "absent").is_empty());
 }

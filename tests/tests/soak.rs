@@ -28,6 +28,15 @@ fn soak(args: &[&str]) -> (serde_json::Value, String) {
     (doc, stderr)
 }
 
+/// Half a minute of `file` at N = 10, a fault every 2 s with seed 1 (to
+/// fit CI), with `extra` flags.
+fn half_minute_soak(file: &str, extra: &[&str]) -> (serde_json::Value, String) {
+    let mut args = vec![file, "--patients", "10", "--minutes", "0.5"];
+    args.extend(["--fault-every-ms", "2000", "--seed", "1"]);
+    args.extend_from_slice(extra);
+    soak(&args)
+}
+
 #[test]
 fn a_one_minute_soak_survives_every_kind_of_fault() {
     let (doc, stderr) = soak(&[
@@ -77,17 +86,7 @@ fn a_one_minute_soak_survives_every_kind_of_fault() {
 /// to fit CI.
 #[test]
 fn a_soak_of_a_ward_beyond_the_papers_starts_later_patients_mid_run() {
-    let (doc, stderr) = soak(&[
-        "scenarios/setup-j.toml",
-        "--patients",
-        "10",
-        "--minutes",
-        "0.5",
-        "--fault-every-ms",
-        "2000",
-        "--seed",
-        "1",
-    ]);
+    let (doc, stderr) = half_minute_soak("scenarios/setup-j.toml", &[]);
     assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
     assert_eq!(doc["scenario"], "setup-j", "{doc}");
     assert_eq!(doc["beliefs"], "paper", "{doc}");
@@ -128,19 +127,7 @@ fn a_soak_of_a_ward_beyond_the_papers_starts_later_patients_mid_run() {
 /// minute, to fit CI.
 #[test]
 fn a_priced_soak_survives_every_kind_of_fault() {
-    let (doc, stderr) = soak(&[
-        "scenarios/soak.toml",
-        "--patients",
-        "10",
-        "--minutes",
-        "0.5",
-        "--fault-every-ms",
-        "2000",
-        "--seed",
-        "1",
-        "--beliefs",
-        "priced",
-    ]);
+    let (doc, stderr) = half_minute_soak("scenarios/soak.toml", &["--beliefs", "priced"]);
     assert_eq!(doc["failures"], serde_json::json!([]), "{doc}");
     assert_eq!(doc["beliefs"], "priced", "{doc}");
     assert!(doc["runs"].as_u64().is_some_and(|r| r >= 1), "{doc}");
