@@ -2642,6 +2642,30 @@ async fn a_priced_agent_killed_and_restarted_rejoins_with_the_last_solves_prices
 /// `PriceRound` with `last`, up to its prices): no round of a solve has
 /// the ward's round count, so these bytes are the result's alone.
 fn solve_result_prefix(dep: &Deployed, t: u32) -> Vec<u8> {
+    let rounds = priced_settings(dep).rounds;
+    prices_prefix(dep, t, rounds, true)
+}
+
+/// The encoded start of step `t`'s price round `round`, as
+/// [`solve_result_prefix`] finds it.
+fn price_round_prefix(dep: &Deployed, t: u32, round: u32) -> Vec<u8> {
+    assert!(
+        round < priced_settings(dep).rounds,
+        "step {t} has no round {round}"
+    );
+    prices_prefix(dep, t, round, false)
+}
+
+fn priced_settings(dep: &Deployed) -> protocol::prices::PriceSettings {
+    let path = dep.ward();
+    let text = std::fs::read_to_string(&path).expect("the ward file");
+    let ward = protocol::ward::Ward::parse(&text, &path).expect("the ward");
+    ward.priced.expect("a priced ward")
+}
+
+/// The bytes every `PriceRound` of step `t`, `round` and `last` starts
+/// with, up to its prices' numbers (which come last but one).
+fn prices_prefix(dep: &Deployed, t: u32, round: u32, last: bool) -> Vec<u8> {
     let path = dep.ward();
     let text = std::fs::read_to_string(&path).expect("the ward file");
     let ward = protocol::ward::Ward::parse(&text, &path).expect("the ward");
@@ -2649,17 +2673,17 @@ fn solve_result_prefix(dep: &Deployed, t: u32) -> Vec<u8> {
     assert!(settings.resolves_at(t), "step {t} solves no prices");
     let m = ward.all_copies().len() as u32;
     let cells = (ward.run_steps() - t) as usize * m as usize;
-    // Two results that differ from their first price's first byte on.
+    // Two messages that differ from their first price's first byte on.
     let bytes = |fill: u64| {
         encode(&Message::Prices(PriceRound {
             step: t,
-            round: settings.rounds,
+            round,
             prices: Prices {
                 from: t,
                 m,
                 prices: vec![f64::from_bits(fill); cells],
             },
-            last: true,
+            last,
         }))
         .expect("encode")
     };
@@ -2725,6 +2749,80 @@ async fn links_cut_as_a_solves_result_goes_out_change_nothing() {
         "{cuts} links cut at step 3's solve result; {} back",
         back.len()
     );
+}
+
+/// One agent's link carries nothing down from the moment step 3's first
+/// price round would reach it, for half a round deadline, and is then
+/// cut; the agent is turned away until past that round's own deadline,
+/// when everyone else has answered. It is back within its allowance (a
+/// round deadline from its token's going), hears the round again and
+/// answers it: nothing changes.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_agent_back_after_a_price_rounds_deadline_but_in_its_allowance_changes_nothing() {
+    let flags = ["--beliefs", "priced"];
+    let dep = deploy_with("late-round", 6, "regret-iterative", 0, 0, &flags);
+    let router = Router::start(&dep.router_config());
+    let upstream = router
+        .endpoint
+        .strip_prefix("tcp/")
+        .and_then(|a| a.parse().ok())
+        .expect("a tcp endpoint");
+    let round = Duration::from_millis(6000);
+    // Cut half a round deadline in; turned away until 1.1 deadlines in:
+    // back (an agent tries every second at most) before 1.5 deadlines,
+    // when the allowances end.
+    let (hold, refuse) = (round / 2, round * 6 / 10);
+    let proxy = crate::proxy::Proxy::cutting_one_late(
+        "127.0.0.1:0".parse().expect("address"),
+        upstream,
+        price_round_prefix(&dep, 3, 0),
+        hold,
+        refuse,
+    );
+    let endpoint = format!("tcp/{}", proxy.addr);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("alloc.jsonl");
+    let round_ms = round.as_millis().to_string();
+    let out = launch_priced(
+        &dep,
+        (6, 0, 0),
+        &endpoint,
+        &log,
+        &["--round-timeout-ms", &round_ms, "--grace-ms", "60000"],
+    )
+    .wait(RUN_TIMEOUT);
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let cuts = proxy.counters.cuts.load(Ordering::SeqCst);
+    let refused = proxy.counters.refused.load(Ordering::SeqCst);
+    assert_eq!(cuts, 1, "one link was cut: {err}");
+    assert!(refused >= 1, "the agent was turned away: {err}");
+    let cut = proxy.cut.as_ref().expect("a cutting proxy");
+    let seen = cut.seen.lock().expect("seen").expect("the round went out");
+    let back: Vec<Duration> = cut
+        .back
+        .lock()
+        .expect("back")
+        .iter()
+        .map(|at| at.duration_since(seen))
+        .collect();
+    assert!(
+        !back.is_empty() && back.iter().all(|&b| b > round),
+        "the agent came back past the round's own deadline: {back:?}"
+    );
+    assert_launch_is_simulate(&out, 6, "regret-iterative", &flags);
+    assert_launch_is_replay(&out, &log, &dep);
+    let away = records(&log, "absent");
+    assert!(
+        away.len() == 1 && away[0]["step"] == 3,
+        "the agent cut went at step 3, and nobody else: {away:?}"
+    );
+    assert_eq!(records(&log, "back").len(), 1, "and came back");
+    // No demand counted as nothing: the agent was waited for past the
+    // round's deadline and answered its copy.
+    assert_no_demand_missing(&log);
+    assert_nobody_withdrawn_or_silent(&journal(&log));
+    eprintln!("a link cut in step 3's first price round, {refused} connections turned away, back after {back:?}");
 }
 
 /// Kills agent 2 of a 6-patient launch through a router once step 3 is

@@ -6,7 +6,9 @@
 //! fill, then it goes on with everything it held). Nothing is dropped or
 //! altered: what a process sends arrives, late. A cutting proxy
 //! ([`Proxy::cutting`]) forwards at once and instead closes a link at the
-//! moment it would carry given bytes.
+//! moment it would carry given bytes; a late one
+//! ([`Proxy::cutting_one_late`]) holds those bytes on one link a while
+//! first, then closes it and turns its client away for a while more.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -41,6 +43,8 @@ pub struct Counters {
     /// Connections accepted (numbered from 1 in this order), whether or
     /// not their upstream connection was made.
     pub accepted: AtomicU64,
+    /// Connections closed at once, in a [`Cut`]'s time of refusal.
+    pub refused: AtomicU64,
 }
 
 /// Closes the downstream link (upstream to client) of every connection,
@@ -52,6 +56,49 @@ pub struct Cut {
     /// The connections numbered up to this are cut (all of them until the
     /// first cut).
     up_to: AtomicU64,
+    /// How long a link that met the pattern goes on, carrying nothing
+    /// more down, before it is closed.
+    hold: Duration,
+    /// How long after that a new connection is closed at once.
+    refuse: Duration,
+    /// At most this many links are cut (the first to meet the pattern);
+    /// the others carry it on.
+    most: u64,
+    taken: AtomicU64,
+    /// When the pattern was first met.
+    pub seen: Mutex<Option<Instant>>,
+    /// When each connection let through after the pattern was met was
+    /// accepted.
+    pub back: Mutex<Vec<Instant>>,
+}
+
+impl Cut {
+    fn new(pattern: Vec<u8>, hold: Duration, refuse: Duration, most: u64) -> Cut {
+        assert!(!pattern.is_empty(), "a cut needs a pattern");
+        Cut {
+            pattern,
+            up_to: AtomicU64::new(u64::MAX),
+            hold,
+            refuse,
+            most,
+            taken: AtomicU64::new(0),
+            seen: Mutex::new(None),
+            back: Mutex::default(),
+        }
+    }
+
+    /// Whether a connection accepted `now` is turned away; if not, and the
+    /// pattern was met, it is a client back.
+    fn refuses(&self, now: Instant) -> bool {
+        let Some(seen) = *self.seen.lock().expect("seen") else {
+            return false;
+        };
+        if now < seen + self.hold + self.refuse {
+            return true;
+        }
+        self.back.lock().expect("back").push(now);
+        false
+    }
 }
 
 /// xorshift64*: small, seeded, good enough for jitter.
@@ -89,6 +136,8 @@ enum Chunk {
 pub struct Proxy {
     pub addr: SocketAddr,
     pub counters: Arc<Counters>,
+    /// The cut of a cutting proxy.
+    pub cut: Option<Arc<Cut>>,
     stop: Arc<AtomicBool>,
     streams: Arc<Mutex<Vec<TcpStream>>>,
     accept: Option<JoinHandle<()>>,
@@ -104,11 +153,25 @@ impl Proxy {
     /// A proxy that forwards at once, with no delay and no stall, and
     /// cuts each connection open then at the first `pattern` sent down it.
     pub fn cutting(listen: SocketAddr, upstream: SocketAddr, pattern: Vec<u8>) -> Proxy {
-        assert!(!pattern.is_empty(), "a cut needs a pattern");
-        let cut = Cut {
-            pattern,
-            up_to: AtomicU64::new(u64::MAX),
-        };
+        let cut = Cut::new(pattern, Duration::ZERO, Duration::ZERO, u64::MAX);
+        Proxy::cut_by(listen, upstream, cut)
+    }
+
+    /// A cutting proxy that cuts one link only, the first to meet
+    /// `pattern`: it carries nothing more down for `hold` (the pattern's
+    /// chunk is never delivered) and is then closed, and new connections
+    /// in the `refuse` after that are closed at once.
+    pub fn cutting_one_late(
+        listen: SocketAddr,
+        upstream: SocketAddr,
+        pattern: Vec<u8>,
+        hold: Duration,
+        refuse: Duration,
+    ) -> Proxy {
+        Proxy::cut_by(listen, upstream, Cut::new(pattern, hold, refuse, 1))
+    }
+
+    fn cut_by(listen: SocketAddr, upstream: SocketAddr, cut: Cut) -> Proxy {
         let never = Duration::from_secs(365 * 24 * 3600);
         let faults = Faults {
             delay: Duration::ZERO,
@@ -137,9 +200,16 @@ impl Proxy {
         let streams: Arc<Mutex<Vec<TcpStream>>> = Arc::default();
         let accept = {
             let (counters, stop, streams) = (counters.clone(), stop.clone(), streams.clone());
+            let cut = cut.clone();
             std::thread::spawn(move || {
                 while !stop.load(Ordering::SeqCst) {
                     match listener.accept() {
+                        Ok((client, _))
+                            if cut.as_ref().is_some_and(|c| c.refuses(Instant::now())) =>
+                        {
+                            counters.refused.fetch_add(1, Ordering::SeqCst);
+                            let _ = client.shutdown(Shutdown::Both);
+                        }
                         Ok((client, _)) => {
                             let n = counters.accepted.fetch_add(1, Ordering::SeqCst) + 1;
                             let _ = client.set_nonblocking(false);
@@ -165,6 +235,7 @@ impl Proxy {
         Proxy {
             addr,
             counters,
+            cut,
             stop,
             streams,
             accept: Some(accept),
@@ -284,13 +355,21 @@ impl Cutter {
         // The first cut closes the set of connections to cut: the ones
         // accepted so far.
         let open = counters.accepted.load(Ordering::SeqCst);
-        let _ = self
+        if self
             .cut
             .up_to
-            .compare_exchange(u64::MAX, open, Ordering::SeqCst, Ordering::SeqCst);
-        if self.n > self.cut.up_to.load(Ordering::SeqCst) {
+            .compare_exchange(u64::MAX, open, Ordering::SeqCst, Ordering::SeqCst)
+            .is_ok()
+        {
+            *self.cut.seen.lock().expect("seen") = Some(Instant::now());
+        }
+        if self.n > self.cut.up_to.load(Ordering::SeqCst)
+            || self.cut.taken.fetch_add(1, Ordering::SeqCst) >= self.cut.most
+        {
             return false;
         }
+        // Nothing more goes down meanwhile: this is the link's one reader.
+        std::thread::sleep(self.cut.hold);
         counters.cuts.fetch_add(1, Ordering::SeqCst);
         let _ = self.client.shutdown(Shutdown::Both);
         let _ = server.shutdown(Shutdown::Both);
