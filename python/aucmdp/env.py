@@ -20,6 +20,9 @@ receive now); with ``model=True`` also its own model: ``pathway`` (its
 resource per position, -1 past its length), ``health_model`` (4 categories
 x 3 levels), ``obtention`` (3 levels x first, next) and ``criticality``.
 
+Info: ``{"granted": r}`` when the agent was granted resource ``r`` in the
+step, ``{}`` otherwise.
+
 Action: ``{"bid": MultiBinary(M), "amount": Box(M)}``: a bid on each
 resource whose flag is set, of that amount. No flag set (or ``None``) is no
 bid. Under ``fcfs`` and ``sickest-first`` a bid is a declaration whose

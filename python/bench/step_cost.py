@@ -8,12 +8,13 @@ outside the timer), divided by the agents that took part; the same with
 `env.step_batch` (arrays in and out, a row per patient); and the Rust
 simulator (`Simulator::run`, which also forms the bids), divided by its
 patient-steps; and the floor, what the dicts and arrays a step returns
-cost alone (`_aucmdp.protocol_floor`: a new observation array and a reward
-and an info in the step's dicts per agent, for as many agents as a step
-has on average, without stepping anything). Prints each and the ratios
-to the simulator, in CPU time
-of the timing thread (so that other work on a shared machine does not
-count; --wall for wall-clock time).
+cost alone, made as `env.step` makes them (`_aucmdp.protocol_floor`: the
+five dicts as copies of a template, a block of observations, and per
+agent a view of its row, a reward and a new, empty info, for as many
+agents as a step has on average, without stepping anything or reading an
+action). Prints each and the ratios to the simulator, in CPU time of the
+timing thread (so that other work on a shared machine does not count;
+--wall for wall-clock time).
 
     python python/bench/step_cost.py [--trials 50] [--mechanism regret-iterative]
 """

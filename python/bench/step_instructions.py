@@ -12,7 +12,8 @@ depend on what else the machine runs, where a time does).
   difference divided by the patient-steps it adds (start-up cancels); it
   runs each trial twice, once recorded and once timed.
 - the floor: `_aucmdp.protocol_floor` (the dicts and arrays a step returns,
-  alone) at two step counts, as many agents as a step has on average.
+  made as `env.step` makes them, alone) at two step counts, as many agents
+  as a step has on average.
 
 Needs valgrind and an extension built with its symbols: `pip install
 ./python --config-settings=build-args="--locked --strip false"`.
@@ -23,6 +24,7 @@ Needs valgrind and an extension built with its symbols: `pip install
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
 import subprocess
@@ -48,10 +50,17 @@ def replay(n: int, mechanism: str, trials: int) -> None:
         obs, _ = env.reset(seed=trial)
         steps = []
         while env.agents:
+            # The recorded actions stay alive: a collection the step's own
+            # allocations set off would scan them all, which a caller that
+            # makes its actions as it goes does not pay. Frozen, the steps
+            # before are left out of every collection; the objects of the
+            # step under way (its actions here) are not.
+            gc.freeze()
             actions = {a: actor(a, obs[a]) for a in env.agents}
             steps.append(actions)
             obs, *_ = env.step(actions)
         plans.append(steps)
+    gc.freeze()
     agent_steps = 0
     for trial, steps in enumerate(plans):
         env.reset(seed=trial)

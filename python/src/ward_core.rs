@@ -38,8 +38,8 @@ pub struct WardCore {
     /// The last step's reporting agents and their dicts of `False` and
     /// of `0.0`: the step's dicts are copies of them.
     template: Option<Templates>,
-    /// `{"granted": None}`, the info of an agent granted nothing.
-    no_grant: Py<PyDict>,
+    /// Scratch for [`Templates::shift`], a mark per patient.
+    marks: Vec<u8>,
     /// float64's dtype, for the observations' arrays.
     f64_dtype: Py<numpy::PyArrayDescr>,
     /// Each patient's `Solution` as last handed out, with the count of
@@ -54,10 +54,72 @@ pub struct WardCore {
 #[derive(Debug)]
 struct Templates {
     keys: Vec<usize>,
+    /// The entries the tables have held since they were made, removed
+    /// ones included (a dict keeps a removed entry's slot until it grows):
+    /// an upper bound, since growing drops them.
+    entries: usize,
     /// Each agent to `False`.
     flags: Py<PyDict>,
     /// Each agent to `0.0`.
     zeros: Py<PyDict>,
+}
+
+impl Templates {
+    /// Moves the templates to `keys` in place, by removing the agents that
+    /// left and adding those that came, if that gives `keys` in its order
+    /// (those staying first, in their order, then those arriving) and
+    /// leaves few enough removed slots that a copy still takes the table
+    /// whole (CPython copies a dict key by key once more than a third of
+    /// its slots are removed ones). True if it did; false, unchanged, if not.
+    /// At most steps only a few agents come or go, where making the
+    /// templates anew sets every agent in both.
+    fn shift(
+        &mut self,
+        py: Python<'_>,
+        keys: &[usize],
+        names: &[Py<PyString>],
+        marks: &mut Vec<u8>,
+    ) -> PyResult<bool> {
+        const WAS: u8 = 1;
+        const IS: u8 = 2;
+        marks.clear();
+        marks.resize(names.len(), 0);
+        for &k in &self.keys {
+            marks[k] |= WAS;
+        }
+        for &k in keys {
+            marks[k] |= IS;
+        }
+        let mut staying = 0;
+        for &k in &self.keys {
+            if marks[k] & IS != 0 {
+                if keys.get(staying) != Some(&k) {
+                    return Ok(false);
+                }
+                staying += 1;
+            }
+        }
+        // `keys[staying..]` are the arrivals: every agent of both sets is
+        // matched above.
+        let entries = self.entries + (keys.len() - staying);
+        if entries * 2 > keys.len() * 3 {
+            return Ok(false);
+        }
+        let (flags, zeros) = (self.flags.bind(py), self.zeros.bind(py));
+        for &k in self.keys.iter().filter(|&&k| marks[k] & IS == 0) {
+            flags.del_item(names[k].bind(py))?;
+            zeros.del_item(names[k].bind(py))?;
+        }
+        let (no, zero) = (false.into_pyobject(py)?, 0.0f64.into_pyobject(py)?);
+        for &k in &keys[staying..] {
+            put(flags, names[k].bind(py).as_any(), no.as_any())?;
+            put(zeros, names[k].bind(py).as_any(), zero.as_any())?;
+        }
+        self.keys.clear();
+        self.keys.extend_from_slice(keys);
+        self.entries = entries;
+        Ok(true)
+    }
 }
 
 /// A dict of agent names to values, as a `ParallelEnv` returns them.
@@ -105,7 +167,7 @@ fn extract_matrix_flags(
     out: &mut Vec<bool>,
 ) -> PyResult<()> {
     out.clear();
-    if let Some((kind, data)) = in_place(v, &[n, m]) {
+    if let Some((kind, data)) = in_place(v, &[n, m], array_type(v.py())) {
         // SAFETY: `in_place` checked the shape, layout and element type.
         unsafe { push_flags(kind, data, n * m, out) };
         return Ok(());
@@ -124,7 +186,7 @@ fn extract_matrix_amounts(
     out: &mut Vec<f64>,
 ) -> PyResult<()> {
     out.clear();
-    if let Some((Elements::F64, data)) = in_place(v, &[n, m]) {
+    if let Some((Elements::F64, data)) = in_place(v, &[n, m], array_type(v.py())) {
         // SAFETY: `in_place` checked the shape, layout and element type.
         out.extend_from_slice(unsafe { std::slice::from_raw_parts(data as *const f64, n * m) });
         return Ok(());
@@ -183,39 +245,59 @@ enum Elements {
 }
 
 /// `v`'s numbers in place, if it is a C-contiguous, aligned numpy array
-/// of `shape` of native-order int8,
-/// bool, int64 or float64: the element type and the raw data. Its type is
-/// told by its type number, one read, where a typed cast compares whole
-/// dtypes.
-fn in_place(v: &Bound<'_, PyAny>, shape: &[usize]) -> Option<(Elements, *const u8)> {
-    use numpy::npyffi::NPY_TYPES;
-    use numpy::{PyArrayDescrMethods, PyUntypedArray, PyUntypedArrayMethods};
-    let a = v.cast::<PyUntypedArray>().ok()?;
-    if a.shape() != shape || !a.is_c_contiguous() {
+/// of `shape` of native-order int8, bool, int64 or float64: the element
+/// type and the raw data. `array_type` is numpy's array type. The array's
+/// fields are read where they lie, without the calls (and the reference
+/// counts) of a typed view: a step reads two arrays per agent.
+fn in_place(
+    v: &Bound<'_, PyAny>,
+    shape: &[usize],
+    array_type: *mut pyo3::ffi::PyTypeObject,
+) -> Option<(Elements, *const u8)> {
+    use numpy::npyffi::objects::{_PyArray_GET_ITEM_DATA, _PyDataType_GET_ITEM_DATA};
+    use numpy::npyffi::{NPY_ARRAY_C_CONTIGUOUS, NPY_TYPES};
+    let ptr = v.as_ptr();
+    // SAFETY: a type check of a live object.
+    if unsafe { pyo3::ffi::PyObject_TypeCheck(ptr, array_type) } == 0 {
         return None;
     }
-    let dtype = a.dtype();
-    if dtype.is_native_byteorder() == Some(false) {
+    // SAFETY: `ptr` is a numpy array, so its object is a PyArrayObject
+    // whose descriptor is a PyArray_Descr, both alive as long as `v`.
+    let (a, d) = unsafe {
+        let a = &*_PyArray_GET_ITEM_DATA(ptr.cast());
+        (a, &*_PyDataType_GET_ITEM_DATA(a.descr))
+    };
+    if a.nd as usize != shape.len() || a.flags & NPY_ARRAY_C_CONTIGUOUS == 0 {
         return None;
     }
-    let num = dtype.num();
+    // SAFETY: an array's `dimensions` hold `nd` lengths.
+    let dims = unsafe { std::slice::from_raw_parts(a.dimensions, shape.len()) };
+    if dims.iter().zip(shape).any(|(&d, &s)| d as usize != s) {
+        return None;
+    }
+    let swapped = if cfg!(target_endian = "little") {
+        b'>'
+    } else {
+        b'<'
+    };
+    if d.byteorder as u8 == swapped {
+        return None;
+    }
+    let num = d.type_num;
     let kind = if num == NPY_TYPES::NPY_BYTE as i32 {
         Elements::I8
     } else if num == NPY_TYPES::NPY_BOOL as i32 {
         Elements::Bool
     } else if num == NPY_TYPES::NPY_DOUBLE as i32 {
         Elements::F64
-    } else if (num == NPY_TYPES::NPY_LONG as i32 || num == NPY_TYPES::NPY_LONGLONG as i32)
-        && dtype.itemsize() == 8
+    } else if num == NPY_TYPES::NPY_LONGLONG as i32
+        || num == NPY_TYPES::NPY_LONG as i32 && std::mem::size_of::<std::ffi::c_long>() == 8
     {
         Elements::I64
     } else {
         return None;
     };
-    // SAFETY: `a` is a numpy array, so its object is a PyArrayObject.
-    let data = unsafe {
-        (*numpy::npyffi::objects::_PyArray_GET_ITEM_DATA(a.as_array_ptr())).data as *const u8
-    };
+    let data = a.data as *const u8;
     // A view into a byte buffer may be unaligned for its elements (and an
     // empty one may have no data): those are read element by element.
     let align = match kind {
@@ -229,6 +311,12 @@ fn in_place(v: &Bound<'_, PyAny>, shape: &[usize]) -> Option<(Elements, *const u
         return None;
     }
     Some((kind, data))
+}
+
+/// numpy's array type.
+fn array_type(py: Python<'_>) -> *mut pyo3::ffi::PyTypeObject {
+    // SAFETY: the GIL is held (`py`); numpy's API is loaded on first use.
+    unsafe { numpy::npyffi::get_type_object(py, numpy::npyffi::NpyTypes::PyArray_Type) }
 }
 
 /// Appends `len` flags (nonzero is set) from raw data of `kind`.
@@ -275,9 +363,14 @@ unsafe fn push_flags(kind: Elements, data: *const u8, len: usize, out: &mut Vec<
 /// A flag vector of `m` (`MultiBinary`'s int8, or bools, ints, floats;
 /// a numpy array or any sequence of numbers). A vector of another length
 /// is read whole, for the caller's error.
-fn extract_flags(v: &Bound<'_, PyAny>, m: usize, out: &mut Vec<bool>) -> PyResult<()> {
+fn extract_flags(
+    v: &Bound<'_, PyAny>,
+    m: usize,
+    array_type: *mut pyo3::ffi::PyTypeObject,
+    out: &mut Vec<bool>,
+) -> PyResult<()> {
     out.clear();
-    match in_place(v, &[m]) {
+    match in_place(v, &[m], array_type) {
         // SAFETY: `in_place` checked the shape, layout and element type.
         Some((kind, data)) => unsafe { push_flags(kind, data, m, out) },
         None => {
@@ -289,9 +382,14 @@ fn extract_flags(v: &Bound<'_, PyAny>, m: usize, out: &mut Vec<bool>) -> PyResul
 }
 
 /// An amount vector of `m` (as [`extract_flags`]).
-fn extract_amounts(v: &Bound<'_, PyAny>, m: usize, out: &mut Vec<f64>) -> PyResult<()> {
+fn extract_amounts(
+    v: &Bound<'_, PyAny>,
+    m: usize,
+    array_type: *mut pyo3::ffi::PyTypeObject,
+    out: &mut Vec<f64>,
+) -> PyResult<()> {
     out.clear();
-    match in_place(v, &[m]) {
+    match in_place(v, &[m], array_type) {
         // SAFETY: `in_place` checked the shape, layout and element type.
         Some((Elements::F64, data)) => {
             out.extend_from_slice(unsafe { std::slice::from_raw_parts(data as *const f64, m) })
@@ -299,6 +397,53 @@ fn extract_amounts(v: &Bound<'_, PyAny>, m: usize, out: &mut Vec<f64>) -> PyResu
         _ => out.extend(v.extract::<Vec<f64>>()?),
     }
     Ok(())
+}
+
+// The step's own dict work goes through the C API: pyo3's `set_item`
+// and dict iterator convert, count references and check the size around
+// the same calls, which at a few per agent cost as much as the step.
+
+/// `d[key] = value` (the dict takes its own references).
+fn put(d: &Bound<'_, PyDict>, key: &Bound<'_, PyAny>, value: &Bound<'_, PyAny>) -> PyResult<()> {
+    // SAFETY: live objects and the GIL held (the `Bound`s).
+    if unsafe { pyo3::ffi::PyDict_SetItem(d.as_ptr(), key.as_ptr(), value.as_ptr()) } < 0 {
+        return Err(PyErr::fetch(d.py()));
+    }
+    Ok(())
+}
+
+/// A dict's items by `PyDict_Next`, each a new reference: Python code
+/// that runs meanwhile (an action's conversion) and changes the dict
+/// cannot free them, and `PyDict_Next` stays within the table it finds.
+struct Items<'a, 'py> {
+    dict: &'a Bound<'py, PyDict>,
+    pos: pyo3::ffi::Py_ssize_t,
+}
+
+impl<'a, 'py> Items<'a, 'py> {
+    fn of(dict: &'a Bound<'py, PyDict>) -> Self {
+        Items { dict, pos: 0 }
+    }
+}
+
+impl<'py> Iterator for Items<'_, 'py> {
+    type Item = (Bound<'py, PyAny>, Bound<'py, PyAny>);
+    fn next(&mut self) -> Option<Self::Item> {
+        let (mut key, mut value) = (std::ptr::null_mut(), std::ptr::null_mut());
+        // SAFETY: a live dict, the GIL held; the borrowed key and value
+        // are taken as new references at once.
+        unsafe {
+            if pyo3::ffi::PyDict_Next(self.dict.as_ptr(), &mut self.pos, &mut key, &mut value) == 0
+            {
+                return None;
+            }
+            let py = self.dict.py();
+            Some((
+                Bound::from_borrowed_ptr(py, key),
+                Bound::from_borrowed_ptr(py, value),
+            ))
+        }
+    }
 }
 
 #[pymethods]
@@ -337,11 +482,7 @@ impl WardCore {
             bids: Vec::new(),
             out: Vec::new(),
             template: None,
-            no_grant: {
-                let d = PyDict::new(py);
-                d.set_item("granted", py.None())?;
-                d.unbind()
-            },
+            marks: Vec::new(),
             f64_dtype: numpy::dtype::<f64>(py).unbind(),
             solutions: (0..n).map(|_| None).collect(),
             ward,
@@ -464,12 +605,15 @@ impl WardCore {
         let n = self.ward.n_patients();
         let m = self.ward.layout().m;
         self.bids.clear();
-        for (key, action) in actions.iter() {
+        let array_type = array_type(py);
+        let mut cursor = 0;
+        let size = actions.len();
+        for (key, action) in Items::of(actions) {
             let name = key
                 .cast::<PyString>()
                 .map_err(|_| msg(format!("actions: the key {key} is not an agent's name")))?;
             // The env hands out its own name objects: most keys are them.
-            let i = match self.by_pointer(name) {
+            let i = match self.by_pointer(name, &mut cursor) {
                 Some(i) => i,
                 None => {
                     let name = name.to_str()?;
@@ -489,7 +633,7 @@ impl WardCore {
             }
             let (bid_key, amount_key) = (self.bid_key.bind(py), self.amount_key.bind(py));
             let (flags, amounts) = match action.cast::<PyDict>() {
-                Ok(d) => (d.get_item(bid_key)?, d.get_item(amount_key)?),
+                Ok(d) => self.bid_and_amount(d)?,
                 Err(_) => (
                     Some(action.get_item(bid_key)?),
                     Some(action.get_item(amount_key)?),
@@ -501,8 +645,8 @@ impl WardCore {
                     agent_name(i)
                 )));
             };
-            extract_flags(&flags, m, &mut self.flags)?;
-            extract_amounts(&amounts, m, &mut self.amounts)?;
+            extract_flags(&flags, m, array_type, &mut self.flags)?;
+            extract_amounts(&amounts, m, array_type, &mut self.amounts)?;
             if self.flags.len() != m || self.amounts.len() != m {
                 return Err(msg(format!(
                     "actions: {}'s \"bid\" and \"amount\" need one entry per resource ({m}), found {} and {}",
@@ -520,6 +664,12 @@ impl WardCore {
                     });
                 }
             }
+        }
+        if actions.len() != size {
+            return Err(msg(format!(
+                "actions: the dict changed size while it was read ({size} to {})",
+                actions.len()
+            )));
         }
         // The step first: a step refused (an amount not finite) leaves the
         // ward, and who takes part in it, as they were.
@@ -555,33 +705,34 @@ impl WardCore {
         let (terms, truncs) = (flags.copy()?, flags.copy()?);
         let rewards = zeros.copy()?;
         let block = self.observations(py, &out);
-        let no_grant = self.no_grant.bind(py);
         let granted_key = self.granted_key.bind(py);
         let zero = 0.0f64.to_bits();
         for (j, &i) in out.iter().enumerate() {
             let name = self.names[i].bind(py);
-            obs.set_item(name, self.row(py, &block, j)?)?;
+            put(&obs, name.as_any(), self.row(py, &block, j)?.as_any())?;
             if j < took_part {
                 let reward = self.ward.reward(i);
                 if reward.to_bits() != zero {
-                    rewards.set_item(name, reward)?;
+                    put(
+                        &rewards,
+                        name.as_any(),
+                        pyo3::types::PyFloat::new(py, reward).as_any(),
+                    )?;
                 }
                 if self.ward.discharged(i) {
                     terms.set_item(name, true)?;
                 } else if self.ward.ended(i) {
                     truncs.set_item(name, true)?;
                 }
-                let info = match self.ward.granted(i) {
-                    None => no_grant.copy()?,
-                    Some(r) => {
-                        let d = PyDict::new(py);
-                        d.set_item(granted_key, r)?;
-                        d
-                    }
-                };
-                infos.set_item(name, info)?;
+                // Empty unless something was granted: an item costs a
+                // table of its own, and most agents are granted nothing.
+                let info = PyDict::new(py);
+                if let Some(r) = self.ward.granted(i) {
+                    info.set_item(granted_key, r)?;
+                }
+                put(&infos, name.as_any(), info.as_any())?;
             } else {
-                infos.set_item(name, PyDict::new(py))?;
+                put(&infos, name.as_any(), PyDict::new(py).as_any())?;
             }
         }
         self.out = out;
@@ -786,23 +937,37 @@ impl WardCore {
 }
 
 impl WardCore {
-    /// The templates of the agents `keys`, in that order (the last
-    /// step's, if they are the same agents).
+    /// The templates of the agents `keys`, in that order: the last
+    /// step's, as they are if they are the same agents, or moved to
+    /// `keys` in place where [`Templates::shift`] can; new otherwise.
     fn templates<'py>(
         &mut self,
         py: Python<'py>,
         keys: &[usize],
     ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
-        if let Some(t) = self.template.as_ref().filter(|t| t.keys == keys) {
-            return Ok((t.flags.bind(py).clone(), t.zeros.bind(py).clone()));
+        if let Some(t) = self.template.as_mut() {
+            let fits = t.keys == keys
+                || match t.shift(py, keys, &self.names, &mut self.marks) {
+                    Ok(moved) => moved,
+                    // Half moved, they are no one's: made anew next time.
+                    Err(e) => {
+                        self.template = None;
+                        return Err(e);
+                    }
+                };
+            if fits {
+                return Ok((t.flags.bind(py).clone(), t.zeros.bind(py).clone()));
+            }
         }
         let (flags, zeros) = (PyDict::new(py), PyDict::new(py));
+        let (no, zero) = (false.into_pyobject(py)?, 0.0f64.into_pyobject(py)?);
         for &i in keys {
-            flags.set_item(self.names[i].bind(py), false)?;
-            zeros.set_item(self.names[i].bind(py), 0.0)?;
+            put(&flags, self.names[i].bind(py).as_any(), no.as_any())?;
+            put(&zeros, self.names[i].bind(py).as_any(), zero.as_any())?;
         }
         self.template = Some(Templates {
             keys: keys.to_vec(),
+            entries: keys.len(),
             flags: flags.clone().unbind(),
             zeros: zeros.clone().unbind(),
         });
@@ -812,12 +977,16 @@ impl WardCore {
     /// The observations of `patients`, a row each of one new block.
     fn observations<'py>(&self, py: Python<'py>, patients: &[usize]) -> Bound<'py, PyArray2<f64>> {
         let len = self.ward.layout().len();
-        let block = PyArray2::<f64>::zeros(py, [patients.len(), len], false);
+        // Zeroed here by one memset, cheaper than numpy's zeroing.
+        // SAFETY: the block is new, C-ordered and ours alone (no other
+        // reference to it exists yet), and set before it is read.
+        let block = unsafe { PyArray2::<f64>::new(py, [patients.len(), len], false) };
         if len > 0 {
-            // SAFETY: the block is new, C-ordered, initialised and ours
-            // alone: no other reference to it exists yet.
-            let data =
-                unsafe { std::slice::from_raw_parts_mut(block.data(), patients.len() * len) };
+            // SAFETY: as above; zero bits are 0.0.
+            let data = unsafe {
+                std::ptr::write_bytes(block.data(), 0, patients.len() * len);
+                std::slice::from_raw_parts_mut(block.data(), patients.len() * len)
+            };
             for (&i, row) in patients.iter().zip(data.chunks_exact_mut(len)) {
                 self.ward.observe(i, row);
             }
@@ -825,47 +994,64 @@ impl WardCore {
         block
     }
 
-    /// Row `j` of `block` as an array of its own, viewing the block (which
-    /// it keeps alive): one object, where a copy would allocate its data
-    /// too.
+    /// Row `j` of `block` as an array of its own (see [`row_view`]).
     fn row<'py>(
         &self,
         py: Python<'py>,
         block: &Bound<'py, PyArray2<f64>>,
         j: usize,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        use numpy::npyffi::{self, npy_intp, NpyTypes, PY_ARRAY_API};
-        use numpy::PyArrayDescrMethods;
-        let len = self.ward.layout().len();
-        let mut dims = [len as npy_intp];
-        // SAFETY: row `j` is within the block (`j` < its rows), which the
-        // new array holds a reference to (its base) for as long as it
-        // lives; `NewFromDescr` steals the descriptor's reference and
-        // `SetBaseObject` the block's.
-        unsafe {
-            let data = block.data().add(j * len);
-            let ptr = PY_ARRAY_API.PyArray_NewFromDescr(
-                py,
-                npyffi::get_type_object(py, NpyTypes::PyArray_Type),
-                self.f64_dtype.bind(py).clone().into_dtype_ptr(),
-                1,
-                dims.as_mut_ptr(),
-                std::ptr::null_mut(),
-                data.cast(),
-                npyffi::NPY_ARRAY_WRITEABLE,
-                std::ptr::null_mut(),
-            );
-            if ptr.is_null() {
-                return Err(PyErr::fetch(py));
-            }
-            PY_ARRAY_API.PyArray_SetBaseObject(py, ptr.cast(), block.clone().into_any().into_ptr());
-            Ok(Bound::from_owned_ptr(py, ptr).cast_into_unchecked())
-        }
+        row_view(block, j, self.ward.layout().len(), self.f64_dtype.bind(py))
     }
 
-    /// The patient whose name object `name` is, if it is one of ours.
-    fn by_pointer(&self, name: &Bound<'_, PyString>) -> Option<usize> {
-        self.by_ptr.get(&(name.as_ptr() as usize)).copied()
+    /// The patient whose name object `name` is, if it is one of ours:
+    /// first the agent of the step at `cursor` (actions most often come
+    /// in `agents`' order), then any; `cursor` moves past it.
+    fn by_pointer(&self, name: &Bound<'_, PyString>, cursor: &mut usize) -> Option<usize> {
+        let ptr = name.as_ptr();
+        if let Some(&i) = self.acting.get(*cursor) {
+            if self.names[i].as_ptr() == ptr {
+                *cursor += 1;
+                return Some(i);
+            }
+        }
+        let i = self.by_ptr.get(&(ptr as usize)).copied()?;
+        if let Ok(at) = self.acting.binary_search(&i) {
+            *cursor = at + 1;
+        }
+        Some(i)
+    }
+
+    /// A dict action's "bid" and "amount". Python's literal keys are the
+    /// interned strings ours are, so the items of a small dict are walked
+    /// for them (two lookups cost more); a key not found so is looked up.
+    #[allow(clippy::type_complexity)]
+    fn bid_and_amount<'py>(
+        &self,
+        d: &Bound<'py, PyDict>,
+    ) -> PyResult<(Option<Bound<'py, PyAny>>, Option<Bound<'py, PyAny>>)> {
+        let py = d.py();
+        let (bid_key, amount_key) = (self.bid_key.bind(py), self.amount_key.bind(py));
+        let (mut flags, mut amounts) = (None, None);
+        if d.len() <= 4 {
+            for (k, v) in Items::of(d) {
+                if k.is(bid_key) {
+                    flags = Some(v);
+                } else if k.is(amount_key) {
+                    amounts = Some(v);
+                }
+                if flags.is_some() && amounts.is_some() {
+                    break;
+                }
+            }
+        }
+        if flags.is_none() {
+            flags = d.get_item(bid_key)?;
+        }
+        if amounts.is_none() {
+            amounts = d.get_item(amount_key)?;
+        }
+        Ok((flags, amounts))
     }
 
     fn observation<'py>(&mut self, py: Python<'py>, i: usize) -> Bound<'py, PyArray1<f64>> {
@@ -881,33 +1067,87 @@ impl WardCore {
     }
 }
 
+/// Row `j` of `block` (rows of `len`) as an array of its own, viewing the
+/// block (which it keeps alive): one object, where a copy would allocate
+/// its data too. `dtype` is float64's.
+fn row_view<'py>(
+    block: &Bound<'py, PyArray2<f64>>,
+    j: usize,
+    len: usize,
+    dtype: &Bound<'py, numpy::PyArrayDescr>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    use numpy::npyffi::{self, npy_intp, PY_ARRAY_API};
+    use numpy::PyArrayDescrMethods;
+    let py = block.py();
+    let mut dims = [len as npy_intp];
+    // Given, numpy need not work them out.
+    let mut strides = [std::mem::size_of::<f64>() as npy_intp];
+    // SAFETY: row `j` is within the block (the caller's `j` < its rows),
+    // which the new array holds a reference to (its base) for as long as
+    // it lives; `NewFromDescr` steals the descriptor's reference and
+    // `SetBaseObject` the block's.
+    unsafe {
+        let data = block.data().add(j * len);
+        let ptr = PY_ARRAY_API.PyArray_NewFromDescr(
+            py,
+            array_type(py),
+            dtype.clone().into_dtype_ptr(),
+            1,
+            dims.as_mut_ptr(),
+            strides.as_mut_ptr(),
+            data.cast(),
+            npyffi::NPY_ARRAY_WRITEABLE,
+            std::ptr::null_mut(),
+        );
+        if ptr.is_null() {
+            return Err(PyErr::fetch(py));
+        }
+        PY_ARRAY_API.PyArray_SetBaseObject(py, ptr.cast(), block.clone().into_any().into_ptr());
+        Ok(Bound::from_owned_ptr(py, ptr).cast_into_unchecked())
+    }
+}
+
 /// The least a `ParallelEnv` step costs in this extension, for the
-/// benchmark beside the ward: `steps` times, for `agents` agents, the
-/// step's dicts as copies of a template of their names, and per agent a
-/// new float64 array of `length` in one, a reward in another and a new
-/// info dict in a third, as `WardCore.step` makes them, without stepping
-/// anything or reading any action. Returns the CPU seconds of this thread
-/// per agent-step.
+/// benchmark beside the ward: `steps` times, for `agents` agents, what
+/// `WardCore.step` returns, made as it makes it, without stepping
+/// anything or reading any action: the five dicts as copies of a
+/// template of the agents' names, a block of observations, and per agent
+/// a view of its row in one dict, a reward in another and a new, empty
+/// info dict in a third. Returns the CPU seconds of this thread per
+/// agent-step.
 #[pyfunction]
 fn protocol_floor(py: Python<'_>, agents: usize, length: usize, steps: usize) -> PyResult<f64> {
-    use pyo3::types::PyDict;
     let names: Vec<_> = (0..agents)
-        .map(|i| pyo3::types::PyString::intern(py, &agent_name(i)))
+        .map(|i| PyString::intern(py, &agent_name(i)))
         .collect();
     let template = PyDict::new(py);
     for name in &names {
-        template.set_item(name, false)?;
+        put(&template, name.as_any(), false.into_pyobject(py)?.as_any())?;
     }
-    let row = vec![0.0; length];
+    let dtype = numpy::dtype::<f64>(py);
     let cpu = crate::bindings::thread_cpu_seconds();
     for _ in 0..steps {
         let [obs, rewards, terms, truncs, infos] = [(); 5].map(|_| template.copy());
         let (obs, rewards, infos) = (obs?, rewards?, infos?);
         std::hint::black_box((terms?, truncs?));
-        for name in &names {
-            obs.set_item(name, PyArray1::from_slice(py, &row))?;
-            rewards.set_item(name, 1.0)?;
-            infos.set_item(name, PyDict::new(py))?;
+        // SAFETY: new and ours alone, and zeroed before it is read.
+        let block = unsafe {
+            let block = PyArray2::<f64>::new(py, [agents, length], false);
+            std::ptr::write_bytes(block.data(), 0, agents * length);
+            block
+        };
+        for (j, name) in names.iter().enumerate() {
+            put(
+                &obs,
+                name.as_any(),
+                row_view(&block, j, length, &dtype)?.as_any(),
+            )?;
+            put(
+                &rewards,
+                name.as_any(),
+                pyo3::types::PyFloat::new(py, 1.0).as_any(),
+            )?;
+            put(&infos, name.as_any(), PyDict::new(py).as_any())?;
         }
     }
     Ok((crate::bindings::thread_cpu_seconds() - cpu) / (agents * steps).max(1) as f64)

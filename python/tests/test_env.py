@@ -40,7 +40,9 @@ def run_by_hand(env, actor, trial):
         obs, rew, term, trunc, infos = env.step(actions)
         for a in acting:
             totals[a] += rew[a]
-            if infos[a]["granted"] is not None:
+            # "granted" is there exactly when something was.
+            assert set(infos[a]) <= {"granted"}, infos[a]
+            if "granted" in infos[a]:
                 grants.append([t, env.possible_agents.index(a), infos[a]["granted"]])
             if term[a] or trunc[a]:
                 done.add(a)
@@ -142,6 +144,42 @@ def test_pettingzoos_parallel_seed_test(file, patients):
 def test_pettingzoos_tests_under_moving_beliefs(file, patients, beliefs):
     parallel_api_test(WardEnv(file, patients=patients, beliefs=beliefs), num_cycles=1000)
     parallel_seed_test(lambda: WardEnv(file, patients=patients, beliefs=beliefs))
+
+
+@pytest.mark.parametrize("file,patients,mechanism", [(DEMO, 100, "fcfs"), (DEMO, 10, "regret-iterative"), (EMERGENCY, 30, "sickest-first")])
+def test_a_steps_dicts_hold_its_agents_in_one_order(file, patients, mechanism):
+    """Every step's five dicts list the same agents in one order: those
+    that took part, in `agents`' order, then the new arrivals by index;
+    each value is the agent's own (a new array, a new info dict) and
+    outlives the step unchanged."""
+    env = WardEnv(file, patients=patients, mechanism=mechanism)
+    actor = regret(env)
+    index = {a: i for i, a in enumerate(env.possible_agents)}
+    changes = 0
+    for trial in range(3):
+        obs, _ = env.reset(seed=trial)
+        kept = []
+        while env.agents:
+            acting = list(env.agents)
+            obs, rew, term, trunc, infos = env.step({a: actor(a, obs[a]) for a in acting})
+            arrivals = sorted((a for a in env.agents if a not in acting), key=index.get)
+            want = acting + arrivals
+            assert [list(d) for d in (obs, rew, term, trunc, infos)] == [want] * 5
+            changes += list(env.agents) != acting
+            assert len({id(obs[a]) for a in want}) == len({id(infos[a]) for a in want}) == len(want)
+            for a in arrivals:
+                assert rew[a] == 0.0 and not term[a] and not trunc[a] and infos[a] == {}
+            kept.append((obs, {a: o.copy() for a, o in obs.items()}, infos, {a: dict(i) for a, i in infos.items()}))
+            # One agent's info is its own: no other agent's shows a change.
+            first, *others = want
+            infos[first]["mine"] = True
+            assert not any("mine" in infos[a] for a in others)
+            del infos[first]["mine"]
+        for obs, copies, infos, info_copies in kept:
+            assert all(np.array_equal(obs[a], copies[a]) for a in obs)
+            assert infos == info_copies
+    # Agents came and went: the dicts' keys changed between steps.
+    assert changes > 0
 
 
 def test_agents_arrive_and_leave_as_their_patients_do():
@@ -267,3 +305,39 @@ def test_a_refused_step_leaves_the_trial_as_it_was():
     fresh = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
     assert bits(env.document()) == bits(play(fresh, regret(fresh), seed=2))
 
+
+
+def test_actions_changed_while_they_are_read_are_refused():
+    """An action whose reading runs Python code that takes an agent out of
+    the actions dict is refused, and the step is not taken: the dict the
+    step read is not the one it was given."""
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    actor = regret(env)
+    m = env.n_resources
+    obs, _ = env.reset(seed=2)
+    before = list(env.agents)
+    actions = {a: actor(a, obs[a]) for a in before}
+
+    class Sneaky:
+        """A sequence of amounts whose reading takes the last agent out."""
+
+        def __len__(self):
+            return m
+
+        def __getitem__(self, i):
+            if not 0 <= i < m:
+                raise IndexError(i)
+            return 0.0
+
+        def __iter__(self):
+            actions.pop(before[-1], None)
+            return iter([0.0] * m)
+
+    actions[before[0]] = {"bid": np.ones(m, np.int8), "amount": Sneaky()}
+    with pytest.raises(aucmdp.Error, match="actions: the dict changed size while it was read"):
+        env.step(actions)
+    assert env.agents == before and env.step_index == 0
+    while env.agents:
+        obs, *_ = env.step({a: actor(a, obs[a]) for a in env.agents})
+    fresh = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    assert bits(env.document()) == bits(play(fresh, regret(fresh), seed=2))
