@@ -12,7 +12,8 @@ The stepping is Rust's (``aucmdp._aucmdp.WardCore``); this class adds the
 spaces and PettingZoo's attributes.
 
 Observation (a float64 vector; ``env.layout`` names the slices):
-``step`` (the agent's own step since its arrival), ``health`` (0 healthy,
+``step`` (the agent's own step since its arrival; its last observation,
+when it leaves, is of the step after its last), ``health`` (0 healthy,
 1 sick, 2 critical), ``had`` (a flag per pathway position it has had),
 ``holding`` (the position it holds, -1 for none) and ``left`` (the steps of
 that use left after this one), ``eligible`` (a flag per resource it can
@@ -54,6 +55,12 @@ class WardEnv(ParallelEnv):
     give a drawn ``population`` instead. ``mechanism`` is any bid
     mechanism (``aucmdp.mechanisms()`` less ``uct``). ``model=True`` puts
     each agent's own model in its observation.
+
+    ``reuse_observations=True`` gives each agent one observation array
+    for the whole env, written in place by every step and reset (as
+    Gymnasium's vector envs do with ``copy=False``): a step costs less,
+    and an observation kept past the next step must be copied
+    (``obs[a].copy()``). The values are the same as without it.
     """
 
     metadata = {"name": "aucmdp_ward_v0", "render_modes": []}
@@ -72,6 +79,7 @@ class WardEnv(ParallelEnv):
         rate: float | None = None,
         population: Population | None = None,
         model: bool = False,
+        reuse_observations: bool = False,
     ):
         if population is None:
             if scenario is None:
@@ -88,7 +96,8 @@ class WardEnv(ParallelEnv):
                 rate=rate,
             )
         self.population = population
-        self._core = _aucmdp.WardCore(population, mechanism, model)
+        self._core = _aucmdp.WardCore(population, mechanism, model, reuse_observations)
+        self.reuse_observations = reuse_observations
         self.mechanism = self._core.mechanism
         self.n_resources = self._core.n_resources
         self.pathway_length = self._core.pathway_length

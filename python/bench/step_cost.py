@@ -5,6 +5,7 @@ For N = 10 and N = 100 on the demo ward (M = 4, K = 4, tau = 40), under
 one mechanism: whole trials of `WardEnv` with every agent playing the
 paper's regret bid, timing `env.step` alone (the actions are computed
 outside the timer), divided by the agents that took part; the same with
+`reuse_observations=True` (each agent's one array written in place); with
 `env.step_batch` (arrays in and out, a row per patient); and the Rust
 simulator (`Simulator::run`, which also forms the bids), divided by its
 patient-steps; and the floor, what the dicts and arrays a step returns
@@ -87,6 +88,7 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; {clock} time")
     print(
         f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>10} {'ratio':>6}"
+        f" {'kept':>6} {'ratio':>6}"
         f" {'step_batch':>11} {'ratio':>6} {'floor':>6} {'ratio':>6}   (ns per patient-step / agent-step)"
     )
     for n in map(int, args.sizes.split(",")):
@@ -95,6 +97,10 @@ def main() -> None:
         actor = regret(env)
         env_cost(env, actor, 2)  # warm up
         s_env, steps_env, calls = env_cost(env, actor, args.trials)
+        # The same with each agent's one observation array written in place.
+        kept = WardEnv(population=pop, mechanism=args.mechanism, reuse_observations=True)
+        env_cost(kept, actor, 2)
+        s_kept, steps_kept, _ = env_cost(kept, actor, args.trials)
         bids = regret_batch(env)
         batch_cost(env, bids, 2)
         s_batch, steps_batch = batch_cost(env, bids, args.trials)
@@ -108,10 +114,12 @@ def main() -> None:
         agents = max(1, round(steps_env / calls))
         per_floor = _aucmdp.protocol_floor(agents, env.observation_space(env.possible_agents[0]).shape[0], 20_000)
         per_env = s_env / steps_env
+        per_kept = s_kept / steps_kept
         per_batch = s_batch / steps_batch
         per_sim = s_sim / steps_sim
         print(
             f"{n:>4} {args.mechanism:>17} {per_sim * 1e9:>10.0f} {per_env * 1e9:>10.0f} {per_env / per_sim:>6.2f}"
+            f" {per_kept * 1e9:>6.0f} {per_kept / per_sim:>6.2f}"
             f" {per_batch * 1e9:>11.0f} {per_batch / per_sim:>6.2f}"
             f" {per_floor * 1e9:>6.0f} {per_floor / per_sim:>6.2f}"
         )

@@ -3,7 +3,8 @@
 patient-step, counted by valgrind's callgrind (a count that does not
 depend on what else the machine runs, where a time does).
 
-- env.step: actions recorded from the paper's regret bid
+- env.step (and, as "kept", with `reuse_observations=True`): actions
+  recorded from the paper's regret bid
   (`aucmdp.policies.regret`) are replayed through `env.step`, counting
   only inside the extension's step (`--toggle-collect` on
   `WardCore::__pymethod_step__`: argument reading, the step and the
@@ -36,14 +37,18 @@ DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
 MECHANISMS = "regret-iterative,regret-single,value-iterative,fcfs,sickest-first,regret-matching"
 
 
-def replay(n: int, mechanism: str, trials: int) -> None:
+def replay(n: int, mechanism: str, trials: int, reuse: bool = False) -> None:
     """Records each trial's actions, then replays them; prints the
     agent-steps and steps of one pass, and the observation's length."""
     from aucmdp import Scenario
     from aucmdp.env import WardEnv
     from aucmdp.policies import regret
 
-    env = WardEnv(population=Scenario.load(DEMO).draw(0, patients=n), mechanism=mechanism)
+    env = WardEnv(
+        population=Scenario.load(DEMO).draw(0, patients=n),
+        mechanism=mechanism,
+        reuse_observations=reuse,
+    )
     actor = regret(env)
     plans = []
     for trial in range(trials):
@@ -116,24 +121,27 @@ def main() -> None:
     ap.add_argument("--arg", type=int, nargs="*", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.mode == "replay":
-        return replay(args.arg[0], args.mechanisms, args.arg[1])
+        return replay(args.arg[0], args.mechanisms, args.arg[1], bool(args.arg[2]))
     if args.mode == "simulate":
         return simulate(args.arg[0], args.mechanisms, args.arg[1])
     if args.mode == "floor":
         return floor(*args.arg)
     print(
         f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>9} {'ratio':>6}"
-        f" {'floor':>6} {'ratio':>6}   (instructions per patient-step / agent-step)"
+        f" {'kept':>6} {'ratio':>6} {'floor':>6} {'ratio':>6}   (instructions per patient-step / agent-step)"
     )
     for n in map(int, args.sizes.split(",")):
         for m in args.mechanisms.split(","):
-            ir, words = counted(
-                ["--mode", "replay", "--mechanisms", m, "--arg", str(n), str(args.trials)],
-                toggle="*__pymethod_step__*",
-            )
-            agent_steps, steps, length = int(words[1]), int(words[2]), int(words[3])
-            # The recording pass goes through env.step too: twice the steps.
-            per_env = ir / (2 * agent_steps)
+            per_env = []
+            for reuse in (0, 1):
+                ir, words = counted(
+                    ["--mode", "replay", "--mechanisms", m, "--arg", str(n), str(args.trials), str(reuse)],
+                    toggle="*__pymethod_step__*",
+                )
+                agent_steps, steps, length = int(words[1]), int(words[2]), int(words[3])
+                # The recording pass goes through env.step too: twice the steps.
+                per_env.append(ir / (2 * agent_steps))
+            per_env, per_kept = per_env
             runs = []
             for trials in (args.trials, 3 * args.trials):
                 ir, words = counted(["--mode", "simulate", "--mechanisms", m, "--arg", str(n), str(trials)])
@@ -148,6 +156,7 @@ def main() -> None:
             per_floor = (floors[1] - floors[0]) / (agents * 2000)
             print(
                 f"{n:>4} {m:>17} {per_sim:>10,.0f} {per_env:>9,.0f} {per_env / per_sim:>6.2f}"
+                f" {per_kept:>6,.0f} {per_kept / per_sim:>6.2f}"
                 f" {per_floor:>6,.0f} {per_floor / per_sim:>6.2f}",
                 flush=True,
             )

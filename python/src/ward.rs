@@ -120,6 +120,11 @@ pub struct Ward {
     /// Each patient's total reward, summed in step order as the simulator
     /// sums it.
     totals: Vec<f64>,
+    /// Each patient's step after its last: its own horizon's end, or the
+    /// step after the one it was discharged in. Its observation is of
+    /// that step once it has passed, though the ward may have moved on
+    /// past steps nobody takes part in.
+    ends: Vec<u32>,
     /// Every grant, as `(step, grant)`, in step then patient order.
     allocations: Vec<(u32, Grant)>,
     finished: bool,
@@ -153,6 +158,7 @@ impl Ward {
             granted: Vec::new(),
             reward: Vec::new(),
             totals: Vec::new(),
+            ends: Vec::new(),
             allocations: Vec::new(),
             finished: false,
             beliefs: TrialBeliefs::default(),
@@ -209,6 +215,10 @@ impl Ward {
         self.reward.resize(n, 0.0);
         self.totals.clear();
         self.totals.resize(n, 0.0);
+        self.ends.clear();
+        let tau = pop.horizon();
+        self.ends
+            .extend(pop.arrivals.iter().map(|&a| a.saturating_add(tau)));
         self.allocations.clear();
         self.finished = false;
         self.beliefs.start(&pop, Some(self.mechanism));
@@ -278,7 +288,11 @@ impl Ward {
                 continue;
             }
             let u: f64 = self.streams[i].random();
+            let was = p.discharged;
             let outcome = p.step_in(model, self.granted[i], u);
+            if outcome.discharged && !was {
+                self.ends[i] = t + 1;
+            }
             if record {
                 self.reward[i] = outcome.reward;
             }
@@ -416,7 +430,8 @@ impl Ward {
         let p = &self.patients[i];
         let model = &self.population.patients[i];
         out.fill(0.0);
-        out[Layout::STEP] = f64::from(p.own_time(self.t).unwrap_or(0));
+        let at = self.t.min(self.ends[i]);
+        out[Layout::STEP] = f64::from(p.own_time(at).unwrap_or(0));
         out[Layout::HEALTH] = p.health.index() as f64;
         observe_state(p.resources, l, out);
         for r in p.eligible_all(model) {

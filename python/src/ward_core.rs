@@ -42,6 +42,8 @@ pub struct WardCore {
     marks: Vec<u8>,
     /// float64's dtype, for the observations' arrays.
     f64_dtype: Py<numpy::PyArrayDescr>,
+    /// Under `reuse_observations`, every patient's one observation array.
+    kept: Option<Kept>,
     /// Each patient's `Solution` as last handed out, with the count of
     /// its policy's changes it was made at (cleared at every reset).
     solutions: Vec<Option<(u32, Py<Solution>)>>,
@@ -62,6 +64,48 @@ struct Templates {
     flags: Py<PyDict>,
     /// Each agent to `0.0`.
     zeros: Py<PyDict>,
+    /// Under kept observations, each agent to its own array.
+    views: Option<Py<PyDict>>,
+}
+
+/// Under `reuse_observations`, every patient's observation array, made
+/// once: row `i` of `block` is patient `i`'s, written in place by every
+/// step and reset.
+#[derive(Debug)]
+struct Kept {
+    block: Py<PyArray2<f64>>,
+    rows: Vec<Py<PyArray1<f64>>>,
+}
+
+impl Kept {
+    fn new(
+        py: Python<'_>,
+        n: usize,
+        len: usize,
+        dtype: &Bound<'_, numpy::PyArrayDescr>,
+    ) -> PyResult<Kept> {
+        let block = PyArray2::<f64>::zeros(py, [n, len], false);
+        let rows = (0..n)
+            .map(|i| row_view(&block, i, len, dtype).map(Bound::unbind))
+            .collect::<PyResult<_>>()?;
+        Ok(Kept {
+            block: block.unbind(),
+            rows,
+        })
+    }
+
+    /// Writes patients' observations into their rows.
+    fn write(&self, py: Python<'_>, ward: &Ward, patients: &[usize]) {
+        let len = ward.layout().len();
+        let block = self.block.bind(py);
+        for &i in patients {
+            // SAFETY: row `i` is within the block (a row per patient), and
+            // with the GIL held nothing else reads or writes it meanwhile;
+            // the arrays handed out view it, and are never borrowed here.
+            let row = unsafe { std::slice::from_raw_parts_mut(block.data().add(i * len), len) };
+            ward.observe(i, row);
+        }
+    }
 }
 
 impl Templates {
@@ -78,6 +122,7 @@ impl Templates {
         py: Python<'_>,
         keys: &[usize],
         names: &[Py<PyString>],
+        rows: Option<&[Py<PyArray1<f64>>]>,
         marks: &mut Vec<u8>,
     ) -> PyResult<bool> {
         const WAS: u8 = 1;
@@ -106,14 +151,21 @@ impl Templates {
             return Ok(false);
         }
         let (flags, zeros) = (self.flags.bind(py), self.zeros.bind(py));
+        let views = self.views.as_ref().map(|v| v.bind(py));
         for &k in self.keys.iter().filter(|&&k| marks[k] & IS == 0) {
             flags.del_item(names[k].bind(py))?;
             zeros.del_item(names[k].bind(py))?;
+            if let Some(views) = views {
+                views.del_item(names[k].bind(py))?;
+            }
         }
         let (no, zero) = (false.into_pyobject(py)?, 0.0f64.into_pyobject(py)?);
         for &k in &keys[staying..] {
             put(flags, names[k].bind(py).as_any(), no.as_any())?;
             put(zeros, names[k].bind(py).as_any(), zero.as_any())?;
+            if let (Some(views), Some(rows)) = (views, rows) {
+                put(views, names[k].bind(py).as_any(), rows[k].bind(py).as_any())?;
+            }
         }
         self.keys.clear();
         self.keys.extend_from_slice(keys);
@@ -449,12 +501,13 @@ impl<'py> Iterator for Items<'_, 'py> {
 #[pymethods]
 impl WardCore {
     #[new]
-    #[pyo3(signature = (population, mechanism, model=false))]
+    #[pyo3(signature = (population, mechanism, model=false, reuse_observations=false))]
     fn new(
         py: Python<'_>,
         population: &Bound<'_, Population>,
         mechanism: &str,
         model: bool,
+        reuse_observations: bool,
     ) -> PyResult<WardCore> {
         let mechanism = bid_mechanism(mechanism)?;
         let pop = Arc::clone(&population.get().inner);
@@ -483,6 +536,10 @@ impl WardCore {
             out: Vec::new(),
             template: None,
             marks: Vec::new(),
+            kept: match reuse_observations {
+                true => Some(Kept::new(py, n, len, &numpy::dtype::<f64>(py))?),
+                false => None,
+            },
             f64_dtype: numpy::dtype::<f64>(py).unbind(),
             solutions: (0..n).map(|_| None).collect(),
             ward,
@@ -548,7 +605,9 @@ impl WardCore {
         let n = l.len();
         let mut low = vec![0.0; n];
         let mut high = vec![1.0; n];
-        high[Layout::STEP] = f64::from(pop.horizon().saturating_sub(1));
+        // An agent's last observation, when its horizon ends, is of the
+        // step after its last: its own step is then the horizon.
+        high[Layout::STEP] = f64::from(pop.horizon());
         high[Layout::HEALTH] = 2.0;
         low[l.holding()] = -1.0;
         high[l.holding()] = l.k.saturating_sub(1) as f64;
@@ -579,7 +638,13 @@ impl WardCore {
         for i in 0..self.ward.n_patients() {
             if self.ward.present(i) {
                 self.acting.push(i);
-                let o = self.observation(py, i);
+                let o = match &self.kept {
+                    Some(kept) => {
+                        kept.write(py, &self.ward, &[i]);
+                        kept.rows[i].bind(py).clone()
+                    }
+                    None => self.observation(py, i),
+                };
                 let name = self.names[i].bind(py);
                 obs.set_item(name, o)?;
                 infos.set_item(name, PyDict::new(py))?;
@@ -700,16 +765,25 @@ impl WardCore {
         // Each dict starts as a copy of its template, every reporting
         // agent already in it: what is set below is only what differs
         // (every observation and info, a reward that is not zero, an end).
-        let (flags, zeros) = self.templates(py, &out)?;
-        let (obs, infos) = (flags.copy()?, flags.copy()?);
-        let (terms, truncs) = (flags.copy()?, flags.copy()?);
+        let (flags, zeros, views) = self.templates(py, &out)?;
+        let (terms, truncs, infos) = (flags.copy()?, flags.copy()?, flags.copy()?);
         let rewards = zeros.copy()?;
-        let block = self.observations(py, &out);
+        // Kept arrays are written where they are and the dict of them
+        // copied whole; otherwise each agent gets a view of a new block.
+        let (obs, block) = match (&self.kept, views) {
+            (Some(kept), Some(views)) => {
+                kept.write(py, &self.ward, &out);
+                (views.copy()?, None)
+            }
+            _ => (flags.copy()?, Some(self.observations(py, &out))),
+        };
         let granted_key = self.granted_key.bind(py);
         let zero = 0.0f64.to_bits();
         for (j, &i) in out.iter().enumerate() {
             let name = self.names[i].bind(py);
-            put(&obs, name.as_any(), self.row(py, &block, j)?.as_any())?;
+            if let Some(block) = &block {
+                put(&obs, name.as_any(), self.row(py, block, j)?.as_any())?;
+            }
             if j < took_part {
                 let reward = self.ward.reward(i);
                 if reward.to_bits() != zero {
@@ -940,14 +1014,20 @@ impl WardCore {
     /// The templates of the agents `keys`, in that order: the last
     /// step's, as they are if they are the same agents, or moved to
     /// `keys` in place where [`Templates::shift`] can; new otherwise.
+    #[allow(clippy::type_complexity)]
     fn templates<'py>(
         &mut self,
         py: Python<'py>,
         keys: &[usize],
-    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    ) -> PyResult<(
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Option<Bound<'py, PyDict>>,
+    )> {
+        let rows = self.kept.as_ref().map(|k| &k.rows[..]);
         if let Some(t) = self.template.as_mut() {
             let fits = t.keys == keys
-                || match t.shift(py, keys, &self.names, &mut self.marks) {
+                || match t.shift(py, keys, &self.names, rows, &mut self.marks) {
                     Ok(moved) => moved,
                     // Half moved, they are no one's: made anew next time.
                     Err(e) => {
@@ -956,22 +1036,32 @@ impl WardCore {
                     }
                 };
             if fits {
-                return Ok((t.flags.bind(py).clone(), t.zeros.bind(py).clone()));
+                return Ok((
+                    t.flags.bind(py).clone(),
+                    t.zeros.bind(py).clone(),
+                    t.views.as_ref().map(|v| v.bind(py).clone()),
+                ));
             }
         }
         let (flags, zeros) = (PyDict::new(py), PyDict::new(py));
+        let views = rows.map(|_| PyDict::new(py));
         let (no, zero) = (false.into_pyobject(py)?, 0.0f64.into_pyobject(py)?);
         for &i in keys {
-            put(&flags, self.names[i].bind(py).as_any(), no.as_any())?;
-            put(&zeros, self.names[i].bind(py).as_any(), zero.as_any())?;
+            let name = self.names[i].bind(py).as_any();
+            put(&flags, name, no.as_any())?;
+            put(&zeros, name, zero.as_any())?;
+            if let (Some(views), Some(rows)) = (&views, rows) {
+                put(views, name, rows[i].bind(py).as_any())?;
+            }
         }
         self.template = Some(Templates {
             keys: keys.to_vec(),
             entries: keys.len(),
             flags: flags.clone().unbind(),
             zeros: zeros.clone().unbind(),
+            views: views.as_ref().map(|v| v.clone().unbind()),
         });
-        Ok((flags, zeros))
+        Ok((flags, zeros, views))
     }
 
     /// The observations of `patients`, a row each of one new block.

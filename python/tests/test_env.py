@@ -32,6 +32,9 @@ def run_by_hand(env, actor, trial):
     while env.agents:
         t = env.step_index
         for a in env.agents:
+            assert a in obs
+        # Every observation given, the last of an agent that left too.
+        for a in obs:
             assert env.observation_space(a).contains(obs[a]), (a, obs[a])
         actions = {a: actor(a, obs[a]) for a in env.agents}
         for a, act in actions.items():
@@ -49,6 +52,7 @@ def run_by_hand(env, actor, trial):
                 assert a not in env.agents
         assert not done & set(env.agents)
     assert env.finished
+    assert all(env.observation_space(a).contains(obs[a]) for a in obs), obs
     return [totals[a] for a in env.possible_agents], grants
 
 
@@ -341,3 +345,41 @@ def test_actions_changed_while_they_are_read_are_refused():
         obs, *_ = env.step({a: actor(a, obs[a]) for a in env.agents})
     fresh = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
     assert bits(env.document()) == bits(play(fresh, regret(fresh), seed=2))
+
+
+@pytest.mark.parametrize("mechanism", BIDS)
+@pytest.mark.parametrize("file,patients", [(DEMO, 30), (EMERGENCY, 10), (CALIBRATED, 4)])
+def test_kept_observations_are_the_same_trial_in_one_array_per_agent(cli, file, patients, mechanism):
+    """With `reuse_observations=True` every step gives each agent the same
+    array, written in place, whose values are those of a new array's
+    without it; the trial is `scenario simulate`'s."""
+    kept = WardEnv(file, patients=patients, mechanism=mechanism, reuse_observations=True)
+    fresh = WardEnv(file, patients=patients, mechanism=mechanism)
+    actor = regret(fresh)
+    for trial in [0, 1]:
+        obs, _ = kept.reset(seed=trial)
+        want, _ = fresh.reset(seed=trial)
+        arrays = {}
+        while fresh.agents:
+            assert list(obs) == list(want)
+            for a in want:
+                assert arrays.setdefault(a, obs[a]) is obs[a]
+                assert obs[a].tobytes() == want[a].tobytes()
+                assert kept.observation_space(a).contains(obs[a])
+            actions = {a: actor(a, want[a]) for a in fresh.agents}
+            obs, rew, term, trunc, infos = kept.step(actions)
+            want, *rest = fresh.step(actions)
+            assert [rew, term, trunc, infos] == rest
+            assert kept.agents == fresh.agents
+        assert kept.finished
+        doc = cli.json("simulate", file, "--patients", patients, "--mechanism", mechanism, "--draw", 0, "--trial", trial)
+        assert bits(kept.document()) == bits(doc)
+    # A new reset writes into the same arrays.
+    obs, _ = kept.reset(seed=0)
+    assert all(obs[a] is arrays[a] for a in obs)
+
+
+@pytest.mark.parametrize("file,patients", [(DEMO, 10), (EMERGENCY, 10)])
+def test_pettingzoos_tests_with_kept_observations(file, patients):
+    parallel_api_test(WardEnv(file, patients=patients, reuse_observations=True), num_cycles=1000)
+    parallel_seed_test(lambda: WardEnv(file, patients=patients, reuse_observations=True))
