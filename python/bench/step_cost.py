@@ -99,8 +99,9 @@ def main() -> None:
         s_env, steps_env, calls = env_cost(env, actor, args.trials)
         # The same with each agent's one observation array written in place.
         kept = WardEnv(population=pop, mechanism=args.mechanism, reuse_observations=True)
-        env_cost(kept, actor, 2)
-        s_kept, steps_kept, _ = env_cost(kept, actor, args.trials)
+        kept_actor = regret(kept)
+        env_cost(kept, kept_actor, 2)
+        s_kept, steps_kept, _ = env_cost(kept, kept_actor, args.trials)
         bids = regret_batch(env)
         batch_cost(env, bids, 2)
         s_batch, steps_batch = batch_cost(env, bids, args.trials)

@@ -29,14 +29,17 @@ pub struct WardCore {
     acting: Vec<usize>,
     /// Per patient, whether it took part in the last step.
     acted: Vec<bool>,
+    /// Per patient, whether the actions being read gave it one already.
+    given: Vec<bool>,
     buf: Vec<f64>,
     amounts: Vec<f64>,
     flags: Vec<bool>,
     bids: Vec<Bid>,
     /// Who reports from the step just made (scratch).
     out: Vec<usize>,
-    /// The last step's reporting agents and their dicts of `False` and
-    /// of `0.0`: the step's dicts are copies of them.
+    /// The last step's reporting agents and their dicts of `False`, of
+    /// `0.0` and (kept observations) of their arrays: the step's dicts are
+    /// copies of them.
     template: Option<Templates>,
     /// Scratch for [`Templates::shift`], a mark per patient.
     marks: Vec<u8>,
@@ -75,6 +78,10 @@ struct Templates {
 struct Kept {
     block: Py<PyArray2<f64>>,
     rows: Vec<Py<PyArray1<f64>>>,
+    /// The block's data and shape as made: numpy lets Python resize it
+    /// (`resize(refcheck=False)`), and then it is no longer written.
+    data: usize,
+    shape: [usize; 2],
 }
 
 impl Kept {
@@ -84,27 +91,58 @@ impl Kept {
         len: usize,
         dtype: &Bound<'_, numpy::PyArrayDescr>,
     ) -> PyResult<Kept> {
+        use numpy::PyUntypedArrayMethods;
         let block = PyArray2::<f64>::zeros(py, [n, len], false);
         let rows = (0..n)
             .map(|i| row_view(&block, i, len, dtype).map(Bound::unbind))
             .collect::<PyResult<_>>()?;
         Ok(Kept {
+            data: block.data() as usize,
+            shape: [block.shape()[0], block.shape()[1]],
             block: block.unbind(),
             rows,
         })
     }
 
-    /// Writes patients' observations into their rows.
-    fn write(&self, py: Python<'_>, ward: &Ward, patients: &[usize]) {
+    /// That the block is still where and as it was made: checked before a
+    /// step or reset is taken, so that a refusal leaves the trial as it
+    /// was.
+    fn check(&self, py: Python<'_>) -> PyResult<()> {
+        use numpy::PyUntypedArrayMethods;
+        let block = self.block.bind(py);
+        if block.data() as usize != self.data || block.shape() != self.shape {
+            return Err(msg(
+                "reuse_observations: the observations' arrays were resized or reallocated (their base's resize); they can no longer be written",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Writes patients' observations into their rows, each made in `buf`
+    /// first and copied over: no Rust reference is ever made into memory
+    /// that numpy's arrays share.
+    fn write(
+        &self,
+        py: Python<'_>,
+        ward: &Ward,
+        patients: &[usize],
+        buf: &mut Vec<f64>,
+    ) -> PyResult<()> {
+        self.check(py)?;
         let len = ward.layout().len();
         let block = self.block.bind(py);
+        buf.resize(len, 0.0);
         for &i in patients {
-            // SAFETY: row `i` is within the block (a row per patient), and
-            // with the GIL held nothing else reads or writes it meanwhile;
-            // the arrays handed out view it, and are never borrowed here.
-            let row = unsafe { std::slice::from_raw_parts_mut(block.data().add(i * len), len) };
-            ward.observe(i, row);
+            ward.observe(i, buf);
+            // SAFETY: row `i` is within the block (a row per patient, its
+            // data and shape checked above); the copy is of plain numbers
+            // with the GIL held (another thread's numpy loop that releases
+            // it could race, as with any array shared between threads).
+            unsafe {
+                std::ptr::copy_nonoverlapping(buf.as_ptr(), block.data().add(i * len), len);
+            }
         }
+        Ok(())
     }
 }
 
@@ -125,13 +163,10 @@ impl Templates {
         rows: Option<&[Py<PyArray1<f64>>]>,
         marks: &mut Vec<u8>,
     ) -> PyResult<bool> {
-        const WAS: u8 = 1;
-        const IS: u8 = 2;
+        // Whether each patient reports in the new set.
+        const IS: u8 = 1;
         marks.clear();
         marks.resize(names.len(), 0);
-        for &k in &self.keys {
-            marks[k] |= WAS;
-        }
         for &k in keys {
             marks[k] |= IS;
         }
@@ -529,6 +564,7 @@ impl WardCore {
             amount_key: PyString::intern(py, "amount").unbind(),
             acting: Vec::new(),
             acted: vec![false; n],
+            given: vec![false; n],
             buf: vec![0.0; len],
             amounts: Vec::new(),
             flags: Vec::new(),
@@ -630,6 +666,9 @@ impl WardCore {
     /// Back to step 0 of `trial`: `(observations, infos)` of the agents
     /// taking part.
     fn reset<'py>(&mut self, py: Python<'py>, trial: u32) -> PyResult<ResetOut<'py>> {
+        if let Some(kept) = &self.kept {
+            kept.check(py)?;
+        }
         self.ward.reset(trial);
         self.solutions.fill_with(|| None);
         let obs = PyDict::new(py);
@@ -640,7 +679,7 @@ impl WardCore {
                 self.acting.push(i);
                 let o = match &self.kept {
                     Some(kept) => {
-                        kept.write(py, &self.ward, &[i]);
+                        kept.write(py, &self.ward, &[i], &mut self.buf)?;
                         kept.rows[i].bind(py).clone()
                     }
                     None => self.observation(py, i),
@@ -667,12 +706,16 @@ impl WardCore {
         if self.ward.finished() {
             return Err(msg(StepError::Finished.to_string()));
         }
+        if let Some(kept) = &self.kept {
+            kept.check(py)?;
+        }
         let n = self.ward.n_patients();
         let m = self.ward.layout().m;
         self.bids.clear();
         let array_type = array_type(py);
         let mut cursor = 0;
         let size = actions.len();
+        self.given.fill(false);
         for (key, action) in Items::of(actions) {
             let name = key
                 .cast::<PyString>()
@@ -686,6 +729,14 @@ impl WardCore {
                         .ok_or_else(|| msg(format!("actions: no agent is named {name:?}")))?
                 }
             };
+            // Two keys for one patient (a str subclass hashing its own way,
+            // or Python code that swapped agents meanwhile) would bid twice.
+            if std::mem::replace(&mut self.given[i], true) {
+                return Err(msg(format!(
+                    "actions: {} is given an action more than once",
+                    agent_name(i)
+                )));
+            }
             if action.is_none() {
                 continue;
             }
@@ -772,7 +823,7 @@ impl WardCore {
         // copied whole; otherwise each agent gets a view of a new block.
         let (obs, block) = match (&self.kept, views) {
             (Some(kept), Some(views)) => {
-                kept.write(py, &self.ward, &out);
+                kept.write(py, &self.ward, &out, &mut self.buf)?;
                 (views.copy()?, None)
             }
             _ => (flags.copy()?, Some(self.observations(py, &out))),
@@ -1192,8 +1243,13 @@ fn row_view<'py>(
         if ptr.is_null() {
             return Err(PyErr::fetch(py));
         }
-        PY_ARRAY_API.PyArray_SetBaseObject(py, ptr.cast(), block.clone().into_any().into_ptr());
-        Ok(Bound::from_owned_ptr(py, ptr).cast_into_unchecked())
+        let array = Bound::from_owned_ptr(py, ptr);
+        if PY_ARRAY_API.PyArray_SetBaseObject(py, ptr.cast(), block.clone().into_any().into_ptr())
+            < 0
+        {
+            return Err(PyErr::fetch(py));
+        }
+        Ok(array.cast_into_unchecked())
     }
 }
 

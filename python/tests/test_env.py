@@ -4,6 +4,9 @@ for every bid mechanism."""
 
 from __future__ import annotations
 
+import json
+import sys
+
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
@@ -383,3 +386,75 @@ def test_kept_observations_are_the_same_trial_in_one_array_per_agent(cli, file, 
 def test_pettingzoos_tests_with_kept_observations(file, patients):
     parallel_api_test(WardEnv(file, patients=patients, reuse_observations=True), num_cycles=1000)
     parallel_seed_test(lambda: WardEnv(file, patients=patients, reuse_observations=True))
+
+
+class Name(str):
+    """An agent's name as a str subclass: equal to, and hashed as, the
+    name."""
+
+
+class Keys(dict):
+    """An action as a dict subclass."""
+
+
+def test_actions_keyed_in_any_way_are_read_alike():
+    """Agent names and action keys that are not the env's own objects (str
+    subclasses, strings made at run time, not interned), action dicts of
+    a subclass or with more items, and actions in another order than the
+    agents' bid as the plain dict does."""
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    actor = regret(env)
+    bid, amount = "".join(["b", "id"]), json.loads('"amount"')
+    assert bid is not sys.intern(bid) and amount is not sys.intern(amount)
+    spellings = [
+        lambda actions: actions,
+        lambda actions: {Name(a): act for a, act in actions.items()},
+        lambda actions: {"".join(a): act for a, act in actions.items()},
+        lambda actions: dict(reversed(list(actions.items()))),
+        lambda actions: {a: {bid: act["bid"], amount: act["amount"]} for a, act in actions.items()},
+        lambda actions: {a: Keys(act) for a, act in actions.items()},
+        lambda actions: {a: {"w": 1, "x": 2, "amount": act["amount"], "y": 3, "bid": act["bid"], "z": 4} for a, act in actions.items()},
+    ]
+    docs = []
+    for spell in spellings:
+        obs, _ = env.reset(seed=3)
+        while env.agents:
+            obs, *_ = env.step(spell({a: actor(a, obs[a]) for a in env.agents}))
+        docs.append(bits(env.document()))
+    assert all(d == docs[0] for d in docs)
+
+
+def test_two_actions_for_one_agent_are_refused():
+    """Two keys naming one agent (a str subclass with a hash of its own)
+    would have it bid twice: the step is refused and not taken."""
+
+    class Odd(str):
+        def __hash__(self):
+            return 1
+
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+    actor = regret(env)
+    obs, _ = env.reset(seed=2)
+    before = list(env.agents)
+    actions = {a: actor(a, obs[a]) for a in before}
+    actions[Odd(before[0])] = actions[before[0]]
+    assert len(actions) == len(before) + 1
+    with pytest.raises(aucmdp.Error, match=f"actions: {before[0]} is given an action more than once"):
+        env.step(actions)
+    assert env.agents == before and env.step_index == 0
+
+
+def test_kept_observations_resized_from_python_are_refused():
+    """numpy lets Python resize the kept arrays' base (without its
+    reference check): the ward then refuses to write them, with an error,
+    rather than writing where they no longer are."""
+    env = WardEnv(DEMO, patients=10, reuse_observations=True)
+    obs, _ = env.reset(seed=0)
+    before = list(env.agents)
+    next(iter(obs.values())).base.resize((1, 1), refcheck=False)
+    # The views now point where the base was: nothing reads them here.
+    del obs
+    for call in [lambda: env.step({}), lambda: env.reset(seed=1)]:
+        with pytest.raises(aucmdp.Error, match="reuse_observations: the observations' arrays were resized"):
+            call()
+        assert env.agents == before and env.step_index == 0 and env.trial == 0

@@ -2767,10 +2767,10 @@ async fn an_agent_back_after_a_price_rounds_deadline_but_in_its_allowance_change
         .strip_prefix("tcp/")
         .and_then(|a| a.parse().ok())
         .expect("a tcp endpoint");
-    let round = Duration::from_millis(6000);
+    let round = Duration::from_millis(8000);
     // Cut half a round deadline in; turned away until 1.1 deadlines in:
-    // back (an agent tries every second at most) before 1.5 deadlines,
-    // when the allowances end.
+    // back (an agent tries every second at most, then registers) well
+    // before 1.5 deadlines, when its allowance ends.
     let (hold, refuse) = (round / 2, round * 6 / 10);
     let proxy = crate::proxy::Proxy::cutting_one_late(
         "127.0.0.1:0".parse().expect("address"),

@@ -59,7 +59,8 @@ pub struct Cut {
     /// How long a link that met the pattern goes on, carrying nothing
     /// more down, before it is closed.
     hold: Duration,
-    /// How long after that a new connection is closed at once.
+    /// A new connection from when the pattern is met until `refuse` after
+    /// the cut (`hold` then `refuse`) is closed at once.
     refuse: Duration,
     /// At most this many links are cut (the first to meet the pattern);
     /// the others carry it on.
@@ -159,8 +160,9 @@ impl Proxy {
 
     /// A cutting proxy that cuts one link only, the first to meet
     /// `pattern`: it carries nothing more down for `hold` (the pattern's
-    /// chunk is never delivered) and is then closed, and new connections
-    /// in the `refuse` after that are closed at once.
+    /// chunk is never delivered) and is then closed; new connections from
+    /// the moment the pattern is met until `refuse` after the cut are
+    /// closed at once.
     pub fn cutting_one_late(
         listen: SocketAddr,
         upstream: SocketAddr,
