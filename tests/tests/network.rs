@@ -162,6 +162,14 @@ impl Router {
         Router { endpoint, process }
     }
 
+    /// The address of its tcp endpoint, for a proxy in front of it.
+    fn address(&self) -> std::net::SocketAddr {
+        self.endpoint
+            .strip_prefix("tcp/")
+            .and_then(|a| a.parse().ok())
+            .expect("a tcp endpoint")
+    }
+
     /// A router on `endpoint` (a restart on the same port).
     fn start_at(endpoint: &str, config: &Path) -> Router {
         let process = Spawned::new(
@@ -2642,34 +2650,33 @@ async fn a_priced_agent_killed_and_restarted_rejoins_with_the_last_solves_prices
 /// `PriceRound` with `last`, up to its prices): no round of a solve has
 /// the ward's round count, so these bytes are the result's alone.
 fn solve_result_prefix(dep: &Deployed, t: u32) -> Vec<u8> {
-    let rounds = priced_settings(dep).rounds;
-    prices_prefix(dep, t, rounds, true)
+    let ward = priced_ward(dep);
+    let rounds = ward.priced.as_ref().expect("a priced ward").rounds;
+    prices_prefix(&ward, t, rounds, true)
 }
 
 /// The encoded start of step `t`'s price round `round`, as
 /// [`solve_result_prefix`] finds it.
 fn price_round_prefix(dep: &Deployed, t: u32, round: u32) -> Vec<u8> {
-    assert!(
-        round < priced_settings(dep).rounds,
-        "step {t} has no round {round}"
-    );
-    prices_prefix(dep, t, round, false)
+    let ward = priced_ward(dep);
+    let rounds = ward.priced.as_ref().expect("a priced ward").rounds;
+    assert!(round < rounds, "step {t} has no round {round}");
+    prices_prefix(&ward, t, round, false)
 }
 
-fn priced_settings(dep: &Deployed) -> protocol::prices::PriceSettings {
+/// The deployment's ward, priced.
+fn priced_ward(dep: &Deployed) -> protocol::ward::Ward {
     let path = dep.ward();
     let text = std::fs::read_to_string(&path).expect("the ward file");
     let ward = protocol::ward::Ward::parse(&text, &path).expect("the ward");
-    ward.priced.expect("a priced ward")
+    assert!(ward.priced.is_some(), "a priced ward");
+    ward
 }
 
 /// The bytes every `PriceRound` of step `t`, `round` and `last` starts
 /// with, up to its prices' numbers (which come last but one).
-fn prices_prefix(dep: &Deployed, t: u32, round: u32, last: bool) -> Vec<u8> {
-    let path = dep.ward();
-    let text = std::fs::read_to_string(&path).expect("the ward file");
-    let ward = protocol::ward::Ward::parse(&text, &path).expect("the ward");
-    let settings = ward.priced.expect("a priced ward");
+fn prices_prefix(ward: &protocol::ward::Ward, t: u32, round: u32, last: bool) -> Vec<u8> {
+    let settings = ward.priced.as_ref().expect("a priced ward");
     assert!(settings.resolves_at(t), "step {t} solves no prices");
     let m = ward.all_copies().len() as u32;
     let cells = (ward.run_steps() - t) as usize * m as usize;
@@ -2708,11 +2715,7 @@ async fn links_cut_as_a_solves_result_goes_out_change_nothing() {
     let flags = ["--beliefs", "priced"];
     let dep = deploy_with("cut-result", 6, "regret-iterative", 0, 0, &flags);
     let router = Router::start(&dep.router_config());
-    let upstream = router
-        .endpoint
-        .strip_prefix("tcp/")
-        .and_then(|a| a.parse().ok())
-        .expect("a tcp endpoint");
+    let upstream = router.address();
     let proxy = crate::proxy::Proxy::cutting(
         "127.0.0.1:0".parse().expect("address"),
         upstream,
@@ -2762,11 +2765,7 @@ async fn an_agent_back_after_a_price_rounds_deadline_but_in_its_allowance_change
     let flags = ["--beliefs", "priced"];
     let dep = deploy_with("late-round", 6, "regret-iterative", 0, 0, &flags);
     let router = Router::start(&dep.router_config());
-    let upstream = router
-        .endpoint
-        .strip_prefix("tcp/")
-        .and_then(|a| a.parse().ok())
-        .expect("a tcp endpoint");
+    let upstream = router.address();
     let round = Duration::from_millis(8000);
     // Cut half a round deadline in; turned away until 1.1 deadlines in:
     // back (an agent tries every second at most, then registers) well
