@@ -56,7 +56,10 @@ class WardEnv(ParallelEnv):
     mechanism (``aucmdp.mechanisms()`` less ``uct``). ``model=True`` puts
     each agent's own model in its observation.
 
-    ``reuse_observations=True`` gives each agent one observation array
+    Each observation is an array of its own, never changed by a later
+    step while anything holds it (an agent's arrays are written again
+    only once nothing outside the env holds them). ``reuse_observations=True``
+    gives each agent one observation array
     for the whole env, written in place by every step and reset (as
     Gymnasium's vector envs do with ``copy=False``): a step costs less,
     and an observation kept past the next step must be copied

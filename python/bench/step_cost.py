@@ -10,12 +10,13 @@ outside the timer), divided by the agents that took part; the same with
 simulator (`Simulator::run`, which also forms the bids), divided by its
 patient-steps; and the floor, what the dicts and arrays a step returns
 cost alone, made as `env.step` makes them (`_aucmdp.protocol_floor`: the
-five dicts as copies of a template, a block of observations, and per
-agent a view of its row, a reward and a new, empty info, for as many
+five dicts as copies of a template, and per agent an observation in an
+array from the step's pool, a reward and a new, empty info, for as many
 agents as a step has on average, without stepping anything or reading an
 action). Prints each and the ratios to the simulator, in CPU time of the
 timing thread (so that other work on a shared machine does not count;
---wall for wall-clock time).
+--wall for wall-clock time), the clock's own cost taken off each timed
+step.
 
     python python/bench/step_cost.py [--trials 50] [--mechanism regret-iterative]
 """
@@ -42,6 +43,22 @@ DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
 CLOCK = time.thread_time
 
 
+def clock_cost(samples: int = 5000) -> float:
+    """What an interval between two CLOCK() calls holds of the calls' own
+    cost: the median of `samples` empty intervals. It is taken off every
+    timed step: a thread's CPU clock is a system call, on this machine's
+    VM about 1 to 2 us, which at N = 10 is a good part of a step."""
+    empty = []
+    for _ in range(samples):
+        t0 = CLOCK()
+        empty.append(CLOCK() - t0)
+    empty.sort()
+    return empty[len(empty) // 2]
+
+
+OVERHEAD = 0.0
+
+
 def env_cost(env, actor, trials: int) -> tuple[float, int, int]:
     """Seconds in env.step, agent-steps and steps, over `trials` trials."""
     seconds, agent_steps, steps = 0.0, 0, 0
@@ -52,7 +69,7 @@ def env_cost(env, actor, trials: int) -> tuple[float, int, int]:
             n = len(actions)
             t0 = CLOCK()
             obs, *_ = env.step(actions)
-            seconds += CLOCK() - t0
+            seconds += CLOCK() - t0 - OVERHEAD
             agent_steps += n
             steps += 1
     return seconds, agent_steps, steps
@@ -68,7 +85,7 @@ def batch_cost(env, bids, trials: int) -> tuple[float, int]:
             n = int(present.sum())
             t0 = CLOCK()
             _, _, _, _, present = env.step_batch(bid, amount)
-            seconds += CLOCK() - t0
+            seconds += CLOCK() - t0 - OVERHEAD
             agent_steps += n
     return seconds, agent_steps
 
@@ -80,12 +97,16 @@ def main() -> None:
     ap.add_argument("--sizes", default="10,100")
     ap.add_argument("--wall", action="store_true", help="wall-clock time instead of CPU time")
     args = ap.parse_args()
-    global CLOCK
+    global CLOCK, OVERHEAD
     if args.wall:
         CLOCK = time.perf_counter
+    OVERHEAD = clock_cost()
     sc = Scenario.load(DEMO)
     clock = "wall-clock" if args.wall else "CPU"
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; {clock} time")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; {clock} time;"
+        f" the clock's own {OVERHEAD * 1e9:.0f} ns taken off every timed step"
+    )
     print(
         f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>10} {'ratio':>6}"
         f" {'kept':>6} {'ratio':>6}"

@@ -9,6 +9,12 @@ depend on what else the machine runs, where a time does).
   only inside the extension's step (`--toggle-collect` on
   `WardCore::__pymethod_step__`: argument reading, the step and the
   returned dicts), divided by the agent-steps that went through it.
+- the whole call: the same actions replayed through `WardEnv.step` (the
+  Python method a caller calls, and the extension's step under it), each
+  step's returned objects then let go and freed, as a loop that moves on
+  to the next step frees the last one's: counting inside
+  `collections.deque(map(env.step, steps), maxlen=0)`
+  (`--toggle-collect` on `deque_extend`), divided by the agent-steps.
 - the simulator: `_aucmdp.simulator_cost` at two trial counts, the
   difference divided by the patient-steps it adds (start-up cancels); it
   runs each trial twice, once recorded and once timed.
@@ -25,6 +31,7 @@ Needs valgrind and an extension built with its symbols: `pip install
 from __future__ import annotations
 
 import argparse
+import collections
 import gc
 import os
 import re
@@ -37,9 +44,11 @@ DEMO = os.path.join(HERE, "..", "..", "scenarios", "demo.toml")
 MECHANISMS = "regret-iterative,regret-single,value-iterative,fcfs,sickest-first,regret-matching"
 
 
-def replay(n: int, mechanism: str, trials: int, reuse: bool = False) -> None:
-    """Records each trial's actions, then replays them; prints the
-    agent-steps and steps of one pass, and the observation's length."""
+def replay(n: int, mechanism: str, trials: int, reuse: bool = False, whole: bool = False) -> None:
+    """Records each trial's actions, then replays them (`whole`: through
+    `WardEnv.step`, freeing what each step returns before the next);
+    prints the agent-steps and steps of one pass, and the observation's
+    length."""
     from aucmdp import Scenario
     from aucmdp.env import WardEnv
     from aucmdp.policies import regret
@@ -67,11 +76,16 @@ def replay(n: int, mechanism: str, trials: int, reuse: bool = False) -> None:
         plans.append(steps)
     gc.freeze()
     agent_steps = 0
+    obs = None
     for trial, steps in enumerate(plans):
         env.reset(seed=trial)
-        for actions in steps:
-            env.step(actions)
-            agent_steps += len(actions)
+        if whole:
+            # Nothing else here runs inside a deque's extend.
+            collections.deque(map(env.step, steps), maxlen=0)
+        else:
+            for actions in steps:
+                env.step(actions)
+        agent_steps += sum(map(len, steps))
     length = env.observation_space(env.possible_agents[0]).shape[0]
     print("agent_steps", agent_steps, sum(map(len, plans)), length)
 
@@ -122,13 +136,16 @@ def main() -> None:
     args = ap.parse_args()
     if args.mode == "replay":
         return replay(args.arg[0], args.mechanisms, args.arg[1], bool(args.arg[2]))
+    if args.mode == "whole":
+        return replay(args.arg[0], args.mechanisms, args.arg[1], whole=True)
     if args.mode == "simulate":
         return simulate(args.arg[0], args.mechanisms, args.arg[1])
     if args.mode == "floor":
         return floor(*args.arg)
     print(
         f"{'N':>4} {'mechanism':>17} {'simulator':>10} {'env.step':>9} {'ratio':>6}"
-        f" {'kept':>6} {'ratio':>6} {'floor':>6} {'ratio':>6}   (instructions per patient-step / agent-step)"
+        f" {'kept':>6} {'ratio':>6} {'whole':>6} {'ratio':>6} {'floor':>6} {'ratio':>6}"
+        "   (instructions per patient-step / agent-step)"
     )
     for n in map(int, args.sizes.split(",")):
         for m in args.mechanisms.split(","):
@@ -142,6 +159,11 @@ def main() -> None:
                 # The recording pass goes through env.step too: twice the steps.
                 per_env.append(ir / (2 * agent_steps))
             per_env, per_kept = per_env
+            ir, words = counted(
+                ["--mode", "whole", "--mechanisms", m, "--arg", str(n), str(args.trials)],
+                toggle="deque_extend",
+            )
+            per_whole = ir / int(words[1])
             runs = []
             for trials in (args.trials, 3 * args.trials):
                 ir, words = counted(["--mode", "simulate", "--mechanisms", m, "--arg", str(n), str(trials)])
@@ -157,6 +179,7 @@ def main() -> None:
             print(
                 f"{n:>4} {m:>17} {per_sim:>10,.0f} {per_env:>9,.0f} {per_env / per_sim:>6.2f}"
                 f" {per_kept:>6,.0f} {per_kept / per_sim:>6.2f}"
+                f" {per_whole:>6,.0f} {per_whole / per_sim:>6.2f}"
                 f" {per_floor:>6,.0f} {per_floor / per_sim:>6.2f}",
                 flush=True,
             )

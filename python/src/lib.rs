@@ -10,12 +10,15 @@
 //! - [`ward`]: one trial step by step, the bids given from outside.
 //! - [`ward_core`]: `WardCore`, the ward as the dicts and arrays of a
 //!   PettingZoo `ParallelEnv`.
+//! - [`recycle`]: the observation arrays `WardCore.step` gives, each
+//!   written again only once nothing outside holds it.
 //! - [`bindings`]: the other Python classes and functions; the
 //!   command line's documents (`simulate`, `inspect`, `allocate`,
 //!   `optimum`, `bound`) are `scenario::commands`', with its checks and its
 //!   error messages.
 
 mod bindings;
+mod recycle;
 mod solution;
 mod ward;
 mod ward_core;

@@ -3,6 +3,7 @@
 //! [`crate::ward::Ward`].
 
 use crate::bindings::{bid_kind, method, msg, to_py, Population, Solution};
+use crate::recycle::Pool;
 use crate::ward::{Layout, StepError, Ward};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use protocol::Bid;
@@ -43,10 +44,11 @@ pub struct WardCore {
     template: Option<Templates>,
     /// Scratch for [`Templates::shift`], a mark per patient.
     marks: Vec<u8>,
-    /// float64's dtype, for the observations' arrays.
-    f64_dtype: Py<numpy::PyArrayDescr>,
     /// Under `reuse_observations`, every patient's one observation array.
     kept: Option<Kept>,
+    /// Otherwise, the arrays observations are given in, each written
+    /// again only once nothing outside holds it.
+    pool: Pool,
     /// Each patient's `Solution` as last handed out, with the count of
     /// its policy's changes it was made at (cleared at every reset).
     solutions: Vec<Option<(u32, Py<Solution>)>>,
@@ -576,7 +578,7 @@ impl WardCore {
                 true => Some(Kept::new(py, n, len, &numpy::dtype::<f64>(py))?),
                 false => None,
             },
-            f64_dtype: numpy::dtype::<f64>(py).unbind(),
+            pool: Pool::new(n, len),
             solutions: (0..n).map(|_| None).collect(),
             ward,
         })
@@ -611,6 +613,13 @@ impl WardCore {
     #[getter]
     fn finished(&self) -> bool {
         self.ward.finished()
+    }
+    /// How many observations `step` and `reset` gave in an array given
+    /// before, and in a new one: `(reused, made)` (kept observations
+    /// count in neither).
+    #[getter]
+    fn observation_arrays(&self) -> (u64, u64) {
+        (self.pool.reused, self.pool.made)
     }
     /// Where each field sits in an observation: name to `(start, stop)`.
     #[getter]
@@ -682,7 +691,10 @@ impl WardCore {
                         kept.write(py, &self.ward, &[i], &mut self.buf)?;
                         kept.rows[i].bind(py).clone()
                     }
-                    None => self.observation(py, i),
+                    None => {
+                        let ward = &self.ward;
+                        self.pool.give(py, i, |o| ward.observe(i, o)).clone()
+                    }
                 };
                 let name = self.names[i].bind(py);
                 obs.set_item(name, o)?;
@@ -820,20 +832,22 @@ impl WardCore {
         let (terms, truncs, infos) = (flags.copy()?, flags.copy()?, flags.copy()?);
         let rewards = zeros.copy()?;
         // Kept arrays are written where they are and the dict of them
-        // copied whole; otherwise each agent gets a view of a new block.
-        let (obs, block) = match (&self.kept, views) {
+        // copied whole; otherwise each agent is given an array by the pool.
+        let (obs, pooled) = match (&self.kept, views) {
             (Some(kept), Some(views)) => {
                 kept.write(py, &self.ward, &out, &mut self.buf)?;
-                (views.copy()?, None)
+                (views.copy()?, false)
             }
-            _ => (flags.copy()?, Some(self.observations(py, &out))),
+            _ => (flags.copy()?, true),
         };
         let granted_key = self.granted_key.bind(py);
         let zero = 0.0f64.to_bits();
         for (j, &i) in out.iter().enumerate() {
             let name = self.names[i].bind(py);
-            if let Some(block) = &block {
-                put(&obs, name.as_any(), self.row(py, block, j)?.as_any())?;
+            if pooled {
+                let ward = &self.ward;
+                let o = self.pool.give(py, i, |o| ward.observe(i, o));
+                put(&obs, name.as_any(), o.as_any())?;
             }
             if j < took_part {
                 let reward = self.ward.reward(i);
@@ -1135,16 +1149,6 @@ impl WardCore {
         block
     }
 
-    /// Row `j` of `block` as an array of its own (see [`row_view`]).
-    fn row<'py>(
-        &self,
-        py: Python<'py>,
-        block: &Bound<'py, PyArray2<f64>>,
-        j: usize,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        row_view(block, j, self.ward.layout().len(), self.f64_dtype.bind(py))
-    }
-
     /// The patient whose name object `name` is, if it is one of ours:
     /// first the agent of the step at `cursor` (actions most often come
     /// in `agents`' order), then any; `cursor` moves past it.
@@ -1257,9 +1261,10 @@ fn row_view<'py>(
 /// benchmark beside the ward: `steps` times, for `agents` agents, what
 /// `WardCore.step` returns, made as it makes it, without stepping
 /// anything or reading any action: the five dicts as copies of a
-/// template of the agents' names, a block of observations, and per agent
-/// a view of its row in one dict, a reward in another and a new, empty
-/// info dict in a third. Returns the CPU seconds of this thread per
+/// template of the agents' names, and per agent an observation from the
+/// pool (zeros; the arrays of the step before last are free again, as in
+/// the usual loop) in one dict, a reward in another and a new, empty info
+/// dict in a third. Returns the CPU seconds of this thread per
 /// agent-step.
 #[pyfunction]
 fn protocol_floor(py: Python<'_>, agents: usize, length: usize, steps: usize) -> PyResult<f64> {
@@ -1270,24 +1275,15 @@ fn protocol_floor(py: Python<'_>, agents: usize, length: usize, steps: usize) ->
     for name in &names {
         put(&template, name.as_any(), false.into_pyobject(py)?.as_any())?;
     }
-    let dtype = numpy::dtype::<f64>(py);
+    let mut pool = Pool::new(agents, length);
     let cpu = crate::bindings::thread_cpu_seconds();
     for _ in 0..steps {
         let [obs, rewards, terms, truncs, infos] = [(); 5].map(|_| template.copy());
         let (obs, rewards, infos) = (obs?, rewards?, infos?);
         std::hint::black_box((terms?, truncs?));
-        // SAFETY: new and ours alone, and zeroed before it is read.
-        let block = unsafe {
-            let block = PyArray2::<f64>::new(py, [agents, length], false);
-            std::ptr::write_bytes(block.data(), 0, agents * length);
-            block
-        };
         for (j, name) in names.iter().enumerate() {
-            put(
-                &obs,
-                name.as_any(),
-                row_view(&block, j, length, &dtype)?.as_any(),
-            )?;
+            let o = pool.give(py, j, |o| o.fill(0.0));
+            put(&obs, name.as_any(), o.as_any())?;
             put(
                 &rewards,
                 name.as_any(),

@@ -5,7 +5,10 @@ for every bid mechanism."""
 from __future__ import annotations
 
 import json
+import random
 import sys
+import warnings
+import weakref
 
 import numpy as np
 import pytest
@@ -157,7 +160,7 @@ def test_pettingzoos_tests_under_moving_beliefs(file, patients, beliefs):
 def test_a_steps_dicts_hold_its_agents_in_one_order(file, patients, mechanism):
     """Every step's five dicts list the same agents in one order: those
     that took part, in `agents`' order, then the new arrivals by index;
-    each value is the agent's own (a new array, a new info dict) and
+    each value is the agent's own (an array of its own, a new info dict) and
     outlives the step unchanged."""
     env = WardEnv(file, patients=patients, mechanism=mechanism)
     actor = regret(env)
@@ -458,3 +461,130 @@ def test_kept_observations_resized_from_python_are_refused():
         with pytest.raises(aucmdp.Error, match="reuse_observations: the observations' arrays were resized"):
             call()
         assert env.agents == before and env.step_index == 0 and env.trial == 0
+
+
+def held_bytes(thing):
+    """What `thing` (an array, a view, a memoryview or a dict of arrays)
+    holds, as bytes."""
+    if isinstance(thing, dict):
+        return {a: o.tobytes() for a, o in thing.items()}
+    return bytes(memoryview(thing))
+
+
+def assert_observations(env, obs, want):
+    """`obs` has `want`'s values, each in an array of its own, as new."""
+    assert list(obs) == list(want)
+    assert len({id(o) for o in obs.values()}) == len(obs)
+    for a, o in obs.items():
+        assert type(o) is np.ndarray and o.dtype == np.float64 and o.shape == want[a].shape
+        assert o.flags.writeable and o.flags.c_contiguous and o.base is None
+        assert o.tobytes() == want[a].tobytes(), a
+
+
+# Ways a caller holds on to what a step gave: each stops the array from
+# being written again while it is held.
+HOLDS = [
+    lambda obs, a: obs[a],
+    lambda obs, a: obs[a][1:],
+    lambda obs, a: memoryview(obs[a]),
+    lambda obs, a: obs[a].reshape(1, -1),
+    lambda obs, a: obs,
+]
+
+
+@pytest.mark.parametrize("file,patients,mechanism", [(DEMO, 30, "regret-iterative"), (EMERGENCY, 10, "fcfs"), (BEYOND, 7, "sickest-first")])
+def test_observations_let_go_are_written_again_and_those_held_never_change(file, patients, mechanism):
+    """By default an observation's array is written again only once
+    nothing outside holds it: whatever a caller keeps (the array, a view
+    or a memoryview of it, the step's whole dict) never changes, and every
+    observation has the values the kept env gives, in an array as new."""
+    env = WardEnv(file, patients=patients, mechanism=mechanism)
+    ref = WardEnv(file, patients=patients, mechanism=mechanism, reuse_observations=True)
+    actor = regret(ref)
+    rng = random.Random(f"{file}{patients}{mechanism}")
+    held = []
+    for trial in range(3):
+        obs, _ = env.reset(seed=trial)
+        want, _ = ref.reset(seed=trial)
+        while True:
+            assert_observations(env, obs, want)
+            for a in obs:
+                if rng.random() < 0.15:
+                    thing = rng.choice(HOLDS)(obs, a)
+                    held.append((thing, held_bytes(thing)))
+            if not ref.agents:
+                break
+            actions = {a: actor(a, want[a]) for a in ref.agents}
+            obs, *rest = env.step(actions)
+            want, *want_rest = ref.step(actions)
+            assert rest == want_rest
+            for thing, then in held:
+                assert held_bytes(thing) == then
+            # Some are let go, and may then be written again.
+            held = [h for h in held if rng.random() < 0.7]
+        assert bits(env.document()) == bits(ref.document())
+    reused, made = env._core.observation_arrays
+    # Both happened: arrays were written again, and new ones made where
+    # the old ones were held.
+    assert reused > 0 and made > 0, (reused, made)
+    assert ref._core.observation_arrays == (0, 0)
+
+
+def _read_only(o):
+    o.flags.writeable = False
+
+
+def _reshaped(o):
+    o.shape = (1, o.size)
+
+
+def _resized(o):
+    o.resize(o.size * 64, refcheck=False)
+
+
+def _recast(o):
+    o.dtype = np.int64
+
+
+WEAK = []
+
+
+def _weakly_referenced(o):
+    WEAK.append(weakref.ref(o))
+
+
+@pytest.mark.parametrize("change", [_read_only, _reshaped, _resized, _recast, _weakly_referenced])
+def test_an_observation_changed_by_its_holder_is_not_written_again(change):
+    """An array its holder made read-only, reshaped, resized (its data
+    moved), recast to another dtype or referenced weakly, then let go, is
+    not written again: its agent's next observations are in new arrays as
+    new, with the right values; exactly one more array is made than in
+    the same trial untouched."""
+    def trial(touch):
+        env = WardEnv(DEMO, patients=10, mechanism="regret-iterative")
+        ref = WardEnv(DEMO, patients=10, mechanism="regret-iterative", reuse_observations=True)
+        actor = regret(ref)
+        obs, _ = env.reset(seed=0)
+        want, _ = ref.reset(seed=0)
+        # The first agent of step 0 stays long enough to be given its
+        # array of step 0 again.
+        a = env.agents[0]
+        if touch:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                change(obs[a])
+        obs = None
+        steps = 0
+        while ref.agents:
+            actions = {b: actor(b, want[b]) for b in ref.agents}
+            obs, *_ = env.step(actions)
+            want, *_ = ref.step(actions)
+            assert_observations(env, obs, want)
+            steps += a in obs
+        assert steps >= 2
+        return env._core.observation_arrays
+
+    untouched, touched = trial(False), trial(True)
+    assert touched[1] == untouched[1] + 1, (untouched, touched)
+    assert touched[0] == untouched[0] - 1
+    WEAK.clear()
