@@ -57,8 +57,9 @@ class WardEnv(ParallelEnv):
     each agent's own model in its observation.
 
     Each observation is an array of its own, never changed by a later
-    step while anything holds it (an agent's arrays are written again
-    only once nothing outside the env holds them). ``reuse_observations=True``
+    step while anything holds a reference to it (the env keeps each
+    agent's last two arrays and writes one again only once nothing
+    outside holds it). ``reuse_observations=True``
     gives each agent one observation array
     for the whole env, written in place by every step and reset (as
     Gymnasium's vector envs do with ``copy=False``): a step costs less,

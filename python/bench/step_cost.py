@@ -47,7 +47,8 @@ def clock_cost(samples: int = 5000) -> float:
     """What an interval between two CLOCK() calls holds of the calls' own
     cost: the median of `samples` empty intervals. It is taken off every
     timed step: a thread's CPU clock is a system call, on this machine's
-    VM about 1 to 2 us, which at N = 10 is a good part of a step."""
+    VM about 1 us (2 us under load), which at N = 10 is a good part of a
+    step."""
     empty = []
     for _ in range(samples):
         t0 = CLOCK()

@@ -25,7 +25,10 @@ mod ward_core;
 
 use pyo3::prelude::*;
 
-#[pymodule]
+// The GIL guards every raw read and write of numpy arrays here (and the
+// observation pool's test that it holds an array's one reference): on a
+// free-threaded interpreter, the module asks for it.
+#[pymodule(gil_used = true)]
 fn _aucmdp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     bindings::register(m)?;
     ward_core::register(m)

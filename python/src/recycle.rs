@@ -1,17 +1,21 @@
 //! Observation arrays given out again once nothing outside holds them.
 //!
 //! By default every observation `env.step` returns is the caller's own: an
-//! array no later step writes while anyone can see it. Making a new array
-//! per agent per step is most of what a step's objects cost (numpy's
-//! array object, its shape and its data), so each patient has two arrays
-//! that its observations alternate between. The one given out the time
-//! before last is written again in place only if this pool holds its one
-//! reference, and it is as it was made (nobody resized, reshaped, recast,
-//! froze or weakly referenced it): no one can then tell it from a new
-//! array. A caller that still holds it (kept it in a list, a view of it, a
-//! memoryview) gets a new one, and the old one stays theirs, unchanged.
-//! Two, because the usual loop (`obs, ... = env.step(actions)`) still
-//! holds the last step's observations while the next step is made.
+//! array no later step writes while anyone holds a reference to it.
+//! Making a new array per agent per step is most of what a step's objects
+//! cost (numpy's array object, its shape and its data), so each patient
+//! has two arrays that its observations alternate between. The one given
+//! out the time before last is written again in place only if this pool
+//! holds its one reference, and it is as it was made (nobody resized,
+//! reshaped, recast, froze or weakly referenced it). A caller that still
+//! holds it (kept it in a list, a view of it, a memoryview) gets a new
+//! one, and the old one stays theirs, unchanged. Two, because the usual
+//! loop (`obs, ... = env.step(actions)`) still holds the last step's
+//! observations while the next step is made. What shows: the pool keeps
+//! each patient's last two arrays alive (a weak reference to one let go
+//! does not die until its slot is next used, and `sys.getrefcount` counts
+//! the pool), and memory reached by raw address only, never by a
+//! reference, may be written again, as freed memory may be.
 
 use numpy::npyffi::objects::_PyArray_GET_ITEM_DATA;
 use numpy::{PyArray1, PyUntypedArrayMethods};
@@ -74,7 +78,9 @@ impl Pool {
         let made = slot.get_or_insert_with(|| Made::new(py, len));
         // SAFETY: the array is new, or its one reference is this pool's
         // (checked above), so no object, view or buffer outside reaches
-        // its data; it is `len` float64s where it was made.
+        // its data; it is `len` initialised float64s where it was made.
+        // The GIL is held (`py`; the module declares it needs it), so no
+        // other thread takes a reference meanwhile.
         observe(unsafe { elements(made.data, len) });
         made.array.bind(py)
     }
@@ -95,14 +101,16 @@ unsafe fn elements<'a>(data: usize, len: usize) -> &'a mut [f64] {
 }
 
 impl Made {
-    /// A new array of `len` float64s, not yet set.
+    /// A new array of `len` float64s, zeroed.
     fn new(py: Python<'_>, len: usize) -> Made {
-        // SAFETY: new and ours alone; the pool sets every element before
-        // giving it out.
+        // SAFETY: new and ours alone, and zeroed below before any
+        // reference to its elements is made.
         let array = unsafe { PyArray1::<f64>::new(py, len, false) };
-        // SAFETY: a live numpy array's fields, read as numpy lays them out.
+        // SAFETY: a live numpy array's fields, read as numpy lays them out;
+        // its data holds `len` float64s (zero bits are 0.0).
         let (data, descr, flags) = unsafe {
             let a = &*_PyArray_GET_ITEM_DATA(array.as_array_ptr());
+            std::ptr::write_bytes(a.data as *mut f64, 0, len);
             (a.data as usize, a.descr as usize, a.flags)
         };
         Made {

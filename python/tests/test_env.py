@@ -542,6 +542,22 @@ def _resized(o):
     o.resize(o.size * 64, refcheck=False)
 
 
+def _shrunk(o):
+    # Its data may stay where it was: only its length tells.
+    o.resize(o.size // 2, refcheck=False)
+
+
+def _moved(o):
+    # Back to its length, its data moved: only where the data is tells.
+    size = o.size
+    o.resize(size * 64, refcheck=False)
+    o.resize(size, refcheck=False)
+
+
+def _column(o):
+    o.shape = (o.size, 1)
+
+
 def _recast(o):
     o.dtype = np.int64
 
@@ -553,10 +569,11 @@ def _weakly_referenced(o):
     WEAK.append(weakref.ref(o))
 
 
-@pytest.mark.parametrize("change", [_read_only, _reshaped, _resized, _recast, _weakly_referenced])
+@pytest.mark.parametrize("change", [_read_only, _reshaped, _resized, _shrunk, _moved, _column, _recast, _weakly_referenced])
 def test_an_observation_changed_by_its_holder_is_not_written_again(change):
-    """An array its holder made read-only, reshaped, resized (its data
-    moved), recast to another dtype or referenced weakly, then let go, is
+    """An array its holder made read-only, reshaped, resized (longer,
+    shorter, or back to its length elsewhere), recast to another dtype or
+    referenced weakly, then let go, is
     not written again: its agent's next observations are in new arrays as
     new, with the right values; exactly one more array is made than in
     the same trial untouched."""
@@ -588,3 +605,40 @@ def test_an_observation_changed_by_its_holder_is_not_written_again(change):
     assert touched[1] == untouched[1] + 1, (untouched, touched)
     assert touched[0] == untouched[0] - 1
     WEAK.clear()
+
+
+@pytest.mark.parametrize("reuse", [False, True])
+def test_batch_calls_and_observe_mixed_with_steps_leave_given_arrays_alone(cli, reuse):
+    """`step_batch` and `observe` between steps return new arrays and
+    write none that `step` or `reset` gave: by default those never change;
+    kept ones hold the last `step`'s values until the next `step` or
+    `reset` writes them. The trial is `scenario simulate`'s."""
+    env = WardEnv(DEMO, patients=10, mechanism="regret-iterative", reuse_observations=reuse)
+    bids = regret_batch(env)
+    for trial in [0, 1]:
+        want = cli.json("simulate", DEMO, "--patients", 10, "--mechanism", "regret-iterative", "--draw", 0, "--trial", trial)
+        obs, _ = env.reset(seed=trial)
+        given = [(obs, {a: o.tobytes() for a, o in obs.items()})]
+        batched = 0
+        while env.agents:
+            bid, amount = bids()
+            if env.step_index % 3 == 1:
+                batch, *_ = env.step_batch(bid, amount)
+                batched += 1
+                for a in env.agents:
+                    now = env.observe(a)
+                    assert now.tobytes() == batch[env.possible_agents.index(a)].tobytes()
+                    assert all(now is not d[a] for d, _ in given if a in d)
+            else:
+                actions = {a: {"bid": bid[i], "amount": amount[i]} for i, a in enumerate(env.possible_agents) if a in env.agents}
+                obs, *_ = env.step(actions)
+                for a, o in obs.items():
+                    assert o.tobytes() == env.observe(a).tobytes()
+                given.append((obs, {a: o.tobytes() for a, o in obs.items()}))
+            # Every array given keeps its bytes (kept ones: only those of
+            # the last step, which later steps overwrite).
+            held = given[-1:] if reuse else given
+            for d, then in held:
+                assert {a: o.tobytes() for a, o in d.items()} == then
+        assert batched > 0
+        assert bits(env.document()) == bits(want)
