@@ -2492,6 +2492,39 @@ fn signal(pid: u32, sig: &str) {
     assert!(ok.success(), "kill -{sig} {pid}");
 }
 
+/// Sends SIGSTOP and waits until every thread of the process is stopped:
+/// the signal is only queued when `kill` returns, and a thread in a system
+/// call (a write, a sync) or running on the other core goes on until it
+/// takes it. Once all are in state `T`, nothing the process does changes
+/// anything until `CONT`.
+fn freeze(pid: u32) {
+    signal(pid, "STOP");
+    let tasks = format!("/proc/{pid}/task");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let running: Vec<String> = std::fs::read_dir(&tasks)
+            .unwrap_or_else(|e| panic!("{tasks}: {e}"))
+            .filter_map(|task| std::fs::read_to_string(task.ok()?.path().join("stat")).ok())
+            .filter(|stat| {
+                // The state follows the thread's name, which is in
+                // parentheses and may hold spaces of its own.
+                let state = stat
+                    .rsplit_once(") ")
+                    .and_then(|(_, rest)| rest.chars().next());
+                !matches!(state, Some('T' | 't'))
+            })
+            .collect();
+        if running.is_empty() {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{pid} not stopped 10 s after SIGSTOP: {running:?}"
+        );
+        std::thread::sleep(Duration::from_micros(200));
+    }
+}
+
 fn journal(log: &Path) -> auctioneer::journal::Journal {
     let text = std::fs::read_to_string(log).expect("the log");
     auctioneer::journal::Journal::parse(&text).unwrap_or_else(|e| panic!("the log: {e}"))
@@ -2961,9 +2994,10 @@ async fn a_priced_auctioneer_killed_between_a_solve_and_its_allocation_resumes_i
 enum PricedKill {
     /// Once the status says step 10 is under way, whatever it is doing.
     Running,
-    /// Frozen (SIGSTOP) once its log ends with a step's solve, from step 3
-    /// on, and killed if the log still does (the freeze makes the look
-    /// exact); thawed and tried again at a later step otherwise.
+    /// Frozen (SIGSTOP, waited until it is stopped) once its log ends with
+    /// a step's solve, from step 3 on, and killed if the log still does
+    /// (the freeze makes the look exact); thawed and tried again at a
+    /// later step otherwise.
     AfterASolve,
 }
 
@@ -3021,7 +3055,7 @@ async fn priced_auctioneer_killed_and_resumed(tag: &str, kill: PricedKill) {
                 );
                 if solve_ends_the_log(&log).is_some() {
                     tries += 1;
-                    signal(pid, "STOP");
+                    freeze(pid);
                     if let Some(t) = solve_ends_the_log(&log) {
                         signal(pid, "KILL");
                         break t;
