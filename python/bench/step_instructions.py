@@ -76,6 +76,7 @@ def replay(n: int, mechanism: str, trials: int, reuse: bool = False, whole: bool
         plans.append(steps)
     gc.freeze()
     agent_steps = 0
+    # The recording's last observations let go, as a caller moving on would.
     obs = None
     for trial, steps in enumerate(plans):
         env.reset(seed=trial)

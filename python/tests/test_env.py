@@ -471,7 +471,7 @@ def held_bytes(thing):
     return bytes(memoryview(thing))
 
 
-def assert_observations(env, obs, want):
+def assert_observations(obs, want):
     """`obs` has `want`'s values, each in an array of its own, as new."""
     assert list(obs) == list(want)
     assert len({id(o) for o in obs.values()}) == len(obs)
@@ -507,7 +507,7 @@ def test_observations_let_go_are_written_again_and_those_held_never_change(file,
         obs, _ = env.reset(seed=trial)
         want, _ = ref.reset(seed=trial)
         while True:
-            assert_observations(env, obs, want)
+            assert_observations(obs, want)
             for a in obs:
                 if rng.random() < 0.15:
                     thing = rng.choice(HOLDS)(obs, a)
@@ -596,7 +596,7 @@ def test_an_observation_changed_by_its_holder_is_not_written_again(change):
             actions = {b: actor(b, want[b]) for b in ref.agents}
             obs, *_ = env.step(actions)
             want, *_ = ref.step(actions)
-            assert_observations(env, obs, want)
+            assert_observations(obs, want)
             steps += a in obs
         assert steps >= 2
         return env._core.observation_arrays
